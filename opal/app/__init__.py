@@ -1,0 +1,1 @@
+"""The application: the only place that wires ``opal``, ``tracking`` and ``mapping``."""

@@ -1,0 +1,140 @@
+"""The root configuration: every package's sections under one validated tree.
+
+``load_config(path, overrides)`` reads YAML with ``yaml.safe_load``, applies
+``section.key=value`` overrides (the CLI's ``--set``), and builds frozen dataclasses; any
+unknown key or bad value raises :class:`~opal.config.ConfigError` naming the key and the file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from mapping.config import ZonesConfig
+from opal.config import (
+    CameraConfig,
+    ClassifyConfig,
+    ConfigError,
+    PreprocessConfig,
+    RoiConfig,
+    StereoConfig,
+    StereoErrorConfig,
+    build_section,
+    dump_section,
+)
+
+DEFAULT_CONFIG_PATH = Path(__file__).resolve().parents[2] / "configs" / "default.yaml"
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Config:
+    """Every tunable of the system, one section per stage or package."""
+
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
+    roi: RoiConfig = field(default_factory=RoiConfig)
+    stereo: StereoConfig = field(default_factory=StereoConfig)
+    stereo_error: StereoErrorConfig = field(default_factory=StereoErrorConfig)
+    classify: ClassifyConfig = field(default_factory=ClassifyConfig)
+    zones: ZonesConfig = field(default_factory=ZonesConfig)
+
+
+def parse_override(text: str) -> tuple[str, str, Any]:
+    """Split ``section.key=value`` into its parts; the value is parsed as YAML.
+
+    Raises:
+        ConfigError: When the text is not of that form.
+    """
+    key, sep, raw = text.partition("=")
+    section, dot, name = key.strip().partition(".")
+    if not sep or not dot or not section or not name:
+        raise ConfigError(f"--set {text!r}: expected section.key=value, e.g. stereo.block_size=7")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError:
+        value = raw
+    return section, name.strip(), value
+
+
+def build_config(data: dict[str, Any], overrides: Sequence[str] = (), *, source: str) -> Config:
+    """Build the root config from parsed YAML data plus ``--set`` overrides.
+
+    Args:
+        data: The YAML document as a mapping of sections.
+        overrides: ``section.key=value`` strings applied on top, in order.
+        source: Where ``data`` came from, named in error messages.
+
+    Raises:
+        ConfigError: Naming ``section.key`` and ``source``.
+    """
+    sections = {f.name: f for f in dataclasses.fields(Config)}
+    if overrides:  # validate the file alone first, so an error names the right culprit
+        build_config(data, (), source=source)
+        source = f"--set {' '.join(overrides)} over {source}"
+    merged: dict[str, dict[str, Any]] = {}
+    for name, body in data.items():
+        if name not in sections:
+            raise ConfigError(
+                f"{name}: unknown section (known: {', '.join(sections)}) ({source})"
+            )
+        if body is None:
+            body = {}
+        if not isinstance(body, dict):
+            raise ConfigError(f"{name}: must be a mapping of keys, got {body!r} ({source})")
+        merged[name] = dict(body)
+    for text in overrides:
+        section, key, value = parse_override(text)
+        if section not in sections:
+            raise ConfigError(
+                f"{section}: unknown section (known: {', '.join(sections)}) (--set {text})"
+            )
+        merged.setdefault(section, {})[key] = value
+    built = {}
+    for name, body in merged.items():
+        section_type = sections[name].default_factory  # type: ignore[misc]
+        try:
+            built[name] = build_section(section_type, body, where=name)
+        except ConfigError as exc:
+            raise ConfigError(f"{exc} ({source})") from None
+    return Config(**built)
+
+
+def load_config(path: str | Path | None = None, overrides: Sequence[str] = ()) -> Config:
+    """Load a YAML config (the default one when ``path`` is None) and apply overrides.
+
+    Args:
+        path: A YAML file of sections; None for ``configs/default.yaml`` (or the built-in
+            defaults where that file is not installed).
+        overrides: ``section.key=value`` strings, as given to ``--set``.
+
+    Raises:
+        ConfigError: On a missing or unparsable file, an unknown key or a bad value.
+    """
+    if path is None and not DEFAULT_CONFIG_PATH.is_file():
+        return build_config({}, overrides, source="built-in defaults")
+    path = Path(path) if path is not None else DEFAULT_CONFIG_PATH
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the config file ({exc.strerror})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{path}: not valid YAML{where}") from None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: must be a mapping of sections, got {type(data).__name__}")
+    return build_config(data, overrides, source=str(path))
+
+
+def dump_config(config: Config) -> dict[str, Any]:
+    """Return the config as plain data, as it would be written to YAML."""
+    return dump_section(config)

@@ -1,0 +1,685 @@
+"""Read and write clips in the ``opal-clip/1`` format (a folder; DESIGN.md).
+
+```
+clip.yaml  calibration.yaml  left/000000.png right/000000.png | stereo.mp4
+frames.csv (frame,t_s)  odometry.csv (t_s,left_rev,right_rev)  imu.csv (t_s,gx,gy,gz,ax,ay,az)
+truth.json (optional, opal-truth/1)
+```
+Frames are read lazily, one pair at a time. A frame that cannot be read raises
+:class:`~opal.status.FrameError` (code 20) for that frame only; every other bad input raises
+:class:`~opal.status.InputError`, one line naming the file and the problem.
+"""
+
+from __future__ import annotations
+
+import csv
+import enum
+import json
+import math
+import shutil
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import yaml
+
+from opal.calibration import StereoCalibration, load_calibration, save_calibration
+from opal.status import FrameError, InputError
+
+CLIP_FORMAT = "opal-clip/1"
+TRUTH_FORMAT = "opal-truth/1"
+ZONE_NAMES = ("clear", "stop", "danger", "blind", "unknown")
+
+
+class StereoLayout(enum.Enum):
+    """How a clip stores its stereo pairs."""
+
+    PAIRS = "pairs"  # left/NNNNNN.png and right/NNNNNN.png
+    SIDE_BY_SIDE = "side_by_side"  # stereo.mp4, left|right in one frame, as a StereoPi records
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ClipInfo:
+    """The contents of clip.yaml."""
+
+    name: str
+    fps: float
+    image_size: tuple[int, int]
+    stereo: StereoLayout
+
+    def __post_init__(self) -> None:
+        if not self.name:
+            raise ValueError("name must not be empty")
+        if not (math.isfinite(self.fps) and self.fps > 0):
+            raise ValueError(f"fps must be a positive number, got {self.fps}")
+        w, h = self.image_size
+        if not (w > 0 and h > 0):
+            raise ValueError(f"image_size must be positive, got {self.image_size}")
+
+
+def _readonly(array: np.ndarray) -> np.ndarray:
+    array.setflags(write=False)
+    return array
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class FrameTimes:
+    """frames.csv. frame: (N,) int64 strictly increasing; t_s: (N,) float64 strictly increasing."""
+
+    frame: np.ndarray
+    t_s: np.ndarray
+
+    def __post_init__(self) -> None:
+        if self.frame.shape != self.t_s.shape or self.frame.ndim != 1:
+            raise ValueError(f"frame and t_s must be (N,) alike, got {self.frame.shape}, {self.t_s.shape}")
+        _readonly(self.frame)
+        _readonly(self.t_s)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class OdometryLog:
+    """odometry.csv: (N,) float64 each; cumulative leg revolutions of each side's tripod."""
+
+    t_s: np.ndarray
+    left_rev: np.ndarray
+    right_rev: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ("t_s", "left_rev", "right_rev"):
+            if getattr(self, name).shape != self.t_s.shape or self.t_s.ndim != 1:
+                raise ValueError(f"{name} must be (N,) like t_s, got {getattr(self, name).shape}")
+            _readonly(getattr(self, name))
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class ImuLog:
+    """imu.csv. t_s: (N,) float64; gyro_rad_s, accel_m_s2: (N, 3) float64, rover frame."""
+
+    t_s: np.ndarray
+    gyro_rad_s: np.ndarray
+    accel_m_s2: np.ndarray
+
+    def __post_init__(self) -> None:
+        n = self.t_s.shape[0]
+        for name in ("gyro_rad_s", "accel_m_s2"):
+            if getattr(self, name).shape != (n, 3):
+                raise ValueError(f"{name} must be ({n}, 3), got {getattr(self, name).shape}")
+        for name in ("t_s", "gyro_rad_s", "accel_m_s2"):
+            _readonly(getattr(self, name))
+
+
+# ---------------------------------------------------------------------------------------------
+# CSV logs
+
+
+def _read_csv(
+    path: Path, columns: Sequence[str], *, increasing: Sequence[str], integer: Sequence[str] = ()
+) -> dict[str, np.ndarray]:
+    """Read a CSV with exactly ``columns``; the ``increasing`` ones must strictly increase.
+
+    Raises:
+        InputError: Naming the file and the line: a wrong header, a wrong number of fields,
+            a value that is no number or not finite, an ``increasing`` column out of order.
+    """
+    try:
+        handle = path.open(newline="", encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(path, "file not found") from None
+    except OSError as exc:
+        raise InputError(path, f"cannot read ({exc.strerror})") from None
+    rows: list[list[float]] = []
+    with handle:
+        reader = csv.reader(handle)
+        try:
+            header = next(reader, None)
+            if header is None:
+                raise InputError(path, f"empty file; expected the header {','.join(columns)}")
+            if [h.strip() for h in header] != list(columns):
+                raise InputError(
+                    path, f"line 1: header must be {','.join(columns)}, got {','.join(header)}"
+                )
+            previous = dict.fromkeys(increasing, -math.inf)
+            for row in reader:
+                line = reader.line_num
+                if not row or all(not v.strip() for v in row):
+                    continue
+                if len(row) != len(columns):
+                    raise InputError(path, f"line {line}: expected {len(columns)} fields, got {len(row)}")
+                values = []
+                for name, text in zip(columns, row):
+                    try:
+                        value = int(text) if name in integer else float(text)
+                    except ValueError:
+                        kind = "an integer" if name in integer else "a number"
+                        raise InputError(path, f"line {line}: {name} must be {kind}, got {text.strip()!r}") from None
+                    if not math.isfinite(value):
+                        raise InputError(path, f"line {line}: {name} is {text.strip()}, must be finite")
+                    values.append(value)
+                for name, value in zip(columns, values):
+                    if name in previous:
+                        if value <= previous[name]:
+                            raise InputError(
+                                path,
+                                f"line {line}: {name} must increase, got {value} after {previous[name]}",
+                            )
+                        previous[name] = value
+                rows.append(values)
+        except UnicodeDecodeError:
+            raise InputError(path, "not a text file (UTF-8 CSV expected)") from None
+        except csv.Error as exc:
+            raise InputError(path, f"line {reader.line_num}: malformed CSV ({exc})") from None
+    table = np.array(rows, dtype=np.float64).reshape(len(rows), len(columns))
+    return {
+        name: (table[:, i].astype(np.int64) if name in integer else table[:, i].copy())
+        for i, name in enumerate(columns)
+    }
+
+
+def _write_csv(path: Path, columns: Sequence[str], arrays: Sequence[np.ndarray]) -> None:
+    with path.open("w", newline="", encoding="utf-8") as handle:
+        writer = csv.writer(handle, lineterminator="\n")
+        writer.writerow(columns)
+        for row in zip(*arrays):
+            # repr of a float round-trips exactly; ints stay ints
+            writer.writerow([repr(int(v)) if isinstance(v, np.integer) else repr(float(v)) for v in row])
+
+
+def read_frame_times(path: str | Path) -> FrameTimes:
+    """Read frames.csv (frame,t_s)."""
+    path = Path(path)
+    data = _read_csv(path, ("frame", "t_s"), increasing=("frame", "t_s"), integer=("frame",))
+    if np.any(data["frame"] < 0):
+        raise InputError(path, "line 2: frame numbers must be >= 0")
+    return FrameTimes(frame=data["frame"], t_s=data["t_s"])
+
+
+def write_frame_times(times: FrameTimes, path: str | Path) -> None:
+    """Write frames.csv."""
+    _write_csv(Path(path), ("frame", "t_s"), (times.frame, times.t_s))
+
+
+def read_odometry(path: str | Path) -> OdometryLog:
+    """Read odometry.csv (t_s,left_rev,right_rev)."""
+    data = _read_csv(Path(path), ("t_s", "left_rev", "right_rev"), increasing=("t_s",))
+    return OdometryLog(t_s=data["t_s"], left_rev=data["left_rev"], right_rev=data["right_rev"])
+
+
+def write_odometry(log: OdometryLog, path: str | Path) -> None:
+    """Write odometry.csv."""
+    _write_csv(Path(path), ("t_s", "left_rev", "right_rev"), (log.t_s, log.left_rev, log.right_rev))
+
+
+IMU_COLUMNS = ("t_s", "gx", "gy", "gz", "ax", "ay", "az")
+
+
+def read_imu(path: str | Path) -> ImuLog:
+    """Read imu.csv (t_s,gx,gy,gz,ax,ay,az; rad/s and m/s², rover frame)."""
+    data = _read_csv(Path(path), IMU_COLUMNS, increasing=("t_s",))
+    gyro = np.stack([data["gx"], data["gy"], data["gz"]], axis=1)
+    accel = np.stack([data["ax"], data["ay"], data["az"]], axis=1)
+    return ImuLog(t_s=data["t_s"], gyro_rad_s=gyro, accel_m_s2=accel)
+
+
+def write_imu(log: ImuLog, path: str | Path) -> None:
+    """Write imu.csv."""
+    columns = [log.t_s, *log.gyro_rad_s.T, *log.accel_m_s2.T]
+    _write_csv(Path(path), IMU_COLUMNS, columns)
+
+
+# ---------------------------------------------------------------------------------------------
+# Ground truth (opal-truth/1)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TruthRock:
+    """A rock of the scene: its box's middle in the world frame, its size and yaw."""
+
+    id: int
+    center_m: tuple[float, float, float]
+    size_m: tuple[float, float, float]  # width, length, height
+    yaw_rad: float
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TruthFrameRock:
+    """A rock within 3 m in one frame; ``box_px`` is None when out of view."""
+
+    id: int
+    box_px: tuple[int, int, int, int] | None
+    visible_fraction: float
+    distance_m: float
+    lateral_m: float
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TruthClosest:
+    """The closest obstacle in the corridor ahead, in view or not."""
+
+    id: int
+    distance_m: float
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class TruthFrame:
+    """One frame's truth. T_world_rover: (4, 4) float64."""
+
+    frame: int
+    t_s: float
+    T_world_rover: np.ndarray
+    rocks: tuple[TruthFrameRock, ...]
+    closest: TruthClosest | None
+    zone: str
+    faults: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        T = np.array(self.T_world_rover, dtype=np.float64)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise ValueError(f"T_world_rover must be a finite 4x4 matrix, got shape {T.shape}")
+        object.__setattr__(self, "T_world_rover", _readonly(T))
+        if self.zone not in ZONE_NAMES:
+            raise ValueError(f"zone must be one of {list(ZONE_NAMES)}, got {self.zone!r}")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class Truth:
+    """A clip's ground truth. ``source`` says how it was made (``synthetic``, ``labelled``)."""
+
+    rocks: tuple[TruthRock, ...]
+    frames: tuple[TruthFrame, ...]
+    source: str = "synthetic"
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def truth_to_dict(truth: Truth) -> dict[str, Any]:
+    """Return the truth as the JSON data of truth.json."""
+
+    def frame_rock(r: TruthFrameRock) -> dict[str, Any]:
+        return {"id": r.id, "box_px": None if r.box_px is None else list(r.box_px),
+                "visible_fraction": r.visible_fraction, "distance_m": r.distance_m,
+                "lateral_m": r.lateral_m}
+
+    return {
+        "format": TRUTH_FORMAT,
+        "source": truth.source,
+        **truth.extra,
+        "rocks": [{"id": r.id, "center_m": list(r.center_m), "size_m": list(r.size_m),
+                   "yaw_rad": r.yaw_rad} for r in truth.rocks],
+        "frames": [
+            {"frame": f.frame, "t_s": f.t_s, "T_world_rover": f.T_world_rover.tolist(),
+             "rocks": [frame_rock(r) for r in f.rocks],
+             "closest": None if f.closest is None else {"id": f.closest.id, "distance_m": f.closest.distance_m},
+             "zone": f.zone, "faults": list(f.faults)}
+            for f in truth.frames
+        ],
+    }
+
+
+def _number(value: Any, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ValueError(f"{where} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _numbers(value: Any, n: int, where: str) -> tuple[float, ...]:
+    if not isinstance(value, list) or len(value) != n:
+        raise ValueError(f"{where} must be a list of {n} numbers, got {value!r}")
+    return tuple(_number(v, f"{where}[{i}]") for i, v in enumerate(value))
+
+
+def _integer(value: Any, where: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError(f"{where} must be an integer, got {value!r}")
+    return value
+
+
+def truth_from_dict(data: Any, *, source: str) -> Truth:
+    """Build a Truth from truth.json's data.
+
+    Raises:
+        InputError: Naming ``source`` and the entry that is wrong.
+    """
+    if not isinstance(data, dict):
+        raise InputError(source, "truth must be a JSON object")
+    if data.get("format") != TRUTH_FORMAT:
+        raise InputError(source, f"format must be {TRUTH_FORMAT!r}, got {data.get('format')!r}")
+    try:
+        rocks = []
+        for i, r in enumerate(data.get("rocks", [])):
+            where = f"rocks[{i}]"
+            rocks.append(TruthRock(
+                id=_integer(r["id"], f"{where}.id"),
+                center_m=_numbers(r["center_m"], 3, f"{where}.center_m"),
+                size_m=_numbers(r["size_m"], 3, f"{where}.size_m"),
+                yaw_rad=_number(r["yaw_rad"], f"{where}.yaw_rad"),
+            ))
+        frames = []
+        for i, f in enumerate(data.get("frames", [])):
+            where = f"frames[{i}]"
+            frame_rocks = []
+            for j, r in enumerate(f["rocks"]):
+                w = f"{where}.rocks[{j}]"
+                box = r["box_px"]
+                if box is not None:
+                    box = tuple(int(v) for v in _numbers(box, 4, f"{w}.box_px"))
+                    if box[2] <= box[0] or box[3] <= box[1]:
+                        raise ValueError(f"{w}.box_px must have x1 > x0 and y1 > y0, got {list(box)}")
+                frame_rocks.append(TruthFrameRock(
+                    id=_integer(r["id"], f"{w}.id"), box_px=box,
+                    visible_fraction=_number(r["visible_fraction"], f"{w}.visible_fraction"),
+                    distance_m=_number(r["distance_m"], f"{w}.distance_m"),
+                    lateral_m=_number(r["lateral_m"], f"{w}.lateral_m"),
+                ))
+            closest = f.get("closest")
+            if closest is not None:
+                closest = TruthClosest(id=_integer(closest["id"], f"{where}.closest.id"),
+                                       distance_m=_number(closest["distance_m"], f"{where}.closest.distance_m"))
+            faults = f.get("faults", [])
+            if not isinstance(faults, list) or not all(isinstance(x, str) for x in faults):
+                raise ValueError(f"{where}.faults must be a list of names")
+            frames.append(TruthFrame(
+                frame=_integer(f["frame"], f"{where}.frame"), t_s=_number(f["t_s"], f"{where}.t_s"),
+                T_world_rover=np.array(f["T_world_rover"], dtype=np.float64),
+                rocks=tuple(frame_rocks), closest=closest, zone=f["zone"], faults=tuple(faults),
+            ))
+    except KeyError as exc:
+        raise InputError(source, f"missing key {exc.args[0]!r}") from None
+    except (ValueError, TypeError) as exc:
+        raise InputError(source, str(exc)) from None
+    extra = {k: v for k, v in data.items() if k not in ("format", "source", "rocks", "frames")}
+    return Truth(rocks=tuple(rocks), frames=tuple(frames), source=str(data.get("source", "synthetic")),
+                 extra=extra)
+
+
+def read_truth(path: str | Path) -> Truth:
+    """Read truth.json (opal-truth/1)."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(path, "file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(path, f"cannot read ({exc})") from None
+    except json.JSONDecodeError as exc:
+        raise InputError(path, f"not valid JSON (line {exc.lineno}: {exc.msg})") from None
+    return truth_from_dict(data, source=str(path))
+
+
+def write_truth(truth: Truth, path: str | Path) -> None:
+    """Write truth.json."""
+    Path(path).write_text(json.dumps(truth_to_dict(truth), indent=1), encoding="utf-8")
+
+
+# ---------------------------------------------------------------------------------------------
+# The clip
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class StereoPair:
+    """One frame's raw (unrectified) images: (H, W) or (H, W, 3) uint8 each."""
+
+    frame: int
+    t_s: float
+    left: np.ndarray
+    right: np.ndarray
+
+
+def _load_clip_info(path: Path) -> ClipInfo:
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(path, "not found: is this folder an opal-clip/1 clip?") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(path, f"cannot read ({exc})") from None
+    except yaml.YAMLError:
+        raise InputError(path, "not valid YAML") from None
+    if not isinstance(data, dict):
+        raise InputError(path, "must be a mapping {format, name, fps, image_size, stereo}")
+    if data.get("format") != CLIP_FORMAT:
+        raise InputError(path, f"format must be {CLIP_FORMAT!r}, got {data.get('format')!r}")
+    try:
+        size = data["image_size"]
+        if not (isinstance(size, list) and len(size) == 2 and all(type(v) is int for v in size)):
+            raise ValueError(f"image_size must be [width, height], got {size!r}")
+        return ClipInfo(name=str(data["name"]), fps=_number(data["fps"], "fps"),
+                        image_size=(size[0], size[1]), stereo=StereoLayout(data["stereo"]))
+    except KeyError as exc:
+        raise InputError(path, f"missing key {exc.args[0]!r}") from None
+    except ValueError as exc:
+        raise InputError(path, str(exc)) from None
+
+
+class Clip:
+    """An opened clip: metadata, calibration and logs loaded; frames read on demand.
+
+    Use :func:`open_clip`. Reading frames in order is cheapest (a video is decoded
+    sequentially); random access works for both layouts.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        if not path.is_dir():
+            raise InputError(path, "clip folder not found")
+        self.info = _load_clip_info(path / "clip.yaml")
+        self.calibration: StereoCalibration = load_calibration(path / "calibration.yaml")
+        if self.calibration.image_size != self.info.image_size:
+            raise InputError(
+                path / "calibration.yaml",
+                f"image_size {list(self.calibration.image_size)} differs from clip.yaml's "
+                f"{list(self.info.image_size)}",
+            )
+        self.times = read_frame_times(path / "frames.csv")
+        self._index = {int(f): i for i, f in enumerate(self.times.frame)}
+        self._video: cv2.VideoCapture | None = None
+        self._video_next = 0
+        if self.info.stereo is StereoLayout.SIDE_BY_SIDE and not (path / "stereo.mp4").is_file():
+            raise InputError(path / "stereo.mp4", "not found (clip.yaml says stereo: side_by_side)")
+
+    def __len__(self) -> int:
+        return int(self.times.frame.size)
+
+    def __enter__(self) -> Clip:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Release the video decoder, if one is open."""
+        if self._video is not None:
+            self._video.release()
+            self._video = None
+
+    def has(self, name: str) -> bool:
+        """Whether the clip has the optional file ``name`` (odometry.csv, imu.csv, truth.json)."""
+        return (self.path / name).is_file()
+
+    def read_odometry(self) -> OdometryLog:
+        """Read odometry.csv."""
+        return read_odometry(self.path / "odometry.csv")
+
+    def read_imu(self) -> ImuLog:
+        """Read imu.csv."""
+        return read_imu(self.path / "imu.csv")
+
+    def read_truth(self) -> Truth:
+        """Read truth.json."""
+        return read_truth(self.path / "truth.json")
+
+    def _check_image(self, image: np.ndarray | None, where: Path | str) -> np.ndarray:
+        if image is None:
+            raise FrameError(where, "unreadable or corrupt image")
+        if image.dtype != np.uint8:
+            raise FrameError(where, f"image must be 8-bit, got {image.dtype}")
+        if image.ndim == 3 and image.shape[2] == 4:
+            image = cv2.cvtColor(image, cv2.COLOR_BGRA2BGR)
+        if not (image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 3)):
+            raise FrameError(where, f"image must be gray or BGR, got shape {image.shape}")
+        w, h = self.info.image_size
+        if image.shape[:2] != (h, w):
+            raise FrameError(where, f"image is {image.shape[1]}x{image.shape[0]}, clip says {w}x{h}")
+        return image
+
+    def _read_png(self, side: str, frame: int) -> np.ndarray:
+        file = self.path / side / f"{frame:06d}.png"
+        if not file.is_file():
+            raise FrameError(file, "image file missing")
+        # imdecode of the bytes: imread would print libpng warnings on a truncated file
+        data = np.fromfile(file, dtype=np.uint8)
+        image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+        return self._check_image(image, file)
+
+    def _read_video_frame(self, index: int) -> np.ndarray:
+        file = self.path / "stereo.mp4"
+        if self._video is None or index != self._video_next:
+            if self._video is None:
+                self._video = cv2.VideoCapture(str(file))
+                if not self._video.isOpened():
+                    self._video = None
+                    raise FrameError(file, "cannot open the video")
+            self._video.set(cv2.CAP_PROP_POS_FRAMES, index)
+        ok, image = self._video.read()
+        self._video_next = index + 1
+        if not ok:
+            raise FrameError(file, f"frame {index} cannot be decoded (video too short or corrupt)")
+        w, h = self.info.image_size
+        if image.shape[:2] != (h, 2 * w):
+            raise FrameError(file, f"video frame is {image.shape[1]}x{image.shape[0]}, expected {2 * w}x{h} (left|right)")
+        return image
+
+    def read_pair(self, index: int) -> StereoPair:
+        """Read the ``index``-th frame of frames.csv.
+
+        Raises:
+            FrameError: Code 20, when this frame's images are missing, corrupt or malformed.
+            IndexError: When ``index`` is outside the clip.
+        """
+        if not 0 <= index < len(self):
+            raise IndexError(f"frame index {index} outside the clip's {len(self)} frames")
+        frame = int(self.times.frame[index])
+        t_s = float(self.times.t_s[index])
+        if self.info.stereo is StereoLayout.PAIRS:
+            left, right = self._read_png("left", frame), self._read_png("right", frame)
+            if left.shape != right.shape:
+                raise FrameError(self.path / "right" / f"{frame:06d}.png",
+                                 f"right image has shape {right.shape}, left {left.shape}")
+        else:
+            both = self._read_video_frame(frame)
+            w = self.info.image_size[0]
+            left, right = both[:, :w], both[:, w:]
+        return StereoPair(frame=frame, t_s=t_s, left=left, right=right)
+
+    def iter_pairs(self) -> Iterator[tuple[int, float, StereoPair | FrameError]]:
+        """Yield (frame, t_s, pair or the FrameError of that frame) for every frame, in order."""
+        for index in range(len(self)):
+            frame, t_s = int(self.times.frame[index]), float(self.times.t_s[index])
+            try:
+                yield frame, t_s, self.read_pair(index)
+            except FrameError as exc:
+                yield frame, t_s, exc
+
+
+def open_clip(path: str | Path) -> Clip:
+    """Open a clip folder, checking its metadata, calibration and frames.csv.
+
+    Raises:
+        InputError: One line naming the file and the problem.
+    """
+    return Clip(Path(path))
+
+
+class ClipWriter:
+    """Write a clip frame by frame; ``close()`` (or leaving the ``with``) writes frames.csv.
+
+    A side-by-side clip's stereo.mp4 is lossless FFV1 by default, so a written clip reads back
+    identically; ``video_codec="mp4v"`` writes the small, lossy kind a camera records.
+
+    Example:
+        with ClipWriter(out, info, calibration) as writer:
+            writer.write_pair(0, 0.0, left, right)
+            writer.write_odometry(log)
+    """
+
+    def __init__(self, path: str | Path, info: ClipInfo, calibration: StereoCalibration,
+                 *, overwrite: bool = False, video_codec: str = "FFV1") -> None:
+        self.path = Path(path)
+        if self.path.exists() and any(self.path.iterdir()):
+            if not overwrite:
+                raise InputError(self.path, "folder exists and is not empty (use overwrite)")
+            shutil.rmtree(self.path)
+        self.path.mkdir(parents=True, exist_ok=True)
+        if calibration.image_size != info.image_size:
+            raise ValueError("calibration and clip image sizes differ")
+        self.info = info
+        self._frames: list[int] = []
+        self._times: list[float] = []
+        self._video: cv2.VideoWriter | None = None
+        self._codec = video_codec
+        clip_yaml = {"format": CLIP_FORMAT, "name": info.name, "fps": info.fps,
+                     "image_size": list(info.image_size), "stereo": info.stereo.value}
+        (self.path / "clip.yaml").write_text(yaml.safe_dump(clip_yaml, sort_keys=False), encoding="utf-8")
+        save_calibration(calibration, self.path / "calibration.yaml")
+        if info.stereo is StereoLayout.PAIRS:
+            (self.path / "left").mkdir()
+            (self.path / "right").mkdir()
+
+    def __enter__(self) -> ClipWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def write_pair(self, frame: int, t_s: float, left: np.ndarray, right: np.ndarray,
+                   *, images: bool = True) -> None:
+        """Append a frame; ``images=False`` records the row only (a dropped frame)."""
+        if self._frames and (frame <= self._frames[-1] or t_s <= self._times[-1]):
+            raise ValueError("frames must be written with increasing frame number and t_s")
+        w, h = self.info.image_size
+        for image in (left, right):
+            if image.dtype != np.uint8 or image.shape[:2] != (h, w):
+                raise ValueError(f"images must be uint8 {w}x{h}, got {image.dtype} {image.shape}")
+        self._frames.append(int(frame))
+        self._times.append(float(t_s))
+        if self.info.stereo is StereoLayout.PAIRS:
+            if images:
+                for side, image in (("left", left), ("right", right)):
+                    cv2.imwrite(str(self.path / side / f"{frame:06d}.png"), image)
+            return
+        both = np.hstack([self._bgr(left), self._bgr(right)])
+        if self._video is None:
+            if frame != 0:
+                raise ValueError("a side-by-side clip's frames must be numbered from 0")
+            self._video = cv2.VideoWriter(str(self.path / "stereo.mp4"), cv2.CAP_FFMPEG,
+                                          cv2.VideoWriter_fourcc(*self._codec), self.info.fps, (2 * w, h))
+            if not self._video.isOpened():
+                raise InputError(self.path / "stereo.mp4", f"cannot open a video writer ({self._codec})")
+        if frame != len(self._frames) - 1:
+            raise ValueError("a side-by-side clip's frames must be consecutive (frame = video index)")
+        self._video.write(both)
+
+    @staticmethod
+    def _bgr(image: np.ndarray) -> np.ndarray:
+        return cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) if image.ndim == 2 else image
+
+    def write_odometry(self, log: OdometryLog) -> None:
+        """Write odometry.csv."""
+        write_odometry(log, self.path / "odometry.csv")
+
+    def write_imu(self, log: ImuLog) -> None:
+        """Write imu.csv."""
+        write_imu(log, self.path / "imu.csv")
+
+    def write_truth(self, truth: Truth) -> None:
+        """Write truth.json."""
+        write_truth(truth, self.path / "truth.json")
+
+    def close(self) -> None:
+        """Finish the video (if any) and write frames.csv."""
+        if self._video is not None:
+            self._video.release()
+            self._video = None
+        times = FrameTimes(frame=np.array(self._frames, dtype=np.int64),
+                           t_s=np.array(self._times, dtype=np.float64))
+        write_frame_times(times, self.path / "frames.csv")

@@ -1,0 +1,80 @@
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from opal import __version__
+from opal.app.cli import main
+
+
+def test_main_version(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["--version"])
+    assert info.value.code == 0
+    assert capsys.readouterr().out.strip() == f"opal {__version__}"
+
+
+def test_main_no_command_prints_help(capsys):
+    assert main([]) == 0
+    out = capsys.readouterr().out
+    assert "usage: opal" in out and "inspect" in out and "config" in out
+
+
+@pytest.mark.parametrize("command", ["config", "inspect"])
+def test_every_command_help_has_an_example(capsys, command):
+    with pytest.raises(SystemExit):
+        main([command, "--help"])
+    assert "example:" in capsys.readouterr().out
+
+
+def test_config_prints_effective_yaml(capsys):
+    assert main(["config", "--set", "stereo.block_size=7"]) == 0
+    data = yaml.safe_load(capsys.readouterr().out)
+    assert data["stereo"]["block_size"] == 7
+    assert data["zones"]["stop_m"] == pytest.approx(0.534)
+
+
+def test_config_bad_value_is_one_line_exit_2(capsys, tmp_path: Path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("roi:\n  horizon_margin_px: -3\n")
+    assert main(["config", "--config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert "roi.horizon_margin_px: must be >= 0" in err and "bad.yaml" in err
+
+
+def test_inspect_good_clip(capsys, small_clip: Path):
+    assert main(["inspect", str(small_clip), "--frames"]) == 0
+    out = capsys.readouterr().out
+    assert "4 frames" in out and "4 readable, 0 unreadable" in out
+
+
+def test_inspect_corrupt_frame_reports_code_20(capsys, small_clip: Path):
+    (small_clip / "right" / "000003.png").write_bytes(b"not a png")
+    assert main(["inspect", str(small_clip), "--frames"]) == 1
+    out = capsys.readouterr().out
+    assert "frame 3: code 20:" in out and "3 readable, 1 unreadable" in out
+
+
+def test_inspect_unusable_log_reported(capsys, small_clip: Path):
+    (small_clip / "imu.csv").write_text("t_s,gx,gy,gz,ax,ay,az\n0,0,0,0,0,0,0\n0,0,0,0,0,0,0\n")
+    assert main(["inspect", str(small_clip)]) == 1
+    assert "imu.csv       UNUSABLE:" in capsys.readouterr().out
+
+
+def test_inspect_missing_clip_one_line_exit_2(capsys, tmp_path: Path):
+    assert main(["inspect", str(tmp_path / "nowhere")]) == 2
+    err = capsys.readouterr().err
+    assert err.strip().endswith("nowhere: clip folder not found") and err.count("\n") == 1
+
+
+def test_console_script_runs():
+    exe = shutil.which("opal", path=str(Path(sys.executable).parent))
+    assert exe is not None, "the console script 'opal' is not installed beside this python"
+    result = subprocess.run([exe, "--version"], capture_output=True, text=True, check=False)
+    assert result.returncode == 0 and result.stdout.startswith("opal ")

@@ -1,0 +1,1 @@
+"""Kalman-filtered tracks of static rocks; imports neither ``opal`` nor ``mapping``."""
