@@ -55,3 +55,34 @@ zones:                      # thesis 4.2.1, judged on distance - sigma_margin * 
   blind_m: 0.346
   corridor_half_width_m: 0.15
   sigma_margin: 2.0
+
+synth:                      # opal synth: the synthetic clip generator
+  step_m: 0.05              # a photo every 5 cm walked (thesis 4.2.1)
+  video_fps: 10.0           # --video-rate: continuous walking filmed at this rate
+  speed_m_s: 0.05           # so a frame every step_m / speed_m_s = 1 s
+  turn_step_rad: 0.2617993877991494   # 15 degrees a frame when turning on the spot
+  stand_s: 2.0              # standing still before the first frame
+  stride_m: 0.14            # per leg revolution at full grip
+  track_width_m: 0.16
+  slip_mean: 0.06           # legs turn 1 / (1 - slip) times what the ground gives
+  slip_std: 0.03
+  bob_roll_rad: 0.04363323129985824   # 2.5 degrees of gait roll
+  bob_pitch_rad: 0.03490658503988659  # 2 degrees of gait pitch
+  bob_height_m: 0.004
+  heading_drift_rad_per_m: 0.03
+  odometry_rate_hz: 20.0
+  imu_rate_hz: 50.0
+  gyro_noise_rad_s: 0.002
+  gyro_bias_rad_s: 0.004    # std of the per-clip gyro bias
+  accel_noise_m_s2: 0.02
+  gravity_m_s2: 1.62        # the Moon
+  image_noise: 1.5          # read noise, grey levels (shot noise on top)
+  lens_blur_px: 0.6
+  exposure_gain: 900.0
+  distortion_k1: -0.03      # lens distortion, so undistortion is exercised
+  right_yaw_rad: 0.002617993877991494   # right camera mis-aligned by 0.15 degrees...
+  right_roll_rad: 0.0017453292519943296 # ...and rolled 0.1 degrees: rectification has work
+  sun_elevation_rad: 0.3490658503988659 # 20 degrees: long, harsh shadows
+  sun_azimuth_rad: 2.356194490192345    # 135 degrees: behind-left of the start heading
+  ambient: 0.03             # shadows are nearly black on the Moon
+  sky: black                # black | cloudy (a bright analogue sky like the thesis' test yard)

@@ -16,6 +16,7 @@ from typing import Any
 import yaml
 
 from mapping.config import ZonesConfig
+from opal.synth.config import SynthConfig
 from opal.config import (
     CameraConfig,
     ClassifyConfig,
@@ -42,6 +43,7 @@ class Config:
     stereo_error: StereoErrorConfig = field(default_factory=StereoErrorConfig)
     classify: ClassifyConfig = field(default_factory=ClassifyConfig)
     zones: ZonesConfig = field(default_factory=ZonesConfig)
+    synth: SynthConfig = field(default_factory=SynthConfig)
 
 
 def parse_override(text: str) -> tuple[str, str, Any]:

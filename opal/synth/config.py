@@ -1,0 +1,57 @@
+"""The ``synth`` config section: motion, sensors and rendering of synthetic clips."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from opal.config import require
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SynthConfig:
+    """Tunables of the synthetic clip generator (the camera itself comes from ``camera``)."""
+
+    step_m: float = 0.05  # walk between frames, as the rover photographs (thesis 4.2.1)
+    video_fps: float = 10.0  # --video-rate: continuous walking filmed at this rate
+    speed_m_s: float = 0.05  # so a frame every step_m / speed_m_s = 1 s
+    turn_step_rad: float = math.radians(15.0)
+    stand_s: float = 2.0  # standing still before the first frame (gyro bias can be learnt)
+    stride_m: float = 0.14  # per leg revolution at full grip
+    track_width_m: float = 0.16
+    slip_mean: float = 0.06
+    slip_std: float = 0.03
+    bob_roll_rad: float = math.radians(2.5)
+    bob_pitch_rad: float = math.radians(2.0)
+    bob_height_m: float = 0.004
+    heading_drift_rad_per_m: float = 0.03
+    odometry_rate_hz: float = 20.0
+    imu_rate_hz: float = 50.0
+    gyro_noise_rad_s: float = 0.002
+    gyro_bias_rad_s: float = 0.004  # std of the per-clip bias
+    accel_noise_m_s2: float = 0.02
+    gravity_m_s2: float = 1.62  # the Moon
+    image_noise: float = 1.5
+    lens_blur_px: float = 0.6
+    exposure_gain: float = 900.0
+    distortion_k1: float = -0.03
+    right_yaw_rad: float = math.radians(0.15)  # right camera mis-alignment, exercises rectify
+    right_roll_rad: float = math.radians(0.1)
+    sun_elevation_rad: float = math.radians(20.0)
+    sun_azimuth_rad: float = math.radians(135.0)  # behind-left of the start heading
+    ambient: float = 0.03
+    sky: str = "black"
+
+    def __post_init__(self) -> None:
+        for name in ("step_m", "video_fps", "speed_m_s", "turn_step_rad", "stride_m",
+                     "track_width_m", "odometry_rate_hz", "imu_rate_hz", "exposure_gain"):
+            require(getattr(self, name) > 0, f"{name}: must be > 0, got {getattr(self, name)}")
+        for name in ("stand_s", "slip_std", "bob_roll_rad", "bob_pitch_rad", "bob_height_m",
+                     "heading_drift_rad_per_m", "gyro_noise_rad_s", "gyro_bias_rad_s",
+                     "accel_noise_m_s2", "image_noise", "lens_blur_px", "ambient", "gravity_m_s2"):
+            require(getattr(self, name) >= 0, f"{name}: must be >= 0, got {getattr(self, name)}")
+        require(0 <= self.slip_mean < 0.5, f"slip_mean: must be in [0, 0.5), got {self.slip_mean}")
+        require(abs(self.distortion_k1) < 0.5, "distortion_k1: must be within +-0.5")
+        require(0 < self.sun_elevation_rad < math.pi / 2,
+                f"sun_elevation_rad: must be in (0, pi/2), got {self.sun_elevation_rad}")
+        require(self.sky in ("black", "cloudy"), f"sky: must be black or cloudy, got {self.sky!r}")

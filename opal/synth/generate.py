@@ -1,0 +1,202 @@
+"""Synthesize a clip (opal-clip/1) of a named scenario, with exact ground truth."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from mapping.config import ZonesConfig
+from mapping.frames import invert_transform, make_transform, rotation_y, rover_camera_transform
+from opal.calibration import Mount, StereoCalibration
+from opal.clip import ClipInfo, ClipWriter, OdometryLog, StereoLayout, Truth, TruthRock
+from opal.config import CameraConfig
+from opal.synth import faults as fault_lib
+from opal.synth.config import SynthConfig
+from opal.synth.motion import frame_interval_s, make_imu, make_odometry, make_trajectory, plan_length_frames
+from opal.synth.render import CameraModel, Lighting, Scene, Sky, expose_image
+from opal.synth.rocks import place_rock
+from opal.synth.scenarios import Scenario, build_scenario
+from opal.synth.terrain import make_terrain
+from opal.synth.truth import compute_frame_truth
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SynthSettings:
+    """What to synthesize, besides the scenario's name."""
+
+    seed: int = 0
+    frames: int | None = None  # None: as many as the scenario's walk fills
+    faults: tuple[str, ...] = ()
+    depth: bool = False  # write exact left-camera depth maps (depth/NNNNNN.npy, metres)
+    video_rate: bool = False  # continuous walking filmed at synth.video_fps
+    layout: StereoLayout = StereoLayout.PAIRS
+
+
+def stereo_calibration(camera: CameraConfig, synth: SynthConfig) -> StereoCalibration:
+    """The exact calibration of the synthetic pair: lens distortion and a mis-aligned right camera.
+
+    OpenCV convention: x_right = R x_left + T; the right camera's centre is ``baseline`` to
+    the left camera's +x.
+    """
+    w, h = camera.image_width_px, camera.image_height_px
+    f = camera.focal_px
+    K = np.array([[f, 0.0, (w - 1) / 2.0], [0.0, f, (h - 1) / 2.0], [0.0, 0.0, 1.0]])
+    dist = np.array([synth.distortion_k1, 0.0, 0.0, 0.0, 0.0])
+    # the right camera yawed (about camera y) and rolled (about camera z) a little
+    c, s = np.cos(synth.right_roll_rad), np.sin(synth.right_roll_rad)
+    R_left_right = rotation_y(synth.right_yaw_rad) @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    R = R_left_right.T
+    centre = np.array([camera.baseline_m, 0.0, 0.0])
+    return StereoCalibration(
+        image_size=(w, h), K_left=K, dist_left=dist, K_right=K.copy(), dist_right=dist.copy(),
+        R=R, T_m=-R @ centre,
+        mount=Mount(height_m=camera.height_m, pitch_rad=camera.pitch_rad, roll_rad=camera.roll_rad),
+        reprojection_error_px=0.0,
+    )
+
+
+def build_scene(scenario: Scenario, synth: SynthConfig, rng: np.random.Generator) -> Scene:
+    """Terrain, rocks (ids from 1) and lighting of a scenario."""
+    terrain = make_terrain(scenario.terrain, rng)
+    rocks = [place_rock(i + 1, spec, terrain, rng) for i, spec in enumerate(scenario.rocks)]
+    azimuth = synth.sun_azimuth_rad if scenario.sun_azimuth_rad is None else scenario.sun_azimuth_rad
+    sky = Sky(synth.sky)
+    lighting = Lighting(sun_elevation_rad=synth.sun_elevation_rad, sun_azimuth_rad=azimuth,
+                        ambient=synth.ambient if sky is Sky.BLACK else max(synth.ambient, 0.25), sky=sky)
+    return Scene(terrain, rocks, lighting, rng)
+
+
+@dataclass(frozen=True, slots=True)
+class SynthSummary:
+    """What was written."""
+
+    path: Path
+    frames: int
+    rocks: int
+    obstacles: int
+    faults: tuple[tuple[str, int], ...]
+
+
+def synthesize_clip(
+    name: str,
+    out: str | Path,
+    settings: SynthSettings,
+    *,
+    camera: CameraConfig,
+    synth: SynthConfig,
+    zones: ZonesConfig,
+    obstacle_height_m: float,
+    overwrite: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> SynthSummary:
+    """Render scenario ``name`` into a clip folder ``out``.
+
+    Deterministic for a seed: the same settings give the same files.
+
+    Raises:
+        ValueError: For an unknown scenario or fault, or a fault frame outside the clip.
+    """
+    rng = np.random.default_rng(settings.seed)
+    scenario = build_scenario(name, np.random.default_rng(rng.integers(2**63)))
+    n_frames = settings.frames or plan_length_frames(list(scenario.plan), synth, video_rate=settings.video_rate)
+    plan = fault_lib.parse_faults(list(settings.faults), n_frames, np.random.default_rng(rng.integers(2**63)))
+    scene = build_scene(scenario, synth, np.random.default_rng(rng.integers(2**63)))
+    trajectory = make_trajectory(list(scenario.plan), n_frames, scene.terrain, synth,
+                                 np.random.default_rng(rng.integers(2**63)), video_rate=settings.video_rate)
+    calibration = stereo_calibration(camera, synth)
+    size = calibration.image_size
+    left_camera = CameraModel.build(calibration.K_left, calibration.dist_left, size)
+    right_camera = CameraModel.build(calibration.K_right, calibration.dist_right, size)
+    T_rover_camera = rover_camera_transform(height_m=camera.height_m, pitch_rad=camera.pitch_rad,
+                                            roll_rad=camera.roll_rad)
+    # right camera in the left camera's frame: x_left = R^T (x_right - T)
+    T_left_right = make_transform(calibration.R.T, -calibration.R.T @ calibration.T_m)
+    T_world_scene = invert_transform(trajectory.pose_at(float(trajectory.frame_t_s[0])))
+    image_rng = np.random.default_rng(rng.integers(2**63))
+    fault_rng = np.random.default_rng(rng.integers(2**63))
+    dust = (fault_rng.uniform(0.2, 0.8) * size[0], fault_rng.uniform(0.5, 0.9) * size[1],
+            fault_rng.uniform(25, 45), fault_rng.integers(0, 2))  # x, y, radius, which lens
+
+    interval = frame_interval_s(synth, video_rate=settings.video_rate)
+    info = ClipInfo(name=name, fps=1.0 / interval, image_size=size, stereo=settings.layout)
+    out = Path(out)
+    frames = []
+    with ClipWriter(out, info, calibration, overwrite=overwrite) as writer:
+        if settings.depth:
+            (out / "depth").mkdir()
+        for index, t_s in enumerate(trajectory.frame_t_s):
+            t_s = round(float(t_s), 6)
+            active = plan.active(index, t_s, trajectory.frame_t_s)
+            T_scene_rover = trajectory.pose_at(t_s)
+            T_scene_left = T_scene_rover @ T_rover_camera
+            view_left = scene.render(T_scene_left, left_camera)
+            view_right = scene.render(T_scene_left @ T_left_right, right_camera)
+            gain = synth.exposure_gain * (fault_lib.exposure_factor(fault_rng) if "exposure_jump" in active else 1.0)
+            left, right = (expose_image(v.radiance, gain=gain, noise_sigma=synth.image_noise,
+                                        blur_sigma_px=synth.lens_blur_px, rng=image_rng)
+                           for v in (view_left, view_right))
+            if "sky_glitch" in active:
+                left, right = fault_lib.add_sky_glitch(left, right, view_left.rock_index == -2, fault_rng)
+            if "lens_flare" in active:
+                left, right = fault_lib.add_lens_flare(left, right, fault_rng)
+            if "dust" in active:
+                if dust[3] == 0:
+                    left = fault_lib.add_dust(left, dust[:2], dust[2])
+                else:
+                    right = fault_lib.add_dust(right, dust[:2], dust[2])
+            images = True
+            if settings.layout is StereoLayout.PAIRS:
+                images = "drop" not in active
+            elif "drop" in active:
+                left, right = np.zeros_like(left), np.zeros_like(right)  # a video keeps its slot
+            if "corrupt" in active and settings.layout is StereoLayout.SIDE_BY_SIDE:
+                left = fault_lib.tear_frame(left, fault_rng)
+            writer.write_pair(index, t_s, left, right, images=images)
+            if "corrupt" in active and settings.layout is StereoLayout.PAIRS and images:
+                png = out / "left" / f"{index:06d}.png"
+                data = png.read_bytes()
+                png.write_bytes(data[: len(data) // 3])  # truncated, as by a failed transfer
+            if settings.depth:
+                np.save(out / "depth" / f"{index:06d}.npy", view_left.depth_m)
+            frames.append(compute_frame_truth(
+                frame=index, t_s=t_s, scene=scene, T_scene_rover=T_scene_rover,
+                T_world_scene=T_world_scene, T_rover_camera=T_rover_camera, camera=left_camera,
+                rendering=view_left, zones=zones, obstacle_height_m=obstacle_height_m, faults=active,
+            ))
+            if progress is not None:
+                progress(index + 1, n_frames)
+        log_rng = np.random.default_rng(rng.integers(2**63))
+        odometry = make_odometry(trajectory, synth, log_rng)
+        for fault, onset in plan.onsets:
+            if fault == "odometry_gap":
+                t0 = trajectory.frame_t_s[onset]
+                keep = (odometry.t_s < t0 - fault_lib.ODOMETRY_GAP_S[0]) | (odometry.t_s > t0 + fault_lib.ODOMETRY_GAP_S[1])
+                odometry = OdometryLog(t_s=odometry.t_s[keep], left_rev=odometry.left_rev[keep],
+                                       right_rev=odometry.right_rev[keep])
+        writer.write_odometry(odometry)
+        writer.write_imu(make_imu(trajectory, synth, log_rng))
+        yaw_world_scene = float(np.arctan2(T_world_scene[1, 0], T_world_scene[0, 0]))
+        rocks = tuple(
+            TruthRock(id=r.id, center_m=tuple(round(float(v), 5) for v in (T_world_scene[:3, :3] @ r.center_m + T_world_scene[:3, 3])),
+                      size_m=tuple(round(float(v), 5) for v in r.size_m),
+                      yaw_rad=round(float(r.yaw_rad + yaw_world_scene), 5))
+            for r in scene.rocks
+        )
+        extra = {"scenario": name, "description": scenario.description, "seed": settings.seed,
+                 "faults_injected": [{"fault": f, "frame": i} for f, i in plan.onsets]}
+        writer.write_truth(Truth(rocks=rocks, frames=tuple(frames), source="synthetic", extra=extra))
+    obstacles = sum(1 for r in scene.rocks if r.size_m[2] > obstacle_height_m)
+    return SynthSummary(path=out, frames=n_frames, rocks=len(scene.rocks), obstacles=obstacles,
+                        faults=plan.onsets)
+
+
+def with_ideal_optics(synth: SynthConfig) -> SynthConfig:
+    """The same config with no distortion and perfectly aligned cameras (rectification = identity)."""
+    return replace(synth, distortion_k1=0.0, right_yaw_rad=0.0, right_roll_rad=0.0)
+

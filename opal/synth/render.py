@@ -1,0 +1,247 @@
+"""Ray-cast rendering of a lunar scene for one camera (open3d ``RaycastingScene``, CPU).
+
+Per pixel: one primary ray (through the lens model, distortion included), one shadow ray
+toward the sun, a texture sampled at the 3D hit point, and a regolith reflectance
+(Lommel-Seeliger for the ground, Lambert for rock). The sky is black (the Moon) or a bright
+cloudy analogue sky (a test yard on Earth), whose pattern depends only on the ray direction,
+so it sits at infinity in both views.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from opal.synth.rocks import PlacedRock
+from opal.synth.terrain import Terrain
+from opal.synth.texture import MipTexture, make_fractal_noise
+
+SKY_ID = -1
+TERRAIN_ID = 0  # rock k has geometry id k + 1... see Scene.rock_of_geometry
+
+
+class Sky(enum.Enum):
+    """The sky behind the horizon."""
+
+    BLACK = "black"  # the Moon
+    CLOUDY = "cloudy"  # a bright analogue sky, like the thesis' test yard
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class CameraModel:
+    """A camera's intrinsics and the unit ray of every pixel in its own (OpenCV) frame.
+
+    rays_camera: (H * W, 3) float32 unit directions, row-major; distortion is inverted, so
+    each ray is the one the distorted lens maps to that pixel.
+    """
+
+    K: np.ndarray
+    dist: np.ndarray
+    size: tuple[int, int]
+    rays_camera: np.ndarray
+
+    @staticmethod
+    def build(K: np.ndarray, dist: np.ndarray, size: tuple[int, int]) -> CameraModel:
+        """Precompute the per-pixel rays (once per camera, not per frame)."""
+        w, h = size
+        u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+        pixels = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)
+        if np.any(dist != 0):
+            # iterate to convergence: the default 5 iterations leave errors toward the corners
+            normalized = cv2.undistortPoints(
+                pixels, K, dist,
+                criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10),
+            ).reshape(-1, 2)
+        else:
+            normalized = (pixels.reshape(-1, 2) - K[:2, 2]) / np.diag(K)[:2]
+        rays = np.concatenate([normalized, np.ones((normalized.shape[0], 1))], axis=1)
+        rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+        rays = rays.astype(np.float32)
+        rays.setflags(write=False)
+        return CameraModel(K=K, dist=dist, size=size, rays_camera=rays)
+
+    @property
+    def focal_px(self) -> float:
+        """Horizontal focal length, pixels."""
+        return float(self.K[0, 0])
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Rendering:
+    """One camera's view.
+
+    radiance: (H, W) float32, linear, 1.0 = sunlit white Lambertian facing the sun.
+    depth_m: (H, W) float32 camera-frame z of the hit, NaN for sky.
+    rock_index: (H, W) int16, index into Scene.rocks of the rock seen, -1 ground, -2 sky.
+    """
+
+    radiance: np.ndarray
+    depth_m: np.ndarray
+    rock_index: np.ndarray
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Lighting:
+    """Sun and sky. Azimuth in the scene frame, from +x toward +y."""
+
+    sun_elevation_rad: float
+    sun_azimuth_rad: float
+    ambient: float
+    sky: Sky
+
+    @property
+    def sun_direction(self) -> np.ndarray:
+        """Unit vector toward the sun, scene frame."""
+        ce = np.cos(self.sun_elevation_rad)
+        return np.array([ce * np.cos(self.sun_azimuth_rad), ce * np.sin(self.sun_azimuth_rad),
+                         np.sin(self.sun_elevation_rad)])
+
+
+class Scene:
+    """A static scene: terrain, rocks, lighting and textures, ready to ray-cast."""
+
+    def __init__(self, terrain: Terrain, rocks: list[PlacedRock], lighting: Lighting,
+                 rng: np.random.Generator, *, texel_m: float = 0.002) -> None:
+        import open3d as o3d  # heavy: only the generator needs it
+
+        self._o3d = o3d
+        self.terrain = terrain
+        self.rocks = rocks
+        self.lighting = lighting
+        self.scene = o3d.t.geometry.RaycastingScene()
+        vertices, triangles = terrain.mesh()
+        self._terrain_id = self.scene.add_triangles(o3d.core.Tensor(vertices), o3d.core.Tensor(triangles))
+        self._rock_of_geometry = {}
+        for index, rock in enumerate(rocks):
+            gid = self.scene.add_triangles(
+                o3d.core.Tensor(rock.vertices_m.astype(np.float32)),
+                o3d.core.Tensor(rock.triangles.astype(np.uint32)),
+            )
+            self._rock_of_geometry[gid] = index
+        self._lookup = np.full(len(rocks) + 2, -1, dtype=np.int16)
+        for gid, index in self._rock_of_geometry.items():
+            self._lookup[gid] = index
+        self._rock_scenes: dict[int, object] = {}
+        # regolith: fine grain plus broad albedo patches; rock: coarser, more contrast
+        self.ground_texture = MipTexture.from_image(
+            0.55 * make_fractal_noise(2048, beta=1.6, rng=rng)
+            + 0.45 * make_fractal_noise(2048, beta=2.6, rng=rng), texel_m)
+        # grains below the broad texture's texel, seen only near the camera (the mip fades them)
+        self.grain_texture = MipTexture.from_image(make_fractal_noise(1024, beta=1.0, rng=rng),
+                                                   texel_m / 4)
+        self.rock_texture = MipTexture.from_image(make_fractal_noise(1024, beta=1.5, rng=rng), texel_m)
+        self.sky_texture = MipTexture.from_image(make_fractal_noise(512, beta=3.0, rng=rng), 1.0 / 256)
+        self.rock_albedo = rng.uniform(0.16, 0.24, size=max(len(rocks), 1))
+
+    def rock_scene(self, index: int):
+        """Return (and cache) a ray-casting scene holding rock ``index`` alone."""
+        if index not in self._rock_scenes:
+            o3d = self._o3d
+            scene = o3d.t.geometry.RaycastingScene()
+            rock = self.rocks[index]
+            scene.add_triangles(o3d.core.Tensor(rock.vertices_m.astype(np.float32)),
+                                o3d.core.Tensor(rock.triangles.astype(np.uint32)))
+            self._rock_scenes[index] = scene
+        return self._rock_scenes[index]
+
+    def cast(self, origins: np.ndarray, directions: np.ndarray, scene=None) -> dict[str, np.ndarray]:
+        """Cast (N, 3) rays; return t_hit (N,), geometry_ids (N,), normals (N, 3)."""
+        scene = self.scene if scene is None else scene
+        rays = np.concatenate([origins, directions], axis=1).astype(np.float32)
+        result = scene.cast_rays(self._o3d.core.Tensor(rays))
+        return {"t_hit": result["t_hit"].numpy(), "geometry_ids": result["geometry_ids"].numpy(),
+                "normals": result["primitive_normals"].numpy()}
+
+    def render(self, T_scene_camera: np.ndarray, camera: CameraModel) -> Rendering:
+        """Render the view of a camera at ``T_scene_camera`` ((4, 4), camera to scene)."""
+        w, h = camera.size
+        R = T_scene_camera[:3, :3].astype(np.float32)
+        origin = T_scene_camera[:3, 3].astype(np.float32)
+        directions = camera.rays_camera @ R.T
+        origins = np.broadcast_to(origin, directions.shape)
+        hit = self.cast(origins, directions)
+        t_hit = hit["t_hit"]
+        is_hit = np.isfinite(t_hit)
+        gid = hit["geometry_ids"].astype(np.int64)
+        rock_index = np.full(t_hit.shape, -2, dtype=np.int16)
+        rock_index[is_hit] = np.where(gid[is_hit] == self._terrain_id, -1,
+                                      self._lookup[np.clip(gid[is_hit], 0, self._lookup.size - 1)])
+        radiance = np.zeros(t_hit.shape, dtype=np.float32)
+
+        idx = np.flatnonzero(is_hit)
+        points = origin + directions[idx] * t_hit[idx, None]
+        normals = hit["normals"][idx]
+        view = directions[idx]
+        flip = np.sum(normals * view, axis=1) > 0  # face the camera whatever the winding
+        normals[flip] *= -1.0
+        sun = self.lighting.sun_direction.astype(np.float32)
+        cos_i = np.clip(normals @ sun, 0.0, None)
+        cos_e = np.clip(-np.sum(normals * view, axis=1), 1e-3, None)
+        lit = self._lit(points, normals, sun) & (cos_i > 0)
+
+        footprint = t_hit[idx] / camera.focal_px / np.sqrt(np.clip(cos_e, 0.05, 1.0))
+        albedo = np.empty(idx.size, dtype=np.float32)
+        on_rock = rock_index[idx] >= 0
+        g = np.flatnonzero(~on_rock)
+        texture = (self.ground_texture.sample(points[g, 0], points[g, 1], footprint[g])
+                   + 0.6 * self.grain_texture.sample(points[g, 0], points[g, 1], footprint[g]))
+        albedo[g] = 0.12 * np.clip(1.0 + 0.3 * texture, 0.2, None)
+        r = np.flatnonzero(on_rock)
+        if r.size:
+            weights = np.abs(normals[r]) ** 4
+            weights /= weights.sum(axis=1, keepdims=True)
+            planar = (
+                weights[:, 0] * self.rock_texture.sample(points[r, 1], points[r, 2], footprint[r])
+                + weights[:, 1] * self.rock_texture.sample(points[r, 0], points[r, 2], footprint[r])
+                + weights[:, 2] * self.rock_texture.sample(points[r, 0], points[r, 1], footprint[r])
+            )
+            base = self.rock_albedo[rock_index[idx][r]]
+            albedo[r] = base * np.clip(1.0 + 0.45 * planar, 0.2, None)
+        # Lommel-Seeliger for the porous regolith (flat limb, bright at grazing view); Lambert for rock
+        direct = np.where(on_rock, cos_i, 2.0 * cos_i / (cos_i + cos_e))
+        radiance[idx] = albedo * (self.lighting.ambient + np.where(lit, direct, 0.0))
+
+        sky = np.flatnonzero(~is_hit)
+        if sky.size and self.lighting.sky is Sky.CLOUDY:
+            d = directions[sky]
+            azimuth = np.arctan2(d[:, 1], d[:, 0])
+            elevation = np.arcsin(np.clip(d[:, 2], -1, 1))
+            clouds = self.sky_texture.sample(azimuth, 2.5 * elevation, np.full(sky.size, 1.0 / camera.focal_px))
+            radiance[sky] = np.clip(0.55 + 0.25 * elevation + 0.12 * clouds, 0.2, 1.0)
+
+        depth = np.full(t_hit.shape, np.nan, dtype=np.float32)
+        depth[idx] = t_hit[idx] * camera.rays_camera[idx, 2]
+        return Rendering(radiance=radiance.reshape(h, w), depth_m=depth.reshape(h, w),
+                         rock_index=rock_index.reshape(h, w))
+
+    def _lit(self, points: np.ndarray, normals: np.ndarray, sun: np.ndarray) -> np.ndarray:
+        """Whether each surface point sees the sun (a shadow ray toward it hits nothing)."""
+        if points.shape[0] == 0:
+            return np.zeros(0, dtype=bool)
+        origins = points + 1e-3 * normals
+        directions = np.broadcast_to(sun, points.shape)
+        return ~np.isfinite(self.cast(origins, directions)["t_hit"])
+
+
+def expose_image(radiance: np.ndarray, *, gain: float, noise_sigma: float, blur_sigma_px: float,
+                 rng: np.random.Generator) -> np.ndarray:
+    """Turn linear radiance into an 8-bit sensor image: lens blur, gain, gamma, noise.
+
+    Args:
+        radiance: (H, W) float32 linear radiance.
+        gain: Exposure: grey value (0-255 linear) of radiance 1.0 before the gamma.
+        noise_sigma: Read noise, grey levels; shot noise grows with the square root of signal.
+        blur_sigma_px: Gaussian lens blur; 0 for none.
+
+    Returns:
+        (H, W) uint8.
+    """
+    image = radiance
+    if blur_sigma_px > 0:
+        image = cv2.GaussianBlur(image, (0, 0), blur_sigma_px)
+    signal = np.clip(image * gain / 255.0, 0.0, None) ** (1 / 1.4) * 255.0  # mild gamma
+    noisy = signal + rng.normal(0.0, 1.0, signal.shape) * np.sqrt(noise_sigma**2 + 0.05 * signal)
+    return np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
