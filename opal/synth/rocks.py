@@ -97,14 +97,13 @@ def make_rock_shape(size_m: tuple[float, float, float], rng: np.random.Generator
         offset = rng.uniform(0.55, 0.85)
         depth = points @ normal - offset
         points -= np.clip(depth, 0.0, None)[:, None] * normal
-    points[:, 2] = np.maximum(points[:, 2], -0.3)  # buried bottom, flattened
     above = points[:, 2] >= 0.0
     lo = points[above].min(axis=0)
     hi = points[above].max(axis=0)
     # stretch so the above-ground part has exactly the asked extent, centred on the origin
     centre_xy = (lo[:2] + hi[:2]) / 2.0
     points[:, :2] = (points[:, :2] - centre_xy) / (hi[:2] - lo[:2]) * np.array([length, width])
-    points[:, 2] = points[:, 2] / hi[2] * height
+    points[:, 2] = np.maximum(points[:, 2] / hi[2] * height, -0.3 * height)  # buried, flat bottom
     return points, triangles
 
 

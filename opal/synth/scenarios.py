@@ -73,15 +73,16 @@ def single_flat_rock(rng: np.random.Generator) -> Scenario:
 
 
 def deviating_path(rng: np.random.Generator) -> Scenario:
-    """Thesis case 2: the path drifts right, so the rock ends at the left edge of the view."""
+    """Thesis case 2: the path drifts right, so the rock slides out at the left of the view."""
     rock = _rock(rng, (2.2, 0.0), (0.28, 0.35, 0.31))
     return Scenario(
         name="deviating_path",
-        description="case 2: a 28x35x31 cm rock; the path bends right until the rock is at the "
-                    "left edge, still in the corridor",
+        description="case 2: a 28x35x31 cm rock; the path bends right and brushes past it, "
+                    "which leaves the view while still in the corridor",
         terrain=TerrainSpec(slope=(0.0, 0.02)), rocks=(rock, *_pebbles(rng, 35, [rock])),
-        plan=(Segment(kind="walk", amount=1.85, curvature_per_m=-0.10),
-              Segment(kind="turn", amount=-math.pi / 3), Segment(kind="walk", amount=0.3)),
+        # then on, brushing past: the rock slides out of the view while still in the corridor
+        plan=(Segment(kind="walk", amount=1.85, curvature_per_m=-0.115),
+              Segment(kind="walk", amount=0.45)),
     )
 
 

@@ -15,8 +15,9 @@ from opal.clip import StereoLayout, open_clip
 from opal.status import InputError
 
 EXAMPLE = """\
-examples:
+example:
   opal synth two_rocks_in_line --out clips/two_rocks --faults sky_glitch@20 --preview
+more:
   opal synth all --out clips --seed 3          # every scenario, one folder each
   opal synth --preview --out clips             # every scenario and a contact sheet of them
   opal synth --list                            # the scenarios and faults

@@ -5,6 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import cv2
 import pytest
 import yaml
 
@@ -25,7 +26,7 @@ def test_main_no_command_prints_help(capsys):
     assert "usage: opal" in out and "inspect" in out and "config" in out
 
 
-@pytest.mark.parametrize("command", ["config", "inspect"])
+@pytest.mark.parametrize("command", ["config", "inspect", "synth"])
 def test_every_command_help_has_an_example(capsys, command):
     with pytest.raises(SystemExit):
         main([command, "--help"])
@@ -78,3 +79,34 @@ def test_console_script_runs():
     assert exe is not None, "the console script 'opal' is not installed beside this python"
     result = subprocess.run([exe, "--version"], capture_output=True, text=True, check=False)
     assert result.returncode == 0 and result.stdout.startswith("opal ")
+
+
+def test_synth_list(capsys):
+    assert main(["synth", "--list"]) == 0
+    out = capsys.readouterr().out
+    assert "two_rocks_in_line" in out and "faults: sky_glitch" in out
+
+
+def test_synth_writes_clip_and_preview(capsys, tmp_path: Path):
+    small = ["--set", "camera.image_width_px=160", "--set", "camera.image_height_px=120"]
+    out = tmp_path / "clip"
+    assert main(["synth", "pass_rock", "--out", str(out), "--frames", "3", "--preview", *small]) == 0
+    assert (out / "truth.json").is_file() and (out / "left" / "000002.png").is_file()
+    sheet = cv2.imread(str(tmp_path / "clip" / "preview.png"))
+    assert sheet is not None and sheet.shape[1] > 4 * 160
+    # the folder is not overwritten without --force
+    assert main(["synth", "pass_rock", "--out", str(out), "--frames", "3", *small]) == 2
+    assert "exists and is not empty (use --force" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["synth", "moonscape", "--out", "x"], "unknown scenario"),
+    (["synth", "pass_rock"], "--out DIR is required"),
+    (["synth", "pass_rock", "--out", "{tmp}/y", "--faults", "rain"], "unknown fault 'rain'"),
+    (["synth", "pass_rock", "--out", "{tmp}/z", "--frames", "0"], "must be >= 1"),
+])
+def test_synth_bad_arguments_one_line_exit_2(capsys, tmp_path: Path, argv, message):
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
