@@ -121,7 +121,9 @@ def preview_sheet(clips: list[Path], per_clip: int, config: Config) -> np.ndarra
         with open_clip(path) as clip:
             truth = clip.read_truth()
             heights = truth_heights(truth)
-            picks = np.unique(np.linspace(0, len(clip) - 1, min(per_clip, len(clip))).round().astype(int))
+            picks = np.linspace(0, len(clip) - 1, min(per_clip, len(clip))).round().astype(int)
+            faulty = [i for i, f in enumerate(truth.frames) if f.faults and "dust" not in f.faults[:1]]
+            picks = np.unique(np.concatenate([picks, faulty[:per_clip]]).astype(int))
             for index in picks:
                 frame = truth.frames[index]
                 try:
