@@ -37,17 +37,53 @@ stereo:                     # thesis table 6.2 (StereoSGBM) and its WLS post-fil
   speckle_range: 0
   pre_filter_cap: 0
   mode: HH                  # SGBM | HH | SGBM_3WAY | HH4
-  wls_lambda: 8000.0
-  wls_sigma_color: 1.5
-  wls_min_confidence: 0.5   # WLS values below this confidence stay invalid
+  wls_lambda: 500.0         # measured: 8000 / 1.5 (sample code) doubled bad-2.0 on Middlebury
+  wls_sigma_color: 0.8      # and on rendered regolith; 500 / 0.8 lowered it on both
+  wls_min_confidence: 0.5   # WLS left-right confidence below this: no obstacle evidence
+  min_gradient: 1.5         # RMS grey levels a pixel along the rows (raw image): texture to match
+  texture_window_px: 7
+
+ground:                     # thesis 6.6 + 7.3: Hough per strip, RANSAC plane, profile, plausibility
+  sample_stride_px: 3
+  hough_votes_fraction: 0.15
+  band_px: 3.0
+  ransac_residual_px: 0.8
+  ransac_max_trials: 200
+  min_inlier_fraction: 0.3
+  height_tolerance: 0.4
+  attitude_tolerance_rad: 0.14
+  attitude_range_rad: 0.21
+  profile_bin_px: 8
+  profile_min_support: 0.4
+  profile_max_slope_rad: 0.5
+  profile_max_offset_m: 0.3
+  local_cell_m: 0.05
+  local_window_m: 0.7
+  local_max_offset_m: 0.08
+  max_rock_depth_m: 0.5
+  min_band_px: 1.5
+
+cluster:                    # thesis 6.7 + 6.8: top view of lateral metres x disparity
+  method: grid
+  cell_lateral_m: 0.02
+  cell_disparity_px: 0.5
+  min_area_m2: 0.0002
+  merge_containment: 0.7
+  nms_iou: 0.5
 
 stereo_error:               # sigma_z = k * z^2 / (f * b), thesis eq. 7.3 (4.8 cm at 0.486 m)
   k_px: 4.08
 
 classify:                   # thesis 6.8 and 6.9
-  obstacle_height_m: 0.030  # OPAL-FUN-03
+  obstacle_height_m: 0.03
+  base_height_m: 0.015
+  max_height_m: 1.0
+  max_float_m: 0.02
+  max_range_m: 2.5
   histogram_bin_m: 0.01
   histogram_min_points: 100
+  histogram_min_fraction: 0.1
+  height_percentile: 98.0
 
 zones:                      # thesis 4.2.1, judged on distance - sigma_margin * sigma
   stop_m: 0.534

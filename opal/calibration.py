@@ -290,3 +290,34 @@ def rectify_pair(
     rect_left = cv2.remap(left, *rectification.map_left, cv2.INTER_LINEAR)
     rect_right = cv2.remap(right, *rectification.map_right, cv2.INTER_LINEAR)
     return rect_left, rect_right
+
+
+def mount_transform(mount: Mount) -> np.ndarray:
+    """Return ``T_rover_camera`` (4, 4) of the left camera from its mount.
+
+    Camera axes (OpenCV: x right, y down, z forward) in the rover frame (x forward, y left,
+    z up), then the mount's pitch about rover +y (positive looks down) and roll about rover +x.
+    The same transform as ``mapping.frames.rover_camera_transform``, which the per-frame
+    modules may not import (a test keeps the two equal).
+    """
+    level = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    cp, sp = np.cos(mount.pitch_rad), np.sin(mount.pitch_rad)
+    cr, sr = np.cos(mount.roll_rad), np.sin(mount.roll_rad)
+    pitch = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    roll = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    T = np.eye(4)
+    T[:3, :3] = roll @ pitch @ level
+    T[:3, 3] = [mount.x_m, mount.y_m, mount.height_m]
+    return T
+
+
+def rectified_to_raw_pixels(points_px: np.ndarray, rectification: Rectification,
+                            calibration: StereoCalibration) -> np.ndarray:
+    """Map (N, 2) pixels of the rectified left image to the raw (distorted) left image."""
+    points_px = np.asarray(points_px, dtype=np.float64).reshape(-1, 2)
+    rays = np.stack([(points_px[:, 0] - rectification.cx_px) / rectification.focal_px,
+                     (points_px[:, 1] - rectification.cy_px) / rectification.focal_px,
+                     np.ones(points_px.shape[0])], axis=1)
+    raw_rays = rays @ rectification.R_left  # R_left^T applied to each row
+    raw, _ = cv2.projectPoints(raw_rays, np.zeros(3), np.zeros(3), calibration.K_left, calibration.dist_left)
+    return raw.reshape(-1, 2)

@@ -244,9 +244,13 @@ class StereoConfig:
     speckle_range: int = 0
     pre_filter_cap: int = 0
     mode: SgbmMode = "HH"
-    wls_lambda: float = 8000.0
-    wls_sigma_color: float = 1.5
+    # WLS values measured, not copied: the sample code's lambda 8000 / sigma 1.5 doubled the
+    # bad-2.0 error on Middlebury and on rendered regolith; 500 / 0.8 lowered it on both
+    wls_lambda: float = 500.0
+    wls_sigma_color: float = 0.8
     wls_min_confidence: float = 0.5
+    min_gradient: float = 1.5  # RMS grey levels a pixel along the rows (raw image): texture to match
+    texture_window_px: int = 7
 
     def __post_init__(self) -> None:
         require(
@@ -265,10 +269,76 @@ class StereoConfig:
         require(self.pre_filter_cap >= 0, "pre_filter_cap: must be >= 0")
         require(self.wls_lambda >= 0, "wls_lambda: must be >= 0")
         require(self.wls_sigma_color > 0, "wls_sigma_color: must be > 0")
+        require(self.min_gradient >= 0, f"min_gradient: must be >= 0, got {self.min_gradient}")
+        require(self.texture_window_px >= 3, "texture_window_px: must be >= 3")
         require(
             0 <= self.wls_min_confidence <= 1,
             f"wls_min_confidence: must be in [0, 1], got {self.wls_min_confidence}",
         )
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class GroundConfig:
+    """Ground fit: Hough on V-disparity, RANSAC plane, curved profile, plausibility (thesis 6.6, 7.3).
+
+    The plane is fitted in disparity space, d = alpha u + beta v + gamma, which is exactly a 3D
+    plane and keeps the roll the gait gives the camera (a one-line V-disparity model cannot).
+    """
+
+    sample_stride_px: int = 3
+    hough_votes_fraction: float = 0.15
+    band_px: float = 3.0
+    ransac_residual_px: float = 0.8
+    ransac_max_trials: int = 200
+    min_inlier_fraction: float = 0.3
+    height_tolerance: float = 0.4  # camera height within (1 +- this) of the mount's
+    attitude_tolerance_rad: float = 0.14  # 8 degrees around the IMU's attitude (slopes)
+    attitude_range_rad: float = 0.21  # 12 degrees around the mount when no IMU is given
+    profile_bin_px: int = 8
+    profile_min_support: float = 0.4
+    profile_max_slope_rad: float = 0.5  # ground rises at most 29 degrees: crater rims, not rock faces
+    profile_max_offset_m: float = 0.3
+    local_cell_m: float = 0.05  # top-view cells of the local ground
+    local_window_m: float = 0.7  # wider than any rock the rover must see: the opening keeps ground only
+    local_max_offset_m: float = 0.08
+    max_rock_depth_m: float = 0.5  # obstacle recovery band: the disparity spread of a rock this deep
+    min_band_px: float = 1.5
+
+    def __post_init__(self) -> None:
+        require(1 <= self.sample_stride_px <= 16, "sample_stride_px: must be in [1, 16]")
+        require(0 < self.hough_votes_fraction < 1, "hough_votes_fraction: must be in (0, 1)")
+        require(self.band_px > 0 and self.ransac_residual_px > 0, "band_px: must be > 0")
+        require(self.ransac_max_trials >= 10, "ransac_max_trials: must be >= 10")
+        require(0 < self.min_inlier_fraction < 1, "min_inlier_fraction: must be in (0, 1)")
+        require(0 < self.height_tolerance < 1, "height_tolerance: must be in (0, 1)")
+        require(0 < self.attitude_tolerance_rad < 0.8, "attitude_tolerance_rad: must be in (0, 0.8)")
+        require(0 < self.attitude_range_rad < 0.8, "attitude_range_rad: must be in (0, 0.8)")
+        require(self.profile_bin_px >= 2, "profile_bin_px: must be >= 2")
+        require(0 < self.profile_min_support <= 1, "profile_min_support: must be in (0, 1]")
+        require(0 <= self.profile_max_slope_rad < 1.4, "profile_max_slope_rad: must be in [0, 1.4)")
+        require(self.profile_max_offset_m >= 0, "profile_max_offset_m: must be >= 0")
+        require(self.max_rock_depth_m > 0 and self.min_band_px > 0, "max_rock_depth_m: must be > 0")
+        require(0 < self.local_cell_m < self.local_window_m, "local_cell_m: must be in (0, local_window_m)")
+        require(self.local_max_offset_m >= 0, "local_max_offset_m: must be >= 0")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ClusterConfig:
+    """Top-view clustering of obstacle points (thesis 6.7): lateral metres x disparity."""
+
+    method: Literal["grid", "dbscan"] = "grid"
+    cell_lateral_m: float = 0.02
+    cell_disparity_px: float = 0.5
+    min_area_m2: float = 0.0002  # of rock face above the obstacle line: 2 x 1 cm
+    merge_containment: float = 0.7
+    nms_iou: float = 0.5
+
+    def __post_init__(self) -> None:
+        require(self.cell_lateral_m > 0, "cell_lateral_m: must be > 0")
+        require(self.cell_disparity_px > 0, "cell_disparity_px: must be > 0")
+        require(self.min_area_m2 > 0, "min_area_m2: must be > 0")
+        require(0 < self.merge_containment <= 1, "merge_containment: must be in (0, 1]")
+        require(0 < self.nms_iou <= 1, "nms_iou: must be in (0, 1]")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -286,10 +356,23 @@ class ClassifyConfig:
     """Obstacle classification and distance (thesis 6.8, 6.9; OPAL-FUN-03)."""
 
     obstacle_height_m: float = 0.030
+    base_height_m: float = 0.015  # rock base for the box and width: above the ground noise
+    max_height_m: float = 1.0  # no rock on the path is taller; higher points are matching errors
+    max_float_m: float = 0.02  # a "rock" whose lowest visible point floats higher is no rock
+    max_range_m: float = 2.5  # farther, the stereo error exceeds any rock's size: not measured
     histogram_bin_m: float = 0.01
     histogram_min_points: int = 100
+    histogram_min_fraction: float = 0.1  # far rocks have few points: the bin needs this share
+    height_percentile: float = 98.0  # a cluster's height, robust to single wild points
 
     def __post_init__(self) -> None:
         require(self.obstacle_height_m > 0, "obstacle_height_m: must be > 0")
+        require(0 < self.base_height_m <= self.obstacle_height_m,
+                "base_height_m: must be in (0, obstacle_height_m]")
+        require(self.max_height_m > self.obstacle_height_m, "max_height_m: must exceed obstacle_height_m")
+        require(self.max_float_m > 0, "max_float_m: must be > 0")
+        require(self.max_range_m > 0, "max_range_m: must be > 0")
         require(self.histogram_bin_m > 0, "histogram_bin_m: must be > 0")
         require(self.histogram_min_points >= 1, "histogram_min_points: must be >= 1")
+        require(0 < self.histogram_min_fraction <= 1, "histogram_min_fraction: must be in (0, 1]")
+        require(50 <= self.height_percentile <= 100, "height_percentile: must be in [50, 100]")

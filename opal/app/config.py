@@ -20,6 +20,8 @@ from opal.synth.config import SynthConfig
 from opal.config import (
     CameraConfig,
     ClassifyConfig,
+    ClusterConfig,
+    GroundConfig,
     ConfigError,
     PreprocessConfig,
     RoiConfig,
@@ -40,6 +42,8 @@ class Config:
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
     roi: RoiConfig = field(default_factory=RoiConfig)
     stereo: StereoConfig = field(default_factory=StereoConfig)
+    ground: GroundConfig = field(default_factory=GroundConfig)
+    cluster: ClusterConfig = field(default_factory=ClusterConfig)
     stereo_error: StereoErrorConfig = field(default_factory=StereoErrorConfig)
     classify: ClassifyConfig = field(default_factory=ClassifyConfig)
     zones: ZonesConfig = field(default_factory=ZonesConfig)

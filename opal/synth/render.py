@@ -182,12 +182,14 @@ class Scene:
         cos_e = np.clip(-np.sum(normals * view, axis=1), 1e-3, None)
         lit = self._lit(points, normals, sun) & (cos_i > 0)
 
-        footprint = t_hit[idx] / camera.focal_px / np.sqrt(np.clip(cos_e, 0.05, 1.0))
+        # filter at the pixel's footprint across the view (t / f); along the view it is longer
+        # at grazing angles, which _ground_texture integrates; blurring across instead would
+        # smear far regolith into horizontal streaks that no stereo matcher can shift
+        footprint = t_hit[idx] / camera.focal_px
         albedo = np.empty(idx.size, dtype=np.float32)
         on_rock = rock_index[idx] >= 0
         g = np.flatnonzero(~on_rock)
-        texture = (self.ground_texture.sample(points[g, 0], points[g, 1], footprint[g])
-                   + 0.6 * self.grain_texture.sample(points[g, 0], points[g, 1], footprint[g]))
+        texture = self._ground_texture(points[g], view[g], footprint[g], cos_e[g])
         albedo[g] = 0.12 * np.clip(1.0 + 0.3 * texture, 0.2, None)
         r = np.flatnonzero(on_rock)
         if r.size:
@@ -216,6 +218,32 @@ class Scene:
         depth[idx] = t_hit[idx] * camera.rays_camera[idx, 2]
         return Rendering(radiance=radiance.reshape(h, w), depth_m=depth.reshape(h, w),
                          rock_index=rock_index.reshape(h, w))
+
+    def _ground_texture(self, points: np.ndarray, view: np.ndarray, footprint: np.ndarray,
+                        cos_e: np.ndarray) -> np.ndarray:
+        """Regolith texture with anisotropic filtering, as a camera pixel integrates it.
+
+        Seen at a grazing angle, a pixel covers ``footprint / cos_e`` of ground along the view
+        and ``footprint`` across it. Mip levels pick the across size; several samples spread
+        along the view average the rest, so far ground is neither smeared sideways nor
+        aliased down the rows (aliasing would differ between two slightly rotated cameras).
+        """
+        def sample(x: np.ndarray, y: np.ndarray, size: np.ndarray) -> np.ndarray:
+            return self.ground_texture.sample(x, y, size) + 0.6 * self.grain_texture.sample(x, y, size)
+
+        along = np.clip(1.0 / np.maximum(cos_e, 1e-3), 1.0, 16.0)
+        texture = np.zeros(points.shape[0], dtype=np.float32)
+        direction = view[:, :2] / np.maximum(np.linalg.norm(view[:, :2], axis=1, keepdims=True), 1e-9)
+        taps = 8
+        wide = along > 1.5
+        texture[~wide] = sample(points[~wide, 0], points[~wide, 1], footprint[~wide])
+        if wide.any():
+            length = (along[wide] - 1.0) * footprint[wide]  # the extra extent along the view
+            for offset in (np.arange(taps) + 0.5) / taps - 0.5:
+                x = points[wide, 0] + offset * length * direction[wide, 0]
+                y = points[wide, 1] + offset * length * direction[wide, 1]
+                texture[wide] += sample(x, y, footprint[wide]) / taps
+        return texture
 
     def _lit(self, points: np.ndarray, normals: np.ndarray, sun: np.ndarray) -> np.ndarray:
         """Whether each surface point sees the sun (a shadow ray toward it hits nothing)."""

@@ -1,0 +1,140 @@
+"""Obstacle classification and measurement of one cluster (thesis 6.8, 6.9, 8.3)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from opal.cloud import StereoGeometry, distance_sigma_m, stereo_covariance
+from opal.config import ClassifyConfig
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class Detection:
+    """A rock seen in one frame.
+
+    box_px: [x0, y0, x1, y1] in the raw (unrectified) left image, x1 and y1 exclusive.
+    distance_m: forward distance along rover x from the camera to the rock's nearest part.
+    lateral_m: rover-frame y of the rock's middle; width_m: its lateral extent.
+    height_m: above the local ground.
+    position_rover_m: (3,) the measured point (the front face's middle), rover frame.
+    covariance_rover_m2: (3, 3) its stereo covariance (depth error grows as z^2), rover frame.
+    """
+
+    box_px: tuple[int, int, int, int]
+    distance_m: float
+    distance_sigma_m: float
+    lateral_m: float
+    height_m: float
+    width_m: float
+    position_rover_m: np.ndarray
+    covariance_rover_m2: np.ndarray
+    n_points: int
+
+    def __post_init__(self) -> None:
+        position = np.asarray(self.position_rover_m, dtype=np.float64)
+        covariance = np.asarray(self.covariance_rover_m2, dtype=np.float64)
+        if position.shape != (3,) or covariance.shape != (3, 3):
+            raise ValueError(f"position_rover_m must be (3,) and covariance (3, 3), got {position.shape}, {covariance.shape}")
+        position.setflags(write=False)
+        covariance.setflags(write=False)
+        object.__setattr__(self, "position_rover_m", position)
+        object.__setattr__(self, "covariance_rover_m2", covariance)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class ClusterPoints:
+    """The points of one cluster, each array (N,) or (N, 3).
+
+    u_px, v_px: rectified pixel; disparity_px; points_rover_m (N, 3); points_camera_m (N, 3);
+    height_m above the local ground; obstacle: the points above the obstacle line (the
+    others are the rock's base, used for its box and width only).
+    """
+
+    u_px: np.ndarray
+    v_px: np.ndarray
+    disparity_px: np.ndarray
+    points_camera_m: np.ndarray
+    points_rover_m: np.ndarray
+    height_m: np.ndarray
+    obstacle: np.ndarray
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Measurement:
+    """A cluster's measures in the rectified image; ``reason`` says why it is no obstacle."""
+
+    box_rectified_px: tuple[int, int, int, int]
+    distance_m: float
+    lateral_m: float
+    height_m: float
+    width_m: float
+    point_camera_m: tuple[float, float, float]
+    n_points: int
+    reason: str = ""
+
+
+def first_dense_bin(values_m: np.ndarray, *, bin_m: float, min_points: int) -> float:
+    """Return the lower edge of the first histogram bin holding ``min_points`` values (thesis 6.9).
+
+    Falls back to the 5th percentile when no bin is that dense (a small or far rock).
+    """
+    if values_m.size == 0:
+        raise ValueError("values_m must not be empty")
+    low = float(values_m.min())
+    bins = np.floor((values_m - low) / bin_m).astype(np.int64)
+    counts = np.bincount(bins)
+    dense = np.flatnonzero(counts >= min_points)
+    if dense.size == 0:
+        return float(np.percentile(values_m, 5))
+    return low + float(dense[0]) * bin_m
+
+
+def measure_cluster(points: ClusterPoints, *, camera_x_m: float, base_hidden: bool,
+                    config: ClassifyConfig) -> Measurement:
+    """Measure a cluster and judge it: obstacle when taller than the obstacle line and grounded.
+
+    Distance comes from the points above the obstacle line only (walkable points in front of
+    a rock drag it short, thesis 8.3); height is a high percentile, not the maximum, so one
+    wild point does not make a rock. A cluster whose lowest point floats above the ground is
+    no rock (a lit-up sky, a mismatched skyline, a lens flare) unless its base is hidden: cut
+    by the image border or behind something nearer (``base_hidden``).
+    """
+    heights = points.height_m
+    obstacle = points.obstacle
+    box = (int(points.u_px.min()), int(points.v_px.min()), int(points.u_px.max()) + 1, int(points.v_px.max()) + 1)
+    height = float(np.percentile(heights, config.height_percentile))
+    lateral = points.points_rover_m[:, 1]
+    width = float(np.percentile(lateral, 98) - np.percentile(lateral, 2))
+    n = int(obstacle.sum())
+    forward = points.points_rover_m[obstacle, 0] - camera_x_m
+    min_points = max(3, min(config.histogram_min_points, int(config.histogram_min_fraction * n)))
+    distance = first_dense_bin(forward, bin_m=config.histogram_bin_m, min_points=min_points) if n else np.inf
+    near = obstacle & (points.points_rover_m[:, 0] - camera_x_m <= distance + config.histogram_bin_m)
+    point = np.median(points.points_camera_m[near], axis=0) if near.any() else np.median(points.points_camera_m, axis=0)
+    reason = ""
+    if height <= config.obstacle_height_m:
+        reason = f"{100 * height:.1f} cm tall: walkable"
+    elif float(np.percentile(heights, 2)) > config.max_float_m and not base_hidden:
+        reason = f"floats {100 * float(np.percentile(heights, 2)):.0f} cm above the ground"
+    return Measurement(box_rectified_px=box, distance_m=float(distance), lateral_m=float(np.median(lateral)),
+                       height_m=height, width_m=width, point_camera_m=tuple(float(v) for v in point),
+                       n_points=n, reason=reason)
+
+
+def make_detection(measurement: Measurement, box_raw_px: tuple[int, int, int, int], geometry: StereoGeometry,
+                   *, k_px: float) -> Detection:
+    """A Detection in the rover frame, with the stereo covariance of its measured point."""
+    point_camera = np.array(measurement.point_camera_m)
+    R = geometry.T_rover_camera[:3, :3]
+    covariance = R @ stereo_covariance(point_camera, geometry, k_px=k_px) @ R.T
+    camera_x = float(geometry.T_rover_camera[0, 3])
+    point_rover = geometry.T_rover_camera[:3, :3] @ point_camera + geometry.T_rover_camera[:3, 3]
+    position = np.array([camera_x + measurement.distance_m, measurement.lateral_m, point_rover[2]])
+    return Detection(
+        box_px=box_raw_px, distance_m=measurement.distance_m,
+        distance_sigma_m=distance_sigma_m(max(measurement.distance_m, 0.05), geometry, k_px=k_px),
+        lateral_m=measurement.lateral_m, height_m=measurement.height_m, width_m=measurement.width_m,
+        position_rover_m=position, covariance_rover_m2=covariance, n_points=measurement.n_points,
+    )

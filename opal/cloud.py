@@ -1,0 +1,79 @@
+"""3D points from disparity, and the stereo measurement covariance (thesis 2.3.7, eq. 7.3)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class StereoGeometry:
+    """The rectified left camera: pinhole intrinsics, baseline, and its pose on the rover.
+
+    T_rover_camera: (4, 4) float64, rectified left camera frame to rover frame.
+    """
+
+    focal_px: float
+    cx_px: float
+    cy_px: float
+    baseline_m: float
+    T_rover_camera: np.ndarray
+    image_size: tuple[int, int]
+
+    def __post_init__(self) -> None:
+        values = (self.focal_px, self.cx_px, self.cy_px, self.baseline_m)
+        if not all(np.isfinite(values)) or self.focal_px <= 0 or self.baseline_m <= 0:
+            raise ValueError(f"focal_px and baseline_m must be finite and > 0, got {values}")
+        T = np.asarray(self.T_rover_camera, dtype=np.float64)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise ValueError("T_rover_camera must be a finite (4, 4) transform")
+        T.setflags(write=False)
+        object.__setattr__(self, "T_rover_camera", T)
+
+    @property
+    def focal_baseline(self) -> float:
+        """f * b, pixel-metres: depth z = f b / d."""
+        return self.focal_px * self.baseline_m
+
+
+def reproject_points(u_px: np.ndarray, v_px: np.ndarray, disparity_px: np.ndarray,
+                     geometry: StereoGeometry) -> np.ndarray:
+    """Triangulate rectified pixels: (N,) u, v, disparity -> (N, 3) float64 camera-frame metres.
+
+    A disparity <= 0 has no finite depth: its point is NaN (never a huge fake depth).
+    """
+    u_px, v_px, disparity_px = (np.asarray(a, dtype=np.float64) for a in (u_px, v_px, disparity_px))
+    if not (u_px.shape == v_px.shape == disparity_px.shape) or u_px.ndim != 1:
+        raise ValueError(f"u, v, disparity must be (N,) alike, got {u_px.shape}, {v_px.shape}, {disparity_px.shape}")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = np.where(disparity_px > 0, geometry.focal_baseline / disparity_px, np.nan)
+    x = (u_px - geometry.cx_px) * z / geometry.focal_px
+    y = (v_px - geometry.cy_px) * z / geometry.focal_px
+    return np.stack([x, y, z], axis=1)
+
+
+def stereo_covariance(point_camera_m: np.ndarray, geometry: StereoGeometry, *, k_px: float,
+                      pixel_sigma_px: float = 0.5) -> np.ndarray:
+    """Covariance (3, 3) of a triangulated point: the Jacobian of (u, v, d) -> (x, y, z).
+
+    The disparity error is ``k_px`` (thesis eq. 7.3 fitted: sigma_z = k z^2 / (f b)); the
+    image coordinates carry ``pixel_sigma_px``. Depth error grows as z^2, lateral as z.
+
+    Args:
+        point_camera_m: (3,) camera-frame point with z > 0.
+    """
+    x, y, z = (float(v) for v in point_camera_m)
+    if not z > 0:
+        raise ValueError(f"point_camera_m must have z > 0, got {point_camera_m}")
+    f, fb = geometry.focal_px, geometry.focal_baseline
+    d = fb / z
+    # x = (u - cx) b / d, y = (v - cy) b / d, z = f b / d
+    J = np.array([[z / f, 0.0, -x / d], [0.0, z / f, -y / d], [0.0, 0.0, -z / d]])
+    S = np.diag([pixel_sigma_px**2, pixel_sigma_px**2, k_px**2])
+    return J @ S @ J.T
+
+
+def distance_sigma_m(distance_m: float, geometry: StereoGeometry, *, k_px: float) -> float:
+    """The stereo error curve: sigma_z = k z^2 / (f b) (thesis eq. 7.3)."""
+    return k_px * distance_m**2 / geometry.focal_baseline

@@ -1,0 +1,156 @@
+"""Clustering obstacle points in the top view (thesis 6.7), split/merge and box suppression (6.8).
+
+The top view's axes are lateral metres and disparity: depth noise grows as z^2 but disparity
+noise is the same at every range, so one cell size serves near and far rocks alike. Both ways
+of labelling the occupied cells are here, each with bounded memory: ``grid`` labels connected
+cells with ``scipy.ndimage.label``; ``dbscan`` runs scikit-learn's DBSCAN on the occupied
+cells weighted by their point counts (not on every point: DBSCAN keeps every neighbourhood).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from opal.config import ClusterConfig
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class TopViewLabels:
+    """Cluster labels of a top-view grid.
+
+    grid: (NX, ND) int32, 0 empty, k > 0 cluster k. The cell of a point at (lateral, d) is
+    ((lateral - x0_m) // cell_lateral_m, d // cell_disparity_px).
+    """
+
+    grid: np.ndarray
+    x0_m: float
+    cell_lateral_m: float
+    cell_disparity_px: float
+
+    def cells(self, lateral_m: np.ndarray, disparity_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Grid indices of points, clipped to the grid."""
+        ix = np.floor((lateral_m - self.x0_m) / self.cell_lateral_m).astype(np.int64)
+        idd = np.floor(disparity_px / self.cell_disparity_px).astype(np.int64)
+        return (np.clip(ix, 0, self.grid.shape[0] - 1), np.clip(idd, 0, self.grid.shape[1] - 1))
+
+    def label_of(self, lateral_m: np.ndarray, disparity_px: np.ndarray, *, grow_cells: int = 0) -> np.ndarray:
+        """(N,) label of each point's cell (0: none); ``grow_cells`` widens every cluster first."""
+        grid = self.grid
+        if grow_cells > 0:
+            grid = ndimage.grey_dilation(grid, size=(2 * grow_cells + 1, 2 * grow_cells + 1))
+        ix, idd = self.cells(lateral_m, disparity_px)
+        inside = ((lateral_m - self.x0_m) >= 0) & (ix < grid.shape[0])
+        return np.where(inside, grid[ix, idd], 0)
+
+
+def cluster_top_view(lateral_m: np.ndarray, disparity_px: np.ndarray, *, config: ClusterConfig) -> TopViewLabels:
+    """Label the obstacle points' occupied top-view cells into clusters.
+
+    Args:
+        lateral_m: (N,) lateral position of each point (rover y), metres.
+        disparity_px: (N,) disparity of each point, pixels (> 0).
+
+    Returns:
+        The labelled grid; empty (all zero) when there are no points.
+    """
+    lateral_m = np.asarray(lateral_m, dtype=np.float64)
+    disparity_px = np.asarray(disparity_px, dtype=np.float64)
+    if lateral_m.shape != disparity_px.shape or lateral_m.ndim != 1:
+        raise ValueError(f"lateral_m and disparity_px must be (N,) alike, got {lateral_m.shape}, {disparity_px.shape}")
+    if lateral_m.size == 0:
+        return TopViewLabels(grid=np.zeros((1, 1), np.int32), x0_m=0.0,
+                             cell_lateral_m=config.cell_lateral_m, cell_disparity_px=config.cell_disparity_px)
+    x0 = float(lateral_m.min()) - config.cell_lateral_m
+    nx = int((lateral_m.max() - x0) / config.cell_lateral_m) + 2
+    nd = int(disparity_px.max() / config.cell_disparity_px) + 2
+    labels = TopViewLabels(grid=np.zeros((nx, nd), np.int32), x0_m=x0,
+                           cell_lateral_m=config.cell_lateral_m, cell_disparity_px=config.cell_disparity_px)
+    ix, idd = labels.cells(lateral_m, disparity_px)
+    if config.method == "grid":
+        occupied = np.zeros((nx, nd), dtype=bool)
+        occupied[ix, idd] = True
+        grid, _ = ndimage.label(occupied, structure=np.ones((3, 3), dtype=bool))
+    else:
+        from sklearn.cluster import DBSCAN
+
+        flat = ix * nd + idd
+        cells, counts = np.unique(flat, return_counts=True)
+        coords = np.stack([cells // nd, cells % nd], axis=1).astype(np.float64)
+        # eps 1.5 cells joins the 8 neighbours, like the grid's connectivity
+        found = DBSCAN(eps=1.5, min_samples=1).fit(coords, sample_weight=counts).labels_
+        grid = np.zeros((nx, nd), np.int32)
+        grid[cells // nd, cells % nd] = found + 1
+    return TopViewLabels(grid=grid.astype(np.int32), x0_m=x0, cell_lateral_m=config.cell_lateral_m,
+                         cell_disparity_px=config.cell_disparity_px)
+
+
+def _intersections(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pairwise intersection areas (N, M) and the areas (N,), (M,) of boxes [x0, y0, x1, y1]."""
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 4)
+    b = np.asarray(b, dtype=np.float64).reshape(-1, 4)
+    width = np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0])
+    height = np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1])
+    inter = np.clip(width, 0, None) * np.clip(height, 0, None)
+    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
+    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    return inter, area_a, area_b
+
+
+def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Intersection over union of (N, 4) and (M, 4) boxes [x0, y0, x1, y1] -> (N, M)."""
+    inter, area_a, area_b = _intersections(a, b)
+    union = area_a[:, None] + area_b[None, :] - inter
+    return np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0)
+
+
+def box_containment(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Share of each box of ``a`` (N, 4) that lies inside each box of ``b`` (M, 4) -> (N, M)."""
+    inter, area_a, _ = _intersections(a, b)
+    return np.where(area_a[:, None] > 0, inter / np.maximum(area_a[:, None], 1e-12), 0.0)
+
+
+def merge_split_clusters(boxes: np.ndarray, disparity_ranges: np.ndarray, *, config: ClusterConfig) -> np.ndarray:
+    """Group clusters that are parts of one rock: a box mostly inside another at a shared depth.
+
+    DBSCAN or the grid splits a rock when its rim's disparities leave a gap (thesis 6.8).
+
+    Args:
+        boxes: (N, 4) image boxes of the clusters.
+        disparity_ranges: (N, 2) [min, max] disparity of each cluster.
+
+    Returns:
+        (N,) int group of each cluster (0..G-1).
+    """
+    n = boxes.shape[0]
+    group = np.arange(n)
+    if n < 2:
+        return group
+    inside = box_containment(boxes, boxes)
+    lo, hi = disparity_ranges[:, 0], disparity_ranges[:, 1]
+    overlap_d = (lo[:, None] <= hi[None, :] + 0.5) & (lo[None, :] <= hi[:, None] + 0.5)
+
+    def root(i: int) -> int:
+        while group[i] != i:
+            group[i] = group[group[i]]
+            i = group[i]
+        return i
+
+    for i in range(n):
+        for j in range(n):
+            if i != j and inside[i, j] >= config.merge_containment and overlap_d[i, j]:
+                group[root(i)] = root(j)
+    roots = np.array([root(i) for i in range(n)])
+    return np.unique(roots, return_inverse=True)[1]
+
+
+def suppress_boxes(boxes: np.ndarray, scores: np.ndarray, *, iou: float) -> np.ndarray:
+    """Non-maximum suppression (``cv2.dnn.NMSBoxes``): indices of the boxes kept, best first."""
+    if boxes.shape[0] == 0:
+        return np.zeros(0, dtype=np.int64)
+    xywh = [[float(b[0]), float(b[1]), float(b[2] - b[0]), float(b[3] - b[1])] for b in boxes]
+    kept = cv2.dnn.NMSBoxes(xywh, [float(s) for s in scores], 0.0, iou)
+    return np.asarray(kept, dtype=np.int64).reshape(-1)

@@ -1,0 +1,332 @@
+"""The per-frame detector: chains the stages, times them, and never raises out of ``detect``.
+
+preprocess -> rectify -> ROI -> SGBM + WLS -> ground -> 3D + heights -> V-disparity obstacle
+recovery -> top-view clusters -> classification -> Detections (DESIGN.md data flow).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from opal.calibration import (
+    Rectification,
+    StereoCalibration,
+    build_rectification,
+    mount_transform,
+    rectified_to_raw_pixels,
+    rectify_pair,
+)
+from opal.classify import ClusterPoints, Detection, Measurement, make_detection, measure_cluster
+from opal.cloud import StereoGeometry, reproject_points
+from opal.cluster import cluster_top_view, merge_split_clusters, suppress_boxes
+from opal.config import (
+    ClassifyConfig,
+    ClusterConfig,
+    GroundConfig,
+    PreprocessConfig,
+    RoiConfig,
+    StereoConfig,
+    StereoErrorConfig,
+)
+from opal.ground import AttitudePrior, GroundModel, fit_ground, local_ground_offset, recover_obstacles
+from opal.preprocess import preprocess_image, to_gray
+from opal.roi import Roi, select_roi
+from opal.status import StatusCode
+from opal.stereo import Disparity, StereoMatcher, textured_mask
+
+log = logging.getLogger(__name__)
+
+STAGES = ("preprocess", "rectify", "roi", "stereo", "ground", "cloud", "cluster", "classify")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class DetectorSettings:
+    """The config sections the detector's stages use."""
+
+    preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
+    roi: RoiConfig = field(default_factory=RoiConfig)
+    stereo: StereoConfig = field(default_factory=StereoConfig)
+    ground: GroundConfig = field(default_factory=GroundConfig)
+    cluster: ClusterConfig = field(default_factory=ClusterConfig)
+    classify: ClassifyConfig = field(default_factory=ClassifyConfig)
+    stereo_error: StereoErrorConfig = field(default_factory=StereoErrorConfig)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class StageTimings:
+    """Milliseconds each stage took in one frame (0 for a stage not reached)."""
+
+    preprocess: float = 0.0
+    rectify: float = 0.0
+    roi: float = 0.0
+    stereo: float = 0.0
+    ground: float = 0.0
+    cloud: float = 0.0
+    cluster: float = 0.0
+    classify: float = 0.0
+
+    @property
+    def total(self) -> float:
+        """Sum over the stages."""
+        return sum(getattr(self, name) for name in STAGES)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class DetectionResult:
+    """One frame's outcome: the obstacles seen, and why the frame is what it is.
+
+    rejected: clusters measured but judged no obstacle (walkable, floating), for analysis.
+    disparity, ground, roi: the intermediate results, for pictures; None when not reached.
+    """
+
+    detections: tuple[Detection, ...]
+    status: StatusCode
+    message: str
+    timings_ms: StageTimings
+    rejected: tuple[Measurement, ...] = ()
+    disparity: Disparity | None = None
+    ground: GroundModel | None = None
+    roi: Roi | None = None
+
+
+class _Clock:
+    """Collects stage durations."""
+
+    def __init__(self) -> None:
+        self.ms: dict[str, float] = {}
+        self._start = time.perf_counter()
+
+    def lap(self, stage: str) -> None:
+        now = time.perf_counter()
+        self.ms[stage] = self.ms.get(stage, 0.0) + 1000.0 * (now - self._start)
+        self._start = now
+
+    def timings(self) -> StageTimings:
+        return StageTimings(**self.ms)
+
+
+class Detector:
+    """The per-frame obstacle detector of one calibration; rectification maps built once.
+
+    Example:
+        detector = Detector(calibration, DetectorSettings())
+        result = detector.detect(left, right)
+    """
+
+    def __init__(self, calibration: StereoCalibration, settings: DetectorSettings) -> None:
+        self.calibration = calibration
+        self.settings = settings
+        self.failure = ""
+        self.rectification: Rectification | None = None
+        try:
+            self.rectification = build_rectification(calibration)
+            maps = (*self.rectification.map_left, *self.rectification.map_right)
+            if not all(np.all(np.isfinite(m)) for m in (self.rectification.P_left, self.rectification.P_right)):
+                raise ValueError("rectified projections are not finite")
+            if any(m.size == 0 for m in maps):
+                raise ValueError("empty rectification maps")
+            T_rover_raw = mount_transform(calibration.mount)
+            T_raw_rect = np.eye(4)
+            T_raw_rect[:3, :3] = self.rectification.R_left.T
+            self.geometry = StereoGeometry(
+                focal_px=self.rectification.focal_px, cx_px=self.rectification.cx_px,
+                cy_px=self.rectification.cy_px, baseline_m=self.rectification.baseline_m,
+                T_rover_camera=T_rover_raw @ T_raw_rect, image_size=calibration.image_size,
+            )
+        except (cv2.error, ValueError) as exc:
+            self.failure = f"calibration unusable: {exc}"
+            return
+        self.matcher = StereoMatcher(settings.stereo)
+
+    def detect(self, left: np.ndarray, right: np.ndarray, *, prior: AttitudePrior | None = None) -> DetectionResult:
+        """Detect the rocks in one raw stereo pair. Never raises: failures are status codes.
+
+        Args:
+            left, right: (H, W) or (H, W, 3) uint8 raw images of the calibration's size.
+            prior: The rover's attitude from the IMU, when known.
+        """
+        clock = _Clock()
+        if self.failure:
+            return DetectionResult(detections=(), status=StatusCode.BAD_CALIBRATION, message=self.failure,
+                                   timings_ms=clock.timings())
+        problem = self._check_input(left, right)
+        if problem:
+            return DetectionResult(detections=(), status=StatusCode.BAD_FRAME, message=problem,
+                                   timings_ms=clock.timings())
+        try:
+            return self._detect(left, right, prior or AttitudePrior(), clock)
+        except Exception as exc:  # noqa: BLE001 - the rover must get a report, whatever happened
+            log.exception("detect failed")
+            return DetectionResult(detections=(), status=StatusCode.INTERNAL_ERROR,
+                                   message=f"internal error: {type(exc).__name__}: {exc}", timings_ms=clock.timings())
+
+    def _check_input(self, left: np.ndarray, right: np.ndarray) -> str:
+        w, h = self.calibration.image_size
+        for name, image in (("left", left), ("right", right)):
+            if not isinstance(image, np.ndarray) or image.size == 0:
+                return f"{name} image is empty"
+            if image.dtype != np.uint8 or image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] != 3):
+                return f"{name} image must be 8-bit gray or BGR, got {image.dtype} {image.shape}"
+            if image.shape[:2] != (h, w):
+                return f"{name} image is {image.shape[1]}x{image.shape[0]}, the calibration is for {w}x{h}"
+        return ""
+
+    def _detect(self, left: np.ndarray, right: np.ndarray, prior: AttitudePrior, clock: _Clock) -> DetectionResult:
+        s = self.settings
+        gray_left = preprocess_image(left, config=s.preprocess)
+        gray_right = preprocess_image(right, config=s.preprocess)
+        clock.lap("preprocess")
+        rect_left, rect_right = rectify_pair(gray_left, gray_right, self.rectification)
+        # texture is judged on the camera's own image: CLAHE makes sensor noise look like texture
+        raw_left = cv2.remap(to_gray(left), *self.rectification.map_left, cv2.INTER_LINEAR)
+        clock.lap("rectify")
+        if float(rect_left.std()) < 2.0 or float(rect_right.std()) < 2.0:
+            return DetectionResult(detections=(), status=StatusCode.LOW_TEXTURE,
+                                   message="image is uniform: nothing to match", timings_ms=clock.timings())
+        roi = select_roi(rect_left, num_disparities=s.stereo.num_disparities, config=s.roi)
+        clock.lap("roi")
+        crop = self.matcher.compute(rect_left[roi.top:roi.bottom], rect_right[roi.top:roi.bottom])
+        h, w = rect_left.shape
+        disparity_px = np.full((h, w), np.nan, np.float32)
+        confidence = np.zeros((h, w), np.float32)
+        disparity_px[roi.top:roi.bottom, roi.left:roi.right] = crop.disparity_px[:, roi.left:roi.right]
+        textured = np.zeros((h, w), dtype=bool)
+        textured[roi.top:roi.bottom] = textured_mask(
+            raw_left[roi.top:roi.bottom], window_px=s.stereo.texture_window_px,
+            min_gradient=s.stereo.min_gradient, margin_px=s.stereo.block_size // 2 + 1)
+        disparity_px[~textured] = np.nan
+        confidence[roi.top:roi.bottom, roi.left:roi.right] = crop.confidence[:, roi.left:roi.right]
+        disparity = Disparity(disparity_px=disparity_px, confidence=confidence)
+        clock.lap("stereo")
+        below = disparity_px[roi.horizon_row:roi.bottom, roi.left:roi.right]
+        valid_share = float(np.isfinite(below).mean()) if below.size else 0.0
+        if valid_share < 0.05:
+            swapped = self._looks_swapped(rect_left, rect_right)
+            status = StatusCode.BAD_FRAME if swapped else StatusCode.LOW_TEXTURE
+            message = ("left and right images look swapped" if swapped else
+                       f"too little texture: {100 * valid_share:.1f}% of the pixels matched")
+            return DetectionResult(detections=(), status=status, message=message, timings_ms=clock.timings(),
+                                   disparity=disparity, roi=roi)
+        fit = fit_ground(disparity, roi, self.geometry, prior=prior,
+                         nominal_height_m=float(self.calibration.mount.height_m),
+                         min_confidence=s.stereo.wls_min_confidence, config=s.ground)
+        clock.lap("ground")
+        if fit.model is None:
+            return DetectionResult(detections=(), status=StatusCode.NO_GROUND, message=f"no ground: {fit.reason}",
+                                   timings_ms=clock.timings(), disparity=disparity, roi=roi)
+        detections, rejected = self._obstacles(disparity, fit.model, roi, clock)
+        return DetectionResult(detections=detections, status=StatusCode.OK, message="", timings_ms=clock.timings(),
+                               rejected=rejected, disparity=disparity, ground=fit.model, roi=roi)
+
+    def _obstacles(self, disparity: Disparity, ground: GroundModel, roi: Roi, clock: _Clock
+                   ) -> tuple[tuple[Detection, ...], tuple[Measurement, ...]]:
+        s, geometry = self.settings, self.geometry
+        usable = np.isfinite(disparity.disparity_px) & (disparity.disparity_px > 0)
+        usable &= disparity.confidence >= s.stereo.wls_min_confidence
+        # beyond max_range_m (a minimum disparity) the stereo error is larger than any rock
+        usable &= disparity.disparity_px >= geometry.focal_baseline / s.classify.max_range_m
+        v, u = np.nonzero(usable)
+        d = disparity.disparity_px[v, u].astype(np.float64)
+        points_camera = reproject_points(u.astype(np.float64), v.astype(np.float64), d, geometry)
+        T = geometry.T_rover_camera
+        points_rover = points_camera @ T[:3, :3].T + T[:3, 3]
+        heights = ground.height_of(points_camera)
+        heights = heights - local_ground_offset(points_rover[:, 0], points_rover[:, 1], heights, config=s.ground)
+        candidate = (heights >= s.classify.base_height_m) & (heights <= s.classify.max_height_m)
+        mask = np.zeros(usable.shape, dtype=bool)
+        mask[v[candidate], u[candidate]] = True
+        kept = recover_obstacles(disparity.disparity_px, mask, geometry, min_area_m2=s.cluster.min_area_m2,
+                                 config=s.ground)[v, u] & candidate
+        u, v, d, heights = u[kept], v[kept], d[kept], heights[kept]
+        points_camera, points_rover = points_camera[kept], points_rover[kept]
+        obstacle = heights >= s.classify.obstacle_height_m
+        clock.lap("cloud")
+        labels_grid = cluster_top_view(points_rover[obstacle, 1], d[obstacle], config=s.cluster)
+        labels = labels_grid.label_of(points_rover[:, 1], d, grow_cells=1)
+        labels[obstacle] = labels_grid.label_of(points_rover[obstacle, 1], d[obstacle])
+        clock.lap("cluster")
+        ids = np.flatnonzero(np.bincount(labels[obstacle], minlength=labels_grid.grid.max() + 1)[1:]) + 1
+        # a rock's face above the obstacle line covers at least min_area * (d / b)^2 pixels
+        clusters = []
+        for k in ids:
+            members = labels == k
+            n_obstacle = int((members & obstacle).sum())
+            d_median = float(np.median(d[members & obstacle]))
+            if n_obstacle < s.cluster.min_area_m2 * (d_median / geometry.baseline_m) ** 2:
+                continue
+            clusters.append(members)
+        if clusters:
+            boxes = np.array([[u[m].min(), v[m].min(), u[m].max() + 1, v[m].max() + 1] for m in clusters], float)
+            ranges = np.array([[d[m].min(), d[m].max()] for m in clusters])
+            groups = merge_split_clusters(boxes, ranges, config=s.cluster)
+            clusters = [np.logical_or.reduce([clusters[i] for i in np.flatnonzero(groups == g)])
+                        for g in range(groups.max() + 1)]
+        measurements = []
+        camera_x = float(T[0, 3])
+        for members in clusters:
+            points = ClusterPoints(u_px=u[members], v_px=v[members], disparity_px=d[members],
+                                   points_camera_m=points_camera[members], points_rover_m=points_rover[members],
+                                   height_m=heights[members], obstacle=obstacle[members])
+            hidden = _base_hidden(points.u_px, points.v_px, points.disparity_px, disparity.disparity_px,
+                                  bottom_row=roi.bottom)
+            measurements.append(measure_cluster(points, camera_x_m=camera_x, base_hidden=hidden,
+                                                config=s.classify))
+        accepted = [m for m in measurements if not m.reason]
+        rejected = tuple(m for m in measurements if m.reason)
+        if accepted:
+            boxes = np.array([m.box_rectified_px for m in accepted], dtype=float)
+            order = suppress_boxes(boxes, np.array([m.n_points for m in accepted], float), iou=s.cluster.nms_iou)
+            accepted = [accepted[i] for i in order]
+        detections = tuple(
+            make_detection(m, self._raw_box(m.box_rectified_px), geometry, k_px=s.stereo_error.k_px)
+            for m in sorted(accepted, key=lambda m: m.distance_m)
+        )
+        clock.lap("classify")
+        return detections, rejected
+
+    def _raw_box(self, box: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
+        """The rectified box's outline mapped into the raw left image, clipped to it."""
+        x0, y0, x1, y1 = box
+        xs = np.linspace(x0, x1, 5)
+        ys = np.linspace(y0, y1, 5)
+        outline = np.array([(x, y) for x in xs for y in (y0, y1)] + [(x, y) for y in ys for x in (x0, x1)], float)
+        raw = rectified_to_raw_pixels(outline, self.rectification, self.calibration)
+        w, h = self.calibration.image_size
+        bx0, by0 = np.clip(np.floor(raw.min(axis=0)), 0, [w - 1, h - 1]).astype(int)
+        bx1, by1 = np.clip(np.ceil(raw.max(axis=0)), 1, [w, h]).astype(int)
+        return int(bx0), int(by0), int(max(bx1, bx0 + 1)), int(max(by1, by0 + 1))
+
+    def _looks_swapped(self, left: np.ndarray, right: np.ndarray) -> bool:
+        """Whether the pair matches far better the other way round (a cheap, quarter-size test)."""
+        small_left, small_right = (cv2.pyrDown(cv2.pyrDown(img)) for img in (left, right))
+        matcher = cv2.StereoSGBM_create(minDisparity=0, numDisparities=32, blockSize=5)
+        forward = float((matcher.compute(small_left, small_right) >= 0).mean())
+        backward = float((matcher.compute(small_right, small_left) >= 0).mean())
+        return backward > max(2.0 * forward, 0.3)
+
+
+
+def _base_hidden(u_px: np.ndarray, v_px: np.ndarray, d_px: np.ndarray, disparity_px: np.ndarray, *,
+                 bottom_row: int) -> bool:
+    """Whether a cluster's base cannot be seen: cut by the ROI's bottom, or behind something nearer.
+
+    Below the cluster's lowest pixels, something nearer has a larger disparity; the ground
+    behind a floating mismatch has a smaller one.
+    """
+    if int(v_px.max()) >= bottom_row - 3:
+        return True
+    columns = np.unique(u_px)
+    lowest = np.array([v_px[u_px == c].max() for c in columns[:: max(1, columns.size // 16)]])
+    sample_columns = columns[:: max(1, columns.size // 16)]
+    below = []
+    for c, row in zip(sample_columns, lowest):
+        strip = disparity_px[row + 2:min(row + 8, disparity_px.shape[0]), c]
+        below.extend(strip[np.isfinite(strip)].tolist())
+    if not below:
+        return False
+    return float(np.median(below)) > float(np.median(d_px)) + 1.0

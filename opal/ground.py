@@ -1,0 +1,388 @@
+"""The ground: V-disparity Hough estimate, RANSAC plane, curved profile, and obstacle recovery.
+
+Thesis 6.6 fits one line in V-disparity. That line is a flat-world, zero-roll model: the gait
+rolls the camera 1-2 degrees, which tilts the ground's disparity across each row by several
+pixels, and the strips left over become wide, low false obstacles. A ground plane, however,
+is *linear* in disparity space, d = alpha (u - cx) + beta (v - cy) + gamma, so it is fitted
+there: a Hough line in the V-disparity of each vertical strip of the image (the thesis' step,
+where roll only shifts the line between strips), one plane through the strips' lines, then
+RANSAC (scikit-learn) on the points near it with every hypothesis checked for plausibility.
+A per-distance height profile on top of the plane follows slopes and crater rims, limited to
+slopes a ground can have, so a rock face is never absorbed into the ground.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from opal.cloud import StereoGeometry, reproject_points
+from opal.config import GroundConfig
+from opal.roi import Roi
+from opal.stereo import Disparity
+
+STRIPS = 6  # vertical strips for the per-strip V-disparity Hough
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class AttitudePrior:
+    """The rover's attitude relative to the ground as expected for this frame.
+
+    From the IMU (``measured=True``; the ground is taken as level, so a slope shows as a
+    difference within ``attitude_tolerance_rad``), or nothing known (``measured=False``:
+    pitch and roll 0 within ``attitude_range_rad``).
+    """
+
+    pitch_rad: float = 0.0
+    roll_rad: float = 0.0
+    measured: bool = False
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class GroundModel:
+    """A fitted ground: a plane plus a height profile along the forward distance.
+
+    Plane (rectified camera frame): points X with n . X = h, n the unit normal toward the
+    ground, h the camera height; in disparity space d = alpha (u - cx) + beta (v - cy) + gamma.
+    profile_forward_m, profile_height_m: (K,) local ground height above the plane against the
+    forward distance along the plane (increasing), interpolated between, flat beyond.
+    pitch_rad, roll_rad: the rover's attitude relative to this ground.
+    """
+
+    alpha: float
+    beta: float
+    gamma: float
+    normal_camera: np.ndarray
+    height_m: float
+    pitch_rad: float
+    roll_rad: float
+    inlier_fraction: float
+    profile_forward_m: np.ndarray
+    profile_height_m: np.ndarray
+    geometry: StereoGeometry
+
+    @property
+    def forward_camera(self) -> np.ndarray:
+        """(3,) unit vector along the plane in the direction the camera looks."""
+        n = self.normal_camera
+        t = np.array([0.0, 0.0, 1.0]) - n[2] * n
+        return t / np.linalg.norm(t)
+
+    def plane_disparity(self, u_px: np.ndarray, v_px: np.ndarray) -> np.ndarray:
+        """Disparity of the plane at rectified pixels (same shape as u_px)."""
+        g = self.geometry
+        return self.alpha * (u_px - g.cx_px) + self.beta * (v_px - g.cy_px) + self.gamma
+
+    def height_of(self, points_camera_m: np.ndarray) -> np.ndarray:
+        """(N,) height of (N, 3) camera-frame points above the local ground (profile included)."""
+        above_plane = self.height_m - points_camera_m @ self.normal_camera
+        forward = points_camera_m @ self.forward_camera
+        local = np.interp(forward, self.profile_forward_m, self.profile_height_m)
+        return above_plane - local
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class GroundFit:
+    """The outcome of a ground fit: a model, or why there is no plausible ground (status 10)."""
+
+    model: GroundModel | None
+    reason: str = ""
+
+
+def _plane_from_disparity(alpha: float, beta: float, gamma: float, geometry: StereoGeometry
+                          ) -> tuple[np.ndarray, float]:
+    """Normal (toward the ground) and camera height of the disparity-space plane."""
+    b, f = geometry.baseline_m, geometry.focal_px
+    w = np.array([alpha, beta, gamma / f])  # = (b / h) n
+    norm = float(np.linalg.norm(w))
+    if not np.isfinite(norm) or norm <= 0:
+        return np.array([0.0, 1.0, 0.0]), np.inf
+    return w / norm, b / norm
+
+
+def _attitude_of(normal_camera: np.ndarray, geometry: StereoGeometry) -> tuple[float, float]:
+    """Rover pitch and roll relative to a ground with this (downward) camera-frame normal."""
+    up_rover = -(geometry.T_rover_camera[:3, :3] @ normal_camera)
+    pitch = float(np.arctan2(-up_rover[0], up_rover[2]))
+    roll = float(np.arctan2(up_rover[1], up_rover[2]))
+    return pitch, roll
+
+
+def expected_plane(prior: AttitudePrior, geometry: StereoGeometry) -> tuple[float, float, float, float]:
+    """(alpha, beta, gamma, camera height) of the ground the prior attitude predicts."""
+    c, s = np.cos(prior.pitch_rad), np.sin(prior.pitch_rad)
+    cr, sr = np.cos(prior.roll_rad), np.sin(prior.roll_rad)
+    # up = (Ry(pitch) Rx(roll))^T e_z, the ground's up direction seen from the rover
+    up_rover = np.array([-s * cr, sr, c * cr])
+    up_rover /= np.linalg.norm(up_rover)
+    R_camera_rover = geometry.T_rover_camera[:3, :3].T
+    n = -(R_camera_rover @ up_rover)
+    h = float(up_rover @ geometry.T_rover_camera[:3, 3])  # the rover origin is on the ground
+    b, f = geometry.baseline_m, geometry.focal_px
+    return b * n[0] / h, b * n[1] / h, b * n[2] * f / h, h
+
+
+def _plausible(alpha: float, beta: float, gamma: float, geometry: StereoGeometry, prior: AttitudePrior,
+               nominal_height_m: float, config: GroundConfig) -> str:
+    """'' when the plane is a ground the rover can stand on, else why not."""
+    normal, height = _plane_from_disparity(alpha, beta, gamma, geometry)
+    if not abs(height - nominal_height_m) <= config.height_tolerance * nominal_height_m:
+        return f"camera {height:.3f} m above the fitted ground, expected {nominal_height_m:.3f} m"
+    pitch, roll = _attitude_of(normal, geometry)
+    tolerance = config.attitude_tolerance_rad if prior.measured else config.attitude_range_rad
+    if abs(pitch - prior.pitch_rad) > tolerance or abs(roll - prior.roll_rad) > tolerance:
+        return (f"fitted ground pitch {np.degrees(pitch):.1f} deg, roll {np.degrees(roll):.1f} deg; "
+                f"expected {np.degrees(prior.pitch_rad):.1f}, {np.degrees(prior.roll_rad):.1f} "
+                f"within {np.degrees(tolerance):.0f} deg")
+    return ""
+
+
+def _hough_line(u: np.ndarray, v: np.ndarray, d: np.ndarray, rows: tuple[int, int], max_d: int,
+                config: GroundConfig) -> list[tuple[float, float]]:
+    """Candidate ground lines d = slope * v + offset of one strip's V-disparity, by votes."""
+    top, bottom = rows
+    n_rows = bottom - top
+    if u.size < 50 or n_rows < 8:
+        return []
+    vdisp = np.zeros((n_rows, max_d), dtype=np.float32)
+    np.add.at(vdisp, (v.astype(np.int64) - top, np.clip(np.rint(d).astype(np.int64), 0, max_d - 1)), 1.0)
+    # each row's strong cells vote; rows near the camera hold more pixels, so normalise per row
+    row_max = vdisp.max(axis=1, keepdims=True)
+    binary = ((vdisp >= np.maximum(2.0, 0.3 * row_max)) & (vdisp > 0)).astype(np.uint8) * 255
+    votes = max(int(config.hough_votes_fraction * n_rows), 8)
+    lines = cv2.HoughLines(binary, 1, np.pi / 360, votes)
+    if lines is None:
+        return []
+    candidates = []
+    for rho, theta in lines[:, 0, :]:
+        c, s = np.cos(theta), np.sin(theta)
+        if abs(c) < 1e-6:
+            continue
+        # x cos + y sin = rho, x = d, y = v - top  ->  d = (rho - (v - top) sin) / cos
+        slope = -s / c
+        offset = rho / c + top * s / c
+        if slope > 0:  # the ground's disparity grows toward the bottom of the image
+            candidates.append((float(slope), float(offset)))
+    return candidates
+
+
+def _initial_plane(u: np.ndarray, v: np.ndarray, d: np.ndarray, roi: Roi, geometry: StereoGeometry,
+                   prior: AttitudePrior, nominal_height_m: float, max_d: int, config: GroundConfig
+                   ) -> tuple[float, float, float] | None:
+    """Per-strip Hough lines -> one plane (roll from the lines' offsets across the strips)."""
+    edges = np.linspace(roi.left, roi.right, STRIPS + 1)
+    centres, slopes, offsets = [], [], []
+    a0 = expected_plane(prior, geometry)[0]
+    for left, right in zip(edges[:-1], edges[1:]):
+        inside = (u >= left) & (u < right)
+        centre = 0.5 * (left + right)
+        for slope, offset in _hough_line(u[inside], v[inside], d[inside], (roi.horizon_row, roi.bottom),
+                                         max_d, config):
+            # as a plane through this strip's centre with the prior's roll
+            beta = slope
+            gamma = offset + slope * geometry.cy_px - a0 * (centre - geometry.cx_px)
+            if not _plausible(a0, beta, gamma, geometry, prior, nominal_height_m, config):
+                centres.append(centre)
+                slopes.append(beta)
+                offsets.append(offset + slope * geometry.cy_px)  # d at (strip centre, cy)
+                break
+    if len(centres) < 2:
+        return None
+    centres, slopes, offsets = map(np.asarray, (centres, slopes, offsets))
+    # d(strip centre, cy) = alpha (centre - cx) + gamma: a line across the strips
+    alpha, gamma = np.polyfit(centres - geometry.cx_px, offsets, 1)
+    return float(alpha), float(np.median(slopes)), float(gamma)
+
+
+def fit_ground(disparity: Disparity, roi: Roi, geometry: StereoGeometry, *, prior: AttitudePrior,
+               nominal_height_m: float, min_confidence: float, config: GroundConfig) -> GroundFit:
+    """Fit the ground of one frame.
+
+    Args:
+        disparity: The frame's disparity, full image size, NaN where invalid or outside the ROI.
+        roi: The region matched; the ground is sought below ``roi.horizon_row``.
+        geometry: The rectified camera.
+        prior: The attitude the IMU gives, or none.
+        nominal_height_m: The camera's height above the ground under the rover (the mount's).
+        min_confidence: WLS confidence below which a pixel does not vote.
+
+    Returns:
+        The model, or no model with the reason (the caller reports status 10).
+    """
+    from sklearn.linear_model import LinearRegression, RANSACRegressor
+
+    stride = config.sample_stride_px
+    sub = disparity.disparity_px[roi.horizon_row:roi.bottom:stride, roi.left:roi.right:stride]
+    conf = disparity.confidence[roi.horizon_row:roi.bottom:stride, roi.left:roi.right:stride]
+    rows, cols = np.nonzero(np.isfinite(sub) & (sub > 0) & (conf >= min_confidence))
+    if rows.size < 200:
+        return GroundFit(model=None, reason=f"only {rows.size} usable disparities below the horizon")
+    v = (roi.horizon_row + rows * stride).astype(np.float64)
+    u = (roi.left + cols * stride).astype(np.float64)
+    d = sub[rows, cols].astype(np.float64)
+    max_d = int(np.ceil(np.nanmax(d))) + 2
+
+    X = np.stack([u - geometry.cx_px, v - geometry.cy_px], axis=1)
+    initial = _initial_plane(u, v, d, roi, geometry, prior, nominal_height_m, max_d, config)
+    near = np.ones(d.size, dtype=bool)  # no Hough estimate: RANSAC searches every point
+    if initial is not None:
+        a0, b0, g0 = initial
+        near = np.abs(d - (a0 * X[:, 0] + b0 * X[:, 1] + g0)) <= config.band_px
+        if near.sum() < 50:
+            near[:] = True
+
+    def valid_model(model, X_sample, y_sample) -> bool:
+        alpha, beta = model.coef_
+        return not _plausible(alpha, beta, model.intercept_, geometry, prior, nominal_height_m, config)
+
+    ransac = RANSACRegressor(
+        LinearRegression(), min_samples=3, residual_threshold=config.ransac_residual_px,
+        max_trials=config.ransac_max_trials, is_model_valid=valid_model, random_state=0,
+    )
+    try:
+        ransac.fit(X[near], d[near])
+    except ValueError as exc:  # no valid consensus set
+        return GroundFit(model=None, reason=f"no plausible ground plane ({exc})")
+    alpha, beta = (float(c) for c in ransac.estimator_.coef_)
+    gamma = float(ransac.estimator_.intercept_)
+    reason = _plausible(alpha, beta, gamma, geometry, prior, nominal_height_m, config)
+    plane_d = alpha * X[:, 0] + beta * X[:, 1] + gamma
+    inliers = np.abs(d - plane_d) <= config.ransac_residual_px
+    fraction = float(inliers.mean())
+    if reason:
+        return GroundFit(model=None, reason=reason)
+    if fraction < config.min_inlier_fraction:
+        return GroundFit(model=None, reason=f"only {100 * fraction:.0f}% of the disparities fit a ground plane")
+    normal, height = _plane_from_disparity(alpha, beta, gamma, geometry)
+    pitch, roll = _attitude_of(normal, geometry)
+    base = GroundModel(alpha=alpha, beta=beta, gamma=gamma, normal_camera=normal, height_m=height,
+                       pitch_rad=pitch, roll_rad=roll, inlier_fraction=fraction,
+                       profile_forward_m=np.zeros(1), profile_height_m=np.zeros(1), geometry=geometry)
+    forward, heights = _fit_profile(u, v, d, plane_d, base, roi, config)
+    return GroundFit(model=GroundModel(
+        alpha=alpha, beta=beta, gamma=gamma, normal_camera=normal, height_m=height, pitch_rad=pitch,
+        roll_rad=roll, inlier_fraction=fraction, profile_forward_m=forward, profile_height_m=heights,
+        geometry=geometry,
+    ))
+
+
+def _fit_profile(u: np.ndarray, v: np.ndarray, d: np.ndarray, plane_d: np.ndarray, plane: GroundModel,
+                 roi: Roi, config: GroundConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The ground's height above the plane against forward distance, slope-limited.
+
+    Per band of image rows, the median residual of the points that agree with the ground
+    (most of a row is ground; a rock is a minority); then, from near to far, no rise or fall
+    steeper than ``profile_max_slope_rad`` plus the stereo noise of that range.
+    """
+    geometry = plane.geometry
+    forward, heights = [], []
+    for top in range(roi.horizon_row, roi.bottom, config.profile_bin_px):
+        in_bin = (v >= top) & (v < top + config.profile_bin_px)
+        count = int(in_bin.sum())
+        if count < 20:
+            continue
+        residual = d[in_bin] - plane_d[in_bin]
+        tolerance = np.maximum(2.0, 0.25 * np.abs(plane_d[in_bin]))
+        agree = np.abs(residual) <= tolerance
+        if agree.sum() < max(config.profile_min_support * count, 15):
+            continue
+        v_centre = top + config.profile_bin_px / 2.0
+        d_ground = float(np.median(d[in_bin][agree]))
+        if d_ground <= 0.5:
+            continue
+        point = reproject_points(np.array([geometry.cx_px]), np.array([v_centre]), np.array([d_ground]), geometry)[0]
+        forward.append(float(point @ plane.forward_camera))
+        heights.append(float(plane.height_m - point @ plane.normal_camera))
+    if not forward:
+        return np.zeros(1), np.zeros(1)
+    order = np.argsort(forward)
+    forward_m = np.asarray(forward)[order]
+    height_m = np.asarray(heights)[order]
+    slope = np.tan(config.profile_max_slope_rad)
+    limited = height_m.copy()
+    for k in range(1, limited.size):
+        # the height noise of one bin at this range: sigma_d ~ 0.5 px -> z^2 / (f b) * 0.5 * h / z
+        noise = 0.5 * forward_m[k] * plane.height_m / geometry.focal_baseline
+        step = slope * (forward_m[k] - forward_m[k - 1]) + 2.0 * noise
+        limited[k] = np.clip(limited[k], limited[k - 1] - step, limited[k - 1] + step)
+    limited = np.clip(limited, -config.profile_max_offset_m, config.profile_max_offset_m)
+    return forward_m, limited
+
+
+def local_ground_offset(forward_m: np.ndarray, lateral_m: np.ndarray, heights_m: np.ndarray, *,
+                        config: GroundConfig) -> np.ndarray:
+    """The local ground's height around each point, from a morphological opening of the top view.
+
+    Mean height per top-view cell, then a grey opening (erosion, then dilation) with a window
+    wider than any rock: it removes what stands up narrower than the window (rocks) and keeps
+    the ground's broad undulations, so a point's height is judged against the ground around
+    it, not against a plane (the progressive morphological filter of LiDAR ground filtering).
+
+    Args:
+        forward_m, lateral_m: (N,) top-view coordinates of the points (rover x, y), metres.
+        heights_m: (N,) their heights above the plane and profile.
+
+    Returns:
+        (N,) the local ground under each point, within +-``local_max_offset_m``.
+    """
+    from scipy import ndimage
+
+    if heights_m.size == 0:
+        return np.zeros(0)
+    cell = config.local_cell_m
+    ix = np.floor((forward_m - forward_m.min()) / cell).astype(np.int64)
+    iy = np.floor((lateral_m - lateral_m.min()) / cell).astype(np.int64)
+    shape = (int(ix.max()) + 1, int(iy.max()) + 1)
+    flat = ix * shape[1] + iy
+    count = np.bincount(flat, minlength=shape[0] * shape[1])
+    total = np.bincount(flat, weights=heights_m, minlength=shape[0] * shape[1])
+    empty = count == 0
+    mean = np.where(empty, np.inf, total / np.maximum(count, 1)).reshape(shape)
+    size = max(int(round(config.local_window_m / cell)) | 1, 3)
+    eroded = ndimage.grey_erosion(mean, size=(size, size), mode="nearest")
+    eroded[~np.isfinite(eroded)] = -np.inf  # no data anywhere near: let dilation fill it
+    opened = ndimage.grey_dilation(eroded, size=(size, size), mode="nearest")
+    opened[~np.isfinite(opened)] = 0.0
+    return np.clip(opened[ix, iy], -config.local_max_offset_m, config.local_max_offset_m)
+
+
+def recover_obstacles(disparity_px: np.ndarray, candidates: np.ndarray, geometry: StereoGeometry, *,
+                      min_area_m2: float, config: GroundConfig) -> np.ndarray:
+    """Keep the candidate pixels that belong to an obstacle's column in V-disparity.
+
+    An obstacle stands upright, so in V-disparity it is a vertical run at its disparity; a
+    rock's own depth spreads that run over a band which widens as the rock comes closer
+    (thesis 8.2: a fixed band cut near rocks in half). The band of a peak at disparity d is
+    the spread of a rock ``max_rock_depth_m`` deep: d^2 L / (f b + L d).
+
+    Args:
+        disparity_px: (H, W) float32 disparity, NaN invalid.
+        candidates: (H, W) bool, pixels standing above the ground.
+        min_area_m2: Smallest obstacle face; at disparity d it covers area * (d / b)^2 pixels.
+
+    Returns:
+        (H, W) bool: the candidates inside some obstacle's band.
+    """
+    if disparity_px.shape != candidates.shape:
+        raise ValueError(f"disparity_px {disparity_px.shape} and candidates {candidates.shape} differ")
+    d = disparity_px[candidates]
+    if d.size == 0:
+        return np.zeros_like(candidates)
+    max_d = int(np.ceil(d.max())) + 2
+    counts = np.bincount(np.clip(d.astype(np.int64), 0, max_d), minlength=max_d + 1).astype(np.float64)
+    centres = np.arange(counts.size) + 0.5
+    fb, depth = geometry.focal_baseline, config.max_rock_depth_m
+    bands = np.maximum(config.min_band_px, centres**2 * depth / (fb + depth * centres))
+    # a peak's support: the candidates within its band (an obstacle spread over many bins)
+    cumulative = np.concatenate([[0.0], np.cumsum(counts)])
+    lo = np.clip(np.floor(centres - bands).astype(np.int64), 0, counts.size)
+    hi = np.clip(np.ceil(centres + bands).astype(np.int64), 0, counts.size)
+    support = cumulative[hi] - cumulative[lo]
+    needed = min_area_m2 * (centres / geometry.baseline_m) ** 2
+    keep_bin = np.zeros(counts.size, dtype=bool)
+    for k in np.flatnonzero((support >= needed) & (counts > 0)):
+        keep_bin[lo[k]:hi[k]] = True
+    bins = np.clip(np.nan_to_num(disparity_px, nan=0.0).astype(np.int64), 0, counts.size - 1)
+    return candidates & keep_bin[bins]

@@ -1,0 +1,146 @@
+"""Stereo matching: StereoSGBM (thesis table 6.2) with a confidence-aware WLS post-filter.
+
+The WLS filter (``cv2.ximgproc``) smooths the disparity along image edges and, given the right
+view's disparity, computes a left-right confidence. It also fills textureless regions with a
+neighbour's disparity: black sky, shadows, the gaps between rocks. Those fills are how phantom
+rocks, inflated boxes and bridges between rocks in line are made, so every pixel the raw
+matcher left invalid stays invalid (NaN), and the confidence goes out with the disparity.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from opal.config import StereoConfig
+
+MODES = {
+    "SGBM": cv2.STEREO_SGBM_MODE_SGBM,
+    "HH": cv2.STEREO_SGBM_MODE_HH,
+    "SGBM_3WAY": cv2.STEREO_SGBM_MODE_SGBM_3WAY,
+    "HH4": cv2.STEREO_SGBM_MODE_HH4,
+}
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class Disparity:
+    """A disparity map of the left view.
+
+    disparity_px: (H, W) float32 sub-pixel disparity, NaN where invalid.
+    confidence: (H, W) float32 in [0, 1], the WLS filter's left-right confidence (1 where it
+        was not computed).
+    """
+
+    disparity_px: np.ndarray
+    confidence: np.ndarray
+
+    def __post_init__(self) -> None:
+        if self.disparity_px.ndim != 2 or self.disparity_px.shape != self.confidence.shape:
+            raise ValueError(
+                f"disparity_px and confidence must be (H, W) alike, got {self.disparity_px.shape} "
+                f"and {self.confidence.shape}"
+            )
+        self.disparity_px.setflags(write=False)
+        self.confidence.setflags(write=False)
+
+    @property
+    def valid(self) -> np.ndarray:
+        """(H, W) bool: pixels with a disparity."""
+        return np.isfinite(self.disparity_px)
+
+
+def create_matcher(config: StereoConfig) -> cv2.StereoSGBM:
+    """Return a StereoSGBM configured as in thesis table 6.2 (P1, P2 scale with the block area)."""
+    area = config.block_size * config.block_size
+    return cv2.StereoSGBM_create(
+        minDisparity=config.min_disparity,
+        numDisparities=config.num_disparities,
+        blockSize=config.block_size,
+        P1=config.p1_per_block_area * area,
+        P2=config.p2_per_block_area * area,
+        disp12MaxDiff=config.disp12_max_diff,
+        uniquenessRatio=config.uniqueness_ratio,
+        speckleWindowSize=config.speckle_window_size,
+        speckleRange=config.speckle_range,
+        preFilterCap=config.pre_filter_cap,
+        mode=MODES[config.mode],
+    )
+
+
+class StereoMatcher:
+    """SGBM plus WLS, built once (matchers and filter are reused frame after frame)."""
+
+    def __init__(self, config: StereoConfig) -> None:
+        self.config = config
+        self.left = create_matcher(config)
+        self.right = cv2.ximgproc.createRightMatcher(self.left)
+        self.wls = cv2.ximgproc.createDisparityWLSFilter(self.left)
+        self.wls.setLambda(config.wls_lambda)
+        self.wls.setSigmaColor(config.wls_sigma_color)
+
+    def compute_raw(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """Plain SGBM: (H, W) float32 disparity, NaN where the matcher found none."""
+        _check_pair(left, right)
+        raw = self.left.compute(left, right)
+        return _to_float(raw, self.config.min_disparity)
+
+    def compute(self, left: np.ndarray, right: np.ndarray) -> Disparity:
+        """SGBM, WLS filter with left-right confidence, raw-invalid pixels kept invalid.
+
+        Args:
+            left, right: (H, W) uint8 rectified, pre-processed images.
+
+        Returns:
+            The filtered disparity and the WLS confidence (both (H, W)).
+        """
+        _check_pair(left, right)
+        raw_left = self.left.compute(left, right)
+        raw_right = self.right.compute(right, left)
+        filtered = self.wls.filter(raw_left, left, disparity_map_right=raw_right)
+        confidence = self.wls.getConfidenceMap().astype(np.float32) / 255.0
+        disparity = _to_float(filtered, self.config.min_disparity)
+        invalid = raw_left < self.config.min_disparity * 16  # SGBM marks (minDisparity - 1) * 16
+        disparity[invalid] = np.nan
+        return Disparity(disparity_px=disparity, confidence=np.clip(confidence, 0.0, 1.0))
+
+
+def textured_mask(gray: np.ndarray, *, window_px: int, min_gradient: float, margin_px: int) -> np.ndarray:
+    """Where the matcher can measure a disparity: enough texture *along the rows*.
+
+    The disparity is a shift along the rows, so only the horizontal gradient tells it; a
+    horizontal edge (a skyline) or a flat patch (black sky, a shadow) does not. The RMS of the
+    horizontal gradient in a window is compared with ``min_gradient``, measured on the image
+    as the camera gave it (CLAHE amplifies sensor noise until it looks like texture). The mask
+    is then eroded by ``margin_px``: a block straddling a textureless region takes the
+    textured side's disparity (foreground fattening, the halo round rocks against the sky).
+
+    Args:
+        gray: (H, W) uint8.
+
+    Returns:
+        (H, W) bool.
+    """
+    if gray.ndim != 2:
+        raise ValueError(f"gray must be (H, W), got {gray.shape}")
+    gradient = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3) / 8.0  # grey levels per pixel
+    rms = np.sqrt(cv2.boxFilter(gradient * gradient, -1, (window_px, window_px)))
+    mask = (rms >= min_gradient).astype(np.uint8)
+    if margin_px > 0:
+        kernel = np.ones((2 * margin_px + 1, 2 * margin_px + 1), np.uint8)
+        mask = cv2.erode(mask, kernel, borderType=cv2.BORDER_REPLICATE)
+    return mask.astype(bool)
+
+
+def _check_pair(left: np.ndarray, right: np.ndarray) -> None:
+    if left.ndim != 2 or left.dtype != np.uint8:
+        raise ValueError(f"left must be (H, W) uint8, got shape {left.shape} {left.dtype}")
+    if right.shape != left.shape or right.dtype != np.uint8:
+        raise ValueError(f"right must match left {left.shape} uint8, got {right.shape} {right.dtype}")
+
+
+def _to_float(fixed_point: np.ndarray, min_disparity: int) -> np.ndarray:
+    disparity = fixed_point.astype(np.float32) / 16.0
+    disparity[fixed_point < min_disparity * 16] = np.nan
+    return disparity
