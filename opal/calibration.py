@@ -8,6 +8,7 @@ camera 40 mm to the right of the left one has ``T_m = [-0.040, 0, 0]``.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -321,3 +322,79 @@ def rectified_to_raw_pixels(points_px: np.ndarray, rectification: Rectification,
     raw_rays = rays @ rectification.R_left  # R_left^T applied to each row
     raw, _ = cv2.projectPoints(raw_rays, np.zeros(3), np.zeros(3), calibration.K_left, calibration.dist_left)
     return raw.reshape(-1, 2)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ChessboardCalibration:
+    """The outcome of a chessboard calibration: the pair, its RMS error and the views used."""
+
+    calibration: StereoCalibration
+    rms_px: float
+    views_used: int
+    views_rejected: tuple[int, ...]  # indices where the board was not found in both images
+
+
+def find_chessboard(gray: np.ndarray, board: tuple[int, int]) -> np.ndarray | None:
+    """(cols * rows, 1, 2) float32 sub-pixel inner corners, or None when the board is not found."""
+    found, corners = cv2.findChessboardCorners(
+        gray, board, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+    if not found:
+        return None
+    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-4)
+    return cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1), criteria)
+
+
+def calibrate_chessboard(pairs: Sequence[tuple[np.ndarray, np.ndarray]], *, board: tuple[int, int],
+                         square_m: float, mount: Mount) -> ChessboardCalibration:
+    """Calibrate a stereo pair from chessboard views (OpenCV's corner search and stereoCalibrate).
+
+    Each camera is calibrated alone first (k3 fixed at 0: a 65-degree lens needs k1, k2 and the
+    tangential terms; k3 over-fits a dozen views), then both together with those intrinsics as
+    the starting guess.
+
+    Args:
+        pairs: (left, right) 8-bit images, gray or BGR, all of one size.
+        board: Inner corners (columns, rows).
+        square_m: The side of one square.
+
+    Raises:
+        ValueError: Fewer than 3 views with the board found in both images, or mixed sizes.
+    """
+    if not pairs:
+        raise ValueError("no views given")
+    size = (pairs[0][0].shape[1], pairs[0][0].shape[0])
+    objects, left_points, right_points, rejected = [], [], [], []
+    template = board_corners_m(board, square_m)
+    for index, (left, right) in enumerate(pairs):
+        if left.shape[:2] != (size[1], size[0]) or right.shape[:2] != (size[1], size[0]):
+            raise ValueError(f"view {index} is {left.shape[1]}x{left.shape[0]}, the first is {size[0]}x{size[1]}")
+        gray = [img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) for img in (left, right)]
+        corners = [find_chessboard(g, board) for g in gray]
+        if corners[0] is None or corners[1] is None:
+            rejected.append(index)
+            continue
+        objects.append(template)
+        left_points.append(corners[0])
+        right_points.append(corners[1])
+    if len(objects) < 3:
+        raise ValueError(f"the {board[0]}x{board[1]} board was found in both images of only "
+                         f"{len(objects)} of {len(pairs)} views; at least 3 are needed")
+    flags = cv2.CALIB_FIX_K3
+    _, K_left, dist_left, _, _ = cv2.calibrateCamera(objects, left_points, size, None, None, flags=flags)
+    _, K_right, dist_right, _, _ = cv2.calibrateCamera(objects, right_points, size, None, None, flags=flags)
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-9)
+    rms, K_left, dist_left, K_right, dist_right, R, T, _, _ = cv2.stereoCalibrate(
+        objects, left_points, right_points, K_left, dist_left, K_right, dist_right, size,
+        flags=cv2.CALIB_USE_INTRINSIC_GUESS | flags, criteria=criteria)
+    calibration = StereoCalibration(
+        image_size=size, K_left=K_left, dist_left=dist_left.ravel()[:5], K_right=K_right,
+        dist_right=dist_right.ravel()[:5], R=R, T_m=T.ravel(), mount=mount, reprojection_error_px=float(rms))
+    return ChessboardCalibration(calibration=calibration, rms_px=float(rms), views_used=len(objects),
+                                 views_rejected=tuple(rejected))
+
+
+def board_corners_m(board: tuple[int, int], square_m: float) -> np.ndarray:
+    """(cols * rows, 3) float32 inner-corner positions on the board plane z = 0, row by row."""
+    cols, rows = board
+    grid = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2).astype(np.float32) * np.float32(square_m)
+    return np.hstack([grid, np.zeros((grid.shape[0], 1), np.float32)])

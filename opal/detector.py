@@ -217,6 +217,11 @@ class Detector:
                          min_confidence=s.stereo.wls_min_confidence, config=s.ground)
         clock.lap("ground")
         if fit.model is None:
+            # a swapped pair matches mostly nothing, and what it matches is no ground
+            if self._looks_swapped(rect_left, rect_right):
+                return DetectionResult(detections=(), status=StatusCode.BAD_FRAME,
+                                       message="left and right images look swapped", timings_ms=clock.timings(),
+                                       disparity=disparity, roi=roi)
             return DetectionResult(detections=(), status=StatusCode.NO_GROUND, message=f"no ground: {fit.reason}",
                                    timings_ms=clock.timings(), disparity=disparity, roi=roi)
         detections, rejected = self._obstacles(disparity, fit.model, roi, clock)
@@ -302,13 +307,27 @@ class Detector:
         return int(bx0), int(by0), int(max(bx1, bx0 + 1)), int(max(by1, by0 + 1))
 
     def _looks_swapped(self, left: np.ndarray, right: np.ndarray) -> bool:
-        """Whether the pair matches far better the other way round (a cheap, quarter-size test)."""
-        small_left, small_right = (cv2.pyrDown(cv2.pyrDown(img)) for img in (left, right))
-        matcher = cv2.StereoSGBM_create(minDisparity=0, numDisparities=32, blockSize=5)
-        forward = float((matcher.compute(small_left, small_right) >= 0).mean())
-        backward = float((matcher.compute(small_right, small_left) >= 0).mean())
-        return backward > max(2.0 * forward, 0.3)
+        """Whether the pair is far more consistent read the other way round (quarter size, cheap).
 
+        Mirrored, a swapped pair is a true pair again: (flip(right), flip(left)) ~ (left, right).
+        Density alone does not tell (SGBM fills any search range with something); the share of
+        pixels passing the left-right check does.
+        """
+        small_left, small_right = (cv2.pyrDown(cv2.pyrDown(img)) for img in (left, right))
+        forward = _consistent_share(small_left, small_right)
+        backward = _consistent_share(cv2.flip(small_left, 1), cv2.flip(small_right, 1))
+        return backward > 1.3 * forward and backward > 0.2
+
+
+def _consistent_share(left: np.ndarray, right: np.ndarray) -> float:
+    """Share of pixels whose left and right disparities agree within 1 px (32-disparity SGBM)."""
+    matcher = cv2.StereoSGBM_create(minDisparity=0, numDisparities=32, blockSize=5)
+    d_left = matcher.compute(left, right).astype(np.float32) / 16.0
+    d_right = -cv2.ximgproc.createRightMatcher(matcher).compute(right, left).astype(np.float32) / 16.0
+    h, w = d_left.shape
+    columns = np.clip(np.round(np.arange(w)[None, :] - d_left).astype(np.int64), 0, w - 1)
+    back = np.take_along_axis(d_right, columns, axis=1)
+    return float(((d_left >= 0) & (np.abs(back - d_left) <= 1.0)).mean())
 
 
 def _base_hidden(u_px: np.ndarray, v_px: np.ndarray, d_px: np.ndarray, disparity_px: np.ndarray, *,

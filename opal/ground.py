@@ -243,8 +243,10 @@ def fit_ground(disparity: Disparity, roi: Roi, geometry: StereoGeometry, *, prio
     )
     try:
         ransac.fit(X[near], d[near])
-    except ValueError as exc:  # no valid consensus set
-        return GroundFit(model=None, reason=f"no plausible ground plane ({exc})")
+    except ValueError:  # every hypothesis implausible: say what the data's best plane was
+        best = LinearRegression().fit(X[near], d[near])
+        reason = _plausible(*best.coef_, best.intercept_, geometry, prior, nominal_height_m, config)
+        return GroundFit(model=None, reason=f"no plausible ground plane: {reason or 'no consensus'}")
     alpha, beta = (float(c) for c in ransac.estimator_.coef_)
     gamma = float(ransac.estimator_.intercept_)
     reason = _plausible(alpha, beta, gamma, geometry, prior, nominal_height_m, config)

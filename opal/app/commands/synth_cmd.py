@@ -21,6 +21,7 @@ more:
   opal synth all --out clips --seed 3          # every scenario, one folder each
   opal synth --preview --out clips             # every scenario and a contact sheet of them
   opal synth --list                            # the scenarios and faults
+  opal synth chessboard --out boards           # calibration views of a 9x6 board (opal calibrate)
 """
 
 
@@ -32,7 +33,8 @@ def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentP
                     "into an opal-clip/1 folder, with odometry, IMU and exact truth.json.",
         epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("scenario", nargs="?", help="scenario name, or 'all'")
+    parser.add_argument("scenario", nargs="?",
+                        help="scenario name, 'all', or 'chessboard' (calibration views for opal calibrate)")
     parser.add_argument("--out", type=Path, help="output folder (for 'all': one sub-folder a scenario)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--frames", type=int, help="number of frames (default: the scenario's walk)")
@@ -63,6 +65,8 @@ def run(args: argparse.Namespace, config: Config) -> int:
     scenario = args.scenario or ("all" if args.preview else None)
     if scenario is None:
         raise InputError("opal synth", "name a scenario (or 'all'); see opal synth --list")
+    if scenario == "chessboard":
+        return _chessboard(args, config)
     if scenario != "all" and scenario not in SCENARIOS:
         raise InputError(scenario, f"unknown scenario (known: {', '.join(SCENARIOS)}, all)")
     if args.out is None:
@@ -109,6 +113,29 @@ def run(args: argparse.Namespace, config: Config) -> int:
         per_clip = 4 if len(written) > 1 else 12
         cv2.imwrite(str(sheet_path), preview_sheet(written, per_clip, config))
         print(f"contact sheet: {sheet_path}")
+    return 0
+
+
+def _chessboard(args: argparse.Namespace, config: Config) -> int:
+    """Write 12 chessboard views per camera of the synthetic pair, and its exact calibration."""
+    from opal.calibration import save_calibration
+    from opal.synth.chessboard import render_chessboard_views
+    from opal.synth.generate import stereo_calibration
+
+    if args.out is None:
+        raise InputError("opal synth", "--out DIR is required")
+    if args.out.exists() and any(args.out.iterdir()) and not args.force:
+        raise InputError(args.out, "exists and is not empty (use --force to overwrite)")
+    calibration = stereo_calibration(config.camera, config.synth)
+    pairs = render_chessboard_views(calibration, views=args.frames or 12, seed=args.seed)
+    for side in ("left", "right"):
+        (args.out / side).mkdir(parents=True, exist_ok=True)
+    for index, (left, right) in enumerate(pairs):
+        cv2.imwrite(str(args.out / "left" / f"{index:03d}.png"), left)
+        cv2.imwrite(str(args.out / "right" / f"{index:03d}.png"), right)
+    save_calibration(calibration, args.out / "true-calibration.yaml")
+    print(f"chessboard: {len(pairs)} views of a 9x6 board, 25 mm squares -> {args.out} "
+          "(the calibration they were rendered with: true-calibration.yaml)")
     return 0
 
 

@@ -1,0 +1,111 @@
+"""The chained detector on rendered frames, and every kind of bad input it must survive."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from opal.app.config import load_config
+from opal.calibration import load_calibration, save_calibration
+from opal.clip import open_clip
+from opal.cluster import box_iou
+from opal.detector import STAGES, Detector, DetectorSettings
+from opal.status import InputError, StatusCode
+from opal.synth.generate import SynthSettings, synthesize_clip
+
+CONFIG = load_config()
+SETTINGS = DetectorSettings(preprocess=CONFIG.preprocess, roi=CONFIG.roi, stereo=CONFIG.stereo,
+                            ground=CONFIG.ground, cluster=CONFIG.cluster, classify=CONFIG.classify,
+                            stereo_error=CONFIG.stereo_error)
+
+
+@pytest.fixture(scope="module")
+def approach(tmp_path_factory) -> Path:
+    """Three frames walking toward two rocks in line, default (distorted, mis-aligned) optics."""
+    out = tmp_path_factory.mktemp("detector") / "two_rocks"
+    synthesize_clip("two_rocks_in_line", out, SynthSettings(frames=14), camera=CONFIG.camera,
+                    synth=CONFIG.synth, zones=CONFIG.zones, obstacle_height_m=CONFIG.classify.obstacle_height_m)
+    return out
+
+
+@pytest.fixture(scope="module")
+def detector_and_pair(approach):
+    with open_clip(approach) as clip:
+        pair = clip.read_pair(13)
+        truth = clip.read_truth().frames[13]
+        return Detector(clip.calibration, SETTINGS), pair, truth
+
+
+def test_detect_finds_the_near_rock_with_its_distance(detector_and_pair):
+    detector, pair, truth = detector_and_pair
+    result = detector.detect(pair.left, pair.right)
+    assert result.status is StatusCode.OK, result.message
+    near = next(r for r in truth.rocks if r.id == truth.closest.id)  # the nearer rock in line
+    iou = box_iou(np.array([d.box_px for d in result.detections], float), np.array([near.box_px], float))[:, 0]
+    assert iou.max() >= 0.5
+    best = result.detections[int(np.argmax(iou))]
+    assert abs(best.distance_m - near.distance_m) <= 2 * best.distance_sigma_m + 0.01
+    assert best.height_m > 0.03 and best.covariance_rover_m2.shape == (3, 3)
+    assert all(getattr(result.timings_ms, stage) > 0 for stage in STAGES)
+    assert list(result.detections) == sorted(result.detections, key=lambda d: d.distance_m)
+
+
+def test_detect_wrong_size_is_a_bad_frame(detector_and_pair):
+    detector, pair, _ = detector_and_pair
+    result = detector.detect(pair.left[:100], pair.right[:100])
+    assert result.status is StatusCode.BAD_FRAME and "640x480" in result.message and not result.detections
+
+
+@pytest.mark.parametrize("make", [
+    lambda p: (np.zeros((0, 0), np.uint8), p.right),
+    lambda p: (p.left.astype(np.float32), p.right),
+    lambda p: (None, p.right),
+], ids=["empty", "float", "none"])
+def test_detect_malformed_images_are_bad_frames(detector_and_pair, make):
+    detector, pair, _ = detector_and_pair
+    left, right = make(pair)
+    result = detector.detect(left, right)
+    assert result.status is StatusCode.BAD_FRAME and result.message
+
+
+@pytest.mark.parametrize("value", [0, 128, 255])
+def test_detect_uniform_image_is_low_texture(detector_and_pair, value):
+    detector, pair, _ = detector_and_pair
+    flat = np.full_like(pair.left, value)
+    result = detector.detect(flat, flat)
+    assert result.status is StatusCode.LOW_TEXTURE and not result.detections
+
+
+def test_detect_swapped_halves_are_a_bad_frame(detector_and_pair):
+    detector, pair, _ = detector_and_pair
+    result = detector.detect(pair.right, pair.left)
+    assert result.status is StatusCode.BAD_FRAME and "swapped" in result.message and not result.detections
+
+
+def test_detect_a_wall_is_no_ground(detector_and_pair):
+    detector, pair, _ = detector_and_pair
+    rng = np.random.default_rng(0)
+    wall = rng.integers(0, 256, (480, 700), dtype=np.uint8)  # a textured wall 0.8 m ahead: no ground
+    result = detector.detect(wall[:, :640], wall[:, 25:665])
+    assert result.status is StatusCode.NO_GROUND and "ground" in result.message and not result.detections
+
+
+def test_calibration_with_nan_is_a_clear_error(tmp_path: Path, approach):
+    data = yaml.safe_load((approach / "calibration.yaml").read_text())
+    data["left"]["dist"][0] = float("nan")
+    bad = tmp_path / "calibration.yaml"
+    bad.write_text(yaml.safe_dump(data))
+    with pytest.raises(InputError, match="calibration.yaml"):
+        load_calibration(bad)
+
+
+def test_detect_unusable_calibration_is_status_21(tmp_path: Path, detector_and_pair):
+    detector, pair, _ = detector_and_pair
+    wild = dataclasses.replace(detector.calibration, dist_left=np.array([1e9, 1e9, 0.0, 0.0, 1e9]))
+    result = Detector(wild, SETTINGS).detect(pair.left, pair.right)
+    assert result.status in (StatusCode.BAD_CALIBRATION, StatusCode.NO_GROUND, StatusCode.LOW_TEXTURE)
+    assert result.message

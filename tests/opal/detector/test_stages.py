@@ -1,0 +1,282 @@
+"""Each detector stage on synthetic inputs: shape, a known answer, invalid input, an edge case."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from opal.classify import ClusterPoints, first_dense_bin, measure_cluster
+from opal.cloud import StereoGeometry, distance_sigma_m, reproject_points, stereo_covariance
+from opal.cluster import box_iou, cluster_top_view, merge_split_clusters, suppress_boxes
+from opal.config import (
+    ClassifyConfig,
+    ClusterConfig,
+    GroundConfig,
+    PreprocessConfig,
+    RoiConfig,
+    StereoConfig,
+)
+from opal.ground import AttitudePrior, expected_plane, fit_ground, local_ground_offset, recover_obstacles
+from opal.preprocess import preprocess_image, to_gray
+from opal.roi import find_horizon_row, select_roi
+from opal.stereo import Disparity, StereoMatcher, textured_mask
+from mapping.frames import rover_camera_transform
+
+H, W = 480, 640
+GEOMETRY = StereoGeometry(focal_px=502.0, cx_px=319.5, cy_px=239.5, baseline_m=0.04,
+                          T_rover_camera=rover_camera_transform(height_m=0.10, pitch_rad=0.0, roll_rad=0.0),
+                          image_size=(W, H))
+
+
+def _texture(shape, seed=0, blur=1.0):
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    noise = rng.normal(128, 50, shape).astype(np.float32)
+    return np.clip(cv2.GaussianBlur(noise, (0, 0), blur), 0, 255).astype(np.uint8)
+
+
+def _ground_disparity(prior=AttitudePrior(), geometry=GEOMETRY, height_scale=1.0):
+    alpha, beta, gamma, _ = expected_plane(prior, geometry)
+    v, u = np.mgrid[0:H, 0:W].astype(np.float64)
+    d = (alpha * (u - geometry.cx_px) + beta * (v - geometry.cy_px) + gamma) / height_scale
+    d[d < 1.0] = np.nan  # beyond 20 m, and the sky
+    return d.astype(np.float32)
+
+
+# --- preprocess -----------------------------------------------------------------------------
+
+def test_preprocess_image_gray_uint8_and_stretches_low_contrast():
+    low = (100 + 10 * (_texture((H, W)) / 255.0)).astype(np.uint8)
+    out = preprocess_image(np.dstack([low] * 3), config=PreprocessConfig())
+    assert out.shape == (H, W) and out.dtype == np.uint8
+    assert out.std() > 2 * low.std()  # CLAHE stretches the contrast
+
+
+def test_to_gray_rejects_other_shapes():
+    with pytest.raises(ValueError):
+        to_gray(np.zeros((4, 4, 2), np.uint8))
+
+
+# --- ROI ------------------------------------------------------------------------------------
+
+def test_find_horizon_row_at_the_sky_line():
+    image = _texture((H, W))
+    image[:150] = 5  # black sky
+    row = find_horizon_row(image, config=RoiConfig())
+    assert 145 <= row <= 152
+    roi = select_roi(image, num_disparities=64, config=RoiConfig())
+    assert roi.top == row - RoiConfig().horizon_margin_px and roi.left >= 64 and roi.bottom <= H
+
+
+def test_find_horizon_row_without_sky_is_the_top():
+    assert find_horizon_row(_texture((H, W)), config=RoiConfig()) <= 2
+
+
+def test_select_roi_horizon_at_the_bottom_keeps_a_strip():
+    image = np.full((H, W), 5, np.uint8)
+    image[-5:] = _texture((5, W))
+    roi = select_roi(image, num_disparities=64, config=RoiConfig())
+    assert roi.bottom - roi.top >= 16
+
+
+# --- matching -------------------------------------------------------------------------------
+
+def test_stereo_matcher_recovers_a_known_shift_subpixel():
+    right = _texture((H, W + 20), seed=1)
+    shift = 12
+    left = right[:, :W]
+    right = right[:, shift:shift + W]
+    disparity = StereoMatcher(StereoConfig()).compute(left, right)
+    inner = disparity.disparity_px[50:-50, 150:-50]
+    assert np.isfinite(inner).mean() > 0.95
+    assert abs(float(np.nanmedian(inner)) - shift) < 0.1
+
+
+def test_stereo_matcher_keeps_untextured_pixels_invalid_not_zero():
+    wide = _texture((H, W + 8), seed=2)
+    left, right = wide[:, :W].copy(), wide[:, 8:].copy()
+    left[200:300, 300:400] = 128
+    right[200:300, 292:392] = 128
+    disparity = StereoMatcher(StereoConfig()).compute(left, right)
+    mask = textured_mask(left, window_px=7, min_gradient=1.5, margin_px=4)
+    assert not mask[230:270, 330:370].any() and mask[50:150, 150:250].all()
+    d = disparity.disparity_px
+    assert np.isnan(d[:, :60]).all()  # no search room at the left: invalid
+    assert np.nanmin(d[:, 100:-20]) > 0.5  # invalid is NaN, never a fake 0 disparity (infinite depth)
+
+
+def test_stereo_matcher_rejects_mismatched_pair():
+    with pytest.raises(ValueError):
+        StereoMatcher(StereoConfig()).compute(np.zeros((10, 10), np.uint8), np.zeros((10, 12), np.uint8))
+
+
+# --- 3D -------------------------------------------------------------------------------------
+
+def test_reproject_points_known_point_and_invalid_is_nan():
+    f, b = GEOMETRY.focal_px, GEOMETRY.baseline_m
+    points = reproject_points(np.array([GEOMETRY.cx_px + 50.0, 10.0]), np.array([GEOMETRY.cy_px, 10.0]),
+                              np.array([f * b / 2.0, 0.0]), GEOMETRY)
+    np.testing.assert_allclose(points[0], [50 * 2.0 / f, 0.0, 2.0])
+    assert np.isnan(points[1]).all()
+
+
+def test_stereo_covariance_depth_error_grows_as_z_squared():
+    near = stereo_covariance(np.array([0.0, 0.05, 0.5]), GEOMETRY, k_px=4.0)
+    far = stereo_covariance(np.array([0.0, 0.2, 2.0]), GEOMETRY, k_px=4.0)
+    assert np.allclose(near, near.T) and np.all(np.linalg.eigvalsh(near) > 0)
+    assert np.sqrt(far[2, 2] / near[2, 2]) == pytest.approx(16.0, rel=0.02)
+    assert distance_sigma_m(2.0, GEOMETRY, k_px=4.0) == pytest.approx(4.0 * 4.0 / GEOMETRY.focal_baseline)
+
+
+# --- ground ---------------------------------------------------------------------------------
+
+def _disparity(d):
+    return Disparity(disparity_px=d, confidence=np.where(np.isfinite(d), 1.0, 0.0).astype(np.float32))
+
+
+def _roi():
+    return select_roi(np.zeros((H, W), np.uint8), num_disparities=64, config=RoiConfig())
+
+
+@pytest.mark.parametrize("pitch_deg, roll_deg", [(0.0, 0.0), (3.0, -2.0)])
+def test_fit_ground_recovers_height_and_attitude(pitch_deg, roll_deg):
+    prior = AttitudePrior(pitch_rad=np.radians(pitch_deg), roll_rad=np.radians(roll_deg))
+    rng = np.random.default_rng(0)
+    d = _ground_disparity(prior) + rng.normal(0, 0.2, (H, W)).astype(np.float32)
+    fit = fit_ground(_disparity(d), _roi(), GEOMETRY, prior=AttitudePrior(), nominal_height_m=0.10,
+                     min_confidence=0.5, config=GroundConfig())
+    assert fit.model is not None, fit.reason
+    assert fit.model.height_m == pytest.approx(0.10, abs=0.004)
+    assert np.degrees(fit.model.pitch_rad) == pytest.approx(pitch_deg, abs=0.5)
+    assert np.degrees(fit.model.roll_rad) == pytest.approx(roll_deg, abs=0.5)
+
+
+def test_fit_ground_rejects_a_ground_at_the_wrong_height():
+    d = _ground_disparity(height_scale=3.0)  # a camera 30 cm up: not our rover on its ground
+    fit = fit_ground(_disparity(d), _roi(), GEOMETRY, prior=AttitudePrior(), nominal_height_m=0.10,
+                     min_confidence=0.5, config=GroundConfig())
+    assert fit.model is None and "expected 0.100 m" in fit.reason
+
+
+def test_fit_ground_rejects_attitude_far_from_the_imu():
+    d = _ground_disparity(AttitudePrior(roll_rad=np.radians(11.0)))
+    fit = fit_ground(_disparity(d), _roi(), GEOMETRY, prior=AttitudePrior(measured=True),
+                     nominal_height_m=0.10, min_confidence=0.5, config=GroundConfig())
+    assert fit.model is None and "roll" in fit.reason
+
+
+def test_fit_ground_too_few_points_has_no_model():
+    d = np.full((H, W), np.nan, np.float32)
+    d[400, 300:350] = 10.0
+    fit = fit_ground(_disparity(d), _roi(), GEOMETRY, prior=AttitudePrior(), nominal_height_m=0.10,
+                     min_confidence=0.5, config=GroundConfig())
+    assert fit.model is None and "usable" in fit.reason
+
+
+def test_fit_ground_with_a_rock_measures_the_rock_not_the_ground():
+    d = _ground_disparity()
+    d[250:290, 300:360] = 20.0  # a face 1 m away standing 7 cm up from the ground
+    fit = fit_ground(_disparity(d), _roi(), GEOMETRY, prior=AttitudePrior(), nominal_height_m=0.10,
+                     min_confidence=0.5, config=GroundConfig())
+    v, u = np.mgrid[250:290, 300:360]
+    points = reproject_points(u.ravel().astype(float), v.ravel().astype(float), np.full(u.size, 20.0), GEOMETRY)
+    heights = fit.model.height_of(points)
+    assert heights.max() > 0.05  # the rock's top is not absorbed by the profile
+
+
+def test_local_ground_offset_follows_broad_slope_not_rocks():
+    rng = np.random.default_rng(0)
+    x, y = rng.uniform(0.3, 2.0, 20000), rng.uniform(-0.5, 0.5, 20000)
+    ground = 0.03 * x  # a broad rise
+    rock = (np.abs(x - 1.0) < 0.05) & (np.abs(y) < 0.05)
+    heights = ground + np.where(rock, 0.08, 0.0)
+    offset = local_ground_offset(x, y, heights, config=GroundConfig())
+    assert np.all(np.abs(offset[~rock] - ground[~rock]) < 0.012)
+    assert np.all(heights[rock] - offset[rock] > 0.06)
+    assert local_ground_offset(np.zeros(0), np.zeros(0), np.zeros(0), config=GroundConfig()).size == 0
+
+
+def test_recover_obstacles_keeps_a_face_and_drops_scattered_pixels():
+    d = np.full((H, W), np.nan, np.float32)
+    candidates = np.zeros((H, W), bool)
+    d[250:350, 300:360] = 30.0 + np.linspace(0, 3, 60)[None, :]  # a near face spread over disparities
+    candidates[250:350, 300:360] = True
+    rng = np.random.default_rng(1)
+    rows, cols = rng.integers(0, H, 30), rng.integers(0, W, 30)
+    keep = (rows < 240) | (rows > 360)
+    rows, cols = rows[keep], cols[keep]
+    d[rows, cols] = rng.uniform(3, 8, rows.size)
+    candidates[rows, cols] = True
+    kept = recover_obstacles(d, candidates, GEOMETRY, min_area_m2=0.0015, config=GroundConfig())
+    assert kept[250:350, 300:360].all()  # the whole near face: not cut in half
+    assert not kept[rows, cols].any()
+    with pytest.raises(ValueError):
+        recover_obstacles(d[:10], candidates, GEOMETRY, min_area_m2=0.0015, config=GroundConfig())
+
+
+# --- clusters -------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("method", ["grid", "dbscan"])
+def test_cluster_top_view_separates_two_rocks(method):
+    rng = np.random.default_rng(0)
+    lateral = np.concatenate([rng.normal(-0.2, 0.02, 500), rng.normal(0.2, 0.02, 500)])
+    disparity = np.concatenate([rng.normal(20, 0.3, 500), rng.normal(10, 0.3, 500)])
+    labels = cluster_top_view(lateral, disparity, config=ClusterConfig(method=method))
+    found = labels.label_of(lateral, disparity)
+    assert len(set(found[:500])) == 1 and len(set(found[500:])) == 1 and found[0] != found[-1]
+    empty = cluster_top_view(np.zeros(0), np.zeros(0), config=ClusterConfig(method=method))
+    assert empty.grid.max() == 0
+
+
+def test_cluster_top_view_rejects_unequal_inputs():
+    with pytest.raises(ValueError):
+        cluster_top_view(np.zeros(3), np.zeros(4), config=ClusterConfig())
+
+
+def test_box_iou_and_suppress_boxes():
+    boxes = np.array([[0, 0, 10, 10], [1, 1, 10, 10], [20, 20, 30, 30]], float)
+    assert box_iou(boxes[:1], boxes[:1])[0, 0] == pytest.approx(1.0)
+    assert box_iou(boxes[:1], boxes[2:])[0, 0] == 0.0
+    kept = suppress_boxes(boxes, np.array([5.0, 9.0, 1.0]), iou=0.5)
+    assert sorted(kept.tolist()) == [1, 2]
+
+
+def test_merge_split_clusters_joins_a_rock_split_in_two_only():
+    # the rim of a rock, split off its body at the same depth; another rock beside, and one behind
+    boxes = np.array([[100, 100, 180, 160], [150, 140, 175, 158], [400, 100, 440, 160], [110, 110, 130, 130]], float)
+    ranges = np.array([[20, 22], [20.5, 22.5], [20, 22], [10, 11]])
+    groups = merge_split_clusters(boxes, ranges, config=ClusterConfig())
+    assert groups[0] == groups[1] and len({groups[0], groups[2], groups[3]}) == 3
+
+
+# --- classification -------------------------------------------------------------------------
+
+def test_first_dense_bin_skips_sparse_outliers():
+    values = np.concatenate([[0.2, 0.25], np.full(150, 1.0) + np.linspace(0, 0.02, 150)])
+    assert first_dense_bin(values, bin_m=0.02, min_points=100) == pytest.approx(1.0, abs=0.021)
+    assert first_dense_bin(np.array([1.0, 2.0]), bin_m=0.02, min_points=100) == pytest.approx(1.05)
+    with pytest.raises(ValueError):
+        first_dense_bin(np.zeros(0), bin_m=0.02, min_points=1)
+
+
+def _cluster(heights, forward=1.0):
+    n = heights.size
+    rng = np.random.default_rng(0)
+    rover = np.stack([forward + rng.uniform(0, 0.05, n), rng.uniform(-0.05, 0.05, n), heights], axis=1)
+    return ClusterPoints(u_px=rng.integers(300, 340, n), v_px=rng.integers(200, 260, n),
+                         disparity_px=np.full(n, 20.0), points_camera_m=rover[:, [1, 2, 0]],
+                         points_rover_m=rover, height_m=heights, obstacle=heights >= 0.03)
+
+
+def test_measure_cluster_rock_walkable_and_floating():
+    config = ClassifyConfig()
+    rock = measure_cluster(_cluster(np.linspace(0.0, 0.08, 400)), camera_x_m=0.0, base_hidden=False, config=config)
+    assert rock.reason == "" and rock.height_m == pytest.approx(0.08, abs=0.005)
+    assert rock.distance_m == pytest.approx(1.0, abs=0.03)
+    pebble = measure_cluster(_cluster(np.linspace(0.0, 0.02, 400)), camera_x_m=0.0, base_hidden=False, config=config)
+    assert "walkable" in pebble.reason
+    cloud = measure_cluster(_cluster(np.linspace(0.2, 0.3, 400)), camera_x_m=0.0, base_hidden=False, config=config)
+    assert "floats" in cloud.reason
+    hidden = measure_cluster(_cluster(np.linspace(0.2, 0.3, 400)), camera_x_m=0.0, base_hidden=True, config=config)
+    assert hidden.reason == ""
