@@ -41,6 +41,8 @@ stereo:                     # thesis table 6.2 (StereoSGBM) and its WLS post-fil
   wls_sigma_color: 0.8      # and on rendered regolith; 500 / 0.8 lowered it on both
   wls_min_confidence: 0.5   # WLS left-right confidence below this: no obstacle evidence
   min_gradient: 1.5         # RMS grey levels a pixel along the rows (raw image): texture to match
+  obstacle_min_gradient: 3.0 # obstacle points need twice that (they are few, the ground is many):
+                            # measured on the 8 scenarios, precision 0.13 -> 0.68 at equal recall
   texture_window_px: 7
 
 ground:                     # thesis 6.6 + 7.3: Hough per strip, RANSAC plane, profile, plausibility

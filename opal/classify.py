@@ -97,9 +97,9 @@ def measure_cluster(points: ClusterPoints, *, camera_x_m: float, base_hidden: bo
 
     Distance comes from the points above the obstacle line only (walkable points in front of
     a rock drag it short, thesis 8.3); height is a high percentile, not the maximum, so one
-    wild point does not make a rock. A cluster whose lowest point floats above the ground is
-    no rock (a lit-up sky, a mismatched skyline, a lens flare) unless its base is hidden: cut
-    by the image border or behind something nearer (``base_hidden``).
+    wild point does not make a rock. A cluster whose lowest point floats
+    above the ground is no rock (a lit-up sky, a mismatched skyline, a lens flare) unless its
+    base is hidden: cut by the image border or behind something nearer (``base_hidden``).
     """
     heights = points.height_m
     obstacle = points.obstacle

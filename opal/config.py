@@ -250,6 +250,7 @@ class StereoConfig:
     wls_sigma_color: float = 0.8
     wls_min_confidence: float = 0.5
     min_gradient: float = 1.5  # RMS grey levels a pixel along the rows (raw image): texture to match
+    obstacle_min_gradient: float = 3.0  # texture an obstacle's points need (they are few; the ground many)
     texture_window_px: int = 7
 
     def __post_init__(self) -> None:
@@ -270,6 +271,8 @@ class StereoConfig:
         require(self.wls_lambda >= 0, "wls_lambda: must be >= 0")
         require(self.wls_sigma_color > 0, "wls_sigma_color: must be > 0")
         require(self.min_gradient >= 0, f"min_gradient: must be >= 0, got {self.min_gradient}")
+        require(self.obstacle_min_gradient >= self.min_gradient,
+                f"obstacle_min_gradient: must be >= min_gradient, got {self.obstacle_min_gradient}")
         require(self.texture_window_px >= 3, "texture_window_px: must be >= 3")
         require(
             0 <= self.wls_min_confidence <= 1,
@@ -376,3 +379,4 @@ class ClassifyConfig:
         require(self.histogram_min_points >= 1, "histogram_min_points: must be >= 1")
         require(0 < self.histogram_min_fraction <= 1, "histogram_min_fraction: must be in (0, 1]")
         require(50 <= self.height_percentile <= 100, "height_percentile: must be in [50, 100]")
+

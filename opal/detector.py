@@ -6,6 +6,7 @@ recovery -> top-view clusters -> classification -> Detections (DESIGN.md data fl
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from dataclasses import dataclass, field
@@ -37,7 +38,7 @@ from opal.ground import AttitudePrior, GroundModel, fit_ground, local_ground_off
 from opal.preprocess import preprocess_image, to_gray
 from opal.roi import Roi, select_roi
 from opal.status import StatusCode
-from opal.stereo import Disparity, StereoMatcher, textured_mask
+from opal.stereo import Disparity, StereoMatcher, texture_strength, textured_mask
 
 log = logging.getLogger(__name__)
 
@@ -188,18 +189,19 @@ class Detector:
         if float(rect_left.std()) < 2.0 or float(rect_right.std()) < 2.0:
             return DetectionResult(detections=(), status=StatusCode.LOW_TEXTURE,
                                    message="image is uniform: nothing to match", timings_ms=clock.timings())
-        roi = select_roi(rect_left, num_disparities=s.stereo.num_disparities, config=s.roi)
+        roi = select_roi(rect_left, config=s.roi)
         clock.lap("roi")
         crop = self.matcher.compute(rect_left[roi.top:roi.bottom], rect_right[roi.top:roi.bottom])
         h, w = rect_left.shape
         disparity_px = np.full((h, w), np.nan, np.float32)
         confidence = np.zeros((h, w), np.float32)
         disparity_px[roi.top:roi.bottom, roi.left:roi.right] = crop.disparity_px[:, roi.left:roi.right]
-        textured = np.zeros((h, w), dtype=bool)
-        textured[roi.top:roi.bottom] = textured_mask(
-            raw_left[roi.top:roi.bottom], window_px=s.stereo.texture_window_px,
-            min_gradient=s.stereo.min_gradient, margin_px=s.stereo.block_size // 2 + 1)
-        disparity_px[~textured] = np.nan
+        strength = np.zeros((h, w), np.float32)
+        strength[roi.top:roi.bottom] = texture_strength(raw_left[roi.top:roi.bottom],
+                                                        window_px=s.stereo.texture_window_px)
+        margin = s.stereo.block_size // 2 + 1
+        disparity_px[~textured_mask(strength, min_gradient=s.stereo.min_gradient, margin_px=margin)] = np.nan
+        obstacle_textured = textured_mask(strength, min_gradient=s.stereo.obstacle_min_gradient, margin_px=margin)
         confidence[roi.top:roi.bottom, roi.left:roi.right] = crop.confidence[:, roi.left:roi.right]
         disparity = Disparity(disparity_px=disparity_px, confidence=confidence)
         clock.lap("stereo")
@@ -224,14 +226,14 @@ class Detector:
                                        disparity=disparity, roi=roi)
             return DetectionResult(detections=(), status=StatusCode.NO_GROUND, message=f"no ground: {fit.reason}",
                                    timings_ms=clock.timings(), disparity=disparity, roi=roi)
-        detections, rejected = self._obstacles(disparity, fit.model, roi, clock)
+        detections, rejected = self._obstacles(disparity, obstacle_textured, fit.model, roi, clock)
         return DetectionResult(detections=detections, status=StatusCode.OK, message="", timings_ms=clock.timings(),
                                rejected=rejected, disparity=disparity, ground=fit.model, roi=roi)
 
-    def _obstacles(self, disparity: Disparity, ground: GroundModel, roi: Roi, clock: _Clock
-                   ) -> tuple[tuple[Detection, ...], tuple[Measurement, ...]]:
+    def _obstacles(self, disparity: Disparity, textured: np.ndarray, ground: GroundModel, roi: Roi,
+                   clock: _Clock) -> tuple[tuple[Detection, ...], tuple[Measurement, ...]]:
         s, geometry = self.settings, self.geometry
-        usable = np.isfinite(disparity.disparity_px) & (disparity.disparity_px > 0)
+        usable = np.isfinite(disparity.disparity_px) & (disparity.disparity_px > 0) & textured
         usable &= disparity.confidence >= s.stereo.wls_min_confidence
         # beyond max_range_m (a minimum disparity) the stereo error is larger than any rock
         usable &= disparity.disparity_px >= geometry.focal_baseline / s.classify.max_range_m
@@ -279,8 +281,9 @@ class Detector:
                                    height_m=heights[members], obstacle=obstacle[members])
             hidden = _base_hidden(points.u_px, points.v_px, points.disparity_px, disparity.disparity_px,
                                   bottom_row=roi.bottom)
-            measurements.append(measure_cluster(points, camera_x_m=camera_x, base_hidden=hidden,
-                                                config=s.classify))
+            measurement = measure_cluster(points, camera_x_m=camera_x, base_hidden=hidden, config=s.classify)
+            measurements.append(dataclasses.replace(
+                measurement, box_rectified_px=_box_to_ground(measurement.box_rectified_px, points, ground, roi)))
         accepted = [m for m in measurements if not m.reason]
         rejected = tuple(m for m in measurements if m.reason)
         if accepted:
@@ -330,9 +333,28 @@ def _consistent_share(left: np.ndarray, right: np.ndarray) -> float:
     return float(((d_left >= 0) & (np.abs(back - d_left) <= 1.0)).mean())
 
 
+def _box_to_ground(box: tuple[int, int, int, int], points: ClusterPoints, ground: GroundModel, roi: Roi
+                   ) -> tuple[int, int, int, int]:
+    """The box grown down to where the rock meets the ground.
+
+    The points lower than the base line are not the obstacle's, but the rock's silhouette goes
+    down to the ground: the row where the ground's disparity equals the rock's front's.
+    """
+    x0, y0, x1, y1 = box
+    front_d = float(np.percentile(points.disparity_px, 95))
+    u = float(np.median(points.u_px))
+    g = ground.geometry
+    contact = g.cy_px + (front_d - ground.gamma - ground.alpha * (u - g.cx_px)) / ground.beta
+    if not np.isfinite(contact):
+        return box
+    bottom = int(np.clip(np.ceil(contact), y1, roi.bottom))
+    return x0, y0, x1, bottom
+
+
 def _base_hidden(u_px: np.ndarray, v_px: np.ndarray, d_px: np.ndarray, disparity_px: np.ndarray, *,
                  bottom_row: int) -> bool:
-    """Whether a cluster's base cannot be seen: cut by the ROI's bottom, or behind something nearer.
+    """Whether a cluster's base cannot be seen: cut by the ROI's bottom, behind something nearer,
+    or unmatched (dark shade at the foot of a rock).
 
     Below the cluster's lowest pixels, something nearer has a larger disparity; the ground
     behind a floating mismatch has a smaller one.
@@ -342,10 +364,11 @@ def _base_hidden(u_px: np.ndarray, v_px: np.ndarray, d_px: np.ndarray, disparity
     columns = np.unique(u_px)
     lowest = np.array([v_px[u_px == c].max() for c in columns[:: max(1, columns.size // 16)]])
     sample_columns = columns[:: max(1, columns.size // 16)]
-    below = []
+    below, seen = [], 0
     for c, row in zip(sample_columns, lowest):
         strip = disparity_px[row + 2:min(row + 8, disparity_px.shape[0]), c]
         below.extend(strip[np.isfinite(strip)].tolist())
-    if not below:
-        return False
+        seen += strip.size
+    if len(below) < 0.5 * seen:  # mostly unmatched below (the rock's own shade): no evidence of floating
+        return True
     return float(np.median(below)) > float(np.median(d_px)) + 1.0

@@ -14,8 +14,8 @@ from opal.config import RoiConfig
 class Roi:
     """Rows [top, bottom) and columns [left, right) of the rectified left image kept for matching.
 
-    ``left`` is where the matcher's output starts being valid (it needs ``num_disparities``
-    columns of search to the left); the matcher still reads the columns before it.
+    ``left`` and ``right`` cut the side margins, where the matching block hangs over the
+    image's edge.
     """
 
     top: int
@@ -56,18 +56,18 @@ def find_horizon_row(gray: np.ndarray, *, config: RoiConfig) -> int:
     return int(np.percentile(first, 5))
 
 
-def select_roi(gray: np.ndarray, *, num_disparities: int, config: RoiConfig) -> Roi:
+def select_roi(gray: np.ndarray, *, config: RoiConfig) -> Roi:
     """Choose the region to match: below the horizon (minus a margin), inside the side bands.
 
     Args:
         gray: (H, W) uint8 rectified left image.
-        num_disparities: The matcher's search range; its columns at the left have no result.
     """
     h, w = gray.shape
     horizon = find_horizon_row(gray, config=config)
     top = max(horizon - config.horizon_margin_px, 0)
     bottom = h - int(round(config.bottom_fraction * h))
-    left = min(num_disparities + config.side_margin_px, w - 1)
+    # the matcher pads its input, so only the side margin is cut (where a block hangs over the edge)
+    left = min(config.side_margin_px, w - 1)
     right = w - config.side_margin_px
     if bottom - top < 16:  # the horizon at the bottom: nothing left to match but a sliver
         top = max(bottom - 16, 0)

@@ -74,16 +74,24 @@ class StereoMatcher:
 
     def __init__(self, config: StereoConfig) -> None:
         self.config = config
-        self.left = create_matcher(config)
-        self.right = cv2.ximgproc.createRightMatcher(self.left)
-        self.wls = cv2.ximgproc.createDisparityWLSFilter(self.left)
+        # createDisparityWLSFilter(matcher) quietly turns the matcher's own checks off
+        # (uniqueness 0, speckle window 0, disp12MaxDiff 1e6), so the filter is built from a
+        # throw-away copy and the matchers keep the configured checks
+        self.wls = cv2.ximgproc.createDisparityWLSFilter(create_matcher(config))
         self.wls.setLambda(config.wls_lambda)
         self.wls.setSigmaColor(config.wls_sigma_color)
+        self.left = create_matcher(config)
+        self.right = cv2.ximgproc.createRightMatcher(self.left)
+        # SGBM leaves the first min + num disparities columns empty (no room to search); padded
+        # on the left, every column is matched where its match is in view (a near rock at the
+        # left edge is otherwise never seen), and the padding is cut off again
+        self._pad = config.min_disparity + config.num_disparities
 
     def compute_raw(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         """Plain SGBM: (H, W) float32 disparity, NaN where the matcher found none."""
         _check_pair(left, right)
-        raw = self.left.compute(left, right)
+        pad = self._pad
+        raw = self.left.compute(*(_pad_left(img, pad) for img in (left, right)))[:, pad:]
         return _to_float(raw, self.config.min_disparity)
 
     def compute(self, left: np.ndarray, right: np.ndarray) -> Disparity:
@@ -96,41 +104,53 @@ class StereoMatcher:
             The filtered disparity and the WLS confidence (both (H, W)).
         """
         _check_pair(left, right)
+        pad = self._pad
+        left, right = (_pad_left(img, pad) for img in (left, right))
         raw_left = self.left.compute(left, right)
         raw_right = self.right.compute(right, left)
-        filtered = self.wls.filter(raw_left, left, disparity_map_right=raw_right)
-        confidence = self.wls.getConfidenceMap().astype(np.float32) / 255.0
+        filtered = self.wls.filter(raw_left, left, disparity_map_right=raw_right)[:, pad:]
+        confidence = self.wls.getConfidenceMap()[:, pad:].astype(np.float32) / 255.0
+        raw_left = raw_left[:, pad:]
         disparity = _to_float(filtered, self.config.min_disparity)
         invalid = raw_left < self.config.min_disparity * 16  # SGBM marks (minDisparity - 1) * 16
         disparity[invalid] = np.nan
         return Disparity(disparity_px=disparity, confidence=np.clip(confidence, 0.0, 1.0))
 
 
-def textured_mask(gray: np.ndarray, *, window_px: int, min_gradient: float, margin_px: int) -> np.ndarray:
-    """Where the matcher can measure a disparity: enough texture *along the rows*.
+def texture_strength(gray: np.ndarray, *, window_px: int) -> np.ndarray:
+    """(H, W) float32 RMS of the horizontal gradient in a window, grey levels a pixel.
 
     The disparity is a shift along the rows, so only the horizontal gradient tells it; a
-    horizontal edge (a skyline) or a flat patch (black sky, a shadow) does not. The RMS of the
-    horizontal gradient in a window is compared with ``min_gradient``, measured on the image
-    as the camera gave it (CLAHE amplifies sensor noise until it looks like texture). The mask
-    is then eroded by ``margin_px``: a block straddling a textureless region takes the
-    textured side's disparity (foreground fattening, the halo round rocks against the sky).
+    horizontal edge (a skyline) or a flat patch (black sky, a shadow) does not. Measure it on
+    the image as the camera gave it: CLAHE amplifies sensor noise until it looks like texture.
 
     Args:
         gray: (H, W) uint8.
+    """
+    if gray.ndim != 2:
+        raise ValueError(f"gray must be (H, W), got {gray.shape}")
+    gradient = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+    return np.sqrt(cv2.boxFilter(gradient * gradient, -1, (window_px, window_px)))
+
+
+def textured_mask(strength: np.ndarray, *, min_gradient: float, margin_px: int) -> np.ndarray:
+    """Where the matcher can measure a disparity: ``strength`` at least ``min_gradient``.
+
+    Eroded by ``margin_px``: a block straddling a textureless region takes the textured side's
+    disparity (foreground fattening, the halo round rocks against the sky).
 
     Returns:
         (H, W) bool.
     """
-    if gray.ndim != 2:
-        raise ValueError(f"gray must be (H, W), got {gray.shape}")
-    gradient = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3) / 8.0  # grey levels per pixel
-    rms = np.sqrt(cv2.boxFilter(gradient * gradient, -1, (window_px, window_px)))
-    mask = (rms >= min_gradient).astype(np.uint8)
+    mask = (strength >= min_gradient).astype(np.uint8)
     if margin_px > 0:
         kernel = np.ones((2 * margin_px + 1, 2 * margin_px + 1), np.uint8)
         mask = cv2.erode(mask, kernel, borderType=cv2.BORDER_REPLICATE)
     return mask.astype(bool)
+
+
+def _pad_left(image: np.ndarray, pad: int) -> np.ndarray:
+    return cv2.copyMakeBorder(image, 0, 0, pad, 0, cv2.BORDER_CONSTANT, value=0)
 
 
 def _check_pair(left: np.ndarray, right: np.ndarray) -> None:

@@ -19,7 +19,7 @@ from opal.config import (
 from opal.ground import AttitudePrior, expected_plane, fit_ground, local_ground_offset, recover_obstacles
 from opal.preprocess import preprocess_image, to_gray
 from opal.roi import find_horizon_row, select_roi
-from opal.stereo import Disparity, StereoMatcher, textured_mask
+from opal.stereo import Disparity, StereoMatcher, texture_strength, textured_mask
 from mapping.frames import rover_camera_transform
 
 H, W = 480, 640
@@ -65,8 +65,8 @@ def test_find_horizon_row_at_the_sky_line():
     image[:150] = 5  # black sky
     row = find_horizon_row(image, config=RoiConfig())
     assert 145 <= row <= 152
-    roi = select_roi(image, num_disparities=64, config=RoiConfig())
-    assert roi.top == row - RoiConfig().horizon_margin_px and roi.left >= 64 and roi.bottom <= H
+    roi = select_roi(image, config=RoiConfig())
+    assert roi.top == row - RoiConfig().horizon_margin_px and roi.left == RoiConfig().side_margin_px and roi.bottom <= H
 
 
 def test_find_horizon_row_without_sky_is_the_top():
@@ -76,7 +76,7 @@ def test_find_horizon_row_without_sky_is_the_top():
 def test_select_roi_horizon_at_the_bottom_keeps_a_strip():
     image = np.full((H, W), 5, np.uint8)
     image[-5:] = _texture((5, W))
-    roi = select_roi(image, num_disparities=64, config=RoiConfig())
+    roi = select_roi(image, config=RoiConfig())
     assert roi.bottom - roi.top >= 16
 
 
@@ -99,10 +99,11 @@ def test_stereo_matcher_keeps_untextured_pixels_invalid_not_zero():
     left[200:300, 300:400] = 128
     right[200:300, 292:392] = 128
     disparity = StereoMatcher(StereoConfig()).compute(left, right)
-    mask = textured_mask(left, window_px=7, min_gradient=1.5, margin_px=4)
+    mask = textured_mask(texture_strength(left, window_px=7), min_gradient=1.5, margin_px=4)
     assert not mask[230:270, 330:370].any() and mask[50:150, 150:250].all()
     d = disparity.disparity_px
-    assert np.isnan(d[:, :60]).all()  # no search room at the left: invalid
+    edge = d[50:-50, 12:60]  # the left edge is matched too (the matcher pads its input)
+    assert np.isfinite(edge).mean() > 0.9 and abs(float(np.nanmedian(edge)) - 8) < 0.1
     assert np.nanmin(d[:, 100:-20]) > 0.5  # invalid is NaN, never a fake 0 disparity (infinite depth)
 
 
@@ -136,7 +137,7 @@ def _disparity(d):
 
 
 def _roi():
-    return select_roi(np.zeros((H, W), np.uint8), num_disparities=64, config=RoiConfig())
+    return select_roi(np.zeros((H, W), np.uint8), config=RoiConfig())
 
 
 @pytest.mark.parametrize("pitch_deg, roll_deg", [(0.0, 0.0), (3.0, -2.0)])
@@ -280,3 +281,10 @@ def test_measure_cluster_rock_walkable_and_floating():
     assert "floats" in cloud.reason
     hidden = measure_cluster(_cluster(np.linspace(0.2, 0.3, 400)), camera_x_m=0.0, base_hidden=True, config=config)
     assert hidden.reason == ""
+
+
+def test_stereo_matcher_keeps_the_configured_checks_despite_the_wls_filter():
+    config = StereoConfig(uniqueness_ratio=15, speckle_window_size=100, speckle_range=2, disp12_max_diff=1)
+    matcher = StereoMatcher(config)
+    assert matcher.left.getUniquenessRatio() == 15 and matcher.left.getSpeckleWindowSize() == 100
+    assert matcher.left.getDisp12MaxDiff() == 1

@@ -1,0 +1,44 @@
+"""Per-frame detection accuracy of the detector on clips with truth (no tracking).
+
+usage: .venv/bin/python benchmarks/eval_detector.py CLIP... [--set section.key=value ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from opal.app.config import load_config
+from opal.app.evaluate import score_detector
+from opal.detector import DetectorSettings
+
+
+def settings_of(config) -> DetectorSettings:
+    return DetectorSettings(preprocess=config.preprocess, roi=config.roi, stereo=config.stereo,
+                            ground=config.ground, cluster=config.cluster, classify=config.classify,
+                            stereo_error=config.stereo_error)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("clips", nargs="+")
+    parser.add_argument("--set", action="append", default=[], dest="overrides")
+    args = parser.parse_args()
+    settings = settings_of(load_config(None, args.overrides))
+    totals = [0, 0, 0]
+    for clip in args.clips:
+        start = time.perf_counter()
+        score = score_detector(clip, settings)
+        totals[0] += score.true_positives
+        totals[1] += score.false_positives
+        totals[2] += score.missed
+        print(f"{clip}: {score.summary()} statuses {score.statuses} ({time.perf_counter() - start:.0f} s)",
+              flush=True)
+    tp, fp, fn = totals
+    print(f"all: P {tp / max(tp + fp, 1):.3f} R {tp / max(tp + fn, 1):.3f} (TP {tp} FP {fp} FN {fn})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
