@@ -11,13 +11,6 @@ import time
 
 from opal.app.config import load_config
 from opal.app.evaluate import score_detector
-from opal.detector import DetectorSettings
-
-
-def settings_of(config) -> DetectorSettings:
-    return DetectorSettings(preprocess=config.preprocess, roi=config.roi, stereo=config.stereo,
-                            ground=config.ground, cluster=config.cluster, classify=config.classify,
-                            stereo_error=config.stereo_error)
 
 
 def main() -> int:
@@ -25,7 +18,7 @@ def main() -> int:
     parser.add_argument("clips", nargs="+")
     parser.add_argument("--set", action="append", default=[], dest="overrides")
     args = parser.parse_args()
-    settings = settings_of(load_config(None, args.overrides))
+    settings = load_config(None, args.overrides).detector_settings()
     totals = [0, 0, 0]
     for clip in args.clips:
         start = time.perf_counter()

@@ -73,8 +73,9 @@ cluster:                    # thesis 6.7 + 6.8: top view of lateral metres x dis
   merge_containment: 0.7
   nms_iou: 0.5
 
-stereo_error:               # sigma_z = k * z^2 / (f * b), thesis eq. 7.3 (4.8 cm at 0.486 m)
-  k_px: 4.08
+stereo_error:               # sigma^2 = (k z^2 / (f b))^2 + point_sigma^2 (thesis eq. 7.3 + a floor)
+  k_px: 1.0                 # the thesis' 4.08 was its pipeline's; this one measured 0.5 (README)
+  point_sigma_m: 0.015      # the measured point wanders over the rock's face, frame to frame
 
 classify:                   # thesis 6.8 and 6.9
   obstacle_height_m: 0.03
@@ -86,6 +87,21 @@ classify:                   # thesis 6.8 and 6.9
   histogram_min_points: 100
   histogram_min_fraction: 0.1
   height_percentile: 98.0
+
+tracking:                   # tracking/: static rocks, gated GNN, a cautious lifecycle
+  gate_probability: 0.99    # chi-square gate, 3 dof: 11.34
+  process_noise_m_per_sqrt_s: 0.003
+  confirm_hits: 3           # confirmed after 3 hits within 5 frames of birth
+  confirm_window: 5
+  lost_after_misses: 2      # expected-but-missed frames in a row
+  delete_after_misses: 5
+  merge_probability: 0.5
+  min_range_m: 0.35         # nearer, the rock's foot is below the view: no miss counts
+  max_range_m: 2.5
+  miss_range_per_height: 20.0   # a rock h tall is expected to be seen within 20 h (5 cm: 1 m)
+  fov_margin_rad: 0.05235987755982988
+  max_point_height_m: 0.6
+  min_point_height_m: -0.15
 
 zones:                      # thesis 4.2.1, judged on distance - sigma_margin * sigma
   stop_m: 0.534

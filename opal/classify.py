@@ -124,17 +124,18 @@ def measure_cluster(points: ClusterPoints, *, camera_x_m: float, base_hidden: bo
 
 
 def make_detection(measurement: Measurement, box_raw_px: tuple[int, int, int, int], geometry: StereoGeometry,
-                   *, k_px: float) -> Detection:
+                   *, k_px: float, point_sigma_m: float) -> Detection:
     """A Detection in the rover frame, with the stereo covariance of its measured point."""
     point_camera = np.array(measurement.point_camera_m)
     R = geometry.T_rover_camera[:3, :3]
-    covariance = R @ stereo_covariance(point_camera, geometry, k_px=k_px) @ R.T
+    covariance = R @ stereo_covariance(point_camera, geometry, k_px=k_px, point_sigma_m=point_sigma_m) @ R.T
     camera_x = float(geometry.T_rover_camera[0, 3])
     point_rover = geometry.T_rover_camera[:3, :3] @ point_camera + geometry.T_rover_camera[:3, 3]
     position = np.array([camera_x + measurement.distance_m, measurement.lateral_m, point_rover[2]])
     return Detection(
         box_px=box_raw_px, distance_m=measurement.distance_m,
-        distance_sigma_m=distance_sigma_m(max(measurement.distance_m, 0.05), geometry, k_px=k_px),
+        distance_sigma_m=distance_sigma_m(max(measurement.distance_m, 0.05), geometry, k_px=k_px,
+                                          point_sigma_m=point_sigma_m),
         lateral_m=measurement.lateral_m, height_m=measurement.height_m, width_m=measurement.width_m,
         position_rover_m=position, covariance_rover_m2=covariance, n_points=measurement.n_points,
     )

@@ -54,11 +54,13 @@ def reproject_points(u_px: np.ndarray, v_px: np.ndarray, disparity_px: np.ndarra
 
 
 def stereo_covariance(point_camera_m: np.ndarray, geometry: StereoGeometry, *, k_px: float,
-                      pixel_sigma_px: float = 0.5) -> np.ndarray:
-    """Covariance (3, 3) of a triangulated point: the Jacobian of (u, v, d) -> (x, y, z).
+                      point_sigma_m: float = 0.0, pixel_sigma_px: float = 0.5) -> np.ndarray:
+    """Covariance (3, 3) of a measured point: the Jacobian of (u, v, d) -> (x, y, z), plus a floor.
 
-    The disparity error is ``k_px`` (thesis eq. 7.3 fitted: sigma_z = k z^2 / (f b)); the
-    image coordinates carry ``pixel_sigma_px``. Depth error grows as z^2, lateral as z.
+    The disparity error is ``k_px`` (thesis eq. 7.3: sigma_z = k z^2 / (f b)); the image
+    coordinates carry ``pixel_sigma_px``. Depth error grows as z^2, lateral as z. A rock's
+    measured point is not one fixed pixel but the middle of its front face, which wanders by
+    ``point_sigma_m`` in every direction from frame to frame (isotropic, added).
 
     Args:
         point_camera_m: (3,) camera-frame point with z > 0.
@@ -71,9 +73,9 @@ def stereo_covariance(point_camera_m: np.ndarray, geometry: StereoGeometry, *, k
     # x = (u - cx) b / d, y = (v - cy) b / d, z = f b / d
     J = np.array([[z / f, 0.0, -x / d], [0.0, z / f, -y / d], [0.0, 0.0, -z / d]])
     S = np.diag([pixel_sigma_px**2, pixel_sigma_px**2, k_px**2])
-    return J @ S @ J.T
+    return J @ S @ J.T + point_sigma_m**2 * np.eye(3)
 
 
-def distance_sigma_m(distance_m: float, geometry: StereoGeometry, *, k_px: float) -> float:
-    """The stereo error curve: sigma_z = k z^2 / (f b) (thesis eq. 7.3)."""
-    return k_px * distance_m**2 / geometry.focal_baseline
+def distance_sigma_m(distance_m: float, geometry: StereoGeometry, *, k_px: float, point_sigma_m: float = 0.0) -> float:
+    """The stereo error curve: sqrt((k z^2 / (f b))^2 + point_sigma^2) (thesis eq. 7.3 plus a floor)."""
+    return float(np.hypot(k_px * distance_m**2 / geometry.focal_baseline, point_sigma_m))

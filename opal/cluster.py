@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from scipy import ndimage
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
 
 from opal.config import ClusterConfig
 
@@ -147,10 +149,26 @@ def merge_split_clusters(boxes: np.ndarray, disparity_ranges: np.ndarray, *, con
     return np.unique(roots, return_inverse=True)[1]
 
 
-def suppress_boxes(boxes: np.ndarray, scores: np.ndarray, *, iou: float) -> np.ndarray:
-    """Non-maximum suppression (``cv2.dnn.NMSBoxes``): indices of the boxes kept, best first."""
-    if boxes.shape[0] == 0:
+def suppress_boxes(boxes: np.ndarray, scores: np.ndarray, *, iou: float,
+                   disparity_ranges: np.ndarray | None = None) -> np.ndarray:
+    """Non-maximum suppression (``cv2.dnn.NMSBoxes``): indices of the boxes kept, best first.
+
+    With ``disparity_ranges`` ((N, 2) [min, max]), a box only competes with boxes at a shared
+    depth: a far rock seen over a near one (two rocks in line) overlaps it in the image but is
+    no duplicate of it.
+    """
+    n = boxes.shape[0]
+    if n == 0:
         return np.zeros(0, dtype=np.int64)
-    xywh = [[float(b[0]), float(b[1]), float(b[2] - b[0]), float(b[3] - b[1])] for b in boxes]
-    kept = cv2.dnn.NMSBoxes(xywh, [float(s) for s in scores], 0.0, iou)
-    return np.asarray(kept, dtype=np.int64).reshape(-1)
+    groups = np.zeros(n, dtype=np.int64)
+    if disparity_ranges is not None:
+        lo, hi = disparity_ranges[:, 0], disparity_ranges[:, 1]
+        overlap = (lo[:, None] <= hi[None, :] + 0.5) & (lo[None, :] <= hi[:, None] + 0.5)
+        groups = connected_components(csr_matrix(overlap), directed=False)[1]
+    kept = []
+    for g in np.unique(groups):
+        members = np.flatnonzero(groups == g)
+        xywh = [[float(b[0]), float(b[1]), float(b[2] - b[0]), float(b[3] - b[1])] for b in boxes[members]]
+        chosen = cv2.dnn.NMSBoxes(xywh, [float(s) for s in scores[members]], 0.0, iou)
+        kept.extend(members[np.asarray(chosen, dtype=np.int64).reshape(-1)].tolist())
+    return np.array(sorted(kept, key=lambda i: -scores[i]), dtype=np.int64)

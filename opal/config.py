@@ -346,12 +346,20 @@ class ClusterConfig:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class StereoErrorConfig:
-    """Stereo depth error sigma_z = k * z^2 / (f * b) (thesis eq. 7.3, k fitted)."""
+    """The detector's distance error: sigma^2 = (k z^2 / (f b))^2 + point_sigma^2 (thesis eq. 7.3).
 
-    k_px: float = 4.08
+    The thesis fitted k = 4.08 px to its own pipeline on real footage. This detector, measured
+    on the rendered scenarios (README), errs by 1.2-1.8 cm rms to 1.5 m and 7.6 cm at 1.5-2 m:
+    k 0.5 px over a floor of 1.5 cm, the measured point wandering over the rock's face from
+    frame to frame. The default is twice that k; re-measure it on real clips (opal analyze).
+    """
+
+    k_px: float = 1.0
+    point_sigma_m: float = 0.015
 
     def __post_init__(self) -> None:
         require(self.k_px > 0, f"k_px: must be > 0, got {self.k_px}")
+        require(self.point_sigma_m >= 0, f"point_sigma_m: must be >= 0, got {self.point_sigma_m}")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -273,25 +273,32 @@ class Detector:
             groups = merge_split_clusters(boxes, ranges, config=s.cluster)
             clusters = [np.logical_or.reduce([clusters[i] for i in np.flatnonzero(groups == g)])
                         for g in range(groups.max() + 1)]
-        measurements = []
+        measurements, ranges = [], []
         camera_x = float(T[0, 3])
         for members in clusters:
             points = ClusterPoints(u_px=u[members], v_px=v[members], disparity_px=d[members],
                                    points_camera_m=points_camera[members], points_rover_m=points_rover[members],
                                    height_m=heights[members], obstacle=obstacle[members])
-            hidden = _base_hidden(points.u_px, points.v_px, points.disparity_px, disparity.disparity_px,
-                                  bottom_row=roi.bottom)
-            measurement = measure_cluster(points, camera_x_m=camera_x, base_hidden=hidden, config=s.classify)
-            measurements.append(dataclasses.replace(
-                measurement, box_rectified_px=_box_to_ground(measurement.box_rectified_px, points, ground, roi)))
-        accepted = [m for m in measurements if not m.reason]
+            base = _base_visibility(points.u_px, points.v_px, points.disparity_px, disparity.disparity_px,
+                                    bottom_row=roi.bottom)
+            measurement = measure_cluster(points, camera_x_m=camera_x, base_hidden=base != "seen",
+                                          config=s.classify)
+            if base in ("seen", "unmatched"):  # the silhouette reaches the ground, not a nearer rock
+                measurement = dataclasses.replace(
+                    measurement, box_rectified_px=_box_to_ground(measurement.box_rectified_px, points, ground, roi))
+            measurements.append(measurement)
+            ranges.append((float(points.disparity_px.min()), float(points.disparity_px.max())))
+        accepted = [i for i, m in enumerate(measurements) if not m.reason]
         rejected = tuple(m for m in measurements if m.reason)
         if accepted:
-            boxes = np.array([m.box_rectified_px for m in accepted], dtype=float)
-            order = suppress_boxes(boxes, np.array([m.n_points for m in accepted], float), iou=s.cluster.nms_iou)
+            boxes = np.array([measurements[i].box_rectified_px for i in accepted], dtype=float)
+            order = suppress_boxes(boxes, np.array([measurements[i].n_points for i in accepted], float),
+                                   iou=s.cluster.nms_iou, disparity_ranges=np.array([ranges[i] for i in accepted]))
             accepted = [accepted[i] for i in order]
+        accepted = [measurements[i] for i in accepted]
         detections = tuple(
-            make_detection(m, self._raw_box(m.box_rectified_px), geometry, k_px=s.stereo_error.k_px)
+            make_detection(m, self._raw_box(m.box_rectified_px), geometry, k_px=s.stereo_error.k_px,
+                           point_sigma_m=s.stereo_error.point_sigma_m)
             for m in sorted(accepted, key=lambda m: m.distance_m)
         )
         clock.lap("classify")
@@ -351,24 +358,30 @@ def _box_to_ground(box: tuple[int, int, int, int], points: ClusterPoints, ground
     return x0, y0, x1, bottom
 
 
-def _base_hidden(u_px: np.ndarray, v_px: np.ndarray, d_px: np.ndarray, disparity_px: np.ndarray, *,
-                 bottom_row: int) -> bool:
-    """Whether a cluster's base cannot be seen: cut by the ROI's bottom, behind something nearer,
-    or unmatched (dark shade at the foot of a rock).
+def _base_visibility(u_px: np.ndarray, v_px: np.ndarray, d_px: np.ndarray, disparity_px: np.ndarray, *,
+                     bottom_row: int) -> str:
+    """How a cluster's base shows: "seen", or why not: "cut" by the ROI's bottom, "occluded" by
+    something nearer, "unmatched" (dark shade at the foot of a rock).
 
-    Below the cluster's lowest pixels, something nearer has a larger disparity; the ground
-    behind a floating mismatch has a smaller one.
+    Judged column by column, just below the cluster's lowest pixel in that column: something
+    nearer there has a larger disparity than the cluster's in that column; the ground behind a
+    floating mismatch a smaller one. A rock seen over a nearer rock is occluded in some columns
+    only, so a quarter of the judged columns is enough.
     """
     if int(v_px.max()) >= bottom_row - 3:
-        return True
+        return "cut"
     columns = np.unique(u_px)
-    lowest = np.array([v_px[u_px == c].max() for c in columns[:: max(1, columns.size // 16)]])
-    sample_columns = columns[:: max(1, columns.size // 16)]
-    below, seen = [], 0
-    for c, row in zip(sample_columns, lowest):
+    sample_columns = columns[:: max(1, columns.size // 24)]
+    occluded = judged = 0
+    for c in sample_columns:
+        in_column = u_px == c
+        row = int(v_px[in_column].max())
         strip = disparity_px[row + 2:min(row + 8, disparity_px.shape[0]), c]
-        below.extend(strip[np.isfinite(strip)].tolist())
-        seen += strip.size
-    if len(below) < 0.5 * seen:  # mostly unmatched below (the rock's own shade): no evidence of floating
-        return True
-    return float(np.median(below)) > float(np.median(d_px)) + 1.0
+        strip = strip[np.isfinite(strip)]
+        if strip.size < 3:
+            continue
+        judged += 1
+        occluded += float(np.median(strip)) > float(np.median(d_px[in_column])) + 1.0
+    if judged < 0.5 * sample_columns.size:  # mostly unmatched below: no evidence of floating
+        return "unmatched"
+    return "occluded" if occluded >= 0.25 * judged else "seen"

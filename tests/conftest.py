@@ -12,3 +12,26 @@ from tests.helpers import write_clip
 @pytest.fixture
 def small_clip(tmp_path: Path) -> Path:
     return write_clip(tmp_path / "clip")
+
+
+@pytest.fixture(scope="session")
+def rendered_clip(tmp_path_factory):
+    """Render (once per session) a default-size synth clip: rendered_clip(name, faults=(), frames=None)."""
+    from opal.app.config import load_config
+    from opal.synth.generate import SynthSettings, synthesize_clip
+
+    config = load_config()
+    cache: dict[tuple, Path] = {}
+    root = tmp_path_factory.mktemp("rendered")
+
+    def render(name: str, faults: tuple[str, ...] = (), frames: int | None = None) -> Path:
+        key = (name, tuple(faults), frames)
+        if key not in cache:
+            out = root / f"{name}-{len(cache)}"
+            synthesize_clip(name, out, SynthSettings(faults=tuple(faults), frames=frames), camera=config.camera,
+                            synth=config.synth, zones=config.zones,
+                            obstacle_height_m=config.classify.obstacle_height_m)
+            cache[key] = out
+        return cache[key]
+
+    return render

@@ -16,6 +16,7 @@ from typing import Any
 import yaml
 
 from mapping.config import ZonesConfig
+from tracking.config import TrackerConfig
 from opal.synth.config import SynthConfig
 from opal.config import (
     CameraConfig,
@@ -46,8 +47,17 @@ class Config:
     cluster: ClusterConfig = field(default_factory=ClusterConfig)
     stereo_error: StereoErrorConfig = field(default_factory=StereoErrorConfig)
     classify: ClassifyConfig = field(default_factory=ClassifyConfig)
+    tracking: TrackerConfig = field(default_factory=TrackerConfig)
     zones: ZonesConfig = field(default_factory=ZonesConfig)
     synth: SynthConfig = field(default_factory=SynthConfig)
+
+    def detector_settings(self):
+        """The sections the per-frame detector uses, as its ``DetectorSettings``."""
+        from opal.detector import DetectorSettings
+
+        return DetectorSettings(preprocess=self.preprocess, roi=self.roi, stereo=self.stereo,
+                                ground=self.ground, cluster=self.cluster, classify=self.classify,
+                                stereo_error=self.stereo_error)
 
 
 def parse_override(text: str) -> tuple[str, str, Any]:

@@ -8,31 +8,18 @@ guard what is reached, and the 2-sigma distance target, which is met.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 
 from opal.app.config import load_config
 from opal.app.evaluate import score_detector
-from opal.detector import DetectorSettings
-from opal.synth.generate import SynthSettings, synthesize_clip
 
 CONFIG = load_config()
-SETTINGS = DetectorSettings(preprocess=CONFIG.preprocess, roi=CONFIG.roi, stereo=CONFIG.stereo,
-                            ground=CONFIG.ground, cluster=CONFIG.cluster, classify=CONFIG.classify,
-                            stereo_error=CONFIG.stereo_error)
-
-
-def _clip(tmp_path_factory, name: str) -> Path:
-    out = tmp_path_factory.mktemp("accuracy") / name
-    synthesize_clip(name, out, SynthSettings(), camera=CONFIG.camera, synth=CONFIG.synth, zones=CONFIG.zones,
-                    obstacle_height_m=CONFIG.classify.obstacle_height_m)
-    return out
+SETTINGS = CONFIG.detector_settings()
 
 
 @pytest.mark.slow
-def test_two_rocks_in_line_precision_recall_and_distances(tmp_path_factory):
-    score = score_detector(_clip(tmp_path_factory, "two_rocks_in_line"), SETTINGS)
+def test_two_rocks_in_line_precision_recall_and_distances(rendered_clip):
+    score = score_detector(rendered_clip("two_rocks_in_line"), SETTINGS)
     print(score.summary())
     assert score.precision >= 0.6 and score.recall >= 0.5
     assert score.true_positives >= 25
@@ -40,7 +27,7 @@ def test_two_rocks_in_line_precision_recall_and_distances(tmp_path_factory):
 
 
 @pytest.mark.slow
-def test_walkable_only_mostly_no_detection(tmp_path_factory):
-    score = score_detector(_clip(tmp_path_factory, "walkable_only"), SETTINGS)
+def test_walkable_only_mostly_no_detection(rendered_clip):
+    score = score_detector(rendered_clip("walkable_only"), SETTINGS)
     print(score.summary())
     assert score.frames_with_detections <= 0.25 * score.frames

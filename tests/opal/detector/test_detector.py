@@ -13,14 +13,12 @@ from opal.app.config import load_config
 from opal.calibration import load_calibration, save_calibration
 from opal.clip import open_clip
 from opal.cluster import box_iou
-from opal.detector import STAGES, Detector, DetectorSettings
+from opal.detector import STAGES, Detector
 from opal.status import InputError, StatusCode
 from opal.synth.generate import SynthSettings, synthesize_clip
 
 CONFIG = load_config()
-SETTINGS = DetectorSettings(preprocess=CONFIG.preprocess, roi=CONFIG.roi, stereo=CONFIG.stereo,
-                            ground=CONFIG.ground, cluster=CONFIG.cluster, classify=CONFIG.classify,
-                            stereo_error=CONFIG.stereo_error)
+SETTINGS = CONFIG.detector_settings()
 
 
 @pytest.fixture(scope="module")

@@ -128,6 +128,9 @@ def test_stereo_covariance_depth_error_grows_as_z_squared():
     assert np.allclose(near, near.T) and np.all(np.linalg.eigvalsh(near) > 0)
     assert np.sqrt(far[2, 2] / near[2, 2]) == pytest.approx(16.0, rel=0.02)
     assert distance_sigma_m(2.0, GEOMETRY, k_px=4.0) == pytest.approx(4.0 * 4.0 / GEOMETRY.focal_baseline)
+    floor = stereo_covariance(np.array([0.0, 0.05, 0.5]), GEOMETRY, k_px=4.0, point_sigma_m=0.02)
+    np.testing.assert_allclose(floor - near, 0.02**2 * np.eye(3), atol=1e-12)
+    assert distance_sigma_m(0.1, GEOMETRY, k_px=1.0, point_sigma_m=0.02) == pytest.approx(0.02, rel=0.01)
 
 
 # --- ground ---------------------------------------------------------------------------------

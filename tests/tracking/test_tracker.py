@@ -1,0 +1,191 @@
+"""The tracker on synthetic measurement streams: outliers rejected, ids stable, memory kept."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tracking.association import assign, chi2_bound, implausible, mahalanobis_sq
+from tracking.config import TrackerConfig
+from tracking.models import Measurement, Pose, landmark_filter, world_measurements
+from tracking.quality import average_nis, nis_band
+from tracking.tracker import SensorView, Tracker, TrackState
+
+FB = 502.0 * 0.04  # focal * baseline, pixel-metres
+K_PX = 4.08
+
+
+def stereo_cov(p: np.ndarray, k_px: float = K_PX) -> np.ndarray:
+    """Rover-frame covariance of a point at forward distance x: depth sigma k x^2 / (f b)."""
+    x = float(p[0])
+    sigma_depth = k_px * x * x / FB
+    sigma_side = max(0.5 * x / 502.0 * 4, 0.003)
+    return np.diag([sigma_depth**2, sigma_side**2, sigma_side**2])
+
+
+def pose_at(x: float, y: float = 0.0, yaw: float = 0.0) -> Pose:
+    T = np.eye(4)
+    c, s = np.cos(yaw), np.sin(yaw)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[:2, 3] = [x, y]
+    return Pose(T_world_rover=T)
+
+
+def seen(rock_world: np.ndarray, pose: Pose, rng=None, k_px: float = K_PX) -> Measurement:
+    """The rock's measurement from ``pose``: exact, or noisy with the stated covariance."""
+    p = pose.to_rover(rock_world[None])[0]
+    cov = stereo_cov(p, k_px)
+    if rng is not None:
+        p = rng.multivariate_normal(p, cov)
+    return Measurement(position_m=p, covariance_m2=cov, box_px=(10, 10, 20, 20), height_m=0.12, width_m=0.2)
+
+
+def test_mahalanobis_sq_matches_the_formula_before_the_update():
+    kf = landmark_filter(np.array([1.0, 0.0, 0.05]), np.diag([0.01, 0.001, 0.001]))
+    z, R = np.array([1.1, 0.02, 0.05]), np.diag([0.02, 0.001, 0.001])
+    got = mahalanobis_sq(kf.x.T, kf.P[None], z[None], R[None])[0, 0]
+    y = z - kf.x[:, 0]
+    assert got == pytest.approx(y @ np.linalg.inv(kf.P + R) @ y)
+    assert chi2_bound(0.99) == pytest.approx(11.34, abs=0.01)
+
+
+def test_assign_one_to_one_within_the_gate():
+    costs = np.array([[1.0, 2.0], [0.5, 30.0], [40.0, 50.0]])
+    result = assign(costs, gate=11.34)
+    assert set(result.pairs) == {(0, 1), (1, 0)} and result.unassigned_tracks == (2,)
+    assert assign(np.zeros((0, 3)), 11.34).unassigned_detections == (0, 1, 2)
+
+
+def test_implausible_floating_and_buried_points():
+    config = TrackerConfig()
+    cov = np.eye(3) * 1e-4
+    assert "above the ground" in implausible(Measurement(position_m=[1.0, 0, 0.9], covariance_m2=cov), config)
+    assert "below" in implausible(Measurement(position_m=[1.0, 0, -0.5], covariance_m2=cov), config)
+    assert implausible(Measurement(position_m=[1.0, 0, 0.05], covariance_m2=cov), config) == ""
+
+
+def test_world_measurement_adds_heading_uncertainty_sideways():
+    m = Measurement(position_m=[2.0, 0.0, 0.05], covariance_m2=np.eye(3) * 1e-6)
+    pose = Pose(T_world_rover=np.eye(4), yaw_variance_rad2=0.01**2)
+    _, (cov,) = world_measurements([m], pose)
+    assert cov[1, 1] == pytest.approx(1e-6 + (2.0 * 0.01) ** 2) and cov[0, 0] == pytest.approx(1e-6)
+
+
+def _run(tracker: Tracker, frames: int, make, start: float = 0.0, step_m: float = 0.05):
+    """Walk forward ``step_m`` a frame; ``make(i, pose)`` returns that frame's measurements."""
+    results = []
+    for i in range(frames):
+        pose = pose_at(start + step_m * i)
+        results.append(tracker.step(i, float(i), pose, make(i, pose)))
+    return results
+
+
+ROCK = np.array([1.5, 0.0, 0.06])
+
+
+def test_single_frame_glitch_is_never_confirmed():
+    tracker = Tracker(TrackerConfig(), SensorView())
+    glitch = np.array([0.9, 0.3, 0.2])
+    _run(tracker, 12, lambda i, pose: [seen(glitch, pose)] if i == 3 else [])
+    assert not tracker.tracks
+    tracker = Tracker(TrackerConfig(), SensorView())
+    confirmed_ever = set()
+    for i in range(12):
+        tracker.step(i, float(i), pose_at(0.05 * i), [seen(glitch, pose_at(0.05 * i))] if i in (3, 5) else [])
+        confirmed_ever |= {t.id for t in tracker.tracks if t.believed}
+    assert not confirmed_ever  # 2 of 5 frames is not enough
+
+
+def test_three_of_five_confirms_and_not_before():
+    tracker = Tracker(TrackerConfig(), SensorView())
+    states = []
+    for i in range(6):
+        pose = pose_at(0.05 * i)
+        tracker.step(i, float(i), pose, [seen(ROCK, pose)] if i in (0, 2, 4) else [])
+        states.append(tracker.tracks[0].state)
+    assert states[:4] == [TrackState.TENTATIVE] * 4 and states[4] is TrackState.CONFIRMED
+
+
+def test_two_rocks_in_line_reported_alternately_stay_two_tracks():
+    near, far = np.array([1.1, 0.0, 0.06]), np.array([1.74, 0.02, 0.1])
+    rng = np.random.default_rng(0)
+    tracker = Tracker(TrackerConfig(), SensorView())
+
+    def make(i, pose):
+        if i < 4:
+            return [seen(near, pose, rng), seen(far, pose, rng)]
+        return [seen(near if i % 2 else far, pose, rng)]
+
+    results = _run(tracker, 16, make)
+    assert len(tracker.tracks) == 2 and all(t.state is TrackState.CONFIRMED for t in tracker.tracks)
+    near_id = min(tracker.tracks, key=lambda t: t.position_m[0]).id
+    far_id = max(tracker.tracks, key=lambda t: t.position_m[0]).id
+    assert np.linalg.norm(tracker.tracks[0].position_m - near) < 0.1 or np.linalg.norm(tracker.tracks[1].position_m - near) < 0.1
+    assert results[3].track_ids == (near_id, far_id)
+    for i, r in enumerate(results[4:], start=4):
+        expected = near_id if i % 2 else far_id
+        assert r.track_ids == (expected,), i
+
+
+def test_rock_out_of_view_stays_confirmed_and_follows_odometry():
+    rock = np.array([1.0, 0.0, 0.06])
+    tracker = Tracker(TrackerConfig(), SensorView())
+    _run(tracker, 6, lambda i, pose: [seen(rock, pose)])
+    track = tracker.tracks[0]
+    assert track.state is TrackState.CONFIRMED
+    # the rover turns away 90 degrees: out of view for 30 frames, nothing detected
+    for i in range(6, 36):
+        pose = pose_at(0.25, yaw=np.radians(90))
+        tracker.step(i, float(i), pose, [])
+    assert tracker.tracks == [track] and track.state is TrackState.CONFIRMED and not track.in_view
+    in_rover = pose_at(0.25, yaw=np.radians(90)).to_rover(track.position_m[None])[0]
+    assert in_rover[0] == pytest.approx(0.0, abs=0.02) and in_rover[1] == pytest.approx(-0.75, abs=0.02)
+    # back facing it: deleted only after K expected-but-missed frames
+    K = TrackerConfig().delete_after_misses
+    for n, i in enumerate(range(36, 36 + K), start=1):
+        tracker.step(i, float(i), pose_at(0.25), [])
+        assert (track in tracker.tracks) == (n < K)
+        if n >= TrackerConfig().lost_after_misses and n < K:
+            assert track.state is TrackState.LOST
+
+
+def test_failed_frames_count_no_misses():
+    tracker = Tracker(TrackerConfig(), SensorView())
+    _run(tracker, 5, lambda i, pose: [seen(ROCK, pose)])
+    for i in range(5, 20):
+        tracker.step(i, float(i), pose_at(0.2), [], frame_usable=False)
+    assert tracker.tracks[0].state is TrackState.CONFIRMED and tracker.tracks[0].misses == 0
+
+
+def test_rock_behind_a_nearer_one_counts_no_miss():
+    near, far = np.array([0.8, 0.0, 0.1]), np.array([1.6, 0.0, 0.05])
+    tracker = Tracker(TrackerConfig(), SensorView())
+    _run(tracker, 5, lambda i, pose: [seen(near, pose), seen(far, pose)])
+    far_track = max(tracker.tracks, key=lambda t: t.position_m[0])
+    for i in range(5, 15):
+        pose = pose_at(0.25)
+        tracker.step(i, float(i), pose, [seen(near, pose)])
+    assert far_track in tracker.tracks and far_track.misses == 0
+
+
+def test_duplicate_tracks_on_one_rock_merge_into_the_older():
+    tracker = Tracker(TrackerConfig(), SensorView())
+    # two detections of one rock in a frame, offset by a centimetre
+    def make(i, pose):
+        a = seen(ROCK, pose)
+        b = Measurement(position_m=a.position_m + [0.0, 0.01, 0.0], covariance_m2=a.covariance_m2,
+                        height_m=0.12, width_m=0.2)
+        return [a, b] if i == 0 else [a]
+    _run(tracker, 6, make)
+    assert [t.id for t in tracker.tracks] == [1]
+
+
+def test_filter_is_consistent_nis_inside_the_95_percent_band():
+    rng = np.random.default_rng(3)
+    rocks = [np.array([1.2 + 0.3 * k, -0.4 + 0.25 * k, 0.05]) for k in range(4)]
+    tracker = Tracker(TrackerConfig(process_noise_m_per_sqrt_s=0.0), SensorView())
+    _run(tracker, 16, lambda i, pose: [seen(r, pose, rng) for r in rocks])
+    nis = [v for t in tracker.tracks for v in t.stats.nis]
+    low, high = nis_band(3, len(nis))
+    assert len(tracker.tracks) == 4 and len(nis) >= 50
+    assert low <= average_nis(nis) <= high

@@ -1,0 +1,99 @@
+"""Measurements, poses and the static-landmark Kalman filter of one rock (filterpy)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+
+def _frozen(value: np.ndarray, shape: tuple[int, ...], name: str) -> np.ndarray:
+    array = np.array(value, dtype=np.float64)
+    if array.shape != shape or not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} must be a finite array of shape {shape}, got {array.shape}")
+    array.setflags(write=False)
+    return array
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class Pose:
+    """The rover's pose at a frame: T_world_rover (4, 4) and its uncertainty.
+
+    position_covariance_m2: (3, 3) of the rover's position in the world; yaw_variance_rad2 of
+    its heading (a heading error swings far rocks sideways: the lever arm is added per rock).
+    """
+
+    T_world_rover: np.ndarray
+    position_covariance_m2: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    yaw_variance_rad2: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "T_world_rover", _frozen(self.T_world_rover, (4, 4), "T_world_rover"))
+        object.__setattr__(self, "position_covariance_m2",
+                           _frozen(self.position_covariance_m2, (3, 3), "position_covariance_m2"))
+        if not (np.isfinite(self.yaw_variance_rad2) and self.yaw_variance_rad2 >= 0):
+            raise ValueError(f"yaw_variance_rad2 must be >= 0, got {self.yaw_variance_rad2}")
+
+    def to_rover(self, points_world: np.ndarray) -> np.ndarray:
+        """(N, 3) world points in the rover frame."""
+        R, t = self.T_world_rover[:3, :3], self.T_world_rover[:3, 3]
+        return (np.asarray(points_world, dtype=np.float64) - t) @ R
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class Measurement:
+    """One detection as the tracker sees it, in the rover frame.
+
+    position_m: (3,) the measured point; covariance_m2: (3, 3) its covariance (the stereo
+    covariance, depth error growing as z^2); box_px: [x0, y0, x1, y1] in the image, for reports;
+    height_m, width_m: the rock's size.
+    """
+
+    position_m: np.ndarray
+    covariance_m2: np.ndarray
+    box_px: tuple[int, int, int, int] = (0, 0, 0, 0)
+    height_m: float = 0.0
+    width_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position_m", _frozen(self.position_m, (3,), "position_m"))
+        covariance = _frozen(self.covariance_m2, (3, 3), "covariance_m2")
+        if np.abs(covariance - covariance.T).max() > 1e-12 or np.linalg.eigvalsh(covariance)[0] <= 0:
+            raise ValueError("covariance_m2 must be symmetric positive definite")
+        object.__setattr__(self, "covariance_m2", covariance)
+
+
+def world_measurements(measurements: list[Measurement], pose: Pose) -> tuple[np.ndarray, np.ndarray]:
+    """The measurements in the world frame: positions (N, 3) and covariances (N, 3, 3).
+
+    The stereo covariance is rotated into the world; the pose adds its position covariance and
+    its heading variance through the lever arm (a yaw error dpsi moves a point by
+    e_z x (p - rover) dpsi).
+    """
+    if not measurements:
+        return np.zeros((0, 3)), np.zeros((0, 3, 3))
+    R, t = pose.T_world_rover[:3, :3], pose.T_world_rover[:3, 3]
+    positions = np.array([m.position_m for m in measurements]) @ R.T + t
+    covariances = R @ np.array([m.covariance_m2 for m in measurements]) @ R.T
+    arm = positions - t
+    lever = np.stack([-arm[:, 1], arm[:, 0], np.zeros(len(arm))], axis=1)  # e_z x arm
+    covariances = (covariances + pose.position_covariance_m2
+                   + pose.yaw_variance_rad2 * lever[:, :, None] * lever[:, None, :])
+    return positions, 0.5 * (covariances + covariances.transpose(0, 2, 1))
+
+
+def landmark_filter(position_m: np.ndarray, covariance_m2: np.ndarray) -> KalmanFilter:
+    """A filterpy KalmanFilter for a static rock: state = its world position, measured directly."""
+    kf = KalmanFilter(dim_x=3, dim_z=3)
+    kf.x = np.asarray(position_m, dtype=np.float64).reshape(3, 1).copy()
+    kf.P = np.asarray(covariance_m2, dtype=np.float64).copy()
+    kf.F = np.eye(3)
+    kf.H = np.eye(3)
+    kf.Q = np.zeros((3, 3))
+    return kf
+
+
+def random_walk_noise(dt_s: float, noise_m_per_sqrt_s: float) -> np.ndarray:
+    """Q of a static rock over ``dt_s``: its position variance grows as a random walk."""
+    return np.eye(3) * noise_m_per_sqrt_s**2 * max(dt_s, 0.0)
