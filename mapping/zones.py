@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import enum
+from dataclasses import dataclass
+
+import numpy as np
 
 from mapping.config import ZonesConfig
 
@@ -35,3 +38,46 @@ def zone_of_distance(distance_m: float, zones: ZonesConfig) -> Zone:
 def in_corridor(lateral_m: float, half_width_m: float, zones: ZonesConfig) -> bool:
     """Whether a rock reaches within the walking corridor: |lateral| - half width <= half corridor."""
     return abs(lateral_m) - half_width_m <= zones.corridor_half_width_m
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Closest:
+    """The closest believed rock in the corridor, in the current rover frame."""
+
+    track_id: int
+    distance_m: float  # forward, from the camera to the rock's front face
+    distance_sigma_m: float
+    lateral_m: float
+    height_m: float
+    width_m: float
+    in_view: bool
+
+
+def closest_in_corridor(rocks, pose, *, camera_x_m: float, zones: ZonesConfig) -> Closest | None:
+    """The rock in the corridor whose near edge of uncertainty (distance - margin sigma) is least.
+
+    The rock's distance sigma combines its own covariance with the pose's (rover frame, forward).
+    Only rocks ahead or beside the camera (front face not yet behind it) count.
+    """
+    best, best_edge = None, np.inf
+    R = pose.T_world_rover[:3, :3]
+    for rock in rocks:
+        p = pose.to_rover(rock.position_m[None])[0]
+        forward = float(p[0]) - camera_x_m
+        if forward + rock.width_m < -0.05 or not in_corridor(float(p[1]), rock.width_m / 2, zones):
+            continue  # passed (beyond the camera by more than its size), or beside the path
+        cov = R.T @ (rock.covariance_m2 + pose.position_covariance_m2) @ R
+        sigma = float(np.sqrt(max(cov[0, 0], 0.0)))
+        edge = forward - zones.sigma_margin * sigma
+        if edge < best_edge:
+            best_edge = edge
+            best = Closest(track_id=rock.id, distance_m=forward, distance_sigma_m=sigma, lateral_m=float(p[1]),
+                           height_m=rock.height_m, width_m=rock.width_m, in_view=rock.in_view)
+    return best
+
+
+def zone_of(closest: Closest | None, zones: ZonesConfig) -> Zone:
+    """The zone of the path: that of the closest rock's near edge (distance - margin sigma)."""
+    if closest is None:
+        return Zone.CLEAR
+    return zone_of_distance(closest.distance_m - zones.sigma_margin * closest.distance_sigma_m, zones)

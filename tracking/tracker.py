@@ -161,6 +161,10 @@ class Tracker:
         deleted += self._merge_duplicates(touched)
         return StepResult(track_ids=tuple(ids), rejected=tuple(rejected), deleted=tuple(deleted))
 
+    def forget(self, ids: set[int]) -> None:
+        """Drop these tracks (the map bounds its memory)."""
+        self.tracks = [t for t in self.tracks if t.id not in ids]
+
     def _update(self, track: Track, m: Measurement, z: np.ndarray, R: np.ndarray, t_s: float) -> None:
         track.kf.predict(Q=random_walk_noise(track.pending_s, self.config.process_noise_m_per_sqrt_s))
         track.pending_s = 0.0
