@@ -99,9 +99,25 @@ tracking:                   # tracking/: static rocks, gated GNN, a cautious lif
   min_range_m: 0.35         # nearer, the rock's foot is below the view: no miss counts
   max_range_m: 2.5
   miss_range_per_height: 20.0   # a rock h tall is expected to be seen within 20 h (5 cm: 1 m)
-  fov_margin_rad: 0.05235987755982988
+  fov_margin_rad: 0.05235987755982989
   max_point_height_m: 0.6
   min_point_height_m: -0.15
+
+odometry:                   # mapping/odometry.py: legs for distance, IMU for attitude
+  stride_m: 0.14            # ground per leg revolution at full grip
+  slip: 0.06                # expected slip: the ground gives (1 - slip) of the stride
+  slip_sigma: 0.03
+  tilt_time_constant_s: 2.0 # complementary filter: gravity corrects pitch/roll this slowly
+  gyro_noise_rad_s: 0.002
+  turn_scale_sigma: 0.01    # heading error per radian turned
+  max_gap_s: 0.5            # odometry older than this at a frame: pose predicted, status 12
+  standing_rev_per_s: 0.01  # legs slower than this: standing still (gyro bias estimated)
+
+map:                        # mapping/rockmap.py and the report
+  behind_radius_m: 3.0      # rocks farther behind are forgotten
+  capacity: 256
+  unknown_after_failed_frames: 5   # this many unusable frames in a row: zone unknown
+  checkpoint_every_frames: 10
 
 zones:                      # thesis 4.2.1, judged on distance - sigma_margin * sigma
   stop_m: 0.534
@@ -109,6 +125,7 @@ zones:                      # thesis 4.2.1, judged on distance - sigma_margin * 
   blind_m: 0.346
   corridor_half_width_m: 0.15
   sigma_margin: 2.0
+  unseen_length_factor: 1.5 # a passed rock counts until its front is this x its size behind
 
 synth:                      # opal synth: the synthetic clip generator
   step_m: 0.05              # a photo every 5 cm walked (thesis 4.2.1)

@@ -18,6 +18,8 @@ class ZonesConfig:
     blind_m: float = 0.346
     corridor_half_width_m: float = 0.15
     sigma_margin: float = 2.0
+    unseen_length_factor: float = 1.5  # a rock's unseen length, times its larger seen size
+
 
     def __post_init__(self) -> None:
         if not 0 < self.blind_m < self.danger_m < self.stop_m:
@@ -31,6 +33,8 @@ class ZonesConfig:
             )
         if self.sigma_margin < 0:
             raise ValueError(f"sigma_margin: must be >= 0, got {self.sigma_margin}")
+        if self.unseen_length_factor < 0:
+            raise ValueError(f"unseen_length_factor: must be >= 0, got {self.unseen_length_factor}")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -57,15 +57,18 @@ def closest_in_corridor(rocks, pose, *, camera_x_m: float, zones: ZonesConfig) -
     """The rock in the corridor whose near edge of uncertainty (distance - margin sigma) is least.
 
     The rock's distance sigma combines its own covariance with the pose's (rover frame, forward).
-    Only rocks ahead or beside the camera (front face not yet behind it) count.
+    A rock counts until it is surely behind the camera (a rock under the rover is blind).
     """
     best, best_edge = None, np.inf
     R = pose.T_world_rover[:3, :3]
     for rock in rocks:
         p = pose.to_rover(rock.position_m[None])[0]
         forward = float(p[0]) - camera_x_m
-        if forward + rock.width_m < -0.05 or not in_corridor(float(p[1]), rock.width_m / 2, zones):
-            continue  # passed (beyond the camera by more than its size), or beside the path
+        # the measured point is the rock's front face; how far it reaches back is not seen, so it
+        # counts until the face is behind the camera by more than its likely length
+        reach_back = zones.unseen_length_factor * max(rock.width_m, rock.height_m)
+        if forward < -reach_back or not in_corridor(float(p[1]), rock.width_m / 2, zones):
+            continue  # passed, or beside the path
         cov = R.T @ (rock.covariance_m2 + pose.position_covariance_m2) @ R
         sigma = float(np.sqrt(max(cov[0, 0], 0.0)))
         edge = forward - zones.sigma_margin * sigma

@@ -15,7 +15,7 @@ from typing import Any
 
 import yaml
 
-from mapping.config import ZonesConfig
+from mapping.config import MapConfig, OdometryConfig, ZonesConfig
 from tracking.config import TrackerConfig
 from opal.synth.config import SynthConfig
 from opal.config import (
@@ -48,6 +48,8 @@ class Config:
     stereo_error: StereoErrorConfig = field(default_factory=StereoErrorConfig)
     classify: ClassifyConfig = field(default_factory=ClassifyConfig)
     tracking: TrackerConfig = field(default_factory=TrackerConfig)
+    odometry: OdometryConfig = field(default_factory=OdometryConfig)
+    map: MapConfig = field(default_factory=MapConfig)
     zones: ZonesConfig = field(default_factory=ZonesConfig)
     synth: SynthConfig = field(default_factory=SynthConfig)
 

@@ -26,7 +26,7 @@ def test_load_config_default_has_thesis_values():
     assert config.zones.danger_m == pytest.approx(0.486)
     assert config.zones.blind_m == pytest.approx(0.346)
     assert config.classify.obstacle_height_m == pytest.approx(0.030)
-    assert config.stereo_error.k_px == pytest.approx(4.08)
+    assert config.stereo_error.k_px == pytest.approx(1.0)  # measured for this detector (docs/architecture.md)
 
 
 def test_load_config_partial_file_keeps_other_defaults(tmp_path: Path):

@@ -1,0 +1,107 @@
+"""opal run: a report a frame, bad frames reported and passed over, lean imports, resumable."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from opal.app.cli import main
+from opal.app.config import load_config
+from opal.app.runtime import run_clip
+from opal.clip import read_truth
+
+CONFIG = load_config()
+REPORT_KEYS = {"frame", "t_s", "status", "code", "message", "closest", "zone", "detections", "tracks",
+               "pose", "timing_ms"}
+SEVERITY = {"clear": 0, "stop": 1, "danger": 2, "blind": 3}
+
+
+def _lines(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines()]
+
+
+@pytest.fixture(scope="module")
+def faulty(rendered_clip):
+    return rendered_clip("two_rocks_in_line", ("drop@3", "corrupt@5", "sky_glitch@7", "odometry_gap@9"), 14)
+
+
+def test_run_reports_every_frame_with_the_design_fields(faulty, tmp_path: Path, capsys):
+    report = tmp_path / "report.jsonl"
+    assert main(["run", str(faulty), "--report", str(report), "--quiet"]) == 0
+    lines = _lines(report)
+    assert [r["frame"] for r in lines] == list(range(14))
+    assert all(set(r) == REPORT_KEYS for r in lines)
+    by_frame = {r["frame"]: r for r in lines}
+    assert by_frame[3]["code"] == 20 and by_frame[3]["status"] == "error"  # dropped
+    assert by_frame[5]["code"] == 20 and by_frame[5]["message"]  # truncated PNG
+    assert by_frame[9]["code"] == 12 and by_frame[9]["status"] == "degraded"  # no odometry
+    assert by_frame[0]["zone"] in SEVERITY  # a usable first frame: not unknown
+    assert all(r["closest"] is None or r["closest"]["track_id"] in {t["id"] for t in r["tracks"]} for r in lines)
+    assert "14 frames" in capsys.readouterr().out
+
+
+def test_run_zone_is_unknown_until_a_usable_frame(tmp_path: Path, faulty):
+    import shutil
+
+    clip = tmp_path / "clip"
+    shutil.copytree(faulty, clip)
+    for side in ("left", "right"):
+        (clip / side / "000000.png").unlink()
+    report = tmp_path / "r.jsonl"
+    run_clip(clip, CONFIG, report)
+    assert _lines(report)[0]["zone"] == "unknown"
+
+
+def test_run_imports_neither_open3d_nor_matplotlib(faulty, tmp_path: Path):
+    code = ("import sys; from opal.app.cli import main; "
+            f"main(['run', {str(faulty)!r}, '--report', {str(tmp_path / 'r.jsonl')!r}, '--quiet']); "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('open3d', 'matplotlib')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip().splitlines()[-1] == "[]"
+
+
+@pytest.mark.slow
+def test_run_killed_mid_clip_resumes_with_the_same_confirmed_rocks(rendered_clip, tmp_path: Path):
+    clip = rendered_clip("two_rocks_in_line")
+    whole = tmp_path / "whole.jsonl"
+    run_clip(clip, CONFIG, whole)
+    report = tmp_path / "killed.jsonl"
+    args = [sys.executable, "-m", "opal.app.cli", "run", str(clip), "--report", str(report), "--quiet",
+            "--set", "map.checkpoint_every_frames=3"]
+    process = subprocess.Popen(args)
+    deadline = time.time() + 300
+    while time.time() < deadline and (not report.exists() or len(report.read_text().splitlines()) < 20):
+        time.sleep(0.2)
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    assert main(["run", str(clip), "--report", str(report), "--resume", "--quiet",
+                 "--set", "map.checkpoint_every_frames=3"]) == 0
+    resumed, reference = _lines(report), _lines(whole)
+    assert [r["frame"] for r in resumed] == [r["frame"] for r in reference]
+
+    def confirmed(lines):
+        return [sorted((t["id"], tuple(round(v, 2) for v in t["position_m"])) for t in r["tracks"]
+                       if t["state"] != "tentative") for r in lines]
+
+    assert confirmed(resumed)[-1] == confirmed(reference)[-1]
+
+
+@pytest.mark.slow
+def test_deviating_path_rock_out_of_view_keeps_the_zone(rendered_clip, tmp_path: Path):
+    clip = rendered_clip("deviating_path")
+    report = tmp_path / "dev.jsonl"
+    run_clip(clip, CONFIG, report)
+    truth = read_truth(clip / "truth.json")
+    lines = _lines(report)
+    out_of_view = [r for r in lines if r["closest"] is not None and not r["closest"]["in_view"]]
+    assert out_of_view, "the rock never left the view"
+    for frame, r in zip(truth.frames, lines):
+        if frame.zone in ("danger", "blind"):
+            assert r["zone"] != "clear" and SEVERITY[r["zone"]] >= SEVERITY["danger"], (frame.frame, r["zone"])
