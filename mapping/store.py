@@ -53,7 +53,7 @@ def tracker_to_dict(tracker: Tracker) -> dict[str, Any]:
             "id": t.id, "state": t.state.value, "x": t.kf.x[:, 0].tolist(), "P": t.kf.P.tolist(),
             "born_frame": t.born_frame, "window": t.window, "misses": t.misses, "height_m": t.height_m,
             "width_m": t.width_m, "box_px": None if t.box_px is None else list(t.box_px), "in_view": t.in_view,
-            "pending_s": t.pending_s,
+            "pending_s": t.pending_s, "view_xy": list(t.view_xy),
             "stats": {"born_t_s": t.stats.born_t_s, "last_hit_t_s": t.stats.last_hit_t_s, "hits": t.stats.hits,
                       "expected_misses": t.stats.expected_misses, "unseen_frames": t.stats.unseen_frames,
                       "nis": t.stats.nis[-MAX_NIS_KEPT:]},
@@ -83,6 +83,7 @@ def tracker_from_dict(tracker: Tracker, data: dict[str, Any]) -> None:
                 misses=int(item["misses"]), height_m=float(item["height_m"]), width_m=float(item["width_m"]),
                 box_px=None if item["box_px"] is None else tuple(int(v) for v in item["box_px"]),
                 in_view=bool(item["in_view"]), pending_s=float(item["pending_s"]),
+                view_xy=tuple(float(v) for v in item["view_xy"]),
                 process_noise=tracker.config.process_noise_m_per_sqrt_s,
             ))
         tracker.tracks = tracks

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -20,6 +20,8 @@ class Detection:
     height_m: above the local ground.
     position_rover_m: (3,) the measured point (the front face's middle), rover frame.
     covariance_rover_m2: (3, 3) its stereo covariance (depth error grows as z^2), rover frame.
+    points_rover_m: (N, 3) the rock's points (above the base line), rover frame, and
+    points_height_m: (N,) their heights above the local ground: for offline reconstruction.
     """
 
     box_px: tuple[int, int, int, int]
@@ -31,6 +33,8 @@ class Detection:
     position_rover_m: np.ndarray
     covariance_rover_m2: np.ndarray
     n_points: int
+    points_rover_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    points_height_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def __post_init__(self) -> None:
         position = np.asarray(self.position_rover_m, dtype=np.float64)
@@ -124,7 +128,7 @@ def measure_cluster(points: ClusterPoints, *, camera_x_m: float, base_hidden: bo
 
 
 def make_detection(measurement: Measurement, box_raw_px: tuple[int, int, int, int], geometry: StereoGeometry,
-                   *, k_px: float, point_sigma_m: float) -> Detection:
+                   *, k_px: float, point_sigma_m: float, points: ClusterPoints | None = None) -> Detection:
     """A Detection in the rover frame, with the stereo covariance of its measured point."""
     point_camera = np.array(measurement.point_camera_m)
     R = geometry.T_rover_camera[:3, :3]
@@ -138,4 +142,6 @@ def make_detection(measurement: Measurement, box_raw_px: tuple[int, int, int, in
                                           point_sigma_m=point_sigma_m),
         lateral_m=measurement.lateral_m, height_m=measurement.height_m, width_m=measurement.width_m,
         position_rover_m=position, covariance_rover_m2=covariance, n_points=measurement.n_points,
+        points_rover_m=np.zeros((0, 3)) if points is None else points.points_rover_m,
+        points_height_m=np.zeros(0) if points is None else points.height_m,
     )

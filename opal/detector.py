@@ -273,7 +273,7 @@ class Detector:
             groups = merge_split_clusters(boxes, ranges, config=s.cluster)
             clusters = [np.logical_or.reduce([clusters[i] for i in np.flatnonzero(groups == g)])
                         for g in range(groups.max() + 1)]
-        measurements, ranges = [], []
+        measurements, ranges, cluster_points = [], [], []
         camera_x = float(T[0, 3])
         for members in clusters:
             points = ClusterPoints(u_px=u[members], v_px=v[members], disparity_px=d[members],
@@ -287,6 +287,7 @@ class Detector:
                 measurement = dataclasses.replace(
                     measurement, box_rectified_px=_box_to_ground(measurement.box_rectified_px, points, ground, roi))
             measurements.append(measurement)
+            cluster_points.append(points)
             ranges.append((float(points.disparity_px.min()), float(points.disparity_px.max())))
         accepted = [i for i, m in enumerate(measurements) if not m.reason]
         rejected = tuple(m for m in measurements if m.reason)
@@ -295,11 +296,11 @@ class Detector:
             order = suppress_boxes(boxes, np.array([measurements[i].n_points for i in accepted], float),
                                    iou=s.cluster.nms_iou, disparity_ranges=np.array([ranges[i] for i in accepted]))
             accepted = [accepted[i] for i in order]
-        accepted = [measurements[i] for i in accepted]
         detections = tuple(
-            make_detection(m, self._raw_box(m.box_rectified_px), geometry, k_px=s.stereo_error.k_px,
-                           point_sigma_m=s.stereo_error.point_sigma_m)
-            for m in sorted(accepted, key=lambda m: m.distance_m)
+            make_detection(measurements[i], self._raw_box(measurements[i].box_rectified_px), geometry,
+                           k_px=s.stereo_error.k_px, point_sigma_m=s.stereo_error.point_sigma_m,
+                           points=cluster_points[i])
+            for i in sorted(accepted, key=lambda i: measurements[i].distance_m)
         )
         clock.lap("classify")
         return detections, rejected

@@ -97,3 +97,15 @@ def landmark_filter(position_m: np.ndarray, covariance_m2: np.ndarray) -> Kalman
 def random_walk_noise(dt_s: float, noise_m_per_sqrt_s: float) -> np.ndarray:
     """Q of a static rock over ``dt_s``: its position variance grows as a random walk."""
     return np.eye(3) * noise_m_per_sqrt_s**2 * max(dt_s, 0.0)
+
+
+def rock_footprint(front_xy: np.ndarray, view_xy: np.ndarray, width_m: float, height_m: float
+                   ) -> tuple[np.ndarray, float]:
+    """The ground a rock covers, as a disc: (centre (2,), radius).
+
+    The camera measures a rock's front face; how far it reaches back is not seen. Boulders are
+    about as long as their larger seen size (width or height), so the rock is taken as a disc of
+    that diameter behind its front, along the direction it was seen in (``view_xy``, unit).
+    """
+    size = max(width_m, height_m, 0.02)
+    return np.asarray(front_xy, dtype=np.float64) + 0.5 * size * np.asarray(view_xy, dtype=np.float64), 0.5 * size

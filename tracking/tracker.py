@@ -18,7 +18,7 @@ import numpy as np
 
 from tracking.association import assign, chi2_bound, implausible, mahalanobis_sq
 from tracking.config import TrackerConfig
-from tracking.models import Measurement, Pose, landmark_filter, random_walk_noise, world_measurements
+from tracking.models import Measurement, Pose, landmark_filter, random_walk_noise, rock_footprint, world_measurements
 from tracking.quality import TrackStats
 
 
@@ -52,6 +52,7 @@ class Track:
     box_px: tuple[int, int, int, int] | None = None
     in_view: bool = True
     pending_s: float = 0.0  # time since the filter was last predicted
+    view_xy: tuple[float, float] = (1.0, 0.0)  # world direction it was last seen in (unit)
     process_noise: float = 0.0  # m / sqrt(s), the tracker's
 
     @property
@@ -147,15 +148,19 @@ class Tracker:
             for r, c in result.pairs:
                 track, j = self.tracks[rows[r]], free[c]
                 self._update(track, measurements[usable[j]], z[j], R[j], t_s)
+                track.view_xy = _direction(z[j][:2] - pose.T_world_rover[:2, 3])
                 hit[rows[r]] = True
                 ids[usable[j]] = track.id
             taken = {free[c] for _, c in result.pairs}
             free = [j for j in free if j not in taken]
 
         touched = {t.id for t, was_hit in zip(self.tracks, hit) if was_hit}
+        for track, was_hit in zip(self.tracks, hit):
+            track.in_view = track.in_view or bool(was_hit)  # detected now counts as in view
         deleted = self._lifecycle(hit, visible)
         for j in free:
             track = self._new_track(frame, measurements[usable[j]], z[j], R[j], t_s)
+            track.view_xy = _direction(z[j][:2] - pose.T_world_rover[:2, 3])
             ids[usable[j]] = track.id
             touched.add(track.id)
         deleted += self._merge_duplicates(touched)
@@ -245,19 +250,27 @@ class Tracker:
         return in_view
 
     def _merge_duplicates(self, touched: set[int]) -> list[int]:
-        """Merge tracks that converged onto one rock: statistically one and closer than their size.
+        """Merge tracks on one rock: their footprints (``rock_footprint``) overlap (two rocks
+        cannot), or they are statistically one and closer than half a rock's width.
 
         Only a track updated or born this frame can have converged onto another, so only those
         are compared with the rest. The older (lower id) survives with the hits of both, so ids
-        stay stable. Two distinct rocks' front faces are at least half a rock's width apart.
+        stay stable.
         """
         moved = [i for i, t in enumerate(self.tracks) if t.id in touched]
         if not moved or len(self.tracks) < 2:
             return []
         x = np.array([t.kf.x[:, 0] for t in self.tracks])
         widths = np.array([max(t.width_m, 0.02) for t in self.tracks])
-        gap = np.linalg.norm(x[moved, None, :] - x[None, :, :], axis=2)
-        close = gap < 0.5 * np.maximum(widths[moved, None], widths[None, :])
+        discs = [rock_footprint(t.kf.x[:2, 0], t.view_xy, t.width_m, t.height_m) for t in self.tracks]
+        centres = np.array([c for c, _ in discs])
+        radii = np.array([r for _, r in discs])
+        gap = np.linalg.norm(x[moved, None, :2] - x[None, :, :2], axis=2)
+        # one rock: the footprints overlap by a fifth (the seen face moves over a rock as the
+        # rover passes it), or the tracks are statistically one and closer than half its width
+        between = np.linalg.norm(centres[moved, None, :] - centres[None, :, :], axis=2)
+        overlap = between < 0.8 * (radii[moved, None] + radii[None, :])
+        close = overlap | (gap < 0.5 * np.maximum(widths[moved, None], widths[None, :]))
         gone: set[int] = set()
         deleted = []
         for r, j in zip(*np.nonzero(close)):
@@ -265,7 +278,7 @@ class Tracker:
             if a is b or a.id in gone or b.id in gone:
                 continue
             d = a.kf.x[:, 0] - b.kf.x[:, 0]
-            if float(d @ np.linalg.solve(a.covariance_m2 + b.covariance_m2, d)) >= self._merge_gate:
+            if not overlap[r, j] and float(d @ np.linalg.solve(a.covariance_m2 + b.covariance_m2, d)) >= self._merge_gate:
                 continue
             a.stats.hits += b.stats.hits
             a.stats.nis.extend(b.stats.nis)
@@ -276,3 +289,8 @@ class Tracker:
         if gone:
             self.tracks = [t for t in self.tracks if t.id not in gone]
         return deleted
+
+
+def _direction(v: np.ndarray) -> tuple[float, float]:
+    n = float(np.hypot(v[0], v[1]))
+    return (1.0, 0.0) if n < 1e-9 else (float(v[0] / n), float(v[1] / n))

@@ -157,7 +157,7 @@ def run_clip(clip_path, config: Config, report_path, *, resume: bool = False, st
         report_path: The JSONL report to write (on resume: kept up to the checkpoint, then appended).
         state_path: The checkpoint (default: the report's path + ".state.json").
         progress: Called with (done, total) after each frame.
-        on_frame: Called with (report, pair, detection result) after each frame.
+        on_frame: Called with (report, pair, detection result, frame pose) after each frame.
     """
     import json
     from pathlib import Path
@@ -204,7 +204,7 @@ def run_clip(clip_path, config: Config, report_path, *, resume: bool = False, st
                         "last_frame": runtime.state.last_frame, "usable_frames": runtime.state.usable_frames,
                         "failed_in_a_row": runtime.state.failed_in_a_row, "zone": runtime.state.zone})
                 if on_frame is not None:
-                    on_frame(report, pair, result)
+                    on_frame(report, pair, result, frame_pose)
                 if progress is not None:
                     progress(done, total)
     return RunSummary(frames=sum(codes.values()), resumed_from=resumed_from, codes=codes,
