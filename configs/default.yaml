@@ -36,7 +36,8 @@ stereo:                     # thesis table 6.2 (StereoSGBM) and its WLS post-fil
   speckle_window_size: 0
   speckle_range: 0
   pre_filter_cap: 0
-  mode: HH                  # SGBM | HH | SGBM_3WAY | HH4
+  mode: SGBM_3WAY           # SGBM | HH | SGBM_3WAY | HH4; thesis: HH. 3WAY measured: same recall,
+                            # better precision, 2-3x faster, O(W D) memory (README)
   wls_lambda: 500.0         # measured: 8000 / 1.5 (sample code) doubled bad-2.0 on Middlebury
   wls_sigma_color: 0.8      # and on rendered regolith; 500 / 0.8 lowered it on both
   wls_min_confidence: 0.5   # WLS left-right confidence below this: no obstacle evidence

@@ -243,7 +243,7 @@ class StereoConfig:
     speckle_window_size: int = 0
     speckle_range: int = 0
     pre_filter_cap: int = 0
-    mode: SgbmMode = "HH"
+    mode: SgbmMode = "SGBM_3WAY"  # thesis HH; 3WAY measured as accurate, faster, lighter (README)
     # WLS values measured, not copied: the sample code's lambda 8000 / sigma 1.5 doubled the
     # bad-2.0 error on Middlebury and on rendered regolith; 500 / 0.8 lowered it on both
     wls_lambda: float = 500.0

@@ -20,7 +20,7 @@ def test_load_config_default_has_thesis_values():
     assert config.stereo.num_disparities == 96
     assert config.stereo.block_size == 5
     assert config.stereo.uniqueness_ratio == 5
-    assert config.stereo.mode == "HH"
+    assert config.stereo.mode == "SGBM_3WAY"  # measured against HH (README)
     assert config.camera.baseline_m == pytest.approx(0.040)
     assert config.zones.stop_m == pytest.approx(0.534)
     assert config.zones.danger_m == pytest.approx(0.486)
