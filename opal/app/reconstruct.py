@@ -95,13 +95,13 @@ def fuse_rock(rock_id: int, evidence: RockPoints, *, front_m: np.ndarray, width_
     along_coords = kept[:, :2] @ view
     across_coords = kept[:, :2] @ across
     width = float(np.percentile(across_coords, 98) - np.percentile(across_coords, 2))
-    front = float(np.percentile(along_coords, 2))
+    front = float(np.asarray(front_m[:2]) @ view)  # the track's filtered front face: better than any percentile
     middle = 0.5 * float(np.percentile(across_coords, 98) + np.percentile(across_coords, 2))
     height = float(kept_heights.max())  # the outliers are gone; the top is what is left highest
     xy, _ = rock_footprint(view * front + across * middle, view, width, height)
     ground_z = float(np.median(kept[:, 2] - kept_heights))
     center = (float(xy[0]), float(xy[1]), ground_z + height / 2.0)
-    length = max(width, float(np.percentile(along_coords, 98) - front))
+    length = max(width, height, float(np.percentile(along_coords, 98) - front))
     return MappedRock(id=rock_id, center_m=center, size_m=(width, length, height), height_m=height, obb=obb,
                       points=int(kept.shape[0]), nearest_seen_m=evidence.nearest_m), kept
 

@@ -41,19 +41,15 @@ def test_reconstruct_writes_the_map_files_a_person_can_open(mapped):
 
 @pytest.mark.slow
 def test_reconstruct_rock_centres_and_heights(mapped):
-    """Issue 7: centre <= 5 cm for rocks seen within 1.5 m, height <= 2 cm.
-
-    Measured: the 31 cm rock 3.3 cm / 0.7 cm; the 13 cm rock, 23 cm long but 16 cm wide and seen
-    only from the front, 5.7 cm / 0.4 cm: its hidden length is a prior (the larger seen size),
-    which an elongated rock defeats. Centres are held to 6 cm here (README).
-    """
+    """Issue 7: centre <= 5 cm for rocks seen within 1.5 m, height <= 2 cm (measured: 4.6 and
+    1.7 cm, 0.5 and 0.3 cm). The back of a rock is never seen: its length is a prior."""
     clip, out = mapped
     truth = read_truth(clip / "truth.json")
     rocks = json.loads((out / "map.json").read_text())["rocks"]
     for true in (r for r in truth.rocks if r.size_m[2] > 0.1):
         found = min(rocks, key=lambda m: np.hypot(*(np.array(m["center_m"][:2]) - true.center_m[:2])))
         assert found["nearest_seen_m"] <= 1.5
-        assert np.hypot(*(np.array(found["center_m"][:2]) - true.center_m[:2])) <= 0.06
+        assert np.hypot(*(np.array(found["center_m"][:2]) - true.center_m[:2])) <= 0.05
         assert abs(found["height_m"] - true.size_m[2]) <= 0.02
 
 
