@@ -30,6 +30,7 @@ class FramePose:
     pose: Pose
     stale: bool
     distance_m: float  # walked since the start of the logs
+    note: str = ""  # why it is stale, for the report
 
 
 class Odometry:

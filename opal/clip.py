@@ -683,3 +683,51 @@ class ClipWriter:
         times = FrameTimes(frame=np.array(self._frames, dtype=np.int64),
                            t_s=np.array(self._times, dtype=np.float64))
         write_frame_times(times, self.path / "frames.csv")
+
+
+def clip_from_video(video: str | Path, calibration: str | Path, folder: str | Path, *,
+                    odometry: str | Path | None = None, imu: str | Path | None = None,
+                    fps: float | None = None) -> Path:
+    """Make a clip folder around a side-by-side stereo video (as a StereoPi records) and its files.
+
+    The video is linked, not copied; frame times are i / fps (the video's own rate unless given);
+    the logs are copied when given (their times must be on the video's clock).
+
+    Raises:
+        InputError: Naming the video or calibration that cannot be used.
+    """
+
+    video, calibration, folder = Path(video), Path(calibration), Path(folder)
+    if not video.is_file():
+        raise InputError(video, "video not found")
+    capture = cv2.VideoCapture(str(video))
+    try:
+        if not capture.isOpened():
+            raise InputError(video, "cannot be opened as a video")
+        count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
+        rate = fps or float(capture.get(cv2.CAP_PROP_FPS))
+        width = int(capture.get(cv2.CAP_PROP_FRAME_WIDTH))
+        height = int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT))
+    finally:
+        capture.release()
+    if count < 1 or not rate or rate <= 0:
+        raise InputError(video, f"has {count} frames at {rate} fps; pass --fps when the container does not say")
+    cal = load_calibration(calibration)
+    if (width // 2, height) != cal.image_size:
+        raise InputError(calibration, f"image_size {list(cal.image_size)}, but the video's halves are "
+                                      f"{width // 2}x{height}")
+    folder.mkdir(parents=True, exist_ok=True)
+    info = {"format": CLIP_FORMAT, "name": video.stem, "fps": rate, "image_size": [width // 2, height],
+            "stereo": StereoLayout.SIDE_BY_SIDE.value}
+    (folder / "clip.yaml").write_text(yaml.safe_dump(info, sort_keys=False), encoding="utf-8")
+    shutil.copyfile(calibration, folder / "calibration.yaml")
+    target = folder / "stereo.mp4"
+    target.unlink(missing_ok=True)
+    target.symlink_to(video.resolve())
+    frames = np.arange(count, dtype=np.int64)
+    write_frame_times(FrameTimes(frame=frames, t_s=frames / rate), folder / "frames.csv")
+    for source, name in ((odometry, "odometry.csv"), (imu, "imu.csv")):
+        (folder / name).unlink(missing_ok=True)
+        if source is not None:
+            shutil.copyfile(source, folder / name)
+    return folder

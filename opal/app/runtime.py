@@ -76,7 +76,7 @@ class Runtime:
         step = self.tracker.step(frame, t_s, pose, [measurement_of(d) for d in detections], frame_usable=usable)
         self.map.update(self.tracker, pose)
         if frame_pose.stale and code is StatusCode.OK:
-            code, message = StatusCode.ODOMETRY_STALE, "odometry missing: the pose is predicted"
+            code, message = StatusCode.ODOMETRY_STALE, frame_pose.note or "odometry missing: the pose is predicted"
         state = self.state
         state.last_frame = frame
         state.usable_frames += usable
@@ -114,7 +114,8 @@ class Runtime:
 
 def pose_unknown() -> FramePose:
     """The pose when there is no odometry at all: the start, doubted."""
-    return FramePose(pose=Pose(T_world_rover=np.eye(4)), stale=True, distance_m=0.0)
+    return FramePose(pose=Pose(T_world_rover=np.eye(4)), stale=True, distance_m=0.0,
+                     note="no odometry: tracking in the rover frame, the pose held at the start")
 
 
 @dataclass(frozen=True, slots=True)

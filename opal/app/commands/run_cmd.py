@@ -13,6 +13,7 @@ EXAMPLE = """\
 example:
   opal run clips/two_rocks --report out/two_rocks.jsonl
   opal run clips/two_rocks --report out/two_rocks.jsonl --resume   # after a crash: go on from the checkpoint
+  opal run stereo.mp4 --calibration calib.yaml --odometry odo.csv --imu imu.csv   # a StereoPi recording
 """
 
 
@@ -26,7 +27,11 @@ def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentP
                     "with its code and the run goes on.",
         epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("clip", help="clip folder (opal-clip/1)")
+    parser.add_argument("clip", help="clip folder (opal-clip/1), or a side-by-side stereo video with --calibration")
+    parser.add_argument("--calibration", type=Path, help="calibration.yaml, for a video")
+    parser.add_argument("--odometry", type=Path, help="odometry.csv (t_s,left_rev,right_rev), for a video")
+    parser.add_argument("--imu", type=Path, help="imu.csv (t_s,gx,gy,gz,ax,ay,az), for a video")
+    parser.add_argument("--fps", type=float, help="the video's frame rate, when its container does not say")
     parser.add_argument("--report", type=Path, help="JSONL report to write (default: CLIP/report.jsonl)")
     parser.add_argument("--state", type=Path, help="checkpoint file (default: REPORT.state.json)")
     parser.add_argument("--resume", action="store_true", help="continue from the checkpoint")
@@ -38,13 +43,30 @@ def run(args: argparse.Namespace, config: Config) -> int:
     """Run the clip; print a one-line summary."""
     from opal.app.runtime import run_clip
 
-    report = args.report or Path(args.clip) / "report.jsonl"
+    from opal.status import InputError
+
+    clip = Path(args.clip)
+    if clip.is_file():
+        from opal.clip import clip_from_video
+
+        if args.calibration is None:
+            raise InputError(clip, "a video needs --calibration calibration.yaml")
+        if (args.odometry is None) != (args.imu is None):
+            raise InputError(args.odometry or args.imu, "give both --odometry and --imu, or neither")
+        report = args.report or clip.with_suffix(".report.jsonl")
+        clip = clip_from_video(clip, args.calibration, report.with_name(report.stem + ".clip"),
+                               odometry=args.odometry, imu=args.imu, fps=args.fps)
+        if args.odometry is None:
+            print("no odometry: the pose is held at the start, every frame reports code 12")
+    elif args.calibration or args.odometry or args.imu:
+        raise InputError(clip, "--calibration, --odometry and --imu are for a video; a clip folder has its own")
+    report = args.report or clip / "report.jsonl"
     with tqdm(desc="opal run", unit="frame", disable=args.quiet, leave=False) as bar:
         def progress(done: int, total: int) -> None:
             bar.total = total
             bar.update(done - bar.n)
 
-        summary = run_clip(args.clip, config, report, resume=args.resume, state_path=args.state, progress=progress)
+        summary = run_clip(clip, config, report, resume=args.resume, state_path=args.state, progress=progress)
     codes = ", ".join(f"{code}: {count}" for code, count in sorted(summary.codes.items()))
     resumed = f" (resumed after frame {summary.resumed_from})" if summary.resumed_from is not None else ""
     print(f"{summary.frames} frames{resumed}; status codes {codes or 'none'}; final zone "

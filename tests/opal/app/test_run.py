@@ -105,3 +105,24 @@ def test_deviating_path_rock_out_of_view_keeps_the_zone(rendered_clip, tmp_path:
     for frame, r in zip(truth.frames, lines):
         if frame.zone in ("danger", "blind"):
             assert r["zone"] != "clear" and SEVERITY[r["zone"]] >= SEVERITY["danger"], (frame.frame, r["zone"])
+
+
+def test_run_a_side_by_side_video_with_its_calibration_and_logs(tmp_path: Path, capsys):
+    from opal.clip import StereoLayout
+    from opal.synth.generate import SynthSettings, synthesize_clip
+
+    clip = tmp_path / "recorded"
+    synthesize_clip("two_rocks_in_line", clip, SynthSettings(frames=4, layout=StereoLayout.SIDE_BY_SIDE),
+                    camera=CONFIG.camera, synth=CONFIG.synth, zones=CONFIG.zones,
+                    obstacle_height_m=CONFIG.classify.obstacle_height_m)
+    video, calibration = clip / "stereo.mp4", clip / "calibration.yaml"
+    report = tmp_path / "video.jsonl"
+    assert main(["run", str(video), "--calibration", str(calibration), "--odometry", str(clip / "odometry.csv"),
+                 "--imu", str(clip / "imu.csv"), "--report", str(report), "--quiet"]) == 0
+    assert [r["code"] for r in _lines(report)] == [0, 0, 0, 0]
+    bare = tmp_path / "bare.jsonl"
+    assert main(["run", str(video), "--calibration", str(calibration), "--report", str(bare), "--quiet"]) == 0
+    lines = _lines(bare)
+    assert all(r["code"] == 12 and "no odometry" in r["message"] for r in lines)
+    assert main(["run", str(video), "--report", str(bare), "--quiet"]) == 2
+    assert "needs --calibration" in capsys.readouterr().err

@@ -2,7 +2,7 @@
 
 Issue 4 asks precision and recall >= 0.90 at IoU 0.5 and no detection in >= 95% of the
 walkable_only frames. Measured here (benchmarks/eval_detector.py over all 8 scenarios,
-README): precision 0.68, recall 0.63; walkable_only clean in 84% of frames. These tests
+README): precision 0.72, recall 0.64; walkable_only clean in 88% of frames. These tests
 guard what is reached, and the 2-sigma distance target, which is met.
 """
 
