@@ -1,0 +1,246 @@
+"""Track-quality analysis of a run against the truth: detection, distance, tracking, safety, glitches."""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from opal.app.config import Config
+from opal.app.scoring import CountRule, match_frame
+from opal.app.track_metrics import FrameBoxes, tracking_metrics
+from opal.clip import Truth
+
+BANDS = ((0.3, 0.7), (0.7, 1.2), (1.2, 2.0))
+ZONES = ("clear", "stop", "danger", "blind")
+SEVERITY = {z: i for i, z in enumerate(ZONES)}
+
+
+def read_run(path: str | Path) -> list[dict[str, Any]]:
+    """A run: a report.jsonl, or a reconstruct folder holding one.
+
+    Raises:
+        ValueError: Naming the file and the line that is no report.
+    """
+    path = Path(path)
+    if path.is_dir():
+        path = path / "report.jsonl"
+    lines = []
+    for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+        try:
+            report = json.loads(line)
+            report["frame"], report["zone"], report["detections"]  # noqa: B018 - the fields it needs
+        except (ValueError, KeyError, TypeError):
+            raise ValueError(f"{path}: line {number} is not a report line") from None
+        lines.append(report)
+    return lines
+
+
+def analyze(reports: list[dict[str, Any]], truth: Truth, config: Config) -> dict[str, Any]:
+    """Every metric of a run, as JSON-ready data."""
+    rule = CountRule()
+    heights = {r.id: r.size_m[2] for r in truth.rocks}
+    by_frame = {f.frame: f for f in truth.frames}
+    counts = {band: [0, 0, 0] for band in BANDS}  # tp, fp, fn by the true or reported distance
+    errors, frames_boxes, glitch_false, glitch_reported = [], [], 0, 0
+    k, floor = config.stereo_error.k_px, config.stereo_error.point_sigma_m
+    fb = config.camera.focal_px * config.camera.baseline_m
+    confusion = np.zeros((len(ZONES) + 1, len(ZONES) + 1), dtype=int)  # truth x reported (+ unknown)
+    closest_errors = []
+    for report in reports:
+        frame = by_frame.get(report["frame"])
+        if frame is None:
+            continue
+        boxes = np.array([d["box_px"] for d in report["detections"]], float).reshape(-1, 4)
+        match = match_frame(boxes, frame, heights, rule)
+        distances = {r.id: r.distance_m for r in frame.rocks}
+        for i, rock_id in match.true_positives:
+            d = report["detections"][i]
+            band = _band(distances[rock_id])
+            if band:
+                counts[band][0] += 1
+            error = d["distance_m"] - distances[rock_id]
+            sigma = float(np.hypot(k * distances[rock_id] ** 2 / fb, floor))
+            errors.append((distances[rock_id], error, abs(error) <= 2 * sigma))
+        for i in match.false_positives:
+            band = _band(report["detections"][i]["distance_m"])
+            if band:
+                counts[band][1] += 1
+        for rock_id in match.missed:
+            band = _band(distances[rock_id])
+            if band:
+                counts[band][2] += 1
+        if "sky_glitch" in frame.faults:
+            glitch_false += len(match.false_positives)
+            believed = {t["id"] for t in report["tracks"] if t["state"] != "tentative"}
+            glitch_reported += sum(1 for i in match.false_positives
+                                   if report["detections"][i]["track_id"] in believed)
+        counted = [r for r in frame.rocks if r.box_px is not None and heights.get(r.id, 0) > rule.min_height_m
+                   and rule.min_distance_m <= r.distance_m <= rule.max_distance_m]
+        believed = {t["id"] for t in report["tracks"] if t["state"] != "tentative"}
+        tracked = [d for d in report["detections"] if d["track_id"] in believed]
+        frames_boxes.append(FrameBoxes(np.array([r.id for r in counted], int),
+                                       np.array([r.box_px for r in counted], float).reshape(-1, 4),
+                                       np.array([d["track_id"] for d in tracked], int),
+                                       np.array([d["box_px"] for d in tracked], float).reshape(-1, 4)))
+        reported_zone = report["zone"]
+        confusion[SEVERITY[frame.zone], SEVERITY.get(reported_zone, len(ZONES))] += 1
+        if frame.closest is not None and report["closest"] is not None:
+            closest_errors.append(report["closest"]["distance_m"] - frame.closest.distance_m)
+    tp, fp, fn = (sum(c[i] for c in counts.values()) for i in range(3))
+    errors_arr = np.array(errors).reshape(-1, 3)
+    unsafe = int(sum(confusion[t, r] for t in range(len(ZONES)) for r in range(len(ZONES)) if r < t))
+    false_stops = int(confusion[0, 1:len(ZONES)].sum())
+    return {
+        "frames": len(reports),
+        "detection": {
+            "precision": tp / (tp + fp) if tp + fp else 1.0, "recall": tp / (tp + fn) if tp + fn else 1.0,
+            "tp": tp, "fp": fp, "fn": fn,
+            "by_band": {f"{lo}-{hi} m": {"tp": c[0], "fp": c[1], "fn": c[2],
+                                         "precision": c[0] / (c[0] + c[1]) if c[0] + c[1] else None,
+                                         "recall": c[0] / (c[0] + c[2]) if c[0] + c[2] else None}
+                        for (lo, hi), c in counts.items()},
+        },
+        "distance": {
+            "true_positives": len(errors),
+            "rms_error_m": float(np.sqrt(np.mean(errors_arr[:, 1] ** 2))) if errors else None,
+            "inside_2_sigma": float(errors_arr[:, 2].mean()) if errors else None,
+            "closest_rms_error_m": float(np.sqrt(np.mean(np.square(closest_errors)))) if closest_errors else None,
+            "by_band": {f"{lo}-{hi} m": _error_band(errors_arr, lo, hi) for lo, hi in BANDS},
+            "samples": errors_arr.tolist(),
+        },
+        "tracking": tracking_metrics(frames_boxes) if frames_boxes else {},
+        "safety": {"zones": list(ZONES), "confusion_truth_by_reported": confusion.tolist(),
+                   "reported_labels": [*ZONES, "unknown"], "unsafe_frames": unsafe, "false_stops": false_stops},
+        "glitches": {"frames": [f.frame for f in truth.frames if "sky_glitch" in f.faults],
+                     "false_detections": glitch_false, "reached_the_report": glitch_reported},
+    }
+
+
+def _band(distance: float):
+    return next(((lo, hi) for lo, hi in BANDS if lo <= distance < hi), None)
+
+
+def _error_band(errors: np.ndarray, lo: float, hi: float) -> dict[str, Any]:
+    sel = (errors[:, 0] >= lo) & (errors[:, 0] < hi) if errors.size else np.zeros(0, bool)
+    if not sel.any():
+        return {"n": 0}
+    e = errors[sel]
+    return {"n": int(sel.sum()), "rms_m": float(np.sqrt(np.mean(e[:, 1] ** 2))), "inside_2_sigma": float(e[:, 2].mean())}
+
+
+def summary_table(metrics: dict[str, Any], other: dict[str, Any] | None = None) -> str:
+    """The terminal summary (a second column when comparing)."""
+    rows = [
+        ("precision", lambda m: m["detection"]["precision"]), ("recall", lambda m: m["detection"]["recall"]),
+        ("distance rms (m)", lambda m: m["distance"]["rms_error_m"]),
+        ("inside 2 sigma", lambda m: m["distance"]["inside_2_sigma"]),
+        ("MOTA", lambda m: m["tracking"].get("MOTA")), ("IDF1", lambda m: m["tracking"].get("IDF1")),
+        ("HOTA", lambda m: m["tracking"].get("HOTA")), ("ID switches", lambda m: m["tracking"].get("IDSW")),
+        ("unsafe frames", lambda m: m["safety"]["unsafe_frames"]), ("false stops", lambda m: m["safety"]["false_stops"]),
+        ("glitch detections", lambda m: m["glitches"]["false_detections"]),
+        ("glitches reported", lambda m: m["glitches"]["reached_the_report"]),
+    ]
+    lines = [f"{'metric':<20} {'run':>10}" + (f" {'compare':>10}" if other else "")]
+    for name, get in rows:
+        values = [get(metrics)] + ([get(other)] if other else [])
+        lines.append(f"{name:<20} " + " ".join(f"{_fmt(v):>10}" for v in values))
+    return "\n".join(lines)
+
+
+def _fmt(value) -> str:
+    if value is None or (isinstance(value, float) and np.isnan(value)):
+        return "-"
+    return f"{value:.3f}" if isinstance(value, float) else str(value)
+
+
+def write_html(path: Path, metrics: dict[str, Any], reports: list[dict[str, Any]], truth: Truth, config: Config,
+               other: dict[str, Any] | None = None) -> list[Path]:
+    """report.html with its pictures embedded; the pictures also as PNG beside it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pictures = []
+    fig, ax = plt.subplots(figsize=(9, 4), dpi=100)
+    by_frame = {f.frame: f for f in truth.frames}
+    heights = {r.id: r.size_m[2] for r in truth.rocks}
+    true_closest = [(f.frame, f.closest.distance_m) for f in truth.frames if f.closest is not None]
+    if true_closest:
+        ax.plot(*zip(*true_closest), "-", color="0.2", lw=1.2, label="true closest in corridor")
+    for report in reports:
+        frame = by_frame.get(report["frame"])
+        if frame is None:
+            continue
+        boxes = np.array([d["box_px"] for d in report["detections"]], float).reshape(-1, 4)
+        match = match_frame(boxes, frame, heights, CountRule())
+        tps = {i for i, _ in match.true_positives}
+        for i, d in enumerate(report["detections"]):
+            ax.plot(report["frame"], d["distance_m"], "o", ms=3, color="tab:green" if i in tps else "tab:red")
+        if report["closest"]:
+            c = report["closest"]
+            ax.errorbar(report["frame"], c["distance_m"], yerr=2 * c["distance_sigma_m"], fmt="_", color="tab:blue",
+                        lw=0.8, alpha=0.7)
+    for name, value, colour in (("stop", config.zones.stop_m, "goldenrod"), ("danger", config.zones.danger_m, "tab:orange"),
+                                ("blind", config.zones.blind_m, "tab:red")):
+        ax.axhline(value, color=colour, lw=0.8, ls="--")
+        ax.annotate(name, (0, value), fontsize=7, color=colour)
+    d = metrics["detection"]
+    ax.set_title(f"per-frame detections (green TP, red FP), reported closest +-2 sigma (blue); "
+                 f"P {d['precision']:.2f} R {d['recall']:.2f}", fontsize=9)
+    ax.set_xlabel("frame")
+    ax.set_ylabel("forward distance (m)")
+    ax.set_ylim(-0.4, 2.6)
+    ax.legend(fontsize=7, loc="upper right")
+    pictures.append(_save(fig, path.with_name("result_graph.png")))
+    samples = np.array(metrics["distance"]["samples"]).reshape(-1, 3)
+    fig, ax = plt.subplots(figsize=(5, 4), dpi=100)
+    if samples.size:
+        ax.plot(samples[:, 0], samples[:, 1], ".", ms=4, label="true positives")
+    z = np.linspace(0.2, 2.0, 50)
+    fb = config.camera.focal_px * config.camera.baseline_m
+    curve = 2 * np.hypot(config.stereo_error.k_px * z**2 / fb, config.stereo_error.point_sigma_m)
+    ax.plot(z, curve, "k--", lw=0.8, label="2 sigma stereo error")
+    ax.plot(z, -curve, "k--", lw=0.8)
+    ax.set_xlabel("true distance (m)")
+    ax.set_ylabel("distance error (m)")
+    ax.legend(fontsize=7)
+    ax.set_title("distance error against distance", fontsize=9)
+    pictures.append(_save(fig, path.with_name("distance_error.png")))
+    fig, ax = plt.subplots(figsize=(4.5, 4), dpi=100)
+    confusion = np.array(metrics["safety"]["confusion_truth_by_reported"])[: len(ZONES)]
+    ax.imshow(confusion, cmap="Blues")
+    for (i, j), v in np.ndenumerate(confusion):
+        ax.text(j, i, str(v), ha="center", va="center", fontsize=8, color="red" if j < i and v else "black")
+    ax.set_xticks(range(len(ZONES) + 1), [*ZONES, "unknown"], fontsize=7)
+    ax.set_yticks(range(len(ZONES)), ZONES, fontsize=7)
+    ax.set_xlabel("reported zone")
+    ax.set_ylabel("true zone")
+    ax.set_title(f"zones: {metrics['safety']['unsafe_frames']} unsafe (red), "
+                 f"{metrics['safety']['false_stops']} false stops", fontsize=9)
+    pictures.append(_save(fig, path.with_name("zone_confusion.png")))
+    images = "".join(f'<figure><img alt="{p.stem}" src="data:image/png;base64,'
+                     f'{base64.b64encode(p.read_bytes()).decode()}"><figcaption>{p.stem}</figcaption></figure>'
+                     for p in pictures)
+    table = summary_table(metrics, other).replace("&", "&amp;").replace("<", "&lt;")
+    path.write_text(f"""<!doctype html><html><head><meta charset="utf-8"><title>OPAL analysis</title>
+<style>body{{font-family:sans-serif;max-width:960px;margin:2em auto}}pre{{background:#f4f4f4;padding:1em}}
+figure{{display:inline-block;margin:0.5em}}img{{max-width:100%}}</style></head><body>
+<h1>OPAL run analysis</h1><p>{metrics['frames']} frames.</p><pre>{table}</pre>{images}
+<h2>metrics.json</h2><pre>{json.dumps({k: v for k, v in metrics.items() if k != 'distance'}, indent=1)}</pre>
+</body></html>""", encoding="utf-8")
+    return pictures
+
+
+def _save(fig, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
