@@ -14,10 +14,68 @@ from opal.app.config import Config
 from opal.app.scoring import CountRule, match_frame
 from opal.app.track_metrics import FrameBoxes, tracking_metrics
 from opal.clip import Truth
+from opal.cluster import box_iou
 
 BANDS = ((0.3, 0.7), (0.7, 1.2), (1.2, 2.0))
 ZONES = ("clear", "stop", "danger", "blind")
 SEVERITY = {z: i for i, z in enumerate(ZONES)}
+
+
+CELL_M = 0.15  # NASA Lunar Autonomy Challenge map cells
+HEIGHT_OK_M = 0.05
+
+
+def read_map(path: str | Path) -> dict[str, Any] | None:
+    """The reconstruct folder's map.json, or None for a bare report."""
+    path = Path(path)
+    map_path = path / "map.json" if path.is_dir() else path.with_name("map.json")
+    return json.loads(map_path.read_text(encoding="utf-8")) if map_path.is_file() else None
+
+
+def score_map(mapped: dict[str, Any], truth: Truth, *, obstacle_height_m: float) -> dict[str, Any]:
+    """The rock map scored like the Lunar Autonomy Challenge's: 15 cm cells near the path.
+
+    A cell is a rock cell when a rock's footprint covers its centre (true: the rock's box at its
+    yaw; mapped: a disc of its larger size about the measured centre); its height is the
+    rock's. Scored over the cells within 1.5 m of the path: rock-cell F1, and the share of the
+    cells that either calls a rock whose height error is under 5 cm. Plus each true rock's
+    centre and height error against the nearest mapped rock.
+    """
+    path = np.array([f.T_world_rover[:2, 3] for f in truth.frames])
+    lo, hi = path.min(axis=0) - 1.5, path.max(axis=0) + 2.5
+    xs = np.arange(lo[0], hi[0], CELL_M) + CELL_M / 2
+    ys = np.arange(lo[1], hi[1], CELL_M) + CELL_M / 2
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    near_path = np.min(np.hypot(gx[..., None] - path[:, 0], gy[..., None] - path[:, 1]), axis=-1) <= 1.5
+    true_h = np.zeros(gx.shape)
+    obstacles = [r for r in truth.rocks if r.size_m[2] > obstacle_height_m]
+    for rock in obstacles:
+        c, s_ = np.cos(rock.yaw_rad), np.sin(rock.yaw_rad)
+        dx, dy = gx - rock.center_m[0], gy - rock.center_m[1]
+        along, across = c * dx + s_ * dy, -s_ * dx + c * dy
+        inside = (np.abs(along) <= rock.size_m[1] / 2) & (np.abs(across) <= rock.size_m[0] / 2)
+        true_h = np.where(inside, np.maximum(true_h, rock.size_m[2]), true_h)
+    mapped_h = np.zeros(gx.shape)
+    for rock in mapped["rocks"]:
+        diameter = max(rock["size_m"][0], rock["size_m"][1])  # width, and the length prior
+        inside = np.hypot(gx - rock["center_m"][0], gy - rock["center_m"][1]) <= diameter / 2
+        mapped_h = np.where(inside, np.maximum(mapped_h, rock["height_m"]), mapped_h)
+    t, m = (true_h > 0) & near_path, (mapped_h > 0) & near_path
+    tp, fp, fn = int((t & m).sum()), int((m & ~t).sum()), int((t & ~m).sum())
+    either = t | m
+    rocks = []
+    for rock in obstacles:
+        if not mapped["rocks"]:
+            break
+        found = min(mapped["rocks"], key=lambda r: np.hypot(r["center_m"][0] - rock.center_m[0], r["center_m"][1] - rock.center_m[1]))
+        error = float(np.hypot(found["center_m"][0] - rock.center_m[0], found["center_m"][1] - rock.center_m[1]))
+        if error <= 0.5:
+            rocks.append({"id": rock.id, "track_id": found["id"], "centre_error_m": error,
+                          "height_error_m": float(found["height_m"] - rock.size_m[2])})
+    return {"cell_m": CELL_M, "rock_cells_true": int(t.sum()), "rock_cells_mapped": int(m.sum()),
+            "rock_cell_f1": 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else 1.0,
+            "height_ok_share": float((np.abs(true_h - mapped_h)[either] < HEIGHT_OK_M).mean()) if either.any() else 1.0,
+            "rocks": rocks}
 
 
 def read_run(path: str | Path) -> list[dict[str, Any]]:
@@ -50,7 +108,7 @@ def analyze(reports: list[dict[str, Any]], truth: Truth, config: Config) -> dict
     k, floor = config.stereo_error.k_px, config.stereo_error.point_sigma_m
     fb = config.camera.focal_px * config.camera.baseline_m
     confusion = np.zeros((len(ZONES) + 1, len(ZONES) + 1), dtype=int)  # truth x reported (+ unknown)
-    closest_errors = []
+    closest_errors, timeline = [], []
     for report in reports:
         frame = by_frame.get(report["frame"])
         if frame is None:
@@ -76,13 +134,17 @@ def analyze(reports: list[dict[str, Any]], truth: Truth, config: Config) -> dict
                 counts[band][2] += 1
         if "sky_glitch" in frame.faults:
             glitch_false += len(match.false_positives)
-            believed = {t["id"] for t in report["tracks"] if t["state"] != "tentative"}
-            glitch_reported += sum(1 for i in match.false_positives
-                                   if report["detections"][i]["track_id"] in believed)
+            glitch_reported += _closest_is_no_rock(report, frame, heights)
         counted = [r for r in frame.rocks if r.box_px is not None and heights.get(r.id, 0) > rule.min_height_m
                    and rule.min_distance_m <= r.distance_m <= rule.max_distance_m]
         believed = {t["id"] for t in report["tracks"] if t["state"] != "tentative"}
         tracked = [d for d in report["detections"] if d["track_id"] in believed]
+        if tracked and counted:
+            overlap = box_iou(np.array([d["box_px"] for d in tracked], float), np.array([r.box_px for r in counted], float))
+        for i, d in enumerate(tracked):
+            best = int(np.argmax(overlap[i])) if counted else -1
+            rock = counted[best].id if counted and overlap[i, best] >= rule.iou else None
+            timeline.append([report["frame"], d["track_id"], rock])
         frames_boxes.append(FrameBoxes(np.array([r.id for r in counted], int),
                                        np.array([r.box_px for r in counted], float).reshape(-1, 4),
                                        np.array([d["track_id"] for d in tracked], int),
@@ -113,12 +175,25 @@ def analyze(reports: list[dict[str, Any]], truth: Truth, config: Config) -> dict
             "by_band": {f"{lo}-{hi} m": _error_band(errors_arr, lo, hi) for lo, hi in BANDS},
             "samples": errors_arr.tolist(),
         },
-        "tracking": tracking_metrics(frames_boxes) if frames_boxes else {},
+        # a run without tracking (opal run --no-tracking) has no track ids: no tracking metrics
+        "tracking": tracking_metrics(frames_boxes) if any(len(f.tracker_ids) for f in frames_boxes) else {},
         "safety": {"zones": list(ZONES), "confusion_truth_by_reported": confusion.tolist(),
                    "reported_labels": [*ZONES, "unknown"], "unsafe_frames": unsafe, "false_stops": false_stops},
+        "timeline": timeline,  # [frame, track id, matched true rock id or None]
         "glitches": {"frames": [f.frame for f in truth.frames if "sky_glitch" in f.faults],
-                     "false_detections": glitch_false, "reached_the_report": glitch_reported},
+                     "false_detections": glitch_false,
+                     "reached_the_report": glitch_reported},  # frames whose reported closest was no rock
     }
+
+
+def _closest_is_no_rock(report: dict[str, Any], frame, heights: dict[int, float]) -> bool:
+    """Whether the frame's reported closest obstacle matches no true obstacle of the frame."""
+    closest = report["closest"]
+    if closest is None:
+        return False
+    tolerance = max(0.1, 3 * closest["distance_sigma_m"])
+    return not any(abs(r.distance_m - closest["distance_m"]) <= tolerance and abs(r.lateral_m - closest["lateral_m"]) <= 0.25
+                   for r in frame.rocks if heights.get(r.id, 0) > 0.03)
 
 
 def _band(distance: float):
@@ -144,6 +219,8 @@ def summary_table(metrics: dict[str, Any], other: dict[str, Any] | None = None) 
         ("unsafe frames", lambda m: m["safety"]["unsafe_frames"]), ("false stops", lambda m: m["safety"]["false_stops"]),
         ("glitch detections", lambda m: m["glitches"]["false_detections"]),
         ("glitches reported", lambda m: m["glitches"]["reached_the_report"]),
+        ("map rock-cell F1", lambda m: (m.get("map") or {}).get("rock_cell_f1")),
+        ("map height ok", lambda m: (m.get("map") or {}).get("height_ok_share")),
     ]
     lines = [f"{'metric':<20} {'run':>10}" + (f" {'compare':>10}" if other else "")]
     for name, get in rows:
@@ -224,6 +301,23 @@ def write_html(path: Path, metrics: dict[str, Any], reports: list[dict[str, Any]
     ax.set_title(f"zones: {metrics['safety']['unsafe_frames']} unsafe (red), "
                  f"{metrics['safety']['false_stops']} false stops", fontsize=9)
     pictures.append(_save(fig, path.with_name("zone_confusion.png")))
+    fig, ax = plt.subplots(figsize=(9, 3), dpi=100)
+    timeline = metrics["timeline"]
+    tracks = sorted({t for _, t, _ in timeline})
+    rocks = sorted({r for _, _, r in timeline if r is not None})
+    palette = plt.get_cmap("tab10")
+    for frame, track, rock in timeline:
+        colour = "0.6" if rock is None else palette(rocks.index(rock) % 10)
+        ax.plot(frame, tracks.index(track), "s", ms=5, color=colour)
+    ax.set_yticks(range(len(tracks)), [f"#{t}" for t in tracks], fontsize=7)
+    ax.set_xlabel("frame")
+    ax.set_title("track timeline: a row per confirmed track, coloured by the true rock it covers "
+                 "(grey: none)", fontsize=9)
+    for k, rock in enumerate(rocks):
+        ax.plot([], [], "s", color=palette(k % 10), label=f"rock {rock}")
+    if rocks:
+        ax.legend(fontsize=7, loc="upper left")
+    pictures.append(_save(fig, path.with_name("track_timeline.png")))
     images = "".join(f'<figure><img alt="{p.stem}" src="data:image/png;base64,'
                      f'{base64.b64encode(p.read_bytes()).decode()}"><figcaption>{p.stem}</figcaption></figure>'
                      for p in pictures)
@@ -232,7 +326,7 @@ def write_html(path: Path, metrics: dict[str, Any], reports: list[dict[str, Any]
 <style>body{{font-family:sans-serif;max-width:960px;margin:2em auto}}pre{{background:#f4f4f4;padding:1em}}
 figure{{display:inline-block;margin:0.5em}}img{{max-width:100%}}</style></head><body>
 <h1>OPAL run analysis</h1><p>{metrics['frames']} frames.</p><pre>{table}</pre>{images}
-<h2>metrics.json</h2><pre>{json.dumps({k: v for k, v in metrics.items() if k != 'distance'}, indent=1)}</pre>
+<h2>metrics.json</h2><pre>{json.dumps({k: v for k, v in metrics.items() if k not in ('distance', 'timeline')}, indent=1)}</pre>
 </body></html>""", encoding="utf-8")
     return pictures
 

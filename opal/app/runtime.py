@@ -53,8 +53,9 @@ class Runtime:
         report = runtime.process(frame, t_s, pair_or_error, frame_pose)
     """
 
-    def __init__(self, calibration: StereoCalibration, config: Config) -> None:
+    def __init__(self, calibration: StereoCalibration, config: Config, *, tracking: bool = True) -> None:
         self.config = config
+        self.tracking = tracking  # False: the memoryless per-frame detector (the thesis' OPAL), a baseline
         self.detector = Detector(calibration, config.detector_settings())
         self.tracker = Tracker(config.tracking, sensor_view(calibration))
         self.map = RockMap(config.map)
@@ -73,15 +74,19 @@ class Runtime:
             code, message, detections = result.status, result.message, result.detections
         usable = code is StatusCode.OK
         pose = frame_pose.pose
-        step = self.tracker.step(frame, t_s, pose, [measurement_of(d) for d in detections], frame_usable=usable)
-        self.map.update(self.tracker, pose)
+        if self.tracking:
+            step = self.tracker.step(frame, t_s, pose, [measurement_of(d) for d in detections], frame_usable=usable)
+            self.map.update(self.tracker, pose)
+            track_ids, rocks = step.track_ids, self.map.rocks
+        else:
+            track_ids, rocks = (None,) * len(detections), _detections_as_rocks(detections, pose)
         if frame_pose.stale and code is StatusCode.OK:
             code, message = StatusCode.ODOMETRY_STALE, frame_pose.note or "odometry missing: the pose is predicted"
         state = self.state
         state.last_frame = frame
         state.usable_frames += usable
         state.failed_in_a_row = 0 if usable else state.failed_in_a_row + 1
-        closest = closest_in_corridor(self.map.rocks, pose, camera_x_m=self.camera_x_m, zones=self.config.zones)
+        closest = closest_in_corridor(rocks, pose, camera_x_m=self.camera_x_m, zones=self.config.zones)
         if state.usable_frames == 0 or state.failed_in_a_row >= self.config.map.unknown_after_failed_frames:
             zone = Zone.UNKNOWN
         else:
@@ -93,7 +98,7 @@ class Runtime:
         report = {
             "frame": frame, "t_s": t_s, "status": status_word(code), "code": int(code), "message": message,
             "closest": None if closest is None else {
-                "track_id": closest.track_id, "distance_m": round(closest.distance_m, 4),
+                "track_id": closest.track_id or None, "distance_m": round(closest.distance_m, 4),
                 "distance_sigma_m": round(closest.distance_sigma_m, 4), "lateral_m": round(closest.lateral_m, 4),
                 "height_m": round(closest.height_m, 4), "width_m": round(closest.width_m, 4),
                 "in_view": closest.in_view},
@@ -101,15 +106,26 @@ class Runtime:
             "detections": [{"box_px": list(d.box_px), "distance_m": round(d.distance_m, 4),
                             "lateral_m": round(d.lateral_m, 4), "height_m": round(d.height_m, 4),
                             "track_id": track_id}
-                           for d, track_id in zip(detections, step.track_ids)],
+                           for d, track_id in zip(detections, track_ids)],
             "tracks": [{"id": t.id, "state": t.state.value, "position_m": [round(v, 4) for v in t.position_m],
                         "sigma_m": [round(float(math.sqrt(max(v, 0.0))), 4) for v in np.diag(t.covariance_m2)],
-                        "hits": t.stats.hits, "misses": t.misses} for t in self.tracker.tracks],
+                        "hits": t.stats.hits, "misses": t.misses} for t in (self.tracker.tracks if self.tracking else ())],
             "pose": {"x_m": round(float(T[0, 3]), 4), "y_m": round(float(T[1, 3]), 4),
                      "yaw_rad": round(float(math.atan2(T[1, 0], T[0, 0])), 5)},
             "timing_ms": timings,
         }
         return report, result
+
+
+def _detections_as_rocks(detections, pose: Pose) -> tuple:
+    """This frame's detections as map rocks (id 0: no track), for the memoryless baseline."""
+    from mapping.rockmap import MapRock
+
+    R, t = pose.T_world_rover[:3, :3], pose.T_world_rover[:3, 3]
+    return tuple(MapRock(id=0, state="detected", position_m=R @ d.position_rover_m + t,
+                         covariance_m2=R @ d.covariance_rover_m2 @ R.T, width_m=d.width_m, height_m=d.height_m,
+                         first_seen_t_s=0.0, last_seen_t_s=0.0, hits=1, misses=0, in_view=True)
+                 for d in detections)
 
 
 def pose_unknown() -> FramePose:
@@ -151,7 +167,7 @@ def open_odometry(clip, config: Config):
 
 
 def run_clip(clip_path, config: Config, report_path, *, resume: bool = False, state_path=None,
-             progress=None, on_frame=None) -> RunSummary:
+             progress=None, on_frame=None, tracking: bool = True) -> RunSummary:
     """Stream a clip through the runtime, a report line per frame, checkpointing the memory.
 
     Args:
@@ -159,6 +175,7 @@ def run_clip(clip_path, config: Config, report_path, *, resume: bool = False, st
         state_path: The checkpoint (default: the report's path + ".state.json").
         progress: Called with (done, total) after each frame.
         on_frame: Called with (report, pair, detection result, frame pose) after each frame.
+        tracking: False runs the memoryless per-frame detector alone (a baseline for analysis).
     """
     import json
     from pathlib import Path
@@ -172,7 +189,7 @@ def run_clip(clip_path, config: Config, report_path, *, resume: bool = False, st
     zones: list[str] = []
     with open_clip(clip_path) as clip:
         odometry = open_odometry(clip, config)
-        runtime = Runtime(clip.calibration, config)
+        runtime = Runtime(clip.calibration, config, tracking=tracking)
         resumed_from = None
         if resume and state_path.exists():
             extra = load_checkpoint(state_path, runtime.tracker)

@@ -36,7 +36,7 @@ def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentP
 
 def run(args: argparse.Namespace, config: Config) -> int:
     """Analyze, write, print the summary."""
-    from opal.app.analyze import analyze, read_run, summary_table, write_html
+    from opal.app.analyze import analyze, read_map, read_run, score_map, summary_table, write_html
     from opal.clip import read_truth
 
     truth = read_truth(args.truth)
@@ -47,6 +47,10 @@ def run(args: argparse.Namespace, config: Config) -> int:
         raise InputError(args.run_path, str(exc)) from None
     metrics = analyze(reports, truth, config)
     other = analyze(other_reports, truth, config) if other_reports else None
+    for result, path in ((metrics, args.run_path), (other, args.compare)):
+        mapped = read_map(path) if result is not None else None
+        if mapped is not None:
+            result["map"] = score_map(mapped, truth, obstacle_height_m=config.classify.obstacle_height_m)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "metrics.json").write_text(json.dumps({"run": metrics, "compare": other}, indent=1))
     write_html(args.out / "report.html", metrics, reports, truth, config, other)

@@ -35,6 +35,8 @@ def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentP
     parser.add_argument("--report", type=Path, help="JSONL report to write (default: CLIP/report.jsonl)")
     parser.add_argument("--state", type=Path, help="checkpoint file (default: REPORT.state.json)")
     parser.add_argument("--resume", action="store_true", help="continue from the checkpoint")
+    parser.add_argument("--no-tracking", action="store_true",
+                        help="the per-frame detector alone, no memory (a baseline for opal analyze --compare)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(run=run)
 
@@ -66,7 +68,8 @@ def run(args: argparse.Namespace, config: Config) -> int:
             bar.total = total
             bar.update(done - bar.n)
 
-        summary = run_clip(clip, config, report, resume=args.resume, state_path=args.state, progress=progress)
+        summary = run_clip(clip, config, report, resume=args.resume, state_path=args.state, progress=progress,
+                           tracking=not args.no_tracking)
     codes = ", ".join(f"{code}: {count}" for code, count in sorted(summary.codes.items()))
     resumed = f" (resumed after frame {summary.resumed_from})" if summary.resumed_from is not None else ""
     print(f"{summary.frames} frames{resumed}; status codes {codes or 'none'}; final zone "

@@ -126,3 +126,12 @@ def test_run_a_side_by_side_video_with_its_calibration_and_logs(tmp_path: Path, 
     assert all(r["code"] == 12 and "no odometry" in r["message"] for r in lines)
     assert main(["run", str(video), "--report", str(bare), "--quiet"]) == 2
     assert "needs --calibration" in capsys.readouterr().err
+
+
+def test_run_without_tracking_is_the_memoryless_baseline(faulty, tmp_path: Path):
+    report = tmp_path / "baseline.jsonl"
+    assert main(["run", str(faulty), "--report", str(report), "--no-tracking", "--quiet"]) == 0
+    lines = _lines(report)
+    assert len(lines) == 14 and all(r["tracks"] == [] for r in lines)
+    assert all(d["track_id"] is None for r in lines for d in r["detections"])
+    assert any(r["closest"] is not None and r["closest"]["track_id"] is None for r in lines)
