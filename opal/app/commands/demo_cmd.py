@@ -42,7 +42,7 @@ def cache_dir() -> Path:
 
 def run(args: argparse.Namespace, config: Config) -> int:
     """Synthesize (or reuse), reconstruct, summarise."""
-    from opal.app.commands.reconstruct_cmd import progress_bar
+    from opal.app.progress import progress_bar
     from opal.app.reconstruct import reconstruct
     from opal.clip import read_truth
     from opal.synth.generate import SynthSettings, synthesize_clip

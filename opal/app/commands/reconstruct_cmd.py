@@ -5,8 +5,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from tqdm import tqdm
-
 from opal.app.config import Config
 
 EXAMPLE = """\
@@ -32,19 +30,9 @@ def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentP
     parser.set_defaults(run=run)
 
 
-def progress_bar(desc: str, quiet: bool):
-    """A tqdm bar and the (done, total) callback that drives it."""
-    bar = tqdm(desc=desc, unit="frame", disable=quiet, leave=False)
-
-    def progress(done: int, total: int) -> None:
-        bar.total = total
-        bar.update(done - bar.n)
-
-    return bar, progress
-
-
 def run(args: argparse.Namespace, config: Config) -> int:
     """Reconstruct and say where the results are."""
+    from opal.app.progress import progress_bar
     from opal.app.reconstruct import reconstruct
 
     bar, progress = progress_bar("opal reconstruct", args.quiet)

@@ -5,8 +5,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from tqdm import tqdm
-
 from opal.app.config import Config
 
 EXAMPLE = """\
@@ -63,11 +61,10 @@ def run(args: argparse.Namespace, config: Config) -> int:
     elif args.calibration or args.odometry or args.imu:
         raise InputError(clip, "--calibration, --odometry and --imu are for a video; a clip folder has its own")
     report = args.report or clip / "report.jsonl"
-    with tqdm(desc="opal run", unit="frame", disable=args.quiet, leave=False) as bar:
-        def progress(done: int, total: int) -> None:
-            bar.total = total
-            bar.update(done - bar.n)
+    from opal.app.progress import progress_bar
 
+    bar, progress = progress_bar("opal run", args.quiet)
+    with bar:
         summary = run_clip(clip, config, report, resume=args.resume, state_path=args.state, progress=progress,
                            tracking=not args.no_tracking)
     codes = ", ".join(f"{code}: {count}" for code, count in sorted(summary.codes.items()))
