@@ -1,0 +1,40 @@
+"""Every fault of the synth library at once through opal run: a report a frame, the right codes,
+and no confirmed rock lost against the clean clip."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from opal.app.config import load_config
+from opal.app.runtime import run_clip
+from opal.clip import read_truth
+
+CONFIG = load_config()
+ALL_FAULTS = ("sky_glitch@6", "drop@9", "corrupt@12", "exposure_jump@15", "lens_flare@18", "dust@20",
+              "odometry_gap@24")
+
+
+def _confirmed_rocks(report: Path) -> list[np.ndarray]:
+    last = json.loads(report.read_text().splitlines()[-1])
+    return [np.array(t["position_m"][:2]) for t in last["tracks"] if t["state"] != "tentative"]
+
+
+@pytest.mark.slow
+def test_every_fault_mixed_reports_every_frame_and_loses_no_rock(rendered_clip, tmp_path: Path):
+    faulty, clean = rendered_clip("two_rocks_in_line", ALL_FAULTS), rendered_clip("two_rocks_in_line")
+    run_clip(faulty, CONFIG, tmp_path / "faulty.jsonl")
+    run_clip(clean, CONFIG, tmp_path / "clean.jsonl")
+    lines = [json.loads(line) for line in (tmp_path / "faulty.jsonl").read_text().splitlines()]
+    truth = read_truth(faulty / "truth.json")
+    assert [r["frame"] for r in lines] == [f.frame for f in truth.frames]
+    by_frame = {r["frame"]: r for r in lines}
+    assert by_frame[9]["code"] == 20 and by_frame[12]["code"] == 20
+    assert by_frame[24]["code"] == 12
+    assert all(r["zone"] in ("clear", "stop", "danger", "blind", "unknown") for r in lines)
+    clean_rocks, faulty_rocks = _confirmed_rocks(tmp_path / "clean.jsonl"), _confirmed_rocks(tmp_path / "faulty.jsonl")
+    for rock in clean_rocks:
+        assert min(np.linalg.norm(rock - other) for other in faulty_rocks) < 0.1, (rock, faulty_rocks)
