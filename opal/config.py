@@ -332,7 +332,7 @@ class ClusterConfig:
     method: Literal["grid", "dbscan"] = "grid"
     cell_lateral_m: float = 0.02
     cell_disparity_px: float = 0.5
-    min_area_m2: float = 0.0002  # of rock face above the obstacle line: 2 x 1 cm
+    min_area_m2: float = 0.0006  # of rock face above the obstacle line: 3 x 2 cm (measured trade-off: README)
     merge_containment: float = 0.7
     nms_iou: float = 0.5
 

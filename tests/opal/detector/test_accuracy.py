@@ -2,8 +2,8 @@
 
 Issue 4 asks precision and recall >= 0.90 at IoU 0.5 and no detection in >= 95% of the
 walkable_only frames. Measured here (benchmarks/eval_detector.py over all 8 scenarios,
-README): precision 0.72, recall 0.64; walkable_only clean in 88% of frames. These tests
-guard what is reached, and the 2-sigma distance target, which is met.
+README): precision 0.83, recall 0.60; walkable_only clean in 96% of frames. These tests
+guard what is reached, and the targets that are met: 2 sigma and 95% clean walkable frames.
 """
 
 from __future__ import annotations
@@ -30,4 +30,4 @@ def test_two_rocks_in_line_precision_recall_and_distances(rendered_clip):
 def test_walkable_only_mostly_no_detection(rendered_clip):
     score = score_detector(rendered_clip("walkable_only"), SETTINGS)
     print(score.summary())
-    assert score.frames_with_detections <= 0.25 * score.frames
+    assert score.frames_with_detections <= 0.05 * score.frames  # issue 4: no detection in >= 95%
