@@ -224,9 +224,10 @@ class Scene:
         """Regolith texture with anisotropic filtering, as a camera pixel integrates it.
 
         Seen at a grazing angle, a pixel covers ``footprint / cos_e`` of ground along the view
-        and ``footprint`` across it. Mip levels pick the across size; several samples spread
-        along the view average the rest, so far ground is neither smeared sideways nor
-        aliased down the rows (aliasing would differ between two slightly rotated cameras).
+        and ``footprint`` across it. Mip levels pick the across size; 2, 4 or 8 samples spread
+        along the view (as many as the footprint is longer than wide) average the rest, so far
+        ground is neither smeared sideways nor aliased down the rows (aliasing would differ
+        between two slightly rotated cameras).
         """
         def sample(x: np.ndarray, y: np.ndarray, size: np.ndarray) -> np.ndarray:
             return self.ground_texture.sample(x, y, size) + 0.6 * self.grain_texture.sample(x, y, size)
@@ -234,15 +235,22 @@ class Scene:
         along = np.clip(1.0 / np.maximum(cos_e, 1e-3), 1.0, 16.0)
         texture = np.zeros(points.shape[0], dtype=np.float32)
         direction = view[:, :2] / np.maximum(np.linalg.norm(view[:, :2], axis=1, keepdims=True), 1e-9)
-        taps = 8
-        wide = along > 1.5
-        texture[~wide] = sample(points[~wide, 0], points[~wide, 1], footprint[~wide])
-        if wide.any():
-            length = (along[wide] - 1.0) * footprint[wide]  # the extra extent along the view
+        # as many taps as the footprint is longer than wide (GPU anisotropic filtering), up to 8
+        taps_of = np.where(along <= 1.5, 1, np.where(along <= 3.0, 2, np.where(along <= 6.0, 4, 8)))
+        for taps in (1, 2, 4, 8):
+            group = taps_of == taps
+            if not group.any():
+                continue
+            if taps == 1:
+                texture[group] = sample(points[group, 0], points[group, 1], footprint[group])
+                continue
+            length = (along[group] - 1.0) * footprint[group]  # the extra extent along the view
+            accumulated = np.zeros(int(group.sum()), dtype=np.float32)
             for offset in (np.arange(taps) + 0.5) / taps - 0.5:
-                x = points[wide, 0] + offset * length * direction[wide, 0]
-                y = points[wide, 1] + offset * length * direction[wide, 1]
-                texture[wide] += sample(x, y, footprint[wide]) / taps
+                x = points[group, 0] + offset * length * direction[group, 0]
+                y = points[group, 1] + offset * length * direction[group, 1]
+                accumulated += sample(x, y, footprint[group]) / taps
+            texture[group] = accumulated
         return texture
 
     def _lit(self, points: np.ndarray, normals: np.ndarray, sun: np.ndarray) -> np.ndarray:
