@@ -11,7 +11,7 @@ import numpy as np
 from opal.app.scoring import CountRule, match_frame
 from opal.clip import open_clip
 from opal.detector import Detector, DetectorSettings
-from opal.status import FrameError, StatusCode
+from opal.status import FrameError
 
 
 @dataclass(slots=True, kw_only=True)
@@ -83,8 +83,3 @@ def score_detector(clip_path: str | Path, settings: DetectorSettings, *, rule: C
             if progress is not None:
                 progress(i + 1, len(clip))
     return score
-
-
-def ok_share(score: DetectorScore) -> float:
-    """Share of frames the detector reported OK."""
-    return score.statuses.get(int(StatusCode.OK), 0) / score.frames if score.frames else 0.0

@@ -5,9 +5,10 @@ Nothing here imports open3d or matplotlib: this is the path that runs on the rov
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -42,7 +43,6 @@ class RuntimeState:
     usable_frames: int = 0
     failed_in_a_row: int = 0
     zone: str = Zone.UNKNOWN.value
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 class Runtime:
@@ -193,7 +193,7 @@ def run_clip(clip_path, config: Config, report_path, *, resume: bool = False, st
         resumed_from = None
         if resume and state_path.exists():
             extra = load_checkpoint(state_path, runtime.tracker)
-            runtime.state = RuntimeState(**{k: extra[k] for k in ("last_frame", "usable_frames", "failed_in_a_row", "zone")})
+            runtime.state = RuntimeState(**{f.name: extra[f.name] for f in dataclasses.fields(RuntimeState)})
             resumed_from = runtime.state.last_frame
             kept = []
             if report_path.exists():
@@ -218,9 +218,7 @@ def run_clip(clip_path, config: Config, report_path, *, resume: bool = False, st
                 codes[report["code"]] = codes.get(report["code"], 0) + 1
                 zones.append(report["zone"])
                 if done % every == 0 or done == total:
-                    save_checkpoint(state_path, runtime.tracker, {
-                        "last_frame": runtime.state.last_frame, "usable_frames": runtime.state.usable_frames,
-                        "failed_in_a_row": runtime.state.failed_in_a_row, "zone": runtime.state.zone})
+                    save_checkpoint(state_path, runtime.tracker, dataclasses.asdict(runtime.state))
                 if on_frame is not None:
                     on_frame(report, pair, result, frame_pose)
                 if progress is not None:
