@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -127,7 +128,8 @@ def synthesize_clip(
     info = ClipInfo(name=name, fps=1.0 / interval, image_size=size, stereo=settings.layout)
     out = Path(out)
     frames = []
-    with ClipWriter(out, info, calibration, overwrite=overwrite) as writer:
+    with ClipWriter(out, info, calibration, overwrite=overwrite) as writer, \
+            ThreadPoolExecutor(max_workers=1, thread_name_prefix="render-right") as pool:
         if settings.depth:
             (out / "depth").mkdir()
         for index, t_s in enumerate(trajectory.frame_t_s):
@@ -135,8 +137,10 @@ def synthesize_clip(
             active = plan.active(index, t_s, trajectory.frame_t_s)
             T_scene_rover = trajectory.pose_at(t_s)
             T_scene_left = T_scene_rover @ T_rover_camera
+            # the two views in parallel: ray casts, remaps and large numpy operations release the GIL
+            right_job = pool.submit(scene.render, T_scene_left @ T_left_right, right_camera)
             view_left = scene.render(T_scene_left, left_camera)
-            view_right = scene.render(T_scene_left @ T_left_right, right_camera)
+            view_right = right_job.result()
             gain = synth.exposure_gain * (fault_lib.exposure_factor(fault_rng) if "exposure_jump" in active else 1.0)
             left, right = (expose_image(v.radiance, gain=gain, noise_sigma=synth.image_noise,
                                         blur_sigma_px=synth.lens_blur_px, rng=image_rng)
