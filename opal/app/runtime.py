@@ -163,7 +163,7 @@ def open_odometry(clip, config: Config):
         if log_t.size < 2 or log_t[0] > first + slack or log_t[-1] < last - slack:
             span = f"{log_t[0]:.2f}-{log_t[-1]:.2f} s" if log_t.size else "nothing"
             raise InputError(clip.path / name, f"covers {span}, the clip's frames {first:.2f}-{last:.2f} s")
-    return Odometry(legs, imu, config.odometry, t_world_s=first)
+    return Odometry.from_logs(legs, imu, config.odometry, t_world_s=first)
 
 
 def run_clip(clip_path, config: Config, report_path, *, resume: bool = False, state_path=None,
