@@ -158,3 +158,11 @@ synth:                      # opal synth: the synthetic clip generator
   sun_azimuth_rad: 2.356194490192345    # 135 degrees: behind-left of the start heading
   ambient: 0.03             # shadows are nearly black on the Moon
   sky: black                # black | cloudy (a bright analogue sky like the thesis' test yard)
+
+serve:                      # opal serve: the socket service for the master program
+  host: 127.0.0.1           # loopback: the master program runs on the same computer
+  port: 7460
+  max_message_bytes: 8388608  # header + payload (two raw 640x480 BGR images are 1.8 MB)
+  max_header_bytes: 1048576 # the JSON header, odometry and IMU rows included
+  read_timeout_s: 5.0       # a message begun must arrive whole within this
+  idle_timeout_s: 600.0     # a silent client is disconnected after this (0: never)

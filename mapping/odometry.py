@@ -27,6 +27,7 @@ import numpy as np
 from mapping.config import OdometryConfig
 from tracking.models import Pose
 
+NO_ODOMETRY = "no odometry: tracking in the rover frame, the pose held at the start"
 MAX_PENDING_ROWS = 100_000  # rows added but not yet integrated (about half an hour of IMU at 50 Hz)
 
 
@@ -196,7 +197,7 @@ class Odometry:
         yaw_var = max(s.yaw_var - s.world_yaw_var0, 0.0)
         note = ""
         if s.legs_t is None:
-            stale, note = True, "no odometry yet: the pose is held at the start"
+            stale, note = True, NO_ODOMETRY
         else:
             gap = t_s - s.legs_t
             stale = bool(gap > c.max_gap_s)

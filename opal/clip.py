@@ -41,6 +41,47 @@ class StereoLayout(enum.Enum):
     SIDE_BY_SIDE = "side_by_side"  # stereo.mp4, left|right in one frame, as a StereoPi records
 
 
+def check_image(image: np.ndarray | None, where: Path | str, size: tuple[int, int]) -> np.ndarray:
+    """A decoded camera image, checked: 8-bit gray or BGR (BGRA made BGR) of ``size`` (w, h).
+
+    Raises:
+        FrameError: Code 20, naming ``where``: undecodable (None), not 8-bit, wrong shape or size.
+    """
+    if image is None:
+        raise FrameError(where, "unreadable or corrupt image")
+    if image.dtype != np.uint8:
+        raise FrameError(where, f"image must be 8-bit, got {image.dtype}")
+    if image.ndim == 3 and image.shape[2] == 4:
+        image = cv2.cvtColor(image, cv2.COLOR_BGRA2BGR)
+    if not (image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 3)):
+        raise FrameError(where, f"image must be gray or BGR, got shape {image.shape}")
+    w, h = size
+    if image.shape[:2] != (h, w):
+        raise FrameError(where, f"image is {image.shape[1]}x{image.shape[0]}, expected {w}x{h}")
+    return image
+
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+PNG_END = b"IEND\xaeB`\x82"  # the IEND chunk's type and CRC: the last 8 bytes of every PNG
+
+
+def decode_image(data: bytes | np.ndarray, where: Path | str, size: tuple[int, int]) -> np.ndarray:
+    """Decode an encoded image (PNG or any format OpenCV reads) and check it (:func:`check_image`).
+
+    A PNG cut short is refused before decoding (libpng would print an error on stderr).
+
+    Raises:
+        FrameError: Code 20, naming ``where``.
+    """
+    raw = np.frombuffer(data, dtype=np.uint8) if isinstance(data, (bytes, bytearray)) else data
+    if raw.size == 0:
+        raise FrameError(where, "empty image file")
+    head, tail = raw[:8].tobytes(), raw[-8:].tobytes()
+    if head == PNG_SIGNATURE and tail != PNG_END:
+        raise FrameError(where, "truncated PNG (no end chunk)")
+    return check_image(cv2.imdecode(raw, cv2.IMREAD_UNCHANGED), where, size)
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ClipInfo:
     """The contents of clip.yaml."""
@@ -508,28 +549,11 @@ class Clip:
         """Read truth.json."""
         return read_truth(self.path / "truth.json")
 
-    def _check_image(self, image: np.ndarray | None, where: Path | str) -> np.ndarray:
-        if image is None:
-            raise FrameError(where, "unreadable or corrupt image")
-        if image.dtype != np.uint8:
-            raise FrameError(where, f"image must be 8-bit, got {image.dtype}")
-        if image.ndim == 3 and image.shape[2] == 4:
-            image = cv2.cvtColor(image, cv2.COLOR_BGRA2BGR)
-        if not (image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 3)):
-            raise FrameError(where, f"image must be gray or BGR, got shape {image.shape}")
-        w, h = self.info.image_size
-        if image.shape[:2] != (h, w):
-            raise FrameError(where, f"image is {image.shape[1]}x{image.shape[0]}, clip says {w}x{h}")
-        return image
-
     def _read_png(self, side: str, frame: int) -> np.ndarray:
         file = self.path / side / f"{frame:06d}.png"
         if not file.is_file():
             raise FrameError(file, "image file missing")
-        # imdecode of the bytes: imread would print libpng warnings on a truncated file
-        data = np.fromfile(file, dtype=np.uint8)
-        image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-        return self._check_image(image, file)
+        return decode_image(np.fromfile(file, dtype=np.uint8), file, self.info.image_size)
 
     def _read_video_frame(self, index: int) -> np.ndarray:
         file = self.path / "stereo.mp4"

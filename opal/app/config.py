@@ -36,6 +36,28 @@ DEFAULT_CONFIG_PATH = Path(__file__).resolve().parents[2] / "configs" / "default
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class ServeConfig:
+    """``opal serve``: the socket service for the rover's master program (protocol in the README)."""
+
+    host: str = "127.0.0.1"  # loopback: the master program runs on the same computer
+    port: int = 7460
+    max_message_bytes: int = 8 * 1024 * 1024  # header + payload; two raw 640x480 BGR images are 1.8 MB
+    max_header_bytes: int = 1024 * 1024  # the JSON header (odometry and IMU rows included)
+    read_timeout_s: float = 5.0  # a message begun must be whole within this
+    idle_timeout_s: float = 600.0  # a client silent this long is disconnected (0: never)
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.port <= 65535:
+            raise ValueError(f"port: must be 0-65535, got {self.port}")
+        if not 0 < self.max_header_bytes <= self.max_message_bytes:
+            raise ValueError("max_header_bytes: must be > 0 and at most max_message_bytes")
+        if not self.read_timeout_s > 0:
+            raise ValueError(f"read_timeout_s: must be > 0, got {self.read_timeout_s}")
+        if self.idle_timeout_s < 0:
+            raise ValueError(f"idle_timeout_s: must be >= 0, got {self.idle_timeout_s}")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Config:
     """Every tunable of the system, one section per stage or package."""
 
@@ -52,6 +74,7 @@ class Config:
     map: MapConfig = field(default_factory=MapConfig)
     zones: ZonesConfig = field(default_factory=ZonesConfig)
     synth: SynthConfig = field(default_factory=SynthConfig)
+    serve: ServeConfig = field(default_factory=ServeConfig)
 
     def detector_settings(self):
         """The sections the per-frame detector uses, as its ``DetectorSettings``."""

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from mapping.odometry import FramePose
+from mapping.odometry import NO_ODOMETRY, FramePose
 from mapping.rockmap import RockMap
 from mapping.zones import Zone, closest_in_corridor, zone_of
 from opal.app.config import Config
@@ -116,6 +116,28 @@ class Runtime:
         }
         return report, result
 
+    def save(self, path, **extra: Any) -> None:
+        """Checkpoint the tracks and the loop's state (atomically), with the caller's ``extra``."""
+        from mapping.store import save_checkpoint
+
+        save_checkpoint(path, self.tracker, {**dataclasses.asdict(self.state), **extra})
+
+    def load(self, path) -> dict[str, Any]:
+        """Restore from :meth:`save`'s checkpoint; return the caller's ``extra``.
+
+        Raises:
+            ValueError: Naming the file, when it is no whole checkpoint.
+        """
+        from mapping.store import load_checkpoint
+
+        extra = load_checkpoint(path, self.tracker)
+        names = [f.name for f in dataclasses.fields(RuntimeState)]
+        try:
+            self.state = RuntimeState(**{name: extra.pop(name) for name in names})
+        except KeyError as exc:
+            raise ValueError(f"{path}: the checkpoint lacks the loop's {exc.args[0]}") from None
+        return extra
+
 
 def _detections_as_rocks(detections, pose: Pose) -> tuple:
     """This frame's detections as map rocks (id 0: no track), for the memoryless baseline."""
@@ -130,8 +152,7 @@ def _detections_as_rocks(detections, pose: Pose) -> tuple:
 
 def pose_unknown() -> FramePose:
     """The pose when there is no odometry at all: the start, doubted."""
-    return FramePose(pose=Pose(T_world_rover=np.eye(4)), stale=True, distance_m=0.0,
-                     note="no odometry: tracking in the rover frame, the pose held at the start")
+    return FramePose(pose=Pose(T_world_rover=np.eye(4)), stale=True, distance_m=0.0, note=NO_ODOMETRY)
 
 
 @dataclass(frozen=True, slots=True)
@@ -180,7 +201,6 @@ def run_clip(clip_path, config: Config, report_path, *, resume: bool = False, st
     import json
     from pathlib import Path
 
-    from mapping.store import load_checkpoint, save_checkpoint
     from opal.clip import open_clip
 
     report_path = Path(report_path)
@@ -192,8 +212,7 @@ def run_clip(clip_path, config: Config, report_path, *, resume: bool = False, st
         runtime = Runtime(clip.calibration, config, tracking=tracking)
         resumed_from = None
         if resume and state_path.exists():
-            extra = load_checkpoint(state_path, runtime.tracker)
-            runtime.state = RuntimeState(**{f.name: extra[f.name] for f in dataclasses.fields(RuntimeState)})
+            runtime.load(state_path)
             resumed_from = runtime.state.last_frame
             kept = []
             if report_path.exists():
@@ -218,7 +237,7 @@ def run_clip(clip_path, config: Config, report_path, *, resume: bool = False, st
                 codes[report["code"]] = codes.get(report["code"], 0) + 1
                 zones.append(report["zone"])
                 if done % every == 0 or done == total:
-                    save_checkpoint(state_path, runtime.tracker, dataclasses.asdict(runtime.state))
+                    runtime.save(state_path)
                 if on_frame is not None:
                     on_frame(report, pair, result, frame_pose)
                 if progress is not None:

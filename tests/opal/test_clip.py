@@ -94,7 +94,7 @@ def test_clip_corrupt_png_is_frame_error_and_clip_goes_on(small_clip: Path):
     error = results[1][2]
     assert isinstance(error, FrameError)
     assert error.code is StatusCode.BAD_FRAME
-    assert str(error) == f"{png}: unreadable or corrupt image"
+    assert str(error) == f"{png}: truncated PNG (no end chunk)"
     assert all(not isinstance(r[2], FrameError) for i, r in enumerate(results) if i != 1)
 
 
@@ -110,7 +110,7 @@ def test_clip_wrong_image_size_is_frame_error(small_clip: Path):
 
     cv2.imwrite(str(small_clip / "left" / "000000.png"), np.zeros((10, 20), np.uint8))
     with open_clip(small_clip) as clip:
-        with pytest.raises(FrameError, match=r"000000\.png: image is 20x10, clip says 64x48"):
+        with pytest.raises(FrameError, match=r"000000\.png: image is 20x10, expected 64x48"):
             clip.read_pair(0)
 
 

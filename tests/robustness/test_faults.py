@@ -38,3 +38,32 @@ def test_every_fault_mixed_reports_every_frame_and_loses_no_rock(rendered_clip, 
     clean_rocks, faulty_rocks = _confirmed_rocks(tmp_path / "clean.jsonl"), _confirmed_rocks(tmp_path / "faulty.jsonl")
     for rock in clean_rocks:
         assert min(np.linalg.norm(rock - other) for other in faulty_rocks) < 0.1, (rock, faulty_rocks)
+
+
+@pytest.mark.slow
+def test_every_fault_mixed_through_the_socket_gives_opal_runs_reports(rendered_clip, tmp_path: Path):
+    from opal.app.serve import selftest
+
+    faulty = rendered_clip("two_rocks_in_line", ALL_FAULTS)
+    assert selftest(CONFIG, faulty, workdir=tmp_path) == []
+
+
+EXPECTED_CODE = {"drop": 20, "corrupt": 20, "odometry_gap": 12}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fault", [f.split("@")[0] for f in ALL_FAULTS])
+def test_each_fault_alone_through_run_and_the_socket(rendered_clip, tmp_path: Path, fault: str):
+    from opal.app.serve import selftest
+
+    clip = rendered_clip("two_rocks_in_line", (f"{fault}@5",), 10)
+    assert selftest(CONFIG, clip, workdir=tmp_path) == []  # the socket's replies equal run's reports
+    lines = [json.loads(line) for line in (tmp_path / "selftest-run.jsonl").read_text().splitlines()]
+    truth = read_truth(clip / "truth.json")
+    assert [r["frame"] for r in lines] == [f.frame for f in truth.frames]
+    faulted = [r for r, f in zip(lines, truth.frames) if fault in f.faults]
+    assert faulted, "the fault was not injected"
+    if fault in EXPECTED_CODE:
+        assert {r["code"] for r in faulted} == {EXPECTED_CODE[fault]}
+    clean = [r for r, f in zip(lines, truth.frames) if not f.faults]
+    assert all(r["code"] in (0, 10, 11) for r in clean), [r["code"] for r in clean]

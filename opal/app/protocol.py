@@ -1,0 +1,224 @@
+"""The wire protocol of ``opal serve``: length-prefixed messages, a JSON header and a binary payload.
+
+A message is::
+
+    prefix   8 bytes: the header's length and the payload's length, unsigned 32-bit big-endian
+    header   UTF-8 JSON object with a "type"
+    payload  bytes (a frame request: the left image's bytes, then the right's)
+
+Requests (client -> server):
+    {"type": "frame", "frame": 12, "t_s": 14.0, "encoding": "png" | "raw", "shape": [480, 640] (raw
+     only; [h, w] gray or [h, w, 3] BGR), "left_bytes": N, "right_bytes": M,
+     "odometry": [[t_s, left_rev, right_rev], ...], "imu": [[t_s, gx, gy, gz, ax, ay, az], ...]}
+        the rows are those logged since the last request (they may run past the frame's time);
+        an image of 0 bytes is a frame the camera did not deliver (reported with code 20)
+    {"type": "status"}   {"type": "reset"}   {"type": "save"}
+Replies (server -> client), no payload:
+    {"type": "report", "report": {...}}        the frame's report, as a line of ``opal run``
+    {"type": "status", ...}  {"type": "reset"}  {"type": "saved", "path": ...}
+    {"type": "error", "code": 20 | 30, "message": "..."}   20: malformed, oversized or timed-out
+        message (the server then closes the connection); 30: an internal error (it stays open)
+    {"type": "refused", "message": "..."}      another client is connected (one at a time)
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+import struct
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from opal.clip import StereoPair, check_image, decode_image
+from opal.status import FrameError, StatusCode
+
+PREFIX = struct.Struct("!II")
+REQUESTS = ("frame", "status", "reset", "save")
+REPLIES = ("report", "status", "reset", "saved", "error", "refused")
+ENCODINGS = ("png", "raw")
+
+
+class ProtocolError(Exception):
+    """A message that breaks the protocol; the reply is an error with code 20, then the close."""
+
+    code = StatusCode.BAD_FRAME
+
+
+class ConnectionClosed(Exception):
+    """The peer closed the connection between two messages (a clean end)."""
+
+
+# -- framing --------------------------------------------------------------------------------
+
+
+def encode(header: dict[str, Any], payload: bytes = b"") -> bytes:
+    """One message's bytes."""
+    body = json.dumps(header, separators=(",", ":"), allow_nan=False).encode("utf-8")
+    return PREFIX.pack(len(body), len(payload)) + body + payload
+
+
+def send_message(sock: socket.socket, header: dict[str, Any], payload: bytes = b"") -> None:
+    """Send one message (all of it)."""
+    sock.sendall(encode(header, payload))
+
+
+def read_message(sock: socket.socket, *, max_header_bytes: int, max_message_bytes: int,
+                 types: tuple[str, ...] = REQUESTS) -> tuple[dict[str, Any], bytes]:
+    """Read one whole message from ``sock`` (its timeout bounds each wait).
+
+    Raises:
+        ConnectionClosed: The peer closed before a message began.
+        ProtocolError: A size over the caps, a header that is no JSON object with a known
+            type, a message cut short, or a timeout in the middle of it.
+    """
+    prefix = _recv_exact(sock, PREFIX.size, at_start=True)
+    header_bytes, payload_bytes = PREFIX.unpack(prefix)
+    if header_bytes == 0:
+        raise ProtocolError("empty header")
+    if header_bytes > max_header_bytes:
+        raise ProtocolError(f"header of {header_bytes} bytes: the limit is {max_header_bytes}")
+    if PREFIX.size + header_bytes + payload_bytes > max_message_bytes:
+        raise ProtocolError(f"message of {PREFIX.size + header_bytes + payload_bytes} bytes: "
+                            f"the limit is {max_message_bytes}")
+    header = parse_header(_recv_exact(sock, header_bytes), types)
+    return header, _recv_exact(sock, payload_bytes)
+
+
+def parse_header(data: bytes, types: tuple[str, ...] = REQUESTS) -> dict[str, Any]:
+    """A header's JSON object, whose "type" is one of ``types``.
+
+    Raises:
+        ProtocolError: Not UTF-8 JSON, not an object, or no known "type".
+    """
+    try:
+        header = json.loads(data.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise ProtocolError(f"header is not UTF-8 JSON ({exc})") from None
+    if not isinstance(header, dict):
+        raise ProtocolError(f"header must be a JSON object, got {type(header).__name__}")
+    if header.get("type") not in types:
+        raise ProtocolError(f"unknown message type {header.get('type')!r} (known: {', '.join(types)})")
+    return header
+
+
+def _recv_exact(sock: socket.socket, n: int, *, at_start: bool = False) -> bytes:
+    chunks, got = [], 0
+    while got < n:
+        try:
+            chunk = sock.recv(min(n - got, 1 << 20))
+        except TimeoutError:
+            raise ProtocolError(f"timed out with {got} of {n} bytes read") from None
+        except OSError as exc:
+            raise ConnectionClosed(f"connection lost ({exc})") from None
+        if not chunk:
+            if at_start and got == 0:
+                raise ConnectionClosed("closed by the peer")
+            raise ProtocolError(f"message cut short: {got} of {n} bytes")
+        chunks.append(chunk)
+        got += len(chunk)
+    return b"".join(chunks)
+
+
+# -- frame requests -------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FrameRequest:
+    """A validated frame request. legs_rows (N, 3) and imu_rows (M, 7) float64."""
+
+    frame: int
+    t_s: float
+    encoding: str
+    shape: tuple[int, ...] | None
+    left: bytes
+    right: bytes
+    legs_rows: np.ndarray
+    imu_rows: np.ndarray
+
+
+def parse_frame(header: dict[str, Any], payload: bytes) -> FrameRequest:
+    """Check a frame request's fields against its payload.
+
+    Raises:
+        ProtocolError: Naming the field that is missing or wrong.
+    """
+    frame = header.get("frame")
+    if not isinstance(frame, int) or isinstance(frame, bool) or frame < 0:
+        raise ProtocolError(f"frame: must be an integer >= 0, got {frame!r}")
+    t_s = header.get("t_s")
+    if not isinstance(t_s, (int, float)) or isinstance(t_s, bool) or not math.isfinite(t_s):
+        raise ProtocolError(f"t_s: must be a finite number, got {t_s!r}")
+    encoding = header.get("encoding")
+    if encoding not in ENCODINGS:
+        raise ProtocolError(f"encoding: must be one of {', '.join(ENCODINGS)}, got {encoding!r}")
+    sizes = []
+    for name in ("left_bytes", "right_bytes"):
+        value = header.get(name)
+        if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+            raise ProtocolError(f"{name}: must be an integer >= 0, got {value!r}")
+        sizes.append(value)
+    if sum(sizes) != len(payload):
+        raise ProtocolError(f"left_bytes + right_bytes = {sum(sizes)}, the payload has {len(payload)}")
+    shape = None
+    if encoding == "raw":
+        shape = header.get("shape")
+        if (not isinstance(shape, list) or len(shape) not in (2, 3)
+                or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in shape)
+                or (len(shape) == 3 and shape[2] != 3)):
+            raise ProtocolError(f"shape: must be [h, w] or [h, w, 3] positive integers, got {shape!r}")
+        shape = tuple(shape)
+        expected = math.prod(shape)
+        for name, size in zip(("left_bytes", "right_bytes"), sizes):
+            if size not in (0, expected):
+                raise ProtocolError(f"{name}: {size} bytes for a raw image of shape {list(shape)} "
+                                    f"({expected} bytes, or 0 for a missing image)")
+    return FrameRequest(frame=frame, t_s=float(t_s), encoding=encoding, shape=shape,
+                        left=payload[:sizes[0]], right=payload[sizes[0]:],
+                        legs_rows=_rows(header.get("odometry", []), 3, "odometry"),
+                        imu_rows=_rows(header.get("imu", []), 7, "imu"))
+
+
+def _rows(value: Any, width: int, name: str) -> np.ndarray:
+    if not isinstance(value, list) or not all(
+            isinstance(row, list) and len(row) == width
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in row) for row in value):
+        raise ProtocolError(f"{name}: must be a list of rows of {width} numbers")
+    rows = np.array(value, dtype=np.float64).reshape(-1, width)
+    if not np.all(np.isfinite(rows)):
+        raise ProtocolError(f"{name}: every value must be a finite number")
+    return rows
+
+
+def decode_pair(request: FrameRequest, size: tuple[int, int]) -> StereoPair | FrameError:
+    """The request's images, checked against the camera's ``size`` (w, h), or the frame's error."""
+    images = []
+    for side, data in (("left", request.left), ("right", request.right)):
+        where = f"request frame {request.frame} {side} image"
+        if not data:
+            return FrameError(where, "image missing (0 bytes)")
+        try:
+            if request.encoding == "png":
+                images.append(decode_image(data, where, size))
+            else:
+                images.append(check_image(np.frombuffer(data, dtype=np.uint8).reshape(request.shape), where, size))
+        except FrameError as exc:
+            return exc
+    if images[0].shape != images[1].shape:
+        return FrameError(f"request frame {request.frame}", f"right image has shape {images[1].shape}, "
+                          f"left {images[0].shape}")
+    return StereoPair(frame=request.frame, t_s=request.t_s, left=images[0], right=images[1])
+
+
+def frame_message(frame: int, t_s: float, left: bytes, right: bytes, *, encoding: str = "png",
+                  shape: tuple[int, ...] | None = None, legs_rows=(), imu_rows=()) -> bytes:
+    """A frame request's bytes (the client's side of :func:`parse_frame`)."""
+    header = {"type": "frame", "frame": int(frame), "t_s": float(t_s), "encoding": encoding,
+              "left_bytes": len(left), "right_bytes": len(right),
+              "odometry": np.asarray(legs_rows, dtype=np.float64).reshape(-1, 3).tolist(),
+              "imu": np.asarray(imu_rows, dtype=np.float64).reshape(-1, 7).tolist()}
+    if shape is not None:
+        header["shape"] = [int(v) for v in shape]
+    return encode(header, left + right)
