@@ -166,3 +166,7 @@ serve:                      # opal serve: the socket service for the master prog
   max_header_bytes: 1048576 # the JSON header, odometry and IMU rows included
   read_timeout_s: 5.0       # a message begun must arrive whole within this
   idle_timeout_s: 600.0     # a silent client is disconnected after this (0: never)
+
+label:                      # opal label: CSRT carries hand-placed boxes through a clip
+  psr_threshold: 0.035      # CSRT's own confidence test (OpenCV's default): below it the box is lost
+  min_inside_fraction: 0.6  # less of the box inside the image: it left the view

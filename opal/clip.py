@@ -279,7 +279,7 @@ class TruthRock:
     """A rock of the scene: its box's middle in the world frame, its size and yaw."""
 
     id: int
-    center_m: tuple[float, float, float]
+    center_m: tuple[float, float, float] | None  # None: not measured (a labelled rock without tape)
     size_m: tuple[float, float, float]  # width, length, height
     yaw_rad: float
 
@@ -291,8 +291,8 @@ class TruthFrameRock:
     id: int
     box_px: tuple[int, int, int, int] | None
     visible_fraction: float
-    distance_m: float
-    lateral_m: float
+    distance_m: float | None  # None: not measured (labelled truth outside the tape's span)
+    lateral_m: float | None
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -346,7 +346,7 @@ def truth_to_dict(truth: Truth) -> dict[str, Any]:
         "format": TRUTH_FORMAT,
         "source": truth.source,
         **truth.extra,
-        "rocks": [{"id": r.id, "center_m": list(r.center_m), "size_m": list(r.size_m),
+        "rocks": [{"id": r.id, "center_m": None if r.center_m is None else list(r.center_m), "size_m": list(r.size_m),
                    "yaw_rad": r.yaw_rad} for r in truth.rocks],
         "frames": [
             {"frame": f.frame, "t_s": f.t_s, "T_world_rover": f.T_world_rover.tolist(),
@@ -392,7 +392,7 @@ def truth_from_dict(data: Any, *, source: str) -> Truth:
             where = f"rocks[{i}]"
             rocks.append(TruthRock(
                 id=_integer(r["id"], f"{where}.id"),
-                center_m=_numbers(r["center_m"], 3, f"{where}.center_m"),
+                center_m=None if r["center_m"] is None else _numbers(r["center_m"], 3, f"{where}.center_m"),
                 size_m=_numbers(r["size_m"], 3, f"{where}.size_m"),
                 yaw_rad=_number(r["yaw_rad"], f"{where}.yaw_rad"),
             ))
@@ -410,8 +410,8 @@ def truth_from_dict(data: Any, *, source: str) -> Truth:
                 frame_rocks.append(TruthFrameRock(
                     id=_integer(r["id"], f"{w}.id"), box_px=box,
                     visible_fraction=_number(r["visible_fraction"], f"{w}.visible_fraction"),
-                    distance_m=_number(r["distance_m"], f"{w}.distance_m"),
-                    lateral_m=_number(r["lateral_m"], f"{w}.lateral_m"),
+                    distance_m=None if r["distance_m"] is None else _number(r["distance_m"], f"{w}.distance_m"),
+                    lateral_m=None if r["lateral_m"] is None else _number(r["lateral_m"], f"{w}.lateral_m"),
                 ))
             closest = f.get("closest")
             if closest is not None:

@@ -48,7 +48,7 @@ def score_map(mapped: dict[str, Any], truth: Truth, *, obstacle_height_m: float)
     gx, gy = np.meshgrid(xs, ys, indexing="ij")
     near_path = np.min(np.hypot(gx[..., None] - path[:, 0], gy[..., None] - path[:, 1]), axis=-1) <= 1.5
     true_h = np.zeros(gx.shape)
-    obstacles = [r for r in truth.rocks if r.size_m[2] > obstacle_height_m]
+    obstacles = [r for r in truth.rocks if r.size_m[2] > obstacle_height_m and r.center_m is not None]
     for rock in obstacles:
         c, s_ = np.cos(rock.yaw_rad), np.sin(rock.yaw_rad)
         dx, dy = gx - rock.center_m[0], gy - rock.center_m[1]
@@ -136,7 +136,7 @@ def analyze(reports: list[dict[str, Any]], truth: Truth, config: Config) -> dict
             glitch_false += len(match.false_positives)
             glitch_reported += _closest_is_no_rock(report, frame, heights)
         counted = [r for r in frame.rocks if r.box_px is not None and heights.get(r.id, 0) > rule.min_height_m
-                   and rule.min_distance_m <= r.distance_m <= rule.max_distance_m]
+                   and r.distance_m is not None and rule.min_distance_m <= r.distance_m <= rule.max_distance_m]
         believed = {t["id"] for t in report["tracks"] if t["state"] != "tentative"}
         tracked = [d for d in report["detections"] if d["track_id"] in believed]
         if tracked and counted:
@@ -193,7 +193,8 @@ def _closest_is_no_rock(report: dict[str, Any], frame, heights: dict[int, float]
         return False
     tolerance = max(0.1, 3 * closest["distance_sigma_m"])
     return not any(abs(r.distance_m - closest["distance_m"]) <= tolerance and abs(r.lateral_m - closest["lateral_m"]) <= 0.25
-                   for r in frame.rocks if heights.get(r.id, 0) > 0.03)
+                   for r in frame.rocks if heights.get(r.id, 0) > 0.03 and r.distance_m is not None
+                   and r.lateral_m is not None)
 
 
 def _band(distance: float):

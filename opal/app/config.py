@@ -36,6 +36,22 @@ DEFAULT_CONFIG_PATH = Path(__file__).resolve().parents[2] / "configs" / "default
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class LabelConfig:
+    """``opal label``: how CSRT carries the hand-placed boxes through a clip."""
+
+    # CSRT's own confidence test (peak-to-sidelobe ratio; OpenCV's default): update() fails below
+    # it and the box is lost. (getTrackingScore() is -1 for CSRT in OpenCV 5.1: no other score.)
+    psr_threshold: float = 0.035
+    min_inside_fraction: float = 0.6  # less of the box inside the image: it left the view
+
+    def __post_init__(self) -> None:
+        if not 0 < self.min_inside_fraction <= 1:
+            raise ValueError(f"min_inside_fraction: must be in (0, 1], got {self.min_inside_fraction}")
+        if self.psr_threshold < 0:
+            raise ValueError(f"psr_threshold: must be >= 0, got {self.psr_threshold}")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class ServeConfig:
     """``opal serve``: the socket service for the rover's master program (protocol in the README)."""
 
@@ -75,6 +91,7 @@ class Config:
     zones: ZonesConfig = field(default_factory=ZonesConfig)
     synth: SynthConfig = field(default_factory=SynthConfig)
     serve: ServeConfig = field(default_factory=ServeConfig)
+    label: LabelConfig = field(default_factory=LabelConfig)
 
     def detector_settings(self):
         """The sections the per-frame detector uses, as its ``DetectorSettings``."""

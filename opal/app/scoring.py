@@ -40,7 +40,7 @@ def match_frame(boxes_px: np.ndarray, frame: TruthFrame, heights_m: dict[int, fl
     """
     boxes_px = np.asarray(boxes_px, dtype=np.float64).reshape(-1, 4)
     visible = [r for r in frame.rocks if r.box_px is not None and heights_m.get(r.id, 0.0) > rule.min_height_m]
-    counted = [r for r in visible if rule.min_distance_m <= r.distance_m <= rule.max_distance_m
+    counted = [r for r in visible if r.distance_m is not None and rule.min_distance_m <= r.distance_m <= rule.max_distance_m
                and r.visible_fraction >= rule.min_visible_fraction]
     if boxes_px.shape[0] == 0 or not visible:
         return FrameMatch(true_positives=(), false_positives=tuple(range(boxes_px.shape[0])),

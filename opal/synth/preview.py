@@ -35,7 +35,8 @@ def draw_truth(image: np.ndarray, frame: TruthFrame, heights_m: dict[int, float]
         color = OBSTACLE_BGR if obstacle else PEBBLE_BGR
         cv2.rectangle(canvas, (x0, y0), (x1 - 1, y1 - 1), color, 2)
         if obstacle:
-            cv2.putText(canvas, f"{rock.id}: {rock.distance_m:.2f} m", (x0, max(y0 - 4, 10)),
+            text = f"{rock.id}" if rock.distance_m is None else f"{rock.id}: {rock.distance_m:.2f} m"
+            cv2.putText(canvas, text, (x0, max(y0 - 4, 10)),
                         cv2.FONT_HERSHEY_SIMPLEX, 0.45, color, 1, cv2.LINE_AA)
     banner = f"frame {frame.frame}  zone {frame.zone}"
     if frame.closest is not None:
