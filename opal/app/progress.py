@@ -5,9 +5,9 @@ from __future__ import annotations
 from tqdm import tqdm
 
 
-def progress_bar(desc: str, quiet: bool = False):
+def progress_bar(desc: str, quiet: bool = False, unit: str = "frame"):
     """A tqdm bar and the (done, total) callback that drives it; use the bar as a context manager."""
-    bar = tqdm(desc=desc, unit="frame", disable=quiet, leave=False)
+    bar = tqdm(desc=desc, unit=unit, disable=quiet, leave=False)
 
     def progress(done: int, total: int) -> None:
         bar.total = total

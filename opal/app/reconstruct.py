@@ -166,6 +166,10 @@ def reconstruct(clip_path, out: Path, config: Config, *, progress=None) -> dict[
 
 def write_ply(path: Path, clouds: list[tuple[int, np.ndarray]]) -> None:
     """All rocks' fused points, one colour a rock."""
+    if not clouds:  # open3d refuses to write an empty cloud: a valid PLY with no vertex
+        path.write_text("ply\nformat ascii 1.0\ncomment opal reconstruct: no confirmed rock\nelement vertex 0\n"
+                        "property double x\nproperty double y\nproperty double z\nend_header\n")
+        return
     import open3d as o3d
 
     cloud = o3d.geometry.PointCloud()

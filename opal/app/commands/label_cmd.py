@@ -50,8 +50,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
     from opal.app.progress import progress_bar
     from opal.clip import write_truth
 
-    bar, progress = progress_bar("opal label: tracking rocks", args.quiet)
-    bar.unit = "rock"
+    bar, progress = progress_bar("opal label: tracking rocks", args.quiet, unit="rock")
     with bar:
         truth = label_clip(args.clip, args.seeds, args.tape, config, progress=progress)
     args.out.parent.mkdir(parents=True, exist_ok=True)
