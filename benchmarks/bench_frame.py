@@ -2,7 +2,7 @@
 
 Usage: .venv/bin/python benchmarks/bench_frame.py CLIP [--threads 2] [--set section.key=value ...]
 
-Runs every frame of CLIP through the runtime twice (the first pass is the warm-up), and in the
+Runs every frame of CLIP through the odometry and the runtime twice (the first pass is the warm-up), and in the
 same loop times OpenCV SGBM alone in the configured mode on the same full 640x480 rectified pair
 (the thesis' baseline: no crop, no WLS). Prints medians per stage and the ratio.
 """
@@ -33,17 +33,19 @@ def main() -> None:
     args = parser.parse_args()
     cv2.setNumThreads(args.threads)
     config = load_config(None, args.overrides)
-    stages: dict[str, list[float]] = {name: [] for name in (*STAGES, "detector", "track+map+report", "frame")}
+    stages: dict[str, list[float]] = {name: [] for name in (*STAGES, "detector", "odometry", "track+map+report",
+                                                           "frame")}
     sgbm = []
     with open_clip(args.clip) as clip:
-        odometry = open_odometry(clip, config)
         pairs = [(f, t, p) for f, t, p in clip.iter_pairs() if not isinstance(p, FrameError)]
         for warm in (True, False):
+            odometry = open_odometry(clip, config)  # incremental: a fresh one a pass
             runtime = Runtime(clip.calibration, config)
             matcher = create_matcher(config.stereo)
             for frame, t_s, pair in pairs:
-                pose = odometry.pose_at(t_s) if odometry else pose_unknown()
                 start = time.perf_counter()
+                pose = odometry.pose_at(t_s) if odometry else pose_unknown()
+                odometry_ms = 1000 * (time.perf_counter() - start)
                 report, result = runtime.process(frame, t_s, pair, pose)
                 total = 1000 * (time.perf_counter() - start)
                 rect = rectify_pair(preprocess_image(pair.left, config=config.preprocess),
@@ -58,7 +60,8 @@ def main() -> None:
                 for name in STAGES:
                     stages[name].append(getattr(result.timings_ms, name))
                 stages["detector"].append(detector)
-                stages["track+map+report"].append(total - detector)
+                stages["odometry"].append(odometry_ms)
+                stages["track+map+report"].append(total - detector - odometry_ms)
                 stages["frame"].append(total)
     print(f"{len(sgbm)} frames of {args.clip}, mode {config.stereo.mode}, {args.threads} OpenCV threads; medians:")
     for name, values in stages.items():

@@ -211,6 +211,7 @@ def fit_ground(disparity: Disparity, roi: Roi, geometry: StereoGeometry, *, prio
     Returns:
         The model, or no model with the reason (the caller reports status 10).
     """
+    import sklearn
     from sklearn.linear_model import LinearRegression, RANSACRegressor
 
     stride = config.sample_stride_px
@@ -242,7 +243,9 @@ def fit_ground(disparity: Disparity, roi: Roi, geometry: StereoGeometry, *, prio
         max_trials=config.ransac_max_trials, is_model_valid=valid_model, random_state=0,
     )
     try:
-        ransac.fit(X[near], d[near])
+        # the arrays are checked here already: skip scikit-learn's per-trial validation (a fifth of the fit)
+        with sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
+            ransac.fit(X[near], d[near])
     except ValueError:  # every hypothesis implausible: say what the data's best plane was
         best = LinearRegression().fit(X[near], d[near])
         reason = _plausible(*best.coef_, best.intercept_, geometry, prior, nominal_height_m, config)
