@@ -10,7 +10,7 @@ import sys
 import time
 
 from opal.app.config import load_config
-from opal.app.evaluate import score_detector
+from opal.app.evaluate import DetectorScore, score_detector
 
 
 def main() -> int:
@@ -19,17 +19,14 @@ def main() -> int:
     parser.add_argument("--set", action="append", default=[], dest="overrides")
     args = parser.parse_args()
     settings = load_config(None, args.overrides).detector_settings()
-    totals = [0, 0, 0]
+    total = DetectorScore()
     for clip in args.clips:
         start = time.perf_counter()
         score = score_detector(clip, settings)
-        totals[0] += score.true_positives
-        totals[1] += score.false_positives
-        totals[2] += score.missed
+        total.merge(score)
         print(f"{clip}: {score.summary()} statuses {score.statuses} ({time.perf_counter() - start:.0f} s)",
               flush=True)
-    tp, fp, fn = totals
-    print(f"all: P {tp / max(tp + fp, 1):.3f} R {tp / max(tp + fn, 1):.3f} (TP {tp} FP {fp} FN {fn})")
+    print(f"all: {total.summary()}")
     return 0
 
 

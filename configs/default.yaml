@@ -24,6 +24,7 @@ roi:                        # thesis 6.4: Canny horizon cut with a 30 px margin
   canny_high: 150.0
   side_margin_px: 8
   bottom_fraction: 0.125    # table 6.1: the bottom 12.5 % is removed
+  crop_before_matching: true # match the ROI's rows only (false: match all, cut afterwards)
 
 stereo:                     # thesis table 6.2 (StereoSGBM) and its WLS post-filter
   min_disparity: 0
@@ -41,6 +42,8 @@ stereo:                     # thesis table 6.2 (StereoSGBM) and its WLS post-fil
   wls_lambda: 500.0         # measured: 8000 / 1.5 (sample code) doubled bad-2.0 on Middlebury
   wls_sigma_color: 0.8      # and on rendered regolith; 500 / 0.8 lowered it on both
   wls_min_confidence: 0.5   # WLS left-right confidence below this: no obstacle evidence
+  left_right: wls           # wls: a right matcher for the WLS confidence (two SGBMs); sgbm: SGBM's own check, one matcher
+  downscale: 1              # match at 1/2 or 1/4 resolution, disparity scaled back (speed option)
   min_gradient: 1.5         # RMS grey levels a pixel along the rows (raw image): texture to match
   obstacle_min_gradient: 3.0 # obstacle points need twice that (they are few, the ground is many):
                             # measured on the 8 scenarios, precision 0.13 -> 0.68 at equal recall

@@ -212,6 +212,9 @@ class RoiConfig:
     canny_high: float = 150.0
     side_margin_px: int = 8
     bottom_fraction: float = 0.125
+    # match only the ROI's rows (the thesis measured time linear in area); False matches the
+    # whole pair and cuts the ROI afterwards (a speed option, measured in benchmarks/RESULTS.md)
+    crop_before_matching: bool = True
 
     def __post_init__(self) -> None:
         require(self.horizon_margin_px >= 0, "horizon_margin_px: must be >= 0")
@@ -249,6 +252,12 @@ class StereoConfig:
     wls_lambda: float = 500.0
     wls_sigma_color: float = 0.8
     wls_min_confidence: float = 0.5
+    # left-right check: "wls" runs a right matcher for the WLS filter's confidence map (two
+    # SGBMs); "sgbm" uses SGBM's own check (disp12MaxDiff 1, one matcher) and no confidence
+    left_right: Literal["wls", "sgbm"] = "wls"
+    # match at 1/downscale of the resolution (area-averaged), disparity scaled back up: a speed
+    # option, 4x fewer pixels and half the disparities at 2 (measured in benchmarks/RESULTS.md)
+    downscale: int = 1
     min_gradient: float = 1.5  # RMS grey levels a pixel along the rows (raw image): texture to match
     obstacle_min_gradient: float = 3.0  # texture an obstacle's points need (they are few; the ground many)
     texture_window_px: int = 7
@@ -268,6 +277,8 @@ class StereoConfig:
         )
         require(0 <= self.uniqueness_ratio <= 100, "uniqueness_ratio: must be in [0, 100]")
         require(self.pre_filter_cap >= 0, "pre_filter_cap: must be >= 0")
+        require(self.left_right in ("wls", "sgbm"), f"left_right: must be wls or sgbm, got {self.left_right!r}")
+        require(self.downscale in (1, 2, 4), f"downscale: must be 1, 2 or 4, got {self.downscale}")
         require(self.wls_lambda >= 0, "wls_lambda: must be >= 0")
         require(self.wls_sigma_color > 0, "wls_sigma_color: must be > 0")
         require(self.min_gradient >= 0, f"min_gradient: must be >= 0, got {self.min_gradient}")

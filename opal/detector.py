@@ -191,7 +191,12 @@ class Detector:
                                    message="image is uniform: nothing to match", timings_ms=clock.timings())
         roi = select_roi(rect_left, config=s.roi)
         clock.lap("roi")
-        crop = self.matcher.compute(rect_left[roi.top:roi.bottom], rect_right[roi.top:roi.bottom])
+        if s.roi.crop_before_matching:
+            crop = self.matcher.compute(rect_left[roi.top:roi.bottom], rect_right[roi.top:roi.bottom])
+        else:  # the whole pair matched, the ROI's rows cut afterwards (the speed option's baseline)
+            full = self.matcher.compute(rect_left, rect_right)
+            crop = Disparity(disparity_px=full.disparity_px[roi.top:roi.bottom],
+                             confidence=full.confidence[roi.top:roi.bottom])
         h, w = rect_left.shape
         disparity_px = np.full((h, w), np.nan, np.float32)
         confidence = np.zeros((h, w), np.float32)

@@ -9,7 +9,7 @@ matcher left invalid stays invalid (NaN), and the confidence goes out with the d
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -74,14 +74,26 @@ class StereoMatcher:
 
     def __init__(self, config: StereoConfig) -> None:
         self.config = config
+        self.scale = config.downscale
+        if self.scale > 1:  # the matchers see the downscaled pair: the disparity range shrinks with it
+            config = replace(config, min_disparity=config.min_disparity // self.scale,
+                             num_disparities=16 * max(1, -(-config.num_disparities // (16 * self.scale))))
+        self._matching = config
         # createDisparityWLSFilter(matcher) quietly turns the matcher's own checks off
         # (uniqueness 0, speckle window 0, disp12MaxDiff 1e6), so the filter is built from a
         # throw-away copy and the matchers keep the configured checks
-        self.wls = cv2.ximgproc.createDisparityWLSFilter(create_matcher(config))
+        if config.left_right == "wls":
+            self.wls = cv2.ximgproc.createDisparityWLSFilter(create_matcher(config))
+        else:  # no right disparity: the filter without confidence
+            self.wls = cv2.ximgproc.createDisparityWLSFilterGeneric(False)
         self.wls.setLambda(config.wls_lambda)
         self.wls.setSigmaColor(config.wls_sigma_color)
         self.left = create_matcher(config)
-        self.right = cv2.ximgproc.createRightMatcher(self.left)
+        self.right = None
+        if config.left_right == "wls":
+            self.right = cv2.ximgproc.createRightMatcher(self.left)
+        elif config.disp12_max_diff <= 0:
+            self.left.setDisp12MaxDiff(1)  # SGBM's own left-right check instead of a second matcher
         # SGBM leaves the first min + num disparities columns empty (no room to search); padded
         # on the left, every column is matched where its match is in view (a near rock at the
         # left edge is otherwise never seen), and the padding is cut off again
@@ -91,8 +103,9 @@ class StereoMatcher:
         """Plain SGBM: (H, W) float32 disparity, NaN where the matcher found none."""
         _check_pair(left, right)
         pad = self._pad
-        raw = self.left.compute(*(_pad_left(img, pad) for img in (left, right)))[:, pad:]
-        return _to_float(raw, self.config.min_disparity)
+        small_left, small_right = (self._down(img) for img in (left, right))
+        raw = self.left.compute(*(_pad_left(img, pad) for img in (small_left, small_right)))[:, pad:]
+        return self._up(_to_float(raw, self._matching.min_disparity), left.shape, disparity=True)
 
     def compute(self, left: np.ndarray, right: np.ndarray) -> Disparity:
         """SGBM, WLS filter with left-right confidence, raw-invalid pixels kept invalid.
@@ -104,17 +117,36 @@ class StereoMatcher:
             The filtered disparity and the WLS confidence (both (H, W)).
         """
         _check_pair(left, right)
+        shape = left.shape
         pad = self._pad
-        left, right = (_pad_left(img, pad) for img in (left, right))
+        left, right = (_pad_left(self._down(img), pad) for img in (left, right))
         raw_left = self.left.compute(left, right)
-        raw_right = self.right.compute(right, left)
-        filtered = self.wls.filter(raw_left, left, disparity_map_right=raw_right)[:, pad:]
-        confidence = self.wls.getConfidenceMap()[:, pad:].astype(np.float32) / 255.0
+        if self.right is not None:
+            raw_right = self.right.compute(right, left)
+            filtered = self.wls.filter(raw_left, left, disparity_map_right=raw_right)[:, pad:]
+            confidence = self.wls.getConfidenceMap()[:, pad:].astype(np.float32) / 255.0
+        else:
+            filtered = self.wls.filter(raw_left, left)[:, pad:]
+            confidence = np.ones(filtered.shape, np.float32)
         raw_left = raw_left[:, pad:]
-        disparity = _to_float(filtered, self.config.min_disparity)
-        invalid = raw_left < self.config.min_disparity * 16  # SGBM marks (minDisparity - 1) * 16
+        disparity = _to_float(filtered, self._matching.min_disparity)
+        invalid = raw_left < self._matching.min_disparity * 16  # SGBM marks (minDisparity - 1) * 16
         disparity[invalid] = np.nan
-        return Disparity(disparity_px=disparity, confidence=np.clip(confidence, 0.0, 1.0))
+        return Disparity(disparity_px=self._up(disparity, shape, disparity=True),
+                         confidence=self._up(np.clip(confidence, 0.0, 1.0), shape, disparity=False))
+
+    def _down(self, image: np.ndarray) -> np.ndarray:
+        if self.scale == 1:
+            return image
+        h, w = image.shape
+        return cv2.resize(image, (-(-w // self.scale), -(-h // self.scale)), interpolation=cv2.INTER_AREA)
+
+    def _up(self, values: np.ndarray, shape: tuple[int, int], *, disparity: bool) -> np.ndarray:
+        """Back to full resolution; nearest neighbour, so an invalid (NaN) pixel stays invalid."""
+        if self.scale == 1:
+            return values
+        full = cv2.resize(values, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST)
+        return full * np.float32(self.scale) if disparity else full
 
 
 def texture_strength(gray: np.ndarray, *, window_px: int) -> np.ndarray:

@@ -19,6 +19,7 @@ class DetectorScore:
     """Per-frame detection counts over a clip, and distance errors of the true positives.
 
     sigma_ratio: each true positive's |distance error| / its reported sigma.
+    distance_error_m: each true positive's |distance error|.
     """
 
     frames: int = 0
@@ -27,6 +28,7 @@ class DetectorScore:
     false_positives: int = 0
     missed: int = 0
     sigma_ratio: list[float] = field(default_factory=list)
+    distance_error_m: list[float] = field(default_factory=list)
     statuses: dict[int, int] = field(default_factory=dict)
     stereo_ms: list[float] = field(default_factory=list)
     total_ms: list[float] = field(default_factory=list)
@@ -45,6 +47,15 @@ class DetectorScore:
     def within_2_sigma(self) -> float:
         """Share of true positives whose distance error is inside the stereo error curve (2 sigma)."""
         return float(np.mean(np.asarray(self.sigma_ratio) <= 2.0)) if self.sigma_ratio else 1.0
+
+    def merge(self, other: DetectorScore) -> None:
+        """Add another clip's counts and errors to this score."""
+        for name in ("frames", "frames_with_detections", "true_positives", "false_positives", "missed"):
+            setattr(self, name, getattr(self, name) + getattr(other, name))
+        for name in ("sigma_ratio", "distance_error_m", "stereo_ms", "total_ms"):
+            getattr(self, name).extend(getattr(other, name))
+        for code, count in other.statuses.items():
+            self.statuses[code] = self.statuses.get(code, 0) + count
 
     def summary(self) -> str:
         return (f"P {self.precision:.3f} R {self.recall:.3f} (TP {self.true_positives} FP {self.false_positives} "
@@ -79,7 +90,9 @@ def score_detector(clip_path: str | Path, settings: DetectorSettings, *, rule: C
             distances = {r.id: r.distance_m for r in by_frame[frame].rocks}
             for index, rock_id in match.true_positives:
                 d = result.detections[index]
-                score.sigma_ratio.append(abs(d.distance_m - distances[rock_id]) / d.distance_sigma_m)
+                error = abs(d.distance_m - distances[rock_id])
+                score.distance_error_m.append(error)
+                score.sigma_ratio.append(error / d.distance_sigma_m)
             if progress is not None:
                 progress(i + 1, len(clip))
     return score

@@ -38,13 +38,25 @@ def detector_and_pair(approach):
         return Detector(clip.calibration, SETTINGS), pair, truth
 
 
-def test_detect_finds_the_near_rock_with_its_distance(detector_and_pair):
+SPEED_OPTIONS = {  # option: settings, the box overlap it must reach (half resolution: coarser boxes)
+    "default": (SETTINGS, 0.5),
+    "match whole pair": (dataclasses.replace(SETTINGS, roi=dataclasses.replace(SETTINGS.roi, crop_before_matching=False)),
+                         0.5),
+    "half resolution": (dataclasses.replace(SETTINGS, stereo=dataclasses.replace(SETTINGS.stereo, downscale=2)), 0.4),
+}
+
+
+@pytest.mark.parametrize("option", SPEED_OPTIONS)
+def test_detect_finds_the_near_rock_with_its_distance(detector_and_pair, option):
     detector, pair, truth = detector_and_pair
+    settings, min_iou = SPEED_OPTIONS[option]
+    if option != "default":
+        detector = Detector(detector.calibration, settings)
     result = detector.detect(pair.left, pair.right)
     assert result.status is StatusCode.OK, result.message
     near = next(r for r in truth.rocks if r.id == truth.closest.id)  # the nearer rock in line
     iou = box_iou(np.array([d.box_px for d in result.detections], float), np.array([near.box_px], float))[:, 0]
-    assert iou.max() >= 0.5
+    assert iou.max() >= min_iou
     best = result.detections[int(np.argmax(iou))]
     assert abs(best.distance_m - near.distance_m) <= 2 * best.distance_sigma_m + 0.01
     assert best.height_m > 0.03 and best.covariance_rover_m2.shape == (3, 3)

@@ -82,15 +82,21 @@ def test_select_roi_horizon_at_the_bottom_keeps_a_strip():
 
 # --- matching -------------------------------------------------------------------------------
 
-def test_stereo_matcher_recovers_a_known_shift_subpixel():
+@pytest.mark.parametrize(("left_right", "downscale"), [("wls", 1), ("sgbm", 1), ("wls", 2)])
+def test_stereo_matcher_recovers_a_known_shift_subpixel(left_right, downscale):
     right = _texture((H, W + 20), seed=1)
     shift = 12
     left = right[:, :W]
     right = right[:, shift:shift + W]
-    disparity = StereoMatcher(StereoConfig()).compute(left, right)
+    matcher = StereoMatcher(StereoConfig(left_right=left_right, downscale=downscale))
+    disparity = matcher.compute(left, right)
+    assert disparity.disparity_px.shape == (H, W)  # full resolution whatever the matching scale
     inner = disparity.disparity_px[50:-50, 150:-50]
     assert np.isfinite(inner).mean() > 0.95
-    assert abs(float(np.nanmedian(inner)) - shift) < 0.1
+    assert abs(float(np.nanmedian(inner)) - shift) < 0.1 * downscale
+    if left_right == "sgbm":  # one matcher, its own left-right check, no confidence map
+        assert matcher.right is None and matcher.left.getDisp12MaxDiff() == 1
+        assert np.all(disparity.confidence == 1.0)
 
 
 def test_stereo_matcher_keeps_untextured_pixels_invalid_not_zero():
