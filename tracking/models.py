@@ -94,9 +94,13 @@ def landmark_filter(position_m: np.ndarray, covariance_m2: np.ndarray) -> Kalman
     return kf
 
 
+_IDENTITY = np.eye(3)
+_IDENTITY.setflags(write=False)
+
+
 def random_walk_noise(dt_s: float, noise_m_per_sqrt_s: float) -> np.ndarray:
     """Q of a static rock over ``dt_s``: its position variance grows as a random walk."""
-    return np.eye(3) * noise_m_per_sqrt_s**2 * max(dt_s, 0.0)
+    return _IDENTITY * (noise_m_per_sqrt_s**2 * max(dt_s, 0.0))  # a new array; np.eye per call cost more
 
 
 def rock_footprint(front_xy: np.ndarray, view_xy: np.ndarray, width_m: float, height_m: float
