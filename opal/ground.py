@@ -14,6 +14,7 @@ slopes a ground can have, so a rock face is never absorbed into the ground.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import cv2
 import numpy as np
@@ -196,6 +197,34 @@ def _initial_plane(u: np.ndarray, v: np.ndarray, d: np.ndarray, roi: Roi, geomet
     return float(alpha), float(np.median(slopes)), float(gamma)
 
 
+@cache
+def _plane_estimator() -> type:
+    """A least-squares plane d = coef . (u, v) + intercept, as a scikit-learn regressor.
+
+    LinearRegression's fit, predict and score without its per-call validation and centring:
+    RANSAC calls them on 3 points once a trial, where that overhead was most of the ground fit's
+    time. Made on first use, so importing this module does not import scikit-learn.
+    """
+    from sklearn.base import BaseEstimator, RegressorMixin
+
+    class PlaneRegressor(RegressorMixin, BaseEstimator):
+        def fit(self, X: np.ndarray, y: np.ndarray) -> PlaneRegressor:
+            design = np.column_stack([X, np.ones(len(X))])
+            solution = np.linalg.lstsq(design, y, rcond=None)[0]
+            self.coef_, self.intercept_ = solution[:-1], float(solution[-1])
+            return self
+
+        def predict(self, X: np.ndarray) -> np.ndarray:
+            return X @ self.coef_ + self.intercept_
+
+        def score(self, X: np.ndarray, y: np.ndarray) -> float:  # R^2, as LinearRegression's
+            total = float(np.sum((y - y.mean()) ** 2))
+            residual = float(np.sum((y - self.predict(X)) ** 2))
+            return 1.0 - residual / total if total > 0 else 0.0
+
+    return PlaneRegressor
+
+
 def fit_ground(disparity: Disparity, roi: Roi, geometry: StereoGeometry, *, prior: AttitudePrior,
                nominal_height_m: float, min_confidence: float, config: GroundConfig) -> GroundFit:
     """Fit the ground of one frame.
@@ -239,7 +268,7 @@ def fit_ground(disparity: Disparity, roi: Roi, geometry: StereoGeometry, *, prio
         return not _plausible(alpha, beta, model.intercept_, geometry, prior, nominal_height_m, config)
 
     ransac = RANSACRegressor(
-        LinearRegression(), min_samples=3, residual_threshold=config.ransac_residual_px,
+        _plane_estimator()(), min_samples=3, residual_threshold=config.ransac_residual_px,
         max_trials=config.ransac_max_trials, is_model_valid=valid_model, random_state=0,
     )
     try:
