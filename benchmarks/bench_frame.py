@@ -31,8 +31,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--set", action="append", default=[], dest="overrides")
     args = parser.parse_args()
-    cv2.setNumThreads(args.threads)
-    config = load_config(None, args.overrides)
+    config = load_config(None, [f"stereo.threads={args.threads}", *args.overrides])  # the detector sets them
     stages: dict[str, list[float]] = {name: [] for name in (*STAGES, "detector", "odometry", "track+map+report",
                                                            "frame")}
     sgbm = []

@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import sys
 
-import cv2
 import numpy as np
 
 from opal.app.config import load_config
@@ -37,9 +36,9 @@ def main() -> int:
     parser.add_argument("--threads", type=int, default=2, help="OpenCV threads (default 2, the cores here)")
     parser.add_argument("--only", action="append", default=[], help="run only options whose name contains this")
     args = parser.parse_args()
-    cv2.setNumThreads(args.threads)
     options = {name: o for name, o in OPTIONS.items() if not args.only or any(s in name for s in args.only)}
-    settings = {name: load_config(None, overrides).detector_settings() for name, overrides in options.items()}
+    settings = {name: load_config(None, [f"stereo.threads={args.threads}", *overrides]).detector_settings()
+                for name, overrides in options.items()}
     totals = {name: DetectorScore() for name in options}
     for clip in args.clips:
         for name in options:

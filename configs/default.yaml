@@ -44,6 +44,7 @@ stereo:                     # thesis table 6.2 (StereoSGBM) and its WLS post-fil
   wls_min_confidence: 0.5   # WLS left-right confidence below this: no obstacle evidence
   left_right: wls           # wls: a right matcher for the WLS confidence (two SGBMs); sgbm: SGBM's own check, one matcher
   downscale: 1              # match at 1/2 or 1/4 resolution, disparity scaled back (speed option)
+  threads: 0                # OpenCV threads, set when the detector is built; 0: one per core
   min_gradient: 1.5         # RMS grey levels a pixel along the rows (raw image): texture to match
   obstacle_min_gradient: 3.0 # obstacle points need twice that (they are few, the ground is many):
                             # measured on the 8 scenarios, precision 0.13 -> 0.68 at equal recall

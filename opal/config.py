@@ -258,6 +258,9 @@ class StereoConfig:
     # match at 1/downscale of the resolution (area-averaged), disparity scaled back up: a speed
     # option, 4x fewer pixels and half the disparities at 2 (measured in benchmarks/RESULTS.md)
     downscale: int = 1
+    # OpenCV worker threads (cv2.setNumThreads, process-wide), set when a detector is built;
+    # 0: one per core. SGBM and the WLS filter split their rows over them
+    threads: int = 0
     min_gradient: float = 1.5  # RMS grey levels a pixel along the rows (raw image): texture to match
     obstacle_min_gradient: float = 3.0  # texture an obstacle's points need (they are few; the ground many)
     texture_window_px: int = 7
@@ -279,6 +282,7 @@ class StereoConfig:
         require(self.pre_filter_cap >= 0, "pre_filter_cap: must be >= 0")
         require(self.left_right in ("wls", "sgbm"), f"left_right: must be wls or sgbm, got {self.left_right!r}")
         require(self.downscale in (1, 2, 4), f"downscale: must be 1, 2 or 4, got {self.downscale}")
+        require(self.threads >= 0, f"threads: must be >= 0 (0: one per core), got {self.threads}")
         require(self.wls_lambda >= 0, "wls_lambda: must be >= 0")
         require(self.wls_sigma_color > 0, "wls_sigma_color: must be > 0")
         require(self.min_gradient >= 0, f"min_gradient: must be >= 0, got {self.min_gradient}")

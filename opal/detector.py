@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import os
 import time
 from dataclasses import dataclass, field
 
@@ -122,6 +123,8 @@ class Detector:
     def __init__(self, calibration: StereoCalibration, settings: DetectorSettings) -> None:
         self.calibration = calibration
         self.settings = settings
+        # set deliberately: the configured count, or the cores this process may run on
+        cv2.setNumThreads(settings.stereo.threads or len(os.sched_getaffinity(0)))
         self.failure = ""
         self.rectification: Rectification | None = None
         try:

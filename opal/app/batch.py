@@ -11,6 +11,7 @@ and is imported only here.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -177,6 +178,8 @@ def run_task(task: Task) -> dict[str, Any]:
         from opal.clip import read_truth
 
         config = load_config(task.config_path, task.overrides)
+        if config.stereo.threads == 0:  # one task per worker process and core: one OpenCV thread each
+            config = dataclasses.replace(config, stereo=dataclasses.replace(config.stereo, threads=1))
         clip = Path(task.clip)
         if task.synth is not None:
             _synthesize(task.synth, clip, config)

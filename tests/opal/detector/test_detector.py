@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import yaml
@@ -119,3 +121,15 @@ def test_detect_unusable_calibration_is_status_21(tmp_path: Path, detector_and_p
     result = Detector(wild, SETTINGS).detect(pair.left, pair.right)
     assert result.status in (StatusCode.BAD_CALIBRATION, StatusCode.NO_GROUND, StatusCode.LOW_TEXTURE)
     assert result.message
+
+
+def test_detector_sets_opencv_threads_deliberately(detector_and_pair):
+    detector, _pair, _truth = detector_and_pair
+    try:
+        one = dataclasses.replace(SETTINGS, stereo=dataclasses.replace(SETTINGS.stereo, threads=1))
+        Detector(detector.calibration, one)
+        assert cv2.getNumThreads() == 1
+        Detector(detector.calibration, SETTINGS)  # 0: one per core this process may use
+        assert cv2.getNumThreads() == len(os.sched_getaffinity(0))
+    finally:
+        Detector(detector.calibration, SETTINGS)
