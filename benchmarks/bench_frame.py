@@ -13,8 +13,6 @@ import argparse
 import statistics
 import time
 
-import cv2
-
 from opal.app.config import load_config
 from opal.app.runtime import Runtime, open_odometry, pose_unknown
 from opal.calibration import rectify_pair

@@ -35,7 +35,13 @@ from opal.config import (
     StereoConfig,
     StereoErrorConfig,
 )
-from opal.ground import AttitudePrior, GroundModel, fit_ground, local_ground_offset, recover_obstacles
+from opal.ground import (
+    AttitudePrior,
+    GroundModel,
+    fit_ground,
+    local_ground_offset,
+    recover_obstacles,
+)
 from opal.preprocess import preprocess_image, to_gray
 from opal.roi import Roi, select_roi
 from opal.status import StatusCode

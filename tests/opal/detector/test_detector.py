@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 from opal.app.config import load_config
-from opal.calibration import load_calibration, save_calibration
+from opal.calibration import load_calibration
 from opal.clip import open_clip
 from opal.cluster import box_iou
 from opal.detector import STAGES, Detector

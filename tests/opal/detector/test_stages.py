@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from mapping.frames import rover_camera_transform
 from opal.classify import ClusterPoints, first_dense_bin, measure_cluster
 from opal.cloud import StereoGeometry, distance_sigma_m, reproject_points, stereo_covariance
 from opal.cluster import box_iou, cluster_top_view, merge_split_clusters, suppress_boxes
@@ -16,11 +17,16 @@ from opal.config import (
     RoiConfig,
     StereoConfig,
 )
-from opal.ground import AttitudePrior, expected_plane, fit_ground, local_ground_offset, recover_obstacles
+from opal.ground import (
+    AttitudePrior,
+    expected_plane,
+    fit_ground,
+    local_ground_offset,
+    recover_obstacles,
+)
 from opal.preprocess import preprocess_image, to_gray
 from opal.roi import find_horizon_row, select_roi
 from opal.stereo import Disparity, StereoMatcher, texture_strength, textured_mask
-from mapping.frames import rover_camera_transform
 
 H, W = 480, 640
 GEOMETRY = StereoGeometry(focal_px=502.0, cx_px=319.5, cy_px=239.5, baseline_m=0.04,
