@@ -34,19 +34,24 @@ class TopViewLabels:
     cell_disparity_px: float
 
     def cells(self, lateral_m: np.ndarray, disparity_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Grid indices of points, clipped to the grid."""
+        """Grid indices of points, unclipped (a point outside the grid has an index outside it)."""
         ix = np.floor((lateral_m - self.x0_m) / self.cell_lateral_m).astype(np.int64)
         idd = np.floor(disparity_px / self.cell_disparity_px).astype(np.int64)
-        return (np.clip(ix, 0, self.grid.shape[0] - 1), np.clip(idd, 0, self.grid.shape[1] - 1))
+        return ix, idd
 
     def label_of(self, lateral_m: np.ndarray, disparity_px: np.ndarray, *, grow_cells: int = 0) -> np.ndarray:
-        """(N,) label of each point's cell (0: none); ``grow_cells`` widens every cluster first."""
+        """(N,) label of each point's cell (0: none, and outside the grid); ``grow_cells`` widens
+        every cluster first."""
         grid = self.grid
         if grow_cells > 0:
             grid = ndimage.grey_dilation(grid, size=(2 * grow_cells + 1, 2 * grow_cells + 1))
         ix, idd = self.cells(lateral_m, disparity_px)
-        inside = ((lateral_m - self.x0_m) >= 0) & (ix < grid.shape[0])
-        return np.where(inside, grid[ix, idd], 0)
+        # outside the grid is no cluster's: clipping it to the border would hand every point
+        # beyond a cluster at the grid's edge to that cluster (boxes stretched along the rows)
+        inside = (ix >= 0) & (ix < grid.shape[0]) & (idd >= 0) & (idd < grid.shape[1])
+        labels = np.zeros(ix.shape, dtype=grid.dtype)
+        labels[inside] = grid[ix[inside], idd[inside]]
+        return labels
 
 
 def cluster_top_view(lateral_m: np.ndarray, disparity_px: np.ndarray, *, config: ClusterConfig) -> TopViewLabels:

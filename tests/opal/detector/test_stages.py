@@ -245,6 +245,19 @@ def test_cluster_top_view_separates_two_rocks(method):
     assert empty.grid.max() == 0
 
 
+def test_points_outside_the_top_view_grid_belong_to_no_cluster():
+    # one rock's points make the grid; base points far beside it, or nearer than it, are not its
+    # (clipped to the grid's border they were, and stretched its box along the image rows)
+    rng = np.random.default_rng(1)
+    lateral, disparity = rng.normal(0.1, 0.02, 300), rng.normal(12, 0.2, 300)
+    labels = cluster_top_view(lateral, disparity, config=ClusterConfig())
+    outside_lateral = np.array([-0.8, 0.9, 0.1, 0.1])
+    outside_disparity = np.array([12.0, 12.0, 40.0, 12.0])
+    found = labels.label_of(outside_lateral, outside_disparity, grow_cells=1)
+    assert found[:3].tolist() == [0, 0, 0]
+    assert found[3] == labels.label_of(lateral[:1], disparity[:1])[0] != 0  # inside: the rock's
+
+
 def test_cluster_top_view_rejects_unequal_inputs():
     with pytest.raises(ValueError):
         cluster_top_view(np.zeros(3), np.zeros(4), config=ClusterConfig())
