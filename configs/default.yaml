@@ -74,7 +74,7 @@ cluster:                    # thesis 6.7 + 6.8: top view of lateral metres x dis
   method: grid
   cell_lateral_m: 0.02
   cell_disparity_px: 0.5
-  min_area_m2: 0.0006       # face above the obstacle line: 3 x 2 cm; 2 cm2: P 0.72 R 0.64, 6 cm2: P 0.83 R 0.60
+  min_area_m2: 0.0006       # face above the obstacle line: 3 x 2 cm; 2 cm2: P 0.79 R 0.67, 6 cm2: P 0.89 R 0.63
   merge_containment: 0.7
   nms_iou: 0.5
 
