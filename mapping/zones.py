@@ -56,7 +56,8 @@ class Closest:
 def closest_in_corridor(rocks, pose, *, camera_x_m: float, zones: ZonesConfig) -> Closest | None:
     """The rock in the corridor whose near edge of uncertainty (distance - margin sigma) is least.
 
-    The rock's distance sigma combines its own covariance with the pose's (rover frame, forward).
+    The rock's distance sigma combines its own covariance with the pose's (rover frame, forward);
+    it is in the corridor when its inner edge, less the margin times its lateral sigma, is.
     A rock counts until it is surely behind the camera (a rock under the rover is blind).
     """
     best, best_edge = None, np.inf
@@ -67,10 +68,16 @@ def closest_in_corridor(rocks, pose, *, camera_x_m: float, zones: ZonesConfig) -
         # the measured point is the rock's front face; how far it reaches back is not seen, so it
         # counts until the face is behind the camera by more than its likely length
         reach_back = zones.unseen_length_factor * max(rock.width_m, rock.height_m)
-        if forward < -reach_back or not in_corridor(float(p[1]), rock.width_m / 2, zones):
-            continue  # passed, or beside the path
+        if forward < -reach_back:
+            continue  # passed
         cov = R.T @ (rock.covariance_m2 + pose.position_covariance_m2) @ R
         sigma = float(np.sqrt(max(cov[0, 0], 0.0)))
+        # beside the path only if it is so by the margin of its lateral doubt as well: the inner
+        # edge is judged where it may be, as the distance is (a rock's limb is seen at a grazing
+        # angle and measured short)
+        lateral_sigma = float(np.sqrt(max(cov[1, 1], 0.0)))
+        if not in_corridor(float(p[1]), rock.width_m / 2 + zones.sigma_margin * lateral_sigma, zones):
+            continue
         edge = forward - zones.sigma_margin * sigma
         if edge < best_edge:
             best_edge = edge

@@ -66,6 +66,17 @@ def test_zone_from_the_near_edge_of_the_closest_rock_in_the_corridor():
     assert zone_of(None, zones) is Zone.CLEAR
 
 
+def test_a_rock_near_the_corridor_edge_counts_when_its_lateral_doubt_reaches_in():
+    zones = ZonesConfig()  # corridor half width 0.15 m
+    tracker = _confirmed_tracker([np.array([0.8, 0.23, 0.05])])  # 0.1 m wide: inner edge 0.18 m
+    rocks = RockMap(MapConfig())
+    rocks.update(tracker, _pose())
+    assert closest_in_corridor(rocks.rocks, _pose(), camera_x_m=0.0, zones=zones) is None  # surely aside
+    # 3 cm of lateral doubt: the inner edge may be at 0.12 m, inside the corridor
+    doubtful = closest_in_corridor(rocks.rocks, _pose(sigma=0.03), camera_x_m=0.0, zones=zones)
+    assert doubtful is not None and doubtful.lateral_m == pytest.approx(0.23, abs=0.01)
+
+
 def test_checkpoint_round_trip_restores_the_tracks(tmp_path: Path):
     tracker = _confirmed_tracker([np.array([1.0, 0.1, 0.05]), np.array([1.5, -0.2, 0.05])])
     save_checkpoint(tmp_path / "state.json", tracker, {"frame": 7})
