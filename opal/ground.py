@@ -203,7 +203,7 @@ def _plane_estimator() -> type:
 
     LinearRegression's fit, predict and score without its per-call validation and centring:
     RANSAC calls them on 3 points once a trial, where that overhead was most of the ground fit's
-    time. Made on first use, so importing this module does not import scikit-learn.
+    time; the fallback's best plane uses it too. Made on first use, so importing this module does not import scikit-learn.
     """
     from sklearn.base import BaseEstimator, RegressorMixin
 
@@ -241,7 +241,7 @@ def fit_ground(disparity: Disparity, roi: Roi, geometry: StereoGeometry, *, prio
         The model, or no model with the reason (the caller reports status 10).
     """
     import sklearn
-    from sklearn.linear_model import LinearRegression, RANSACRegressor
+    from sklearn.linear_model import RANSACRegressor
 
     stride = config.sample_stride_px
     sub = disparity.disparity_px[roi.horizon_row:roi.bottom:stride, roi.left:roi.right:stride]
@@ -276,7 +276,7 @@ def fit_ground(disparity: Disparity, roi: Roi, geometry: StereoGeometry, *, prio
         with sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
             ransac.fit(X[near], d[near])
     except ValueError:  # every hypothesis implausible: say what the data's best plane was
-        best = LinearRegression().fit(X[near], d[near])
+        best = _plane_estimator()().fit(X[near], d[near])
         reason = _plausible(*best.coef_, best.intercept_, geometry, prior, nominal_height_m, config)
         return GroundFit(model=None, reason=f"no plausible ground plane: {reason or 'no consensus'}")
     alpha, beta = (float(c) for c in ransac.estimator_.coef_)

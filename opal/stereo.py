@@ -82,18 +82,17 @@ class StereoMatcher:
         # createDisparityWLSFilter(matcher) quietly turns the matcher's own checks off
         # (uniqueness 0, speckle window 0, disp12MaxDiff 1e6), so the filter is built from a
         # throw-away copy and the matchers keep the configured checks
-        if config.left_right == "wls":
-            self.wls = cv2.ximgproc.createDisparityWLSFilter(create_matcher(config))
-        else:  # no right disparity: the filter without confidence
-            self.wls = cv2.ximgproc.createDisparityWLSFilterGeneric(False)
-        self.wls.setLambda(config.wls_lambda)
-        self.wls.setSigmaColor(config.wls_sigma_color)
         self.left = create_matcher(config)
         self.right = None
         if config.left_right == "wls":
+            self.wls = cv2.ximgproc.createDisparityWLSFilter(create_matcher(config))
             self.right = cv2.ximgproc.createRightMatcher(self.left)
-        elif config.disp12_max_diff <= 0:
-            self.left.setDisp12MaxDiff(1)  # SGBM's own left-right check instead of a second matcher
+        else:  # no right disparity: the filter without confidence, SGBM's own left-right check
+            self.wls = cv2.ximgproc.createDisparityWLSFilterGeneric(False)
+            if config.disp12_max_diff <= 0:
+                self.left.setDisp12MaxDiff(1)
+        self.wls.setLambda(config.wls_lambda)
+        self.wls.setSigmaColor(config.wls_sigma_color)
         # SGBM leaves the first min + num disparities columns empty (no room to search); padded
         # on the left, every column is matched where its match is in view (a near rock at the
         # left edge is otherwise never seen), and the padding is cut off again
@@ -101,10 +100,7 @@ class StereoMatcher:
 
     def compute_raw(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         """Plain SGBM: (H, W) float32 disparity, NaN where the matcher found none."""
-        _check_pair(left, right)
-        pad = self._pad
-        small_left, small_right = (self._down(img) for img in (left, right))
-        raw = self.left.compute(*(_pad_left(img, pad) for img in (small_left, small_right)))[:, pad:]
+        raw = self.left.compute(*self._prepare(left, right))[:, self._pad:]
         return self._up(_to_float(raw, self._matching.min_disparity), left.shape, disparity=True)
 
     def compute(self, left: np.ndarray, right: np.ndarray) -> Disparity:
@@ -116,10 +112,9 @@ class StereoMatcher:
         Returns:
             The filtered disparity and the WLS confidence (both (H, W)).
         """
-        _check_pair(left, right)
         shape = left.shape
         pad = self._pad
-        left, right = (_pad_left(self._down(img), pad) for img in (left, right))
+        left, right = self._prepare(left, right)
         raw_left = self.left.compute(left, right)
         if self.right is not None:
             raw_right = self.right.compute(right, left)
@@ -134,6 +129,11 @@ class StereoMatcher:
         disparity[invalid] = np.nan
         return Disparity(disparity_px=self._up(disparity, shape, disparity=True),
                          confidence=self._up(np.clip(confidence, 0.0, 1.0), shape, disparity=False))
+
+    def _prepare(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The pair as the matchers take it: checked, downscaled when configured, padded on the left."""
+        _check_pair(left, right)
+        return tuple(_pad_left(self._down(img), self._pad) for img in (left, right))
 
     def _down(self, image: np.ndarray) -> np.ndarray:
         if self.scale == 1:
