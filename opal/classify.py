@@ -101,9 +101,9 @@ def measure_cluster(points: ClusterPoints, *, camera_x_m: float, base_hidden: bo
 
     Distance comes from the points above the obstacle line only (walkable points in front of
     a rock drag it short, thesis 8.3); height is a high percentile, not the maximum, so one
-    wild point does not make a rock. A cluster whose lowest point floats
-    above the ground is no rock (a lit-up sky, a mismatched skyline, a lens flare) unless its
-    base is hidden: cut by the image border or behind something nearer (``base_hidden``).
+    wild point does not make a rock. A cluster whose silhouette ends above the ground in nearly
+    every column is no rock (a lit-up sky, a mismatched skyline, a lens flare) unless its base
+    is hidden: cut by the image border or behind something nearer (``base_hidden``).
     """
     heights = points.height_m
     obstacle = points.obstacle
@@ -118,13 +118,28 @@ def measure_cluster(points: ClusterPoints, *, camera_x_m: float, base_hidden: bo
     near = obstacle & (points.points_rover_m[:, 0] - camera_x_m <= distance + config.histogram_bin_m)
     point = np.median(points.points_camera_m[near], axis=0) if near.any() else np.median(points.points_camera_m, axis=0)
     reason = ""
+    bottom = _bottom_height(points.u_px, heights)
     if height <= config.obstacle_height_m:
         reason = f"{100 * height:.1f} cm tall: walkable"
-    elif float(np.percentile(heights, 2)) > config.max_float_m and not base_hidden:
-        reason = f"floats {100 * float(np.percentile(heights, 2)):.0f} cm above the ground"
+    elif bottom > config.max_float_m and not base_hidden:
+        reason = f"floats {100 * bottom:.0f} cm above the ground"
     return Measurement(box_rectified_px=box, distance_m=float(distance), lateral_m=float(np.median(lateral)),
                        height_m=height, width_m=width, point_camera_m=tuple(float(v) for v in point),
                        n_points=n, reason=reason)
+
+
+def _bottom_height(u_px: np.ndarray, heights_m: np.ndarray) -> float:
+    """How high a cluster's silhouette ends above the ground: the 10th percentile, over its image
+    columns, of each column's lowest point.
+
+    A rock resting on the ground reaches down to it in the columns under its middle, however
+    tall it is (a percentile of all its points would grow with its height: a 30 cm rock's
+    lowest 2 % span its lowest 6 mm); a floating mismatch ends above the ground in every column.
+    """
+    columns, inverse = np.unique(u_px, return_inverse=True)
+    lowest = np.full(columns.size, np.inf)
+    np.minimum.at(lowest, inverse, heights_m)
+    return float(np.percentile(lowest, 10))
 
 
 def make_detection(measurement: Measurement, box_raw_px: tuple[int, int, int, int], geometry: StereoGeometry,

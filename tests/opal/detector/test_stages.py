@@ -311,6 +311,16 @@ def test_measure_cluster_rock_walkable_and_floating():
     assert hidden.reason == ""
 
 
+def test_a_tall_rock_resting_on_the_ground_does_not_float():
+    # the cluster's points start at the base line; a 30 cm face spreads them so thin that its
+    # lowest 2 % span 6 mm: a percentile of all points called this deviating_path rock floating
+    heights = np.linspace(0.015, 0.30, 6000)
+    tall = measure_cluster(_cluster(heights), camera_x_m=0.0, base_hidden=False, config=ClassifyConfig())
+    assert np.percentile(heights, 2) > ClassifyConfig().max_float_m and tall.reason == ""
+    lifted = measure_cluster(_cluster(heights + 0.03), camera_x_m=0.0, base_hidden=False, config=ClassifyConfig())
+    assert "floats" in lifted.reason
+
+
 def test_stereo_matcher_keeps_the_configured_checks_despite_the_wls_filter():
     config = StereoConfig(uniqueness_ratio=15, speckle_window_size=100, speckle_range=2, disp12_max_diff=1)
     matcher = StereoMatcher(config)
