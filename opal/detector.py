@@ -297,9 +297,10 @@ class Detector:
                                     bottom_row=roi.bottom)
             measurement = measure_cluster(points, camera_x_m=camera_x, base_hidden=base != "seen",
                                           config=s.classify)
+            box = _box_to_view_edges(measurement.box_rectified_px, points, roi, width=disparity.disparity_px.shape[1])
             if base in ("seen", "unmatched"):  # the silhouette reaches the ground, not a nearer rock
-                measurement = dataclasses.replace(
-                    measurement, box_rectified_px=_box_to_ground(measurement.box_rectified_px, points, ground, roi))
+                box = _box_to_ground(box, points, ground, roi)
+            measurement = dataclasses.replace(measurement, box_rectified_px=box)
             measurements.append(measurement)
             cluster_points.append(points)
             ranges.append((float(points.disparity_px.min()), float(points.disparity_px.max())))
@@ -371,6 +372,22 @@ def _box_to_ground(box: tuple[int, int, int, int], points: ClusterPoints, ground
         return box
     bottom = int(np.clip(np.ceil(contact), y1, roi.bottom))
     return x0, y0, x1, bottom
+
+
+def _box_to_view_edges(box: tuple[int, int, int, int], points: ClusterPoints, roi: Roi, *, width: int
+                       ) -> tuple[int, int, int, int]:
+    """The box grown to the image's side when the rock runs into what stereo cannot see.
+
+    Left of column d a point at disparity d is outside the right camera's view, and the side
+    margins are not matched: a cluster that reaches either limit is a rock cut by it, whose
+    silhouette goes on to the image's edge (the left camera sees it; stereo cannot).
+    """
+    x0, y0, x1, y1 = box
+    if x0 <= max(roi.left, float(np.percentile(points.disparity_px, 95))) + 2:
+        x0 = 0
+    if x1 >= roi.right - 2:
+        x1 = width
+    return x0, y0, x1, y1
 
 
 def _base_visibility(u_px: np.ndarray, v_px: np.ndarray, d_px: np.ndarray, disparity_px: np.ndarray, *,

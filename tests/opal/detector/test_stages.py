@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -24,8 +26,9 @@ from opal.ground import (
     local_ground_offset,
     recover_obstacles,
 )
+from opal.detector import _box_to_view_edges
 from opal.preprocess import preprocess_image, to_gray
-from opal.roi import find_horizon_row, select_roi
+from opal.roi import Roi, find_horizon_row, select_roi
 from opal.stereo import Disparity, StereoMatcher, texture_strength, textured_mask
 
 H, W = 480, 640
@@ -319,6 +322,21 @@ def test_a_tall_rock_resting_on_the_ground_does_not_float():
     assert np.percentile(heights, 2) > ClassifyConfig().max_float_m and tall.reason == ""
     lifted = measure_cluster(_cluster(heights + 0.03), camera_x_m=0.0, base_hidden=False, config=ClassifyConfig())
     assert "floats" in lifted.reason
+
+
+def test_a_rock_cut_by_what_stereo_cannot_see_reaches_the_image_edge():
+    roi = Roi(top=200, bottom=420, left=8, right=632, horizon_row=230)
+
+    def box_of(u0, u1, d):
+        u = np.arange(u0, u1)
+        cluster = _cluster(np.linspace(0.0, 0.2, u.size))
+        return _box_to_view_edges((u0, 150, u1, 300), dataclasses.replace(cluster, u_px=u, disparity_px=np.full(u.size, d)),
+                                  roi, width=640)
+
+    # left of column d a point at disparity d has no match: the rock goes on beyond it
+    assert box_of(31, 120, 30.0)[0] == 0
+    assert box_of(100, 180, 30.0) == (100, 150, 180, 300)  # a rock inside the view keeps its box
+    assert box_of(560, 631, 30.0)[2] == 640  # cut by the unmatched side margin
 
 
 def test_stereo_matcher_keeps_the_configured_checks_despite_the_wls_filter():
