@@ -67,6 +67,7 @@ ground:                     # thesis 6.6 + 7.3: Hough per strip, RANSAC plane, p
   local_cell_m: 0.05
   local_window_m: 0.7
   local_max_offset_m: 0.08
+  local_min_support: 0.25   # share of a window's cells with points for its minimum to be the ground
   max_rock_depth_m: 0.5
   min_band_px: 1.5
 

@@ -319,6 +319,7 @@ class GroundConfig:
     local_cell_m: float = 0.05  # top-view cells of the local ground
     local_window_m: float = 0.7  # wider than any rock the rover must see: the opening keeps ground only
     local_max_offset_m: float = 0.08
+    local_min_support: float = 0.25  # a window judges the ground when this share of its cells saw some
     max_rock_depth_m: float = 0.5  # obstacle recovery band: the disparity spread of a rock this deep
     min_band_px: float = 1.5
 
@@ -338,6 +339,7 @@ class GroundConfig:
         require(self.max_rock_depth_m > 0 and self.min_band_px > 0, "max_rock_depth_m: must be > 0")
         require(0 < self.local_cell_m < self.local_window_m, "local_cell_m: must be in (0, local_window_m)")
         require(self.local_max_offset_m >= 0, "local_max_offset_m: must be >= 0")
+        require(0 <= self.local_min_support <= 1, "local_min_support: must be in [0, 1]")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -353,6 +353,8 @@ def local_ground_offset(forward_m: np.ndarray, lateral_m: np.ndarray, heights_m:
     wider than any rock: it removes what stands up narrower than the window (rocks) and keeps
     the ground's broad undulations, so a point's height is judged against the ground around
     it, not against a plane (the progressive morphological filter of LiDAR ground filtering).
+    Only windows with enough cells seen count: at the edge of the view a window can hold
+    nothing but a rock, whose top would become the ground.
 
     Args:
         forward_m, lateral_m: (N,) top-view coordinates of the points (rover x, y), metres.
@@ -376,7 +378,10 @@ def local_ground_offset(forward_m: np.ndarray, lateral_m: np.ndarray, heights_m:
     mean = np.where(empty, np.inf, total / np.maximum(count, 1)).reshape(shape)
     size = max(int(round(config.local_window_m / cell)) | 1, 3)
     eroded = ndimage.grey_erosion(mean, size=(size, size), mode="nearest")
-    eroded[~np.isfinite(eroded)] = -np.inf  # no data anywhere near: let dilation fill it
+    # a window that saw little (at the edge of the view, in a rock's shadow) may hold nothing but
+    # the rock: its minimum is no ground, and the dilation must fill it from its neighbours
+    support = ndimage.uniform_filter((~empty).reshape(shape).astype(np.float64), size=size, mode="constant")
+    eroded[~np.isfinite(eroded) | (support < config.local_min_support)] = -np.inf
     opened = ndimage.grey_dilation(eroded, size=(size, size), mode="nearest")
     opened[~np.isfinite(opened)] = 0.0
     return np.clip(opened[ix, iy], -config.local_max_offset_m, config.local_max_offset_m)

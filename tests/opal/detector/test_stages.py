@@ -216,6 +216,19 @@ def test_local_ground_offset_follows_broad_slope_not_rocks():
     assert local_ground_offset(np.zeros(0), np.zeros(0), np.zeros(0), config=GroundConfig()).size == 0
 
 
+def test_local_ground_at_the_edge_of_the_view_is_no_rock_top():
+    # a wedge of ground as the camera sees it (65 degrees), a 4 cm rock on its edge: a window
+    # that holds little but the rock must not make the rock's top the ground
+    rng = np.random.default_rng(0)
+    x, y = rng.uniform(0.3, 2.0, 40000), rng.uniform(-1.3, 1.3, 40000)
+    inside = np.abs(y) <= 0.637 * x
+    x, y = x[inside], y[inside]
+    rock = (np.abs(x - 1.1) < 0.03) & (np.abs(y + 0.637 * 1.1 - 0.03) < 0.03)
+    heights = np.where(rock, 0.04, 0.0) + rng.normal(0, 0.002, x.size)
+    offset = local_ground_offset(x, y, heights, config=GroundConfig())
+    assert np.all(heights[rock] - offset[rock] > 0.03)
+
+
 def test_recover_obstacles_keeps_a_face_and_drops_scattered_pixels():
     d = np.full((H, W), np.nan, np.float32)
     candidates = np.zeros((H, W), bool)
