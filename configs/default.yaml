@@ -75,7 +75,9 @@ cluster:                    # thesis 6.7 + 6.8: top view of lateral metres x dis
   method: grid
   cell_lateral_m: 0.02
   cell_disparity_px: 0.5
-  min_area_m2: 0.0006       # face above the obstacle line: 3 x 2 cm; 2 cm2: P 0.79 R 0.67, 6 cm2: P 0.89 R 0.63
+  min_area_m2: 0.0006       # rock face above the base line: 3 x 2 cm (the trade-off measured: README)
+  min_obstacle_area_m2: 0.0006 # of it above the obstacle line; 2 cm2 (a 3.5 cm rock's cap): recall 0.72 -> 0.81,
+                            # precision 0.90 -> 0.83, walkable_only clean 96% -> 82% (README)
   merge_containment: 0.7
   nms_iou: 0.5
 

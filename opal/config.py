@@ -349,7 +349,8 @@ class ClusterConfig:
     method: Literal["grid", "dbscan"] = "grid"
     cell_lateral_m: float = 0.02
     cell_disparity_px: float = 0.5
-    min_area_m2: float = 0.0006  # of rock face above the obstacle line: 3 x 2 cm (measured trade-off: README)
+    min_area_m2: float = 0.0006  # of rock face above the base line: 3 x 2 cm (measured trade-off: README)
+    min_obstacle_area_m2: float = 0.0006  # of it above the obstacle line (2 cm2: recall up, pebbles in: README)
     merge_containment: float = 0.7
     nms_iou: float = 0.5
 
@@ -357,6 +358,7 @@ class ClusterConfig:
         require(self.cell_lateral_m > 0, "cell_lateral_m: must be > 0")
         require(self.cell_disparity_px > 0, "cell_disparity_px: must be > 0")
         require(self.min_area_m2 > 0, "min_area_m2: must be > 0")
+        require(self.min_obstacle_area_m2 > 0, "min_obstacle_area_m2: must be > 0")
         require(0 < self.merge_containment <= 1, "merge_containment: must be in (0, 1]")
         require(0 < self.nms_iou <= 1, "nms_iou: must be in (0, 1]")
 

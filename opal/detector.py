@@ -272,13 +272,15 @@ class Detector:
         labels[obstacle] = labels_grid.label_of(points_rover[obstacle, 1], d[obstacle])
         clock.lap("cluster")
         ids = np.flatnonzero(np.bincount(labels[obstacle], minlength=labels_grid.grid.max() + 1)[1:]) + 1
-        # a rock's face above the obstacle line covers at least min_area * (d / b)^2 pixels
+        # a face of area A at disparity d covers A * (d / b)^2 pixels: the rock's above the base
+        # line, and enough of it above the obstacle line (a small rock's cap is all there is
+        # above it; a few noisy points there do not make a pebble a rock)
         clusters = []
         for k in ids:
             members = labels == k
-            n_obstacle = int((members & obstacle).sum())
-            d_median = float(np.median(d[members & obstacle]))
-            if n_obstacle < s.cluster.min_area_m2 * (d_median / geometry.baseline_m) ** 2:
+            pixels_per_m2 = (float(np.median(d[members & obstacle])) / geometry.baseline_m) ** 2
+            if (members.sum() < s.cluster.min_area_m2 * pixels_per_m2
+                    or (members & obstacle).sum() < s.cluster.min_obstacle_area_m2 * pixels_per_m2):
                 continue
             clusters.append(members)
         if clusters:
