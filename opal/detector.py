@@ -278,9 +278,10 @@ class Detector:
         clusters = []
         for k in ids:
             members = labels == k
-            pixels_per_m2 = (float(np.median(d[members & obstacle])) / geometry.baseline_m) ** 2
+            above_line = members & obstacle
+            pixels_per_m2 = (float(np.median(d[above_line])) / geometry.baseline_m) ** 2
             if (members.sum() < s.cluster.min_area_m2 * pixels_per_m2
-                    or (members & obstacle).sum() < s.cluster.min_obstacle_area_m2 * pixels_per_m2):
+                    or above_line.sum() < s.cluster.min_obstacle_area_m2 * pixels_per_m2):
                 continue
             clusters.append(members)
         if clusters:
