@@ -37,6 +37,13 @@ def test_load_config_partial_file_keeps_other_defaults(tmp_path: Path):
     assert config.stereo.num_disparities == 96
 
 
+def test_load_config_reads_exponent_numbers_without_a_dot():
+    # YAML 1.1 reads 1e-4 as a string; a user writing it means the number
+    config = load_config(None, ["cluster.min_area_m2=1e-4", "camera.baseline_m=4E-2"])
+    assert config.cluster.min_area_m2 == pytest.approx(1e-4)
+    assert config.camera.baseline_m == pytest.approx(0.04)
+
+
 def test_load_config_overrides_apply_in_order():
     config = load_config(None, ["stereo.block_size=7", "stereo.block_size=9", "stereo.mode=SGBM_3WAY"])
     assert config.stereo.block_size == 9
