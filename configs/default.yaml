@@ -75,9 +75,9 @@ cluster:                    # thesis 6.7 + 6.8: top view of lateral metres x dis
   method: grid
   cell_lateral_m: 0.02
   cell_disparity_px: 0.5
-  min_area_m2: 0.0006       # rock face above the base line: 3 x 2 cm (the trade-off measured: README)
-  min_obstacle_area_m2: 0.0006 # of it above the obstacle line; 2 cm2 (a 3.5 cm rock's cap): recall 0.72 -> 0.81,
-                            # precision 0.90 -> 0.83, walkable_only clean 96% -> 82% (README)
+  min_area_m2: 0.0009       # rock face above the base line: a 4 cm rock's; 2.5 cm pebbles have less.
+                            # 8 cm2: precision 0.91 -> 0.905, recall 0.75 -> 0.755; 10 cm2: 0.92 / 0.74 (README)
+  min_obstacle_area_m2: 0.0001 # of it above the obstacle line: a cap, not a few stray points
   merge_containment: 0.7
   nms_iou: 0.5
 

@@ -354,8 +354,8 @@ class ClusterConfig:
     method: Literal["grid", "dbscan"] = "grid"
     cell_lateral_m: float = 0.02
     cell_disparity_px: float = 0.5
-    min_area_m2: float = 0.0006  # of rock face above the base line: 3 x 2 cm (measured trade-off: README)
-    min_obstacle_area_m2: float = 0.0006  # of it above the obstacle line (2 cm2: recall up, pebbles in: README)
+    min_area_m2: float = 0.0009  # of rock face above the base line: a 4 cm rock's (measured trade-off: README)
+    min_obstacle_area_m2: float = 0.0001  # of it above the obstacle line: a cap, not a stray point
     merge_containment: float = 0.7
     nms_iou: float = 0.5
 

@@ -257,7 +257,8 @@ class Detector:
         T = geometry.T_rover_camera
         points_rover = points_camera @ T[:3, :3].T + T[:3, 3]
         heights = ground.height_of(points_camera)
-        heights = heights - local_ground_offset(points_rover[:, 0], points_rover[:, 1], heights, config=s.ground)
+        heights = heights - local_ground_offset(points_rover[:, 0], points_rover[:, 1], heights,
+                                                ground_band_m=s.classify.base_height_m, config=s.ground)
         candidate = (heights >= s.classify.base_height_m) & (heights <= s.classify.max_height_m)
         mask = np.zeros(usable.shape, dtype=bool)
         mask[v[candidate], u[candidate]] = True

@@ -346,7 +346,7 @@ def _fit_profile(u: np.ndarray, v: np.ndarray, d: np.ndarray, plane_d: np.ndarra
 
 
 def local_ground_offset(forward_m: np.ndarray, lateral_m: np.ndarray, heights_m: np.ndarray, *,
-                        config: GroundConfig) -> np.ndarray:
+                        ground_band_m: float, config: GroundConfig) -> np.ndarray:
     """The local ground's height around each point, from a morphological opening of the top view.
 
     Mean height per top-view cell, then a grey opening (erosion, then dilation) with a window
@@ -356,9 +356,17 @@ def local_ground_offset(forward_m: np.ndarray, lateral_m: np.ndarray, heights_m:
     Only windows with enough cells seen count: at the edge of the view a window can hold
     nothing but a rock, whose top would become the ground.
 
+    The opening is a lower envelope: on noisy ground it runs under the ground's middle (the
+    maximum of minima of noisy cells), which lifts every height above it. So the cells within
+    ``ground_band_m`` of the envelope are taken as the ground, and the local ground is their
+    mean over the window (a normalised box filter): the envelope picks the ground, the mean
+    measures it.
+
     Args:
         forward_m, lateral_m: (N,) top-view coordinates of the points (rover x, y), metres.
         heights_m: (N,) their heights above the plane and profile.
+        ground_band_m: A cell no higher than this above the envelope is ground (the detector's
+            base line: what is lower is no obstacle).
 
     Returns:
         (N,) the local ground under each point, within +-``local_max_offset_m``.
@@ -382,9 +390,13 @@ def local_ground_offset(forward_m: np.ndarray, lateral_m: np.ndarray, heights_m:
     # the rock: its minimum is no ground, and the dilation must fill it from its neighbours
     support = ndimage.uniform_filter((~empty).reshape(shape).astype(np.float64), size=size, mode="constant")
     eroded[~np.isfinite(eroded) | (support < config.local_min_support)] = -np.inf
-    opened = ndimage.grey_dilation(eroded, size=(size, size), mode="nearest")
-    opened[~np.isfinite(opened)] = 0.0
-    return np.clip(opened[ix, iy], -config.local_max_offset_m, config.local_max_offset_m)
+    envelope = ndimage.grey_dilation(eroded, size=(size, size), mode="nearest")
+    envelope[~np.isfinite(envelope)] = 0.0
+    ground = ~empty.reshape(shape) & (mean - envelope <= ground_band_m)
+    share = ndimage.uniform_filter(ground.astype(np.float64), size=size, mode="constant")
+    total = ndimage.uniform_filter(np.where(ground, mean, 0.0), size=size, mode="constant")
+    level = np.where(share > 0, total / np.maximum(share, 1e-12), envelope)
+    return np.clip(level[ix, iy], -config.local_max_offset_m, config.local_max_offset_m)
 
 
 def recover_obstacles(disparity_px: np.ndarray, candidates: np.ndarray, geometry: StereoGeometry, *,

@@ -64,7 +64,7 @@ def parse_sweeps(texts: list[str]) -> list[tuple[str, list[str]]]:
         key, sep, values = text.partition("=")
         key = key.strip()
         if not sep or not re.fullmatch(r"[a-z_]+\.[a-z_0-9]+", key) or not values.strip():
-            raise InputError("--sweep", f"{text!r}: expected section.key=v1,v2,... e.g. cluster.min_area_m2=0.0004,0.0006")
+            raise InputError("--sweep", f"{text!r}: expected section.key=v1,v2,... e.g. cluster.min_area_m2=0.0006,0.0009")
         if key in sweeps:
             raise InputError("--sweep", f"{key} is swept twice")
         sweeps[key] = [v.strip() for v in values.split(",") if v.strip()]

@@ -9,7 +9,7 @@ from opal.app.config import Config
 
 EXAMPLE = """\
 example:
-  opal batch clips/* --out out/batch --sweep cluster.min_area_m2=0.0002,0.0004,0.0006
+  opal batch clips/* --out out/batch --sweep cluster.min_area_m2=0.0006,0.0009,0.0012
   opal batch --synth rock_field:0-3 --synth two_rocks_in_line:0,1 --out out/sweep \\
       --sweep tracking.confirm_hits=2,3,4 --sweep stereo.mode=SGBM,SGBM_3WAY
   opal batch clips/* --out /shared/batch --scheduler tcp://10.0.0.5:8786   # an existing cluster

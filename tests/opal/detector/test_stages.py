@@ -210,10 +210,11 @@ def test_local_ground_offset_follows_broad_slope_not_rocks():
     ground = 0.03 * x  # a broad rise
     rock = (np.abs(x - 1.0) < 0.05) & (np.abs(y) < 0.05)
     heights = ground + np.where(rock, 0.08, 0.0)
-    offset = local_ground_offset(x, y, heights, config=GroundConfig())
+    offset = local_ground_offset(x, y, heights, ground_band_m=0.015, config=GroundConfig())
     assert np.all(np.abs(offset[~rock] - ground[~rock]) < 0.012)
     assert np.all(heights[rock] - offset[rock] > 0.06)
-    assert local_ground_offset(np.zeros(0), np.zeros(0), np.zeros(0), config=GroundConfig()).size == 0
+    assert local_ground_offset(np.zeros(0), np.zeros(0), np.zeros(0), ground_band_m=0.015,
+                               config=GroundConfig()).size == 0
 
 
 def test_local_ground_at_the_edge_of_the_view_is_no_rock_top():
@@ -225,8 +226,22 @@ def test_local_ground_at_the_edge_of_the_view_is_no_rock_top():
     x, y = x[inside], y[inside]
     rock = (np.abs(x - 1.1) < 0.03) & (np.abs(y + 0.637 * 1.1 - 0.03) < 0.03)
     heights = np.where(rock, 0.04, 0.0) + rng.normal(0, 0.002, x.size)
-    offset = local_ground_offset(x, y, heights, config=GroundConfig())
+    offset = local_ground_offset(x, y, heights, ground_band_m=0.015, config=GroundConfig())
     assert np.all(heights[rock] - offset[rock] > 0.03)
+
+
+def test_local_ground_on_rough_ground_is_its_middle_not_its_low_envelope():
+    # regolith rough by 4 mm from cell to cell, a 4 cm rock: an opening alone runs 9 mm
+    # under the ground's middle and lifts every height by that (a 2.4 cm pebble measured 3 cm)
+    rng = np.random.default_rng(0)
+    x, y = rng.uniform(0.3, 2.0, 40000), rng.uniform(-0.6, 0.6, 40000)
+    roughness = rng.normal(0, 0.004, (40, 30))
+    heights = roughness[(x / 0.05).astype(int), ((y + 0.6) / 0.05).astype(int)]
+    rock = (np.abs(x - 1.2) < 0.04) & (np.abs(y) < 0.04)
+    heights = heights + np.where(rock, 0.04, 0.0)
+    offset = local_ground_offset(x, y, heights, ground_band_m=0.015, config=GroundConfig())
+    assert abs(float(np.median(offset[~rock]))) < 0.0015
+    assert float(np.median(heights[rock] - offset[rock])) > 0.035
 
 
 def test_recover_obstacles_keeps_a_face_and_drops_scattered_pixels():
