@@ -120,6 +120,55 @@ def box_containment(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.where(area_a[:, None] > 0, inter / np.maximum(area_a[:, None], 1e-12), 0.0)
 
 
+def depth_gaps(disparity_px: np.ndarray, *, bin_px: float, valley_fraction: float) -> list[tuple[float, float]]:
+    """The disparity intervals where a cluster thins out between two depths: two rocks in line.
+
+    A near rock seen in front of a far one touches it in the top view: the near rock's rim
+    takes disparities between the two (the matcher's blocks straddle both), and those few
+    points bridge two full faces. In the cluster's disparity histogram (smoothed over three
+    bins) that bridge is a valley between two peaks; one rock's face, however deep, thins out
+    from its front without rising again behind it.
+
+    Args:
+        disparity_px: (N,) the cluster's obstacle points.
+        bin_px: histogram bin (the top view's disparity cell).
+        valley_fraction: a valley this low against the lower of the peaks on its sides splits.
+
+    Returns:
+        [(lo, hi), ...] disparity intervals of the valleys (their points are the bridge).
+    """
+    if disparity_px.size == 0 or valley_fraction <= 0:
+        return []
+    low = float(disparity_px.min())
+    counts = np.bincount(np.floor((disparity_px - low) / bin_px).astype(np.int64)).astype(np.float64)
+    smooth = np.convolve(counts, np.ones(3) / 3, mode="same")
+    gaps: list[tuple[float, float]] = []
+
+    def split(a: int, b: int) -> None:  # bins [a, b)
+        if b - a < 3:
+            return
+        part = smooth[a:b]
+        left = np.maximum.accumulate(part)
+        right = np.maximum.accumulate(part[::-1])[::-1]
+        depth = part / np.maximum(np.minimum(left, right), 1e-12)
+        depth[0] = depth[-1] = np.inf
+        i = int(np.argmin(depth))
+        if depth[i] > valley_fraction:
+            return
+        threshold = valley_fraction * min(left[i], right[i])
+        lo = hi = i
+        while lo > 0 and part[lo - 1] <= threshold:
+            lo -= 1
+        while hi < part.size - 1 and part[hi + 1] <= threshold:
+            hi += 1
+        gaps.append((low + (a + lo) * bin_px, low + (a + hi + 1) * bin_px))
+        split(a, a + lo)
+        split(a + hi + 1, b)
+
+    split(0, counts.size)
+    return sorted(gaps)
+
+
 def merge_split_clusters(boxes: np.ndarray, disparity_ranges: np.ndarray, *, config: ClusterConfig) -> np.ndarray:
     """Group clusters that are parts of one rock: a box mostly inside another at a shared depth.
 

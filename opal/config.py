@@ -356,6 +356,7 @@ class ClusterConfig:
     cell_disparity_px: float = 0.5
     min_area_m2: float = 0.0009  # of rock face above the base line: a 4 cm rock's (measured trade-off: README)
     min_obstacle_area_m2: float = 0.0001  # of it above the obstacle line: a cap, not a stray point
+    split_valley_fraction: float = 0.15  # two rocks in line: a valley this deep in a cluster's disparities splits it
     merge_containment: float = 0.7
     nms_iou: float = 0.5
 
@@ -364,6 +365,7 @@ class ClusterConfig:
         require(self.cell_disparity_px > 0, "cell_disparity_px: must be > 0")
         require(self.min_area_m2 > 0, "min_area_m2: must be > 0")
         require(self.min_obstacle_area_m2 > 0, "min_obstacle_area_m2: must be > 0")
+        require(0 <= self.split_valley_fraction < 1, "split_valley_fraction: must be in [0, 1)")
         require(0 < self.merge_containment <= 1, "merge_containment: must be in (0, 1]")
         require(0 < self.nms_iou <= 1, "nms_iou: must be in (0, 1]")
 

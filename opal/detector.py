@@ -25,7 +25,7 @@ from opal.calibration import (
 )
 from opal.classify import ClusterPoints, Detection, Measurement, make_detection, measure_cluster
 from opal.cloud import StereoGeometry, reproject_points
-from opal.cluster import cluster_top_view, merge_split_clusters, suppress_boxes
+from opal.cluster import cluster_top_view, depth_gaps, merge_split_clusters, suppress_boxes
 from opal.config import (
     ClassifyConfig,
     ClusterConfig,
@@ -273,13 +273,22 @@ class Detector:
         labels[obstacle] = labels_grid.label_of(points_rover[obstacle, 1], d[obstacle])
         clock.lap("cluster")
         ids = np.flatnonzero(np.bincount(labels[obstacle], minlength=labels_grid.grid.max() + 1)[1:]) + 1
+        # a cluster thinning out between two depths is two rocks in line, bridged by the near one's rim
+        parts = []
+        for k in ids:
+            members = labels == k
+            gaps = depth_gaps(d[members & obstacle], bin_px=s.cluster.cell_disparity_px,
+                              valley_fraction=s.cluster.split_valley_fraction)
+            edges = [-np.inf, *(edge for gap in gaps for edge in gap), np.inf]
+            parts += [members & (d >= lo) & (d < hi) for lo, hi in zip(edges[::2], edges[1::2])]
+        clusters = []
         # a face of area A at disparity d covers A * (d / b)^2 pixels: the rock's above the base
         # line, and enough of it above the obstacle line (a small rock's cap is all there is
         # above it; a few noisy points there do not make a pebble a rock)
-        clusters = []
-        for k in ids:
-            members = labels == k
+        for members in parts:
             above_line = members & obstacle
+            if not above_line.any():
+                continue
             pixels_per_m2 = (float(np.median(d[above_line])) / geometry.baseline_m) ** 2
             if (members.sum() < s.cluster.min_area_m2 * pixels_per_m2
                     or above_line.sum() < s.cluster.min_obstacle_area_m2 * pixels_per_m2):

@@ -10,7 +10,7 @@ import pytest
 from mapping.frames import rover_camera_transform
 from opal.classify import ClusterPoints, first_dense_bin, measure_cluster
 from opal.cloud import StereoGeometry, distance_sigma_m, reproject_points, stereo_covariance
-from opal.cluster import box_iou, cluster_top_view, merge_split_clusters, suppress_boxes
+from opal.cluster import box_iou, cluster_top_view, depth_gaps, merge_split_clusters, suppress_boxes
 from opal.config import (
     ClassifyConfig,
     ClusterConfig,
@@ -300,6 +300,27 @@ def test_box_iou_and_suppress_boxes():
     assert box_iou(boxes[:1], boxes[2:])[0, 0] == 0.0
     kept = suppress_boxes(boxes, np.array([5.0, 9.0, 1.0]), iou=0.5)
     assert sorted(kept.tolist()) == [1, 2]
+
+
+def test_depth_gaps_split_two_rocks_in_line_bridged_by_a_rim():
+    rng = np.random.default_rng(0)
+    far = rng.normal(9.0, 0.3, 1500)  # a far rock's face, 2.2 m
+    near = rng.normal(13.0, 0.4, 800)  # a near rock in front of it, 1.5 m
+    rim = rng.uniform(9.5, 12.5, 60)  # the near rock's rim, blended with the far rock
+    gaps = depth_gaps(np.concatenate([far, near, rim]), bin_px=0.5, valley_fraction=0.15)
+    assert len(gaps) == 1
+    lo, hi = gaps[0]
+    assert 9.5 <= lo < hi <= 12.5
+
+
+def test_depth_gaps_keep_one_deep_rock_whole():
+    rng = np.random.default_rng(1)
+    # a near rock 20 cm deep: its front face dense, its top thinning out behind it (0.5 m, d 30-40)
+    face = np.concatenate([rng.uniform(38.0, 40.0, 3000), 40.0 - rng.exponential(3.0, 2000)])
+    assert depth_gaps(face[face > 30.0], bin_px=0.5, valley_fraction=0.15) == []
+    assert depth_gaps(np.zeros(0), bin_px=0.5, valley_fraction=0.15) == []
+    bridged = np.concatenate([rng.normal(9.0, 0.3, 1500), rng.normal(13.0, 0.4, 800)])
+    assert depth_gaps(bridged, bin_px=0.5, valley_fraction=0.0) == []  # 0: never split
 
 
 def test_merge_split_clusters_joins_a_rock_split_in_two_only():
