@@ -40,12 +40,12 @@ def detector_and_pair(approach):
         return Detector(clip.calibration, SETTINGS), pair, truth
 
 
-SPEED_OPTIONS = {  # option: settings, the box overlap it must reach (half resolution: coarser boxes,
-    # and the near rock's box takes in part of the far rock behind it: IoU 0.39 here, README)
+SPEED_OPTIONS = {  # option: settings, the box overlap it must reach (half resolution: coarser boxes;
+    # measured 0.80 here, 0.39 before clusters were split at depth gaps)
     "default": (SETTINGS, 0.5),
     "match whole pair": (dataclasses.replace(SETTINGS, roi=dataclasses.replace(SETTINGS.roi, crop_before_matching=False)),
                          0.5),
-    "half resolution": (dataclasses.replace(SETTINGS, stereo=dataclasses.replace(SETTINGS.stereo, downscale=2)), 0.35),
+    "half resolution": (dataclasses.replace(SETTINGS, stereo=dataclasses.replace(SETTINGS.stereo, downscale=2)), 0.5),
 }
 
 
