@@ -395,7 +395,8 @@ def local_ground_offset(forward_m: np.ndarray, lateral_m: np.ndarray, heights_m:
     ground = ~empty.reshape(shape) & (mean - envelope <= ground_band_m)
     share = ndimage.uniform_filter(ground.astype(np.float64), size=size, mode="constant")
     total = ndimage.uniform_filter(np.where(ground, mean, 0.0), size=size, mode="constant")
-    level = np.where(share > 0, total / np.maximum(share, 1e-12), envelope)
+    seen = share > 0.5 / size**2  # at least one ground cell in the window (not filter round-off)
+    level = np.where(seen, total / np.where(seen, share, 1.0), envelope)
     return np.clip(level[ix, iy], -config.local_max_offset_m, config.local_max_offset_m)
 
 
