@@ -76,7 +76,7 @@ cluster:                    # thesis 6.7 + 6.8: top view of lateral metres x dis
   cell_lateral_m: 0.02
   cell_disparity_px: 0.5
   min_area_m2: 0.0009       # rock face above the base line: a 4 cm rock's; 2.5 cm pebbles have less.
-                            # 8 cm2: precision 0.91 -> 0.905, recall 0.75 -> 0.755; 10 cm2: 0.92 / 0.74 (README)
+                            # measured (P / R): 6 cm2 0.88 / 0.80, 9 cm2 0.91 / 0.79, 12 cm2 0.94 / 0.75 (README)
   min_obstacle_area_m2: 0.0001 # of it above the obstacle line: a cap, not a few stray points
   split_valley_fraction: 0.15 # a cluster whose disparities thin out to this share between two peaks is two rocks
   merge_containment: 0.7
