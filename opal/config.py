@@ -313,7 +313,8 @@ class GroundConfig:
     band_px: float = 3.0
     ransac_residual_px: float = 0.8
     ransac_max_trials: int = 200
-    min_inlier_fraction: float = 0.3
+    min_inlier_fraction: float = 0.15  # a rock filling the view near by leaves 20-30% ground
+    suspect_inlier_fraction: float = 0.3  # below it the pair is checked for swapped halves first
     height_tolerance: float = 0.4  # camera height within (1 +- this) of the mount's
     attitude_tolerance_rad: float = 0.14  # 8 degrees around the IMU's attitude (slopes)
     attitude_range_rad: float = 0.21  # 12 degrees around the mount when no IMU is given
@@ -334,6 +335,8 @@ class GroundConfig:
         require(self.band_px > 0 and self.ransac_residual_px > 0, "band_px: must be > 0")
         require(self.ransac_max_trials >= 10, "ransac_max_trials: must be >= 10")
         require(0 < self.min_inlier_fraction < 1, "min_inlier_fraction: must be in (0, 1)")
+        require(self.min_inlier_fraction <= self.suspect_inlier_fraction <= 1,
+                "suspect_inlier_fraction: must be in [min_inlier_fraction, 1]")
         require(0 < self.height_tolerance < 1, "height_tolerance: must be in (0, 1)")
         require(0 < self.attitude_tolerance_rad < 0.8, "attitude_tolerance_rad: must be in (0, 0.8)")
         require(0 < self.attitude_range_rad < 0.8, "attitude_range_rad: must be in (0, 0.8)")

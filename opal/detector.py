@@ -232,12 +232,14 @@ class Detector:
                          nominal_height_m=float(self.calibration.mount.height_m),
                          min_confidence=s.stereo.wls_min_confidence, config=s.ground)
         clock.lap("ground")
+        # a swapped pair matches mostly nothing, and what it matches is no ground, or a plane of
+        # few inliers by chance: a frame with little ground is checked before its ground is used
+        suspect = fit.model is None or fit.model.inlier_fraction < s.ground.suspect_inlier_fraction
+        if suspect and self._looks_swapped(rect_left, rect_right):
+            return DetectionResult(detections=(), status=StatusCode.BAD_FRAME,
+                                   message="left and right images look swapped", timings_ms=clock.timings(),
+                                   disparity=disparity, roi=roi)
         if fit.model is None:
-            # a swapped pair matches mostly nothing, and what it matches is no ground
-            if self._looks_swapped(rect_left, rect_right):
-                return DetectionResult(detections=(), status=StatusCode.BAD_FRAME,
-                                       message="left and right images look swapped", timings_ms=clock.timings(),
-                                       disparity=disparity, roi=roi)
             return DetectionResult(detections=(), status=StatusCode.NO_GROUND, message=f"no ground: {fit.reason}",
                                    timings_ms=clock.timings(), disparity=disparity, roi=roi)
         detections, rejected = self._obstacles(disparity, obstacle_textured, fit.model, roi, clock)

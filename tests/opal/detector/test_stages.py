@@ -204,6 +204,19 @@ def test_fit_ground_with_a_rock_measures_the_rock_not_the_ground():
     assert heights.max() > 0.05  # the rock's top is not absorbed by the profile
 
 
+def test_fit_ground_under_a_near_rock_filling_the_view():
+    # a 50 cm rock 0.35 m ahead covers three quarters of the view below the horizon (thesis case
+    # 1 at its end): the ground left beside and below it is still the ground
+    rng = np.random.default_rng(0)
+    d = _ground_disparity() + rng.normal(0, 0.2, (H, W)).astype(np.float32)
+    d[150:410, 80:560] = 57.0 + rng.normal(0, 0.3, (260, 480))  # the rock's face, 0.35 m away: 20% ground left
+    fit = fit_ground(_disparity(d), _roi(), GEOMETRY, prior=AttitudePrior(), nominal_height_m=0.10,
+                     min_confidence=0.5, config=GroundConfig())
+    assert fit.model is not None, fit.reason
+    assert fit.model.inlier_fraction < GroundConfig().suspect_inlier_fraction
+    assert fit.model.height_m == pytest.approx(0.10, abs=0.005)
+
+
 def test_local_ground_offset_follows_broad_slope_not_rocks():
     rng = np.random.default_rng(0)
     x, y = rng.uniform(0.3, 2.0, 20000), rng.uniform(-0.5, 0.5, 20000)
