@@ -57,7 +57,7 @@ ground:                     # thesis 6.6 + 7.3: Hough per strip, RANSAC plane, p
   ransac_residual_px: 0.8
   ransac_max_trials: 200
   min_inlier_fraction: 0.15  # a 50 cm rock 0.3-0.4 m ahead leaves 18-28% of the disparities on the ground
-  suspect_inlier_fraction: 0.3 # under it, a pair is first checked for swapped halves (they fit 15-30% by chance)
+  suspect_inlier_fraction: 0.3 # under it, a pair is first checked for swapped halves (the swapped-pair test's plane held 15-30%)
   height_tolerance: 0.4
   attitude_tolerance_rad: 0.14
   attitude_range_rad: 0.21
