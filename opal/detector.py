@@ -281,6 +281,9 @@ class Detector:
             members = labels == k
             gaps = depth_gaps(d[members & obstacle], bin_px=s.cluster.cell_disparity_px,
                               valley_fraction=s.cluster.split_valley_fraction)
+            if not gaps:
+                parts.append(members)
+                continue
             edges = [-np.inf, *(edge for gap in gaps for edge in gap), np.inf]
             parts += [members & (d >= lo) & (d < hi) for lo, hi in zip(edges[::2], edges[1::2])]
         clusters = []

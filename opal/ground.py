@@ -382,21 +382,21 @@ def local_ground_offset(forward_m: np.ndarray, lateral_m: np.ndarray, heights_m:
     flat = ix * shape[1] + iy
     count = np.bincount(flat, minlength=shape[0] * shape[1])
     total = np.bincount(flat, weights=heights_m, minlength=shape[0] * shape[1])
-    empty = count == 0
-    mean = np.where(empty, np.inf, total / np.maximum(count, 1)).reshape(shape)
+    seen_cell = (count > 0).reshape(shape)
+    mean = np.where(seen_cell, total.reshape(shape) / np.maximum(count, 1).reshape(shape), np.inf)
     size = max(int(round(config.local_window_m / cell)) | 1, 3)
     eroded = ndimage.grey_erosion(mean, size=(size, size), mode="nearest")
     # a window that saw little (at the edge of the view, in a rock's shadow) may hold nothing but
     # the rock: its minimum is no ground, and the dilation must fill it from its neighbours
-    support = ndimage.uniform_filter((~empty).reshape(shape).astype(np.float64), size=size, mode="constant")
+    support = ndimage.uniform_filter(seen_cell.astype(np.float64), size=size, mode="constant")
     eroded[~np.isfinite(eroded) | (support < config.local_min_support)] = -np.inf
     envelope = ndimage.grey_dilation(eroded, size=(size, size), mode="nearest")
     envelope[~np.isfinite(envelope)] = 0.0
-    ground = ~empty.reshape(shape) & (mean - envelope <= ground_band_m)
+    ground = seen_cell & (mean - envelope <= ground_band_m)
     share = ndimage.uniform_filter(ground.astype(np.float64), size=size, mode="constant")
-    total = ndimage.uniform_filter(np.where(ground, mean, 0.0), size=size, mode="constant")
-    seen = share > 0.5 / size**2  # at least one ground cell in the window (not filter round-off)
-    level = np.where(seen, total / np.where(seen, share, 1.0), envelope)
+    ground_sum = ndimage.uniform_filter(np.where(ground, mean, 0.0), size=size, mode="constant")
+    has_ground = share > 0.5 / size**2  # at least one ground cell in the window (not filter round-off)
+    level = np.where(has_ground, ground_sum / np.where(has_ground, share, 1.0), envelope)
     return np.clip(level[ix, iy], -config.local_max_offset_m, config.local_max_offset_m)
 
 
