@@ -257,6 +257,9 @@ class StereoConfig:
     wls_lambda: float = 500.0
     wls_sigma_color: float = 0.8
     wls_min_confidence: float = 0.5
+    # the filter's confidence is zero this far round a depth edge, a small rock's top included;
+    # None: OpenCV's own choice, (block + 1) / 2 (3 px for a 5 px block); smaller lost precision
+    wls_discontinuity_radius_px: int | None = None
     # left-right check: "wls" runs a right matcher for the WLS filter's confidence map (two
     # SGBMs); "sgbm" uses SGBM's own check (disp12MaxDiff 1, one matcher) and no confidence
     left_right: Literal["wls", "sgbm"] = "wls"
@@ -290,6 +293,8 @@ class StereoConfig:
         require(self.threads >= 0, f"threads: must be >= 0 (0: one per core), got {self.threads}")
         require(self.wls_lambda >= 0, "wls_lambda: must be >= 0")
         require(self.wls_sigma_color > 0, "wls_sigma_color: must be > 0")
+        require(self.wls_discontinuity_radius_px is None or self.wls_discontinuity_radius_px >= 0,
+                f"wls_discontinuity_radius_px: must be >= 0, got {self.wls_discontinuity_radius_px}")
         require(self.min_gradient >= 0, f"min_gradient: must be >= 0, got {self.min_gradient}")
         require(self.obstacle_min_gradient >= self.min_gradient,
                 f"obstacle_min_gradient: must be >= min_gradient, got {self.obstacle_min_gradient}")

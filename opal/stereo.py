@@ -87,6 +87,8 @@ class StereoMatcher:
         if config.left_right == "wls":
             self.wls = cv2.ximgproc.createDisparityWLSFilter(create_matcher(config))
             self.right = cv2.ximgproc.createRightMatcher(self.left)
+            if config.wls_discontinuity_radius_px is not None:
+                self.wls.setDepthDiscontinuityRadius(config.wls_discontinuity_radius_px)
         else:  # no right disparity: the filter without confidence, SGBM's own left-right check
             self.wls = cv2.ximgproc.createDisparityWLSFilterGeneric(False)
             if config.disp12_max_diff <= 0:

@@ -406,3 +406,11 @@ def test_stereo_matcher_keeps_the_configured_checks_despite_the_wls_filter():
     matcher = StereoMatcher(config)
     assert matcher.left.getUniquenessRatio() == 15 and matcher.left.getSpeckleWindowSize() == 100
     assert matcher.left.getDisp12MaxDiff() == 1
+
+
+def test_stereo_matcher_sets_the_wls_discontinuity_radius():
+    # the filter's confidence is zero this far round a depth edge: by default OpenCV's own choice
+    # for the block, otherwise the configured radius
+    assert StereoMatcher(StereoConfig()).wls.getDepthDiscontinuityRadius() == 3
+    assert StereoMatcher(StereoConfig(block_size=7)).wls.getDepthDiscontinuityRadius() == 4
+    assert StereoMatcher(StereoConfig(wls_discontinuity_radius_px=1)).wls.getDepthDiscontinuityRadius() == 1
