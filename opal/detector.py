@@ -11,6 +11,7 @@ import logging
 import os
 import time
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import cv2
 import numpy as np
@@ -102,6 +103,12 @@ class DetectionResult:
     roi: Roi | None = None
 
 
+class Matcher(Protocol):
+    """What the detector matches with: a rectified, pre-processed pair in, a disparity out."""
+
+    def compute(self, left: np.ndarray, right: np.ndarray) -> Disparity: ...
+
+
 class _Clock:
     """Collects stage durations."""
 
@@ -126,7 +133,9 @@ class Detector:
         result = detector.detect(left, right)
     """
 
-    def __init__(self, calibration: StereoCalibration, settings: DetectorSettings) -> None:
+    def __init__(self, calibration: StereoCalibration, settings: DetectorSettings, *,
+                 matcher: Matcher | None = None) -> None:
+        """``matcher`` replaces SGBM + WLS (an evaluation feeds exact disparities through it)."""
         self.calibration = calibration
         self.settings = settings
         # set deliberately: the configured count, or the cores this process may run on
@@ -151,7 +160,7 @@ class Detector:
         except (cv2.error, ValueError) as exc:
             self.failure = f"calibration unusable: {exc}"
             return
-        self.matcher = StereoMatcher(settings.stereo)
+        self.matcher = matcher or StereoMatcher(settings.stereo)
 
     def detect(self, left: np.ndarray, right: np.ndarray, *, prior: AttitudePrior | None = None) -> DetectionResult:
         """Detect the rocks in one raw stereo pair. Never raises: failures are status codes.
