@@ -1,6 +1,6 @@
 """Run the detector over a clip and score its per-frame detections against the clip's truth.
 
-With ``exact_disparity``, the matcher is replaced by the disparity the renderer's depth maps
+With ``exact_disparity_maps``, the matcher is replaced by the disparity the renderer's depth maps
 give (a clip synthesized with ``opal synth ... --depth``): what the stages after matching reach
 when matching is perfect, which tells the matcher's losses from theirs.
 """
@@ -22,13 +22,17 @@ from opal.detector import Detector, DetectorSettings
 from opal.status import FrameError, InputError
 from opal.stereo import Disparity
 
-# recall is reported per band of true rock height and of distance (lower bound inclusive)
-HEIGHT_BANDS_M = ((0.03, 0.05), (0.05, 0.10), (0.10, np.inf))
-DISTANCE_BANDS_M = ((0.3, 1.0), (1.0, 1.5), (1.5, 2.0))
 
 
-def _band_name(lo: float, hi: float, scale: float, unit: str) -> str:
-    return f">={lo * scale:g} {unit}" if hi == np.inf else f"{lo * scale:g}-{hi * scale:g} {unit}"
+def _named_bands(bounds: tuple[tuple[float, float], ...], scale: float, unit: str) -> tuple[tuple[str, float, float], ...]:
+    return tuple((f">={lo * scale:g} {unit}" if hi == np.inf else f"{lo * scale:g}-{hi * scale:g} {unit}", lo, hi)
+                 for lo, hi in bounds)
+
+
+# recall is reported per band of true rock height and of distance: (name, lower bound inclusive,
+# upper bound exclusive, except the last band's, which holds its bound: 2 m is counted)
+HEIGHT_BANDS = _named_bands(((0.03, 0.05), (0.05, 0.10), (0.10, np.inf)), 100, "cm")
+DISTANCE_BANDS = _named_bands(((0.3, 1.0), (1.0, 1.5), (1.5, 2.0)), 1, "m")
 
 
 @dataclass(slots=True, kw_only=True)
@@ -84,23 +88,22 @@ class DetectorScore:
 
     def count(self, height_m: float, distance_m: float, *, found: bool) -> None:
         """Tally one counted rock of a frame in its height and distance bands."""
-        for tallies, value, bands, scale, unit in ((self.by_height, height_m, HEIGHT_BANDS_M, 100, "cm"),
-                                                   (self.by_distance, distance_m, DISTANCE_BANDS_M, 1, "m")):
-            for lo, hi in bands:
-                if lo <= value < hi or (hi == bands[-1][1] and value == hi):
-                    tally = tallies.setdefault(_band_name(lo, hi, scale, unit), [0, 0])
+        for tallies, value, bands in ((self.by_height, height_m, HEIGHT_BANDS),
+                                      (self.by_distance, distance_m, DISTANCE_BANDS)):
+            last = bands[-1][2]
+            for name, lo, hi in bands:
+                if lo <= value < hi or value == hi == last:
+                    tally = tallies.setdefault(name, [0, 0])
                     tally[0] += found
                     tally[1] += 1
                     break
 
     def bands(self) -> str:
         """Recall per band of true height and of distance, e.g. 'recall by height: 3-5 cm 0.35 (38/110), ...'."""
-        def line(tallies: dict[str, list[int]], bands, scale: float, unit: str) -> str:
-            names = [_band_name(lo, hi, scale, unit) for lo, hi in bands]
-            return ", ".join(f"{name} {found / counted:.2f} ({found}/{counted})"
-                             for name in names if name in tallies for found, counted in [tallies[name]])
-        return (f"recall by height: {line(self.by_height, HEIGHT_BANDS_M, 100, 'cm')}; "
-                f"by distance: {line(self.by_distance, DISTANCE_BANDS_M, 1, 'm')}")
+        def line(tallies: dict[str, list[int]], bands: tuple[tuple[str, float, float], ...]) -> str:
+            return ", ".join(f"{name} {tallies[name][0] / tallies[name][1]:.2f} ({tallies[name][0]}/{tallies[name][1]})"
+                             for name, _, _ in bands if name in tallies)
+        return f"recall by height: {line(self.by_height, HEIGHT_BANDS)}; by distance: {line(self.by_distance, DISTANCE_BANDS)}"
 
     def summary(self) -> str:
         return (f"P {self.precision:.3f} R {self.recall:.3f} (TP {self.true_positives} FP {self.false_positives} "
