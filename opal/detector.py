@@ -46,7 +46,8 @@ from opal.ground import (
 from opal.preprocess import preprocess_image, to_gray
 from opal.roi import Roi, select_roi
 from opal.status import StatusCode
-from opal.stereo import Disparity, StereoMatcher, texture_strength, textured_mask
+from opal.stereo import (Disparity, StereoMatcher, discontinuity_radius_px, restore_rock_tops, texture_strength,
+                         textured_mask)
 
 log = logging.getLogger(__name__)
 
@@ -255,22 +256,37 @@ class Detector:
         return DetectionResult(detections=detections, status=StatusCode.OK, message="", timings_ms=clock.timings(),
                                rejected=rejected, disparity=disparity, ground=fit.model, roi=roi)
 
-    def _obstacles(self, disparity: Disparity, textured: np.ndarray, ground: GroundModel, roi: Roi,
-                   clock: _Clock) -> tuple[tuple[Detection, ...], tuple[Measurement, ...]]:
-        s, geometry = self.settings, self.geometry
-        usable = np.isfinite(disparity.disparity_px) & (disparity.disparity_px > 0) & textured
-        usable &= disparity.confidence >= s.stereo.wls_min_confidence
-        # beyond max_range_m (a minimum disparity) the stereo error is larger than any rock
-        usable &= disparity.disparity_px >= geometry.focal_baseline / s.classify.max_range_m
+    def _points(self, disparity: Disparity, usable: np.ndarray, ground: GroundModel) -> tuple[np.ndarray, ...]:
+        """The usable pixels' u, v, disparity, camera and rover points, and height above the local ground."""
         v, u = np.nonzero(usable)
         d = disparity.disparity_px[v, u].astype(np.float64)
-        points_camera = reproject_points(u.astype(np.float64), v.astype(np.float64), d, geometry)
-        T = geometry.T_rover_camera
+        points_camera = reproject_points(u.astype(np.float64), v.astype(np.float64), d, self.geometry)
+        T = self.geometry.T_rover_camera
         points_rover = points_camera @ T[:3, :3].T + T[:3, 3]
         heights = ground.height_of(points_camera)
         heights = heights - local_ground_offset(points_rover[:, 0], points_rover[:, 1], heights,
-                                                ground_band_m=s.classify.base_height_m, config=s.ground)
+                                                ground_band_m=self.settings.classify.base_height_m,
+                                                config=self.settings.ground)
+        return u, v, d, points_camera, points_rover, heights
+
+    def _obstacles(self, disparity: Disparity, textured: np.ndarray, ground: GroundModel, roi: Roi,
+                   clock: _Clock) -> tuple[tuple[Detection, ...], tuple[Measurement, ...]]:
+        s, geometry = self.settings, self.geometry
+        # beyond max_range_m (a minimum disparity) the stereo error is larger than any rock
+        matched = np.isfinite(disparity.disparity_px) & (disparity.disparity_px > 0) & textured
+        matched &= disparity.disparity_px >= geometry.focal_baseline / s.classify.max_range_m
+        usable = matched & (disparity.confidence >= s.stereo.wls_min_confidence)
+        u, v, d, points_camera, points_rover, heights = self._points(disparity, usable, ground)
         candidate = (heights >= s.classify.base_height_m) & (heights <= s.classify.max_height_m)
+        if s.stereo.restore_rock_tops:
+            seed = np.zeros(usable.shape, dtype=bool)
+            seed[v[candidate], u[candidate]] = True
+            restored = restore_rock_tops(disparity.disparity_px, seed, matched & ~usable,
+                                         rows=discontinuity_radius_px(s.stereo))
+            if restored.any():  # the local ground is measured again, over every point
+                usable |= restored
+                u, v, d, points_camera, points_rover, heights = self._points(disparity, usable, ground)
+                candidate = (heights >= s.classify.base_height_m) & (heights <= s.classify.max_height_m)
         mask = np.zeros(usable.shape, dtype=bool)
         mask[v[candidate], u[candidate]] = True
         kept = recover_obstacles(disparity.disparity_px, mask, geometry, min_area_m2=s.cluster.min_area_m2,
@@ -315,7 +331,7 @@ class Detector:
             clusters = [np.logical_or.reduce([clusters[i] for i in np.flatnonzero(groups == g)])
                         for g in range(groups.max() + 1)]
         measurements, ranges, cluster_points = [], [], []
-        camera_x = float(T[0, 3])
+        camera_x = float(geometry.T_rover_camera[0, 3])
         for members in clusters:
             points = ClusterPoints(u_px=u[members], v_px=v[members], disparity_px=d[members],
                                    points_camera_m=points_camera[members], points_rover_m=points_rover[members],

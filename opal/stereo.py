@@ -151,6 +151,55 @@ class StereoMatcher:
         return full * np.float32(self.scale) if disparity else full
 
 
+def discontinuity_radius_px(config: StereoConfig) -> int:
+    """Rows (full resolution) round a depth edge where the WLS filter's confidence is zero.
+
+    The configured radius, or OpenCV's own choice, (block + 1) / 2 (3 px for a 5 px block), in
+    the matched (downscaled) pixels.
+    """
+    radius = config.wls_discontinuity_radius_px
+    if radius is None:
+        radius = (config.block_size + 1) // 2
+    return radius * config.downscale
+
+
+def restore_rock_tops(disparity_px: np.ndarray, seed: np.ndarray, restorable: np.ndarray, *, rows: int,
+                      max_step_px: float = 1.0) -> np.ndarray:
+    """The restorable pixels that continue a seed's column upward, at most ``rows`` above it.
+
+    The WLS filter zeroes its confidence round every depth edge, and a small rock's top is one:
+    its top rows are matched but not trusted, and the rock measures short. A rock's face is near
+    fronto-parallel, so its disparity changes far less than a pixel from row to row, while the
+    ground seen over its top is pixels further: a pixel is restored while it steps at most
+    ``max_step_px`` from the one below it.
+
+    Args:
+        disparity_px: (H, W) float disparity, NaN where invalid.
+        seed: (H, W) bool, the trusted obstacle pixels.
+        restorable: (H, W) bool, the pixels that may be restored (matched, not trusted).
+
+    Returns:
+        (H, W) bool, the restored pixels (none of ``seed``).
+    """
+    if not disparity_px.shape == seed.shape == restorable.shape:
+        raise ValueError(f"disparity_px, seed and restorable must be alike, got {disparity_px.shape}, "
+                         f"{seed.shape}, {restorable.shape}")
+    candidate = restorable & ~seed
+    steps = np.zeros(seed.shape, bool)
+    steps[:-1] = np.abs(disparity_px[:-1] - disparity_px[1:]) <= max_step_px  # NaN: no step
+    candidate &= steps
+    reached = seed.copy()
+    restored = np.zeros(seed.shape, bool)
+    for _ in range(rows):
+        above = np.zeros(seed.shape, bool)
+        above[:-1] = reached[1:]
+        reached = above & candidate & ~restored
+        if not reached.any():
+            break
+        restored |= reached
+    return restored
+
+
 def texture_strength(gray: np.ndarray, *, window_px: int) -> np.ndarray:
     """(H, W) float32 RMS of the horizontal gradient in a window, grey levels a pixel.
 

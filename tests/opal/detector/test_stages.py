@@ -29,7 +29,8 @@ from opal.ground import (
 from opal.detector import _box_to_view_edges
 from opal.preprocess import preprocess_image, to_gray
 from opal.roi import Roi, find_horizon_row, select_roi
-from opal.stereo import Disparity, StereoMatcher, texture_strength, textured_mask
+from opal.stereo import (Disparity, StereoMatcher, discontinuity_radius_px, restore_rock_tops, texture_strength,
+                         textured_mask)
 
 H, W = 480, 640
 GEOMETRY = StereoGeometry(focal_px=502.0, cx_px=319.5, cy_px=239.5, baseline_m=0.04,
@@ -414,3 +415,32 @@ def test_stereo_matcher_sets_the_wls_discontinuity_radius():
     assert StereoMatcher(StereoConfig()).wls.getDepthDiscontinuityRadius() == 3
     assert StereoMatcher(StereoConfig(block_size=7)).wls.getDepthDiscontinuityRadius() == 4
     assert StereoMatcher(StereoConfig(wls_discontinuity_radius_px=1)).wls.getDepthDiscontinuityRadius() == 1
+
+
+@pytest.mark.parametrize("block", [3, 5, 7, 9, 11])
+def test_discontinuity_radius_is_the_wls_filters_own(block):
+    # the rows restored on a rock's top are those the filter zeroes: its own radius, not a guess
+    config = StereoConfig(block_size=block)
+    assert discontinuity_radius_px(config) == StereoMatcher(config).wls.getDepthDiscontinuityRadius()
+    assert discontinuity_radius_px(dataclasses.replace(config, downscale=2)) == 2 * discontinuity_radius_px(config)
+    assert discontinuity_radius_px(dataclasses.replace(config, wls_discontinuity_radius_px=1)) == 1
+
+
+def test_restore_rock_tops_continues_the_face_upward_only():
+    disparity = np.full((12, 6), 5.0, np.float32)  # the ground behind: 5 px
+    disparity[4:12, 1:4] = 12.0                    # a rock's face, rows 4-11, columns 1-3
+    disparity[4:7, 3] = 5.0                        # column 3: the face's top is row 7, the ground over it
+    disparity[8:12, 3] = 12.6                      # and it leans (0.6 px a row is a face still)
+    seed = np.zeros(disparity.shape, bool)
+    seed[8:12, 1:4] = True                         # trusted below row 8; rows 4-7 untrusted
+    restorable = ~seed
+    restorable[6, 2] = False                       # a pixel the matcher did not match
+    restored = restore_rock_tops(disparity, seed, restorable, rows=3)
+    assert np.array_equal(np.flatnonzero(restored[:, 1]), [5, 6, 7])  # at most 3 rows above the seed
+    assert np.array_equal(np.flatnonzero(restored[:, 2]), [7])        # a gap stops the column
+    assert np.array_equal(np.flatnonzero(restored[:, 3]), [7])        # 12.6 -> 12 is taken, 12 -> 5 is not
+    assert not restored[:, [0, 4, 5]].any() and not (restored & seed).any()  # never sideways, never the seed
+    disparity[7, 1] = 10.5                         # a 1.5 px step: the ground seen over the top
+    assert not restore_rock_tops(disparity, seed, restorable, rows=3)[:, 1].any()
+    with pytest.raises(ValueError, match="must be alike"):
+        restore_rock_tops(disparity, seed[:-1], restorable, rows=3)
