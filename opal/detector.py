@@ -272,8 +272,8 @@ class Detector:
     def _obstacles(self, disparity: Disparity, textured: np.ndarray, ground: GroundModel, roi: Roi,
                    clock: _Clock) -> tuple[tuple[Detection, ...], tuple[Measurement, ...]]:
         s, geometry = self.settings, self.geometry
-        # beyond max_range_m (a minimum disparity) the stereo error is larger than any rock
         matched = np.isfinite(disparity.disparity_px) & (disparity.disparity_px > 0) & textured
+        # beyond max_range_m (a minimum disparity) the stereo error is larger than any rock
         matched &= disparity.disparity_px >= geometry.focal_baseline / s.classify.max_range_m
         usable = matched & (disparity.confidence >= s.stereo.wls_min_confidence)
         u, v, d, points_camera, points_rover, heights = self._points(disparity, usable, ground)
