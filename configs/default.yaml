@@ -167,6 +167,7 @@ synth:                      # opal synth: the synthetic clip generator
   distortion_k1: -0.03      # lens distortion, so undistortion is exercised
   right_yaw_rad: 0.002617993877991494   # right camera mis-aligned by 0.15 degrees...
   right_roll_rad: 0.0017453292519943296 # ...and rolled 0.1 degrees: rectification has work
+  supersample: 1            # rays a pixel per side; 2: the pixel's area integrated (no aliasing), 4.5x slower
   sun_elevation_rad: 0.3490658503988659 # 20 degrees: long, harsh shadows
   sun_azimuth_rad: 2.356194490192345    # 135 degrees: behind-left of the start heading
   ambient: 0.03             # shadows are nearly black on the Moon

@@ -37,6 +37,10 @@ class SynthConfig:
     distortion_k1: float = -0.03
     right_yaw_rad: float = math.radians(0.15)  # right camera mis-alignment, exercises rectify
     right_roll_rad: float = math.radians(0.1)
+    # rays a pixel per side: 1 casts one through the pixel's centre; 2 averages 2 x 2, as a
+    # sensor integrates its pixel's area (fine shading and edges far away then do not alias;
+    # the texture is filtered by footprint either way). Costs about 4.5x the rendering
+    supersample: int = 1
     sun_elevation_rad: float = math.radians(20.0)
     sun_azimuth_rad: float = math.radians(135.0)  # behind-left of the start heading
     ambient: float = 0.03
@@ -52,6 +56,7 @@ class SynthConfig:
             require(getattr(self, name) >= 0, f"{name}: must be >= 0, got {getattr(self, name)}")
         require(0 <= self.slip_mean < 0.5, f"slip_mean: must be in [0, 0.5), got {self.slip_mean}")
         require(abs(self.distortion_k1) < 0.5, "distortion_k1: must be within +-0.5")
+        require(1 <= self.supersample <= 4, f"supersample: must be in [1, 4], got {self.supersample}")
         require(0 < self.sun_elevation_rad < math.pi / 2,
                 f"sun_elevation_rad: must be in (0, pi/2), got {self.sun_elevation_rad}")
         require(self.sky in ("black", "cloudy"), f"sky: must be black or cloudy, got {self.sky!r}")

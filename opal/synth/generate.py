@@ -18,7 +18,7 @@ from opal.config import CameraConfig
 from opal.synth import faults as fault_lib
 from opal.synth.config import SynthConfig
 from opal.synth.motion import frame_interval_s, make_imu, make_odometry, make_trajectory, plan_length_frames
-from opal.synth.render import CameraModel, Lighting, Scene, Sky, expose_image
+from opal.synth.render import CameraModel, Lighting, Scene, Sky, area_mean, expose_image
 from opal.synth.rocks import place_rock
 from opal.synth.scenarios import Scenario, build_scenario
 from opal.synth.terrain import make_terrain
@@ -114,6 +114,11 @@ def synthesize_clip(
     size = calibration.image_size
     left_camera = CameraModel.build(calibration.K_left, calibration.dist_left, size)
     right_camera = CameraModel.build(calibration.K_right, calibration.dist_right, size)
+    # the images may integrate each pixel's area (synth.supersample); truth and depth are of the
+    # pixel's centre, from the left camera itself
+    fine = synth.supersample
+    left_fine, right_fine = ((left_camera.supersampled(fine), right_camera.supersampled(fine)) if fine > 1
+                             else (left_camera, right_camera))
     T_rover_camera = rover_camera_transform(height_m=camera.height_m, pitch_rad=camera.pitch_rad,
                                             roll_rad=camera.roll_rad)
     # right camera in the left camera's frame: x_left = R^T (x_right - T)
@@ -138,13 +143,15 @@ def synthesize_clip(
             T_scene_rover = trajectory.pose_at(t_s)
             T_scene_left = T_scene_rover @ T_rover_camera
             # the two views in parallel: ray casts, remaps and large numpy operations release the GIL
-            right_job = pool.submit(scene.render, T_scene_left @ T_left_right, right_camera)
+            right_job = pool.submit(scene.render, T_scene_left @ T_left_right, right_fine)
             view_left = scene.render(T_scene_left, left_camera)
-            view_right = right_job.result()
+            radiance_left = (view_left.radiance if fine == 1 else
+                             area_mean(scene.render(T_scene_left, left_fine).radiance, fine))
+            radiance_right = area_mean(right_job.result().radiance, fine)
             gain = synth.exposure_gain * (fault_lib.exposure_factor(fault_rng) if "exposure_jump" in active else 1.0)
-            left, right = (expose_image(v.radiance, gain=gain, noise_sigma=synth.image_noise,
+            left, right = (expose_image(radiance, gain=gain, noise_sigma=synth.image_noise,
                                         blur_sigma_px=synth.lens_blur_px, rng=image_rng)
-                           for v in (view_left, view_right))
+                           for radiance in (radiance_left, radiance_right))
             if "sky_glitch" in active:
                 left, right = fault_lib.add_sky_glitch(left, right, view_left.rock_index == -2, fault_rng)
             if "lens_flare" in active:

@@ -63,6 +63,18 @@ class CameraModel:
         rays.setflags(write=False)
         return CameraModel(K=K, dist=dist, size=size, rays_camera=rays)
 
+    def supersampled(self, factor: int) -> CameraModel:
+        """The same camera with ``factor`` x ``factor`` pixels for each of this one's.
+
+        Pixel (u, v) of this camera is the block factor * (u, v) .. factor * (u, v) + factor - 1
+        of the fine one, centred on it: fine = factor * coarse + (factor - 1) / 2.
+        """
+        K = self.K.copy()
+        K[:2] *= factor
+        K[:2, 2] += (factor - 1) / 2.0
+        w, h = self.size
+        return CameraModel.build(K, self.dist, (w * factor, h * factor))
+
     @property
     def focal_px(self) -> float:
         """Horizontal focal length, pixels."""
@@ -260,6 +272,14 @@ class Scene:
         origins = points + 1e-3 * normals
         directions = np.broadcast_to(sun, points.shape)
         return ~np.isfinite(self.cast(origins, directions)["t_hit"])
+
+
+def area_mean(image: np.ndarray, factor: int) -> np.ndarray:
+    """(H * factor, W * factor) -> (H, W): the mean of each factor x factor block."""
+    if factor == 1:
+        return image
+    h, w = image.shape[0] // factor, image.shape[1] // factor
+    return image.reshape(h, factor, w, factor).mean(axis=(1, 3)).astype(image.dtype)
 
 
 def expose_image(radiance: np.ndarray, *, gain: float, noise_sigma: float, blur_sigma_px: float,

@@ -79,6 +79,21 @@ def test_synthesize_clip_is_deterministic_for_a_seed(tmp_path: Path):
     assert (a / "truth.json").read_bytes() != (c / "truth.json").read_bytes()
 
 
+def test_supersampled_clip_is_the_same_scene_with_each_pixel_integrated(tmp_path: Path):
+    # the truth is of the pixel's centre either way; the images are the same scene, a little
+    # smoother where one ray a pixel samples finer detail than the pixel
+    point = _synth("rock_field", tmp_path / "point", size=(160, 120), frames=2, seed=5)
+    area = _synth("rock_field", tmp_path / "area", size=(160, 120), frames=2, seed=5,
+                  synth=dataclasses.replace(CONFIG.synth, supersample=2))
+    assert (point / "truth.json").read_bytes() == (area / "truth.json").read_bytes()
+    with open_clip(point) as a, open_clip(area) as b:
+        for side in ("left", "right"):
+            one, many = (getattr(clip.read_pair(1), side).astype(float) for clip in (a, b))
+            assert one.shape == many.shape
+            assert 0 < np.abs(one - many).mean() < 6  # the same scene, not another
+            assert np.corrcoef(one.ravel(), many.ravel())[0, 1] > 0.9
+
+
 def test_synthesize_clip_unknown_fault_raises(tmp_path: Path):
     with pytest.raises(ValueError, match="unknown fault 'rain'"):
         _synth("pass_rock", tmp_path / "x", size=(160, 120), frames=2, faults=("rain",))

@@ -9,6 +9,7 @@ import pytest
 
 from opal.synth.config import SynthConfig
 from opal.synth.faults import FAULTS, add_dust, add_sky_glitch, parse_faults
+from opal.synth.render import CameraModel, area_mean
 from opal.synth.motion import DT_S, Segment, make_imu, make_odometry, make_trajectory, plan_length_frames
 from opal.synth.rocks import RockSpec, make_rock_shape, place_rock
 from opal.synth.scenarios import PEBBLE_MAX_HEIGHT_M, SCENARIOS, build_scenario
@@ -202,3 +203,22 @@ def test_add_dust_darkens_a_spot_only():
 
 def test_fault_names_are_the_documented_ones():
     assert FAULTS == ("sky_glitch", "drop", "corrupt", "exposure_jump", "lens_flare", "dust", "odometry_gap")
+
+
+@pytest.mark.parametrize("dist", [np.zeros(5), np.array([-0.03, 0.0, 0.0, 0.0, 0.0])])
+def test_supersampled_camera_pixels_are_centred_on_the_coarse_pixel(dist):
+    # a coarse pixel's block of fine rays averages to the coarse pixel's own ray
+    K = np.array([[50.0, 0.0, 19.5], [0.0, 50.0, 14.5], [0.0, 0.0, 1.0]])
+    coarse = CameraModel.build(K, dist, (40, 30))
+    fine = coarse.supersampled(2)
+    assert fine.size == (80, 60) and fine.focal_px == 100.0
+    rays = fine.rays_camera.reshape(60, 80, 3).astype(np.float64)
+    mean = rays.reshape(30, 2, 40, 2, 3).mean(axis=(1, 3))
+    mean /= np.linalg.norm(mean, axis=2, keepdims=True)
+    assert np.allclose(mean, coarse.rays_camera.reshape(30, 40, 3), atol=2e-4)
+
+
+def test_area_mean_averages_blocks():
+    image = np.arange(16, dtype=np.float32).reshape(4, 4)
+    assert np.array_equal(area_mean(image, 2), np.array([[2.5, 4.5], [10.5, 12.5]], np.float32))
+    assert area_mean(image, 1) is image
