@@ -257,7 +257,8 @@ class Detector:
                                rejected=rejected, disparity=disparity, ground=fit.model, roi=roi)
 
     def _points(self, disparity: Disparity, usable: np.ndarray, ground: GroundModel) -> tuple[np.ndarray, ...]:
-        """The usable pixels' u, v, disparity, camera and rover points, and height above the local ground."""
+        """The usable pixels' u, v, disparity, camera and rover points, height above the local ground,
+        and whether each is an obstacle candidate (between the base line and the highest rock)."""
         v, u = np.nonzero(usable)
         d = disparity.disparity_px[v, u].astype(np.float64)
         points_camera = reproject_points(u.astype(np.float64), v.astype(np.float64), d, self.geometry)
@@ -267,7 +268,9 @@ class Detector:
         heights = heights - local_ground_offset(points_rover[:, 0], points_rover[:, 1], heights,
                                                 ground_band_m=self.settings.classify.base_height_m,
                                                 config=self.settings.ground)
-        return u, v, d, points_camera, points_rover, heights
+        classify = self.settings.classify
+        candidate = (heights >= classify.base_height_m) & (heights <= classify.max_height_m)
+        return u, v, d, points_camera, points_rover, heights, candidate
 
     def _obstacles(self, disparity: Disparity, textured: np.ndarray, ground: GroundModel, roi: Roi,
                    clock: _Clock) -> tuple[tuple[Detection, ...], tuple[Measurement, ...]]:
@@ -276,8 +279,7 @@ class Detector:
         # beyond max_range_m (a minimum disparity) the stereo error is larger than any rock
         matched &= disparity.disparity_px >= geometry.focal_baseline / s.classify.max_range_m
         usable = matched & (disparity.confidence >= s.stereo.wls_min_confidence)
-        u, v, d, points_camera, points_rover, heights = self._points(disparity, usable, ground)
-        candidate = (heights >= s.classify.base_height_m) & (heights <= s.classify.max_height_m)
+        u, v, d, points_camera, points_rover, heights, candidate = self._points(disparity, usable, ground)
         if s.stereo.restore_rock_tops:
             seed = np.zeros(usable.shape, dtype=bool)
             seed[v[candidate], u[candidate]] = True
@@ -285,8 +287,7 @@ class Detector:
                                          rows=discontinuity_radius_px(s.stereo))
             if restored.any():  # the local ground is measured again, over every point
                 usable |= restored
-                u, v, d, points_camera, points_rover, heights = self._points(disparity, usable, ground)
-                candidate = (heights >= s.classify.base_height_m) & (heights <= s.classify.max_height_m)
+                u, v, d, points_camera, points_rover, heights, candidate = self._points(disparity, usable, ground)
         mask = np.zeros(usable.shape, dtype=bool)
         mask[v[candidate], u[candidate]] = True
         kept = recover_obstacles(disparity.disparity_px, mask, geometry, min_area_m2=s.cluster.min_area_m2,

@@ -23,7 +23,6 @@ from opal.status import FrameError, InputError
 from opal.stereo import Disparity
 
 
-
 def _named_bands(bounds: tuple[tuple[float, float], ...], scale: float, unit: str) -> tuple[tuple[str, float, float], ...]:
     return tuple((f">={lo * scale:g} {unit}" if hi == np.inf else f"{lo * scale:g}-{hi * scale:g} {unit}", lo, hi)
                  for lo, hi in bounds)
