@@ -322,8 +322,12 @@ def _fit_profile(u: np.ndarray, v: np.ndarray, d: np.ndarray, plane_d: np.ndarra
         agree = np.abs(residual) <= tolerance
         if agree.sum() < max(config.profile_min_support * count, 15):
             continue
+        # the band's ground level against the plane, placed at the band's centre: a median of the
+        # disparities themselves would carry the plane's own slope (b / h = 0.4 px a row, 3 px
+        # over a band of 8) wherever the band's matched pixels are not spread evenly over its rows
         v_centre = top + config.profile_bin_px / 2.0
-        d_ground = float(np.median(d[in_bin][agree]))
+        d_ground = (float(plane.plane_disparity(np.array(geometry.cx_px), np.array(v_centre)))
+                    + float(np.median(residual[agree])))
         if d_ground <= 0.5:
             continue
         point = reproject_points(np.array([geometry.cx_px]), np.array([v_centre]), np.array([d_ground]), geometry)[0]

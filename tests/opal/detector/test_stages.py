@@ -205,6 +205,21 @@ def test_fit_ground_with_a_rock_measures_the_rock_not_the_ground():
     assert heights.max() > 0.05  # the rock's top is not absorbed by the profile
 
 
+def test_fit_ground_profile_of_a_plane_is_flat_however_its_pixels_fall_in_the_bands():
+    # the texture mask and the rocks leave some rows of a band matched and others not: on a true
+    # plane the profile must stay at zero, not follow the rows the matched pixels happen to be in
+    roi = _roi()
+    d = _ground_disparity()
+    rows = np.arange(H)
+    upper = ((rows - roi.horizon_row) % GroundConfig().profile_bin_px) < 4
+    d[np.ix_(upper, np.arange(W) % 5 != 0)] = np.nan  # a band's upper rows matched in 1 column of 5
+    fit = fit_ground(_disparity(d), roi, GEOMETRY, prior=AttitudePrior(), nominal_height_m=0.10,
+                     min_confidence=0.5, config=GroundConfig())
+    near = fit.model.profile_forward_m <= 2.0
+    assert near.sum() >= 10
+    assert np.abs(fit.model.profile_height_m[near]).max() < 0.001
+
+
 def test_fit_ground_under_a_near_rock_filling_the_view():
     # a 50 cm rock 0.35 m ahead covers three quarters of the view below the horizon (thesis case
     # 1 at its end): the ground left beside and below it is still the ground
