@@ -27,7 +27,7 @@ OPTIONS = {  # name: overrides of the default configuration
     "no ROI crop (match the whole pair)": ["roi.crop_before_matching=false"],
     "DBSCAN on the voxelled top view": ["cluster.method=dbscan"],
     "half resolution matching": ["stereo.downscale=2"],
-    "restore rock tops (an accuracy option: its time cost)": ["stereo.restore_rock_tops=true"],
+    "rock tops not restored (an accuracy setting: its time cost)": ["stereo.restore_rock_tops=false"],
 }
 
 

@@ -44,8 +44,8 @@ stereo:                     # thesis table 6.2 (StereoSGBM) and its WLS post-fil
   wls_min_confidence: 0.5   # WLS left-right confidence below this: no obstacle evidence
   wls_discontinuity_radius_px: null # confidence zero this far round a depth edge; null: OpenCV's,
                             # (block + 1) / 2 = 3 px. 2 px: P 0.89 / R 0.81, seed 7 0.74 / 0.76 (README)
-  restore_rock_tops: false  # true: restore the rows that radius takes off an obstacle's top, where
-                            # their disparity continues the face's. R 0.80 -> 0.84, walkable 96% -> 90% (README)
+  restore_rock_tops: true   # restore the rows that radius takes off an obstacle's top, where their
+                            # disparity continues the face's. false: R 0.87 -> 0.79 (README)
   left_right: wls           # wls: a right matcher for the WLS confidence (two SGBMs); sgbm: SGBM's own check, one matcher
   downscale: 1              # match at 1/2 or 1/4 resolution, disparity scaled back (speed option)
   threads: 0                # OpenCV threads, set when the detector is built; 0: one per core

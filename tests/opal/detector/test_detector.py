@@ -140,7 +140,8 @@ def test_restoring_rock_tops_measures_a_rock_nearer_its_true_height(approach, de
     # the WLS filter takes the top rows off a rock (its confidence is zero round the depth edge);
     # restored, the near rock measures taller, and not taller than it is
     detector, pair, truth = detector_and_pair
-    restoring = dataclasses.replace(SETTINGS, stereo=dataclasses.replace(SETTINGS.stereo, restore_rock_tops=True))
+    assert SETTINGS.stereo.restore_rock_tops  # the default
+    plain_settings = dataclasses.replace(SETTINGS, stereo=dataclasses.replace(SETTINGS.stereo, restore_rock_tops=False))
     with open_clip(approach) as clip:
         true_height = {r.id: r.size_m[2] for r in clip.read_truth().rocks}[truth.closest.id]
     near = next(r for r in truth.rocks if r.id == truth.closest.id)
@@ -150,6 +151,6 @@ def test_restoring_rock_tops_measures_a_rock_nearer_its_true_height(approach, de
         iou = box_iou(np.array([d.box_px for d in result.detections], float), np.array([near.box_px], float))[:, 0]
         return result.detections[int(np.argmax(iou))]
 
-    plain, restored = near_detection(SETTINGS), near_detection(restoring)
+    plain, restored = near_detection(plain_settings), near_detection(SETTINGS)
     assert restored.n_points > plain.n_points
     assert plain.height_m < restored.height_m <= true_height + 0.01
