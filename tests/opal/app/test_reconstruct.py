@@ -41,8 +41,8 @@ def test_reconstruct_writes_the_map_files_a_person_can_open(mapped):
 
 @pytest.mark.slow
 def test_reconstruct_rock_centres_and_heights(mapped):
-    """Issue 7: centre <= 5 cm for rocks seen within 1.5 m, height <= 2 cm (measured: 4.6 and
-    1.7 cm, 0.5 and 0.3 cm). The back of a rock is never seen: its length is a prior."""
+    """Issue 7: centre <= 5 cm for rocks seen within 1.5 m, height <= 2 cm (measured: 4.4 and
+    1.9 cm, 0.5 and 0.4 cm). The back of a rock is never seen: its length is a prior."""
     clip, out = mapped
     truth = read_truth(clip / "truth.json")
     rocks = json.loads((out / "map.json").read_text())["rocks"]
