@@ -262,7 +262,7 @@ class StereoConfig:
     wls_discontinuity_radius_px: int | None = None
     # restore the rows that radius took off the top of an obstacle: low-confidence pixels right
     # above an obstacle's points, as many as the radius, whose disparity continues the face's.
-    # Off by default: recall 0.80 -> 0.84 on the 8 scenarios, but walkable_only 96% -> 90% clean (README)
+    # On by default: recall 0.79 -> 0.87 on the 8 scenarios at equal precision, walkable_only 96% clean (README)
     restore_rock_tops: bool = True
     # left-right check: "wls" runs a right matcher for the WLS filter's confidence map (two
     # SGBMs); "sgbm" uses SGBM's own check (disp12MaxDiff 1, one matcher) and no confidence
