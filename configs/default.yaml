@@ -101,6 +101,8 @@ classify:                   # thesis 6.8 and 6.9
   histogram_min_points: 100
   histogram_min_fraction: 0.1
   height_percentile: 98.0
+  shaded_face_share: 0.8    # a box grows over the columns beside it unmatched in 80% of its rows
+                            # (below the horizon): the rock's shaded face. 0.7-0.95 measured (README)
 
 tracking:                   # tracking/: static rocks, gated GNN, a cautious lifecycle
   gate_probability: 0.99    # chi-square gate, 3 dof: 11.34

@@ -413,6 +413,7 @@ class ClassifyConfig:
     histogram_min_points: int = 100
     histogram_min_fraction: float = 0.1  # far rocks have few points: the bin needs this share
     height_percentile: float = 98.0  # a cluster's height, robust to single wild points
+    shaded_face_share: float = 0.8  # a column beside a rock unmatched in this share of its rows is its shaded face
 
     def __post_init__(self) -> None:
         require(self.obstacle_height_m > 0, "obstacle_height_m: must be > 0")
@@ -425,4 +426,5 @@ class ClassifyConfig:
         require(self.histogram_min_points >= 1, "histogram_min_points: must be >= 1")
         require(0 < self.histogram_min_fraction <= 1, "histogram_min_fraction: must be in (0, 1]")
         require(50 <= self.height_percentile <= 100, "height_percentile: must be in [50, 100]")
+        require(0 < self.shaded_face_share <= 1, "shaded_face_share: must be in (0, 1]")
 

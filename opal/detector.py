@@ -344,6 +344,8 @@ class Detector:
             box = _box_to_view_edges(measurement.box_rectified_px, points, roi, width=disparity.disparity_px.shape[1])
             if base in ("seen", "unmatched"):  # the silhouette reaches the ground, not a nearer rock
                 box = _box_to_ground(box, points, ground, roi)
+            box = _box_over_shaded_face(box, disparity.disparity_px, ground, roi,
+                                        unmatched_share=s.classify.shaded_face_share)
             measurement = dataclasses.replace(measurement, box_rectified_px=box)
             measurements.append(measurement)
             cluster_points.append(points)
@@ -432,6 +434,37 @@ def _box_to_view_edges(box: tuple[int, int, int, int], points: ClusterPoints, ro
     if x1 >= roi.right - 2:
         x1 = width
     return x0, y0, x1, y1
+
+
+def _box_over_shaded_face(box: tuple[int, int, int, int], disparity_px: np.ndarray, ground: GroundModel, roi: Roi,
+                          *, unmatched_share: float) -> tuple[int, int, int, int]:
+    """Carry a rock's box across the unmatched columns beside it: the face turned from the sun.
+
+    A rock's shaded side has no texture and no disparity, so its points, and its box, end at
+    the lit half. Beside a rock the ground is matched, except in a cast shadow, which is a few
+    rows of the rock's height at most. So a column whose pixels are unmatched in at least
+    ``unmatched_share`` of the box's rows is taken as the rock's own face, and the box grows
+    over such columns, from each side, by at most its own width and within the ROI. Only rows
+    under the ground plane's vanishing line count: above it a rock stands against the sky,
+    which is unmatched too.
+    """
+    x0, y0, x1, y1 = box
+    g = ground.geometry
+    if ground.beta <= 0:
+        return box
+    vanishing_row = g.cy_px - (ground.gamma + ground.alpha * ((x0 + x1) / 2.0 - g.cx_px)) / ground.beta
+    top = max(y0, roi.horizon_row, int(np.ceil(vanishing_row)) + 2)
+    if y1 - top < 3:
+        return box
+    face = (~np.isfinite(disparity_px[top:y1])).mean(axis=0) >= unmatched_share
+    width = x1 - x0
+    right = x1
+    while right < min(roi.right, x1 + width) and face[right]:
+        right += 1
+    left = x0
+    while left > max(roi.left, x0 - width) and face[left - 1]:
+        left -= 1
+    return int(left), y0, int(right), y1
 
 
 def _base_visibility(u_px: np.ndarray, v_px: np.ndarray, d_px: np.ndarray, disparity_px: np.ndarray, *,

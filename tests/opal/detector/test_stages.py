@@ -26,7 +26,7 @@ from opal.ground import (
     local_ground_offset,
     recover_obstacles,
 )
-from opal.detector import _box_to_view_edges
+from opal.detector import _box_over_shaded_face, _box_to_view_edges
 from opal.preprocess import preprocess_image, to_gray
 from opal.roi import Roi, find_horizon_row, select_roi
 from opal.stereo import (Disparity, StereoMatcher, discontinuity_radius_px, restore_rock_tops, texture_strength,
@@ -415,6 +415,25 @@ def test_a_rock_cut_by_what_stereo_cannot_see_reaches_the_image_edge():
     assert box_of(31, 120, 30.0)[0] == 0
     assert box_of(100, 180, 30.0) == (100, 150, 180, 300)  # a rock inside the view keeps its box
     assert box_of(560, 631, 30.0)[2] == 640  # cut by the unmatched side margin
+
+
+def test_box_over_shaded_face_takes_the_unmatched_face_not_a_cast_shadow_or_the_sky():
+    roi = _roi()
+    ground = fit_ground(_disparity(_ground_disparity()), roi, GEOMETRY, prior=AttitudePrior(), nominal_height_m=0.10,
+                        min_confidence=0.5, config=GroundConfig()).model
+
+    def grown(box, unmatched):
+        d = _ground_disparity()
+        d[box[1]:box[3], box[0]:box[2]] = 20.0  # the rock's lit half, matched
+        d[unmatched] = np.nan
+        return _box_over_shaded_face(box, d, ground, roi, unmatched_share=0.8)
+
+    box = (300, 250, 340, 300)
+    assert grown(box, np.s_[250:300, 340:360]) == (300, 250, 360, 300)  # the shaded face beside it
+    assert grown(box, np.s_[292:300, 340:380]) == box  # a shadow cast on the ground: a few rows
+    assert grown(box, np.s_[250:300, 340:420]) == (300, 250, 380, 300)  # at most the box's own width
+    tall = (300, 100, 340, 260)  # a rock against the sky: unmatched above the horizon beside it
+    assert grown(tall, np.s_[0:0, 0:0]) == tall
 
 
 def test_stereo_matcher_keeps_the_configured_checks_despite_the_wls_filter():
