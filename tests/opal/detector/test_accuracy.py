@@ -2,7 +2,7 @@
 
 Issue 4 asks precision and recall >= 0.90 at IoU 0.5 and no detection in >= 95% of the
 walkable_only frames. Measured here (benchmarks/eval_detector.py over all 8 scenarios,
-README): precision 0.914, recall 0.872; walkable_only clean in 96% of frames. These tests
+README): precision 0.927, recall 0.883; walkable_only clean in 96% of frames. These tests
 guard what is reached, and the targets that are met: 2 sigma and 95% clean walkable frames.
 With exact disparities the stages after matching reach precision 0.945 and recall 0.967
 (tests/opal/app/test_evaluate.py): the recall is lost in matching (README).
