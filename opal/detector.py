@@ -412,8 +412,7 @@ def _box_to_ground(box: tuple[int, int, int, int], points: ClusterPoints, ground
     x0, y0, x1, y1 = box
     front_d = float(np.percentile(points.disparity_px, 95))
     u = float(np.median(points.u_px))
-    g = ground.geometry
-    contact = g.cy_px + (front_d - ground.gamma - ground.alpha * (u - g.cx_px)) / ground.beta
+    contact = ground.plane_row(u, front_d)
     if not np.isfinite(contact):
         return box
     bottom = int(np.clip(np.ceil(contact), y1, roi.bottom))
@@ -449,11 +448,9 @@ def _box_over_shaded_face(box: tuple[int, int, int, int], disparity_px: np.ndarr
     which is unmatched too.
     """
     x0, y0, x1, y1 = box
-    g = ground.geometry
     if ground.beta <= 0:
         return box
-    vanishing_row = g.cy_px - (ground.gamma + ground.alpha * ((x0 + x1) / 2.0 - g.cx_px)) / ground.beta
-    top = max(y0, roi.horizon_row, int(np.ceil(vanishing_row)) + 2)
+    top = max(y0, roi.horizon_row, int(np.ceil(ground.plane_row((x0 + x1) / 2.0, 0.0))) + 2)
     if y1 - top < 3:
         return box
     face = (~np.isfinite(disparity_px[top:y1])).mean(axis=0) >= unmatched_share

@@ -76,6 +76,11 @@ class GroundModel:
         g = self.geometry
         return self.alpha * (u_px - g.cx_px) + self.beta * (v_px - g.cy_px) + self.gamma
 
+    def plane_row(self, u_px: float, disparity_px: float) -> float:
+        """The rectified row where the plane has ``disparity_px`` at column ``u_px`` (0: its vanishing line)."""
+        g = self.geometry
+        return g.cy_px + (disparity_px - self.gamma - self.alpha * (u_px - g.cx_px)) / self.beta
+
     def height_of(self, points_camera_m: np.ndarray) -> np.ndarray:
         """(N,) height of (N, 3) camera-frame points above the local ground (profile included)."""
         above_plane = self.height_m - points_camera_m @ self.normal_camera
