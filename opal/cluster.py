@@ -169,6 +169,36 @@ def depth_gaps(disparity_px: np.ndarray, *, bin_px: float, valley_fraction: floa
     return sorted(gaps)
 
 
+def image_silhouette(u_px: np.ndarray, v_px: np.ndarray, *, min_share: float) -> np.ndarray:
+    """Which of a cluster's pixels make its silhouette in the image: the connected pieces.
+
+    The top view joins points by lateral position and disparity only, so a few mismatched
+    pixels far off in the image (the skyline behind a far rock, a pebble's shadow beside it)
+    can fall into a rock's cells and stretch its box over the ground beside it. A rock is one
+    piece in the image: pixels one apart are joined (the texture mask leaves such holes),
+    and the pieces holding at least ``min_share`` of the pixels are kept, the largest always.
+
+    Args:
+        u_px, v_px: (N,) int pixel columns and rows of the cluster.
+
+    Returns:
+        (N,) bool, the pixels kept.
+    """
+    if u_px.size == 0:
+        return np.zeros(0, bool)
+    x0, y0 = int(u_px.min()), int(v_px.min())
+    cols, rows = u_px.astype(np.int64) - x0 + 1, v_px.astype(np.int64) - y0 + 1
+    image = np.zeros((int(rows.max()) + 2, int(cols.max()) + 2), np.uint8)
+    image[rows, cols] = 1
+    image = cv2.dilate(image, np.ones((3, 3), np.uint8))
+    _, labels = cv2.connectedComponents(image, connectivity=8)
+    piece = labels[rows, cols]
+    sizes = np.bincount(piece)
+    keep = sizes >= min_share * u_px.size
+    keep[int(np.argmax(sizes))] = True
+    return keep[piece]
+
+
 def merge_split_clusters(boxes: np.ndarray, disparity_ranges: np.ndarray, *, config: ClusterConfig) -> np.ndarray:
     """Group clusters that are parts of one rock: a box mostly inside another at a shared depth.
 

@@ -368,7 +368,8 @@ class ClusterConfig:
     cell_disparity_px: float = 0.5
     min_area_m2: float = 0.0009  # of rock face above the base line: a 4 cm rock's (measured trade-off: README)
     min_obstacle_area_m2: float = 0.0001  # of it above the obstacle line: a cap, not a stray point
-    split_valley_fraction: float = 0.15  # two rocks in line: a valley this deep in a cluster's disparities splits it
+    split_valley_fraction: float = 0.25  # two rocks in line: a valley this deep in a cluster's disparities splits it
+    silhouette_min_share: float = 0.1  # a cluster's pieces in the image smaller than this share are dropped
     merge_containment: float = 0.7
     nms_iou: float = 0.5
 
@@ -378,6 +379,7 @@ class ClusterConfig:
         require(self.min_area_m2 > 0, "min_area_m2: must be > 0")
         require(self.min_obstacle_area_m2 > 0, "min_obstacle_area_m2: must be > 0")
         require(0 <= self.split_valley_fraction < 1, "split_valley_fraction: must be in [0, 1)")
+        require(0 <= self.silhouette_min_share <= 1, "silhouette_min_share: must be in [0, 1]")
         require(0 < self.merge_containment <= 1, "merge_containment: must be in (0, 1]")
         require(0 < self.nms_iou <= 1, "nms_iou: must be in (0, 1]")
 

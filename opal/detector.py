@@ -26,7 +26,7 @@ from opal.calibration import (
 )
 from opal.classify import ClusterPoints, Detection, Measurement, make_detection, measure_cluster
 from opal.cloud import StereoGeometry, reproject_points
-from opal.cluster import cluster_top_view, depth_gaps, merge_split_clusters, suppress_boxes
+from opal.cluster import cluster_top_view, depth_gaps, image_silhouette, merge_split_clusters, suppress_boxes
 from opal.config import (
     ClassifyConfig,
     ClusterConfig,
@@ -313,10 +313,14 @@ class Detector:
             edges = [-np.inf, *(edge for gap in gaps for edge in gap), np.inf]
             parts += [members & (d >= lo) & (d < hi) for lo, hi in zip(edges[::2], edges[1::2])]
         clusters = []
-        # a face of area A at disparity d covers A * (d / b)^2 pixels: the rock's above the base
+        # each part is cut to its pieces in the image, then: a face of area A at disparity d covers
+        # A * (d / b)^2 pixels: the rock's above the base
         # line, and enough of it above the obstacle line (a small rock's cap is all there is
         # above it; a few noisy points there do not make a pebble a rock)
         for members in parts:
+            in_part = np.flatnonzero(members)
+            members = np.zeros_like(members)
+            members[in_part[image_silhouette(u[in_part], v[in_part], min_share=s.cluster.silhouette_min_share)]] = True
             above_line = members & obstacle
             if not above_line.any():
                 continue
@@ -337,7 +341,7 @@ class Detector:
             points = ClusterPoints(u_px=u[members], v_px=v[members], disparity_px=d[members],
                                    points_camera_m=points_camera[members], points_rover_m=points_rover[members],
                                    height_m=heights[members], obstacle=obstacle[members])
-            base = _base_visibility(points.u_px, points.v_px, points.disparity_px, disparity.disparity_px,
+            base = _base_visibility(points.u_px, points.v_px, points.disparity_px, disparity.disparity_px, ground,
                                     bottom_row=roi.bottom)
             measurement = measure_cluster(points, camera_x_m=camera_x, base_hidden=base != "seen",
                                           config=s.classify)
@@ -464,15 +468,19 @@ def _box_over_shaded_face(box: tuple[int, int, int, int], disparity_px: np.ndarr
     return int(left), y0, int(right), y1
 
 
-def _base_visibility(u_px: np.ndarray, v_px: np.ndarray, d_px: np.ndarray, disparity_px: np.ndarray, *,
-                     bottom_row: int) -> str:
+def _base_visibility(u_px: np.ndarray, v_px: np.ndarray, d_px: np.ndarray, disparity_px: np.ndarray,
+                     ground: GroundModel, *, bottom_row: int, face_margin_px: float = 2.0) -> str:
     """How a cluster's base shows: "seen", or why not: "cut" by the ROI's bottom, "occluded" by
-    something nearer, "unmatched" (dark shade at the foot of a rock).
+    something nearer, "unmatched" (the rock's foot in dark shade, or its face going on below
+    without trusted points).
 
     Judged column by column, just below the cluster's lowest pixel in that column: something
     nearer there has a larger disparity than the cluster's in that column; the ground behind a
     floating mismatch a smaller one. A rock seen over a nearer rock is occluded in some columns
-    only, so a quarter of the judged columns is enough.
+    only, so a quarter of the judged columns is enough. A column whose pixels below are mostly
+    at the cluster's own disparity, where the ground plane's is ``face_margin_px`` or more
+    smaller (beyond the matcher's fronto-parallel steps on far ground), is the rock's face
+    going on down (a backlit rock's rim is all that is trusted of it): no evidence either way.
     """
     if int(v_px.max()) >= bottom_row - 3:
         return "cut"
@@ -482,12 +490,18 @@ def _base_visibility(u_px: np.ndarray, v_px: np.ndarray, d_px: np.ndarray, dispa
     for c in sample_columns:
         in_column = u_px == c
         row = int(v_px[in_column].max())
-        strip = disparity_px[row + 2:min(row + 8, disparity_px.shape[0]), c]
-        strip = strip[np.isfinite(strip)]
-        if strip.size < 3:
+        rows = np.arange(row + 2, min(row + 8, disparity_px.shape[0]))
+        strip = disparity_px[rows, c]
+        matched = np.isfinite(strip)
+        if matched.sum() < 3:
+            continue
+        rows, strip = rows[matched], strip[matched]
+        own = float(np.median(d_px[in_column]))
+        plane = ground.plane_disparity(np.full(rows.size, float(c)), rows.astype(np.float64))
+        if np.mean((np.abs(strip - own) <= 1.0) & (own - plane >= face_margin_px)) > 0.5:
             continue
         judged += 1
-        occluded += float(np.median(strip)) > float(np.median(d_px[in_column])) + 1.0
+        occluded += float(np.median(strip)) > own + 1.0
     if judged < 0.5 * sample_columns.size:  # mostly unmatched below: no evidence of floating
         return "unmatched"
     return "occluded" if occluded >= 0.25 * judged else "seen"

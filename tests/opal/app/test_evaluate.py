@@ -67,7 +67,7 @@ def test_exact_disparity_needs_the_clips_depth_maps(tmp_path: Path):
 @pytest.mark.slow
 def test_the_stages_after_matching_meet_the_targets_on_exact_disparity(rendered_clip):
     # what the detector loses with exact matching is the stages' own loss; on the approach to
-    # two rocks in line it is small (all 8 scenarios: precision 0.945, recall 0.967, README)
+    # two rocks in line it is small (all 8 scenarios: precision 0.963, recall 0.981, README)
     clip = rendered_clip("two_rocks_in_line", frames=16, depth=True)
     settings = load_config().detector_settings()
     exact = score_detector(clip, settings, exact_disparity_maps=True)

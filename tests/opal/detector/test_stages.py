@@ -10,7 +10,7 @@ import pytest
 from mapping.frames import rover_camera_transform
 from opal.classify import ClusterPoints, first_dense_bin, measure_cluster
 from opal.cloud import StereoGeometry, distance_sigma_m, reproject_points, stereo_covariance
-from opal.cluster import box_iou, cluster_top_view, depth_gaps, merge_split_clusters, suppress_boxes
+from opal.cluster import box_iou, cluster_top_view, depth_gaps, image_silhouette, merge_split_clusters, suppress_boxes
 from opal.config import (
     ClassifyConfig,
     ClusterConfig,
@@ -26,7 +26,7 @@ from opal.ground import (
     local_ground_offset,
     recover_obstacles,
 )
-from opal.detector import _box_over_shaded_face, _box_to_view_edges
+from opal.detector import _base_visibility, _box_over_shaded_face, _box_to_view_edges
 from opal.preprocess import preprocess_image, to_gray
 from opal.roi import Roi, find_horizon_row, select_roi
 from opal.stereo import (Disparity, StereoMatcher, discontinuity_radius_px, restore_rock_tops, texture_strength,
@@ -346,10 +346,49 @@ def test_depth_gaps_keep_one_deep_rock_whole():
     rng = np.random.default_rng(1)
     # a near rock 20 cm deep: its front face dense, its top thinning out behind it (0.5 m, d 30-40)
     face = np.concatenate([rng.uniform(38.0, 40.0, 3000), 40.0 - rng.exponential(3.0, 2000)])
-    assert depth_gaps(face[face > 30.0], bin_px=0.5, valley_fraction=0.15) == []
+    for valley in (0.15, ClusterConfig().split_valley_fraction):
+        assert depth_gaps(face[face > 30.0], bin_px=0.5, valley_fraction=valley) == []
     assert depth_gaps(np.zeros(0), bin_px=0.5, valley_fraction=0.15) == []
     bridged = np.concatenate([rng.normal(9.0, 0.3, 1500), rng.normal(13.0, 0.4, 800)])
     assert depth_gaps(bridged, bin_px=0.5, valley_fraction=0.0) == []  # 0: never split
+
+
+def test_image_silhouette_drops_stray_pixels_the_top_view_joined_to_a_rock():
+    v, u = np.mgrid[250:265, 100:124]
+    lit = (u + v) % 2 == 0  # the texture mask leaves every other pixel: the face is one piece still
+    face_u, face_v = u[lit], v[lit]
+    stray_u, stray_v = np.array([160, 190, 230]), np.array([240, 241, 243])  # the skyline behind
+    neighbour_v, neighbour_u = (a.ravel() for a in np.mgrid[252:262, 140:150])  # a rock in the same cells
+    us = np.concatenate([face_u, stray_u, neighbour_u])
+    vs = np.concatenate([face_v, stray_v, neighbour_v])
+    kept = image_silhouette(us, vs, min_share=0.1)
+    assert kept[:face_u.size].all() and kept[-neighbour_u.size:].all()
+    assert not kept[face_u.size:face_u.size + 3].any()
+    assert image_silhouette(us, vs, min_share=0.0).all()
+    assert image_silhouette(stray_u, stray_v, min_share=0.5).sum() == 1  # the largest piece stays
+    assert image_silhouette(np.zeros(0, int), np.zeros(0, int), min_share=0.1).size == 0
+
+
+def test_base_of_a_backlit_rock_is_its_face_going_on_below_not_a_float():
+    ground = fit_ground(_disparity(_ground_disparity()), _roi(), GEOMETRY, prior=AttitudePrior(),
+                        nominal_height_m=0.10, min_confidence=0.5, config=GroundConfig()).model
+    v, u = (a.ravel() for a in np.mgrid[240:250, 300:340])  # trusted pixels 10 cm up a rock 1 m away
+
+    def base(below, own=20.0, rows=np.s_[252:258]):
+        d = _ground_disparity()
+        d[rows, 300:340] = np.nan
+        d[rows.start:rows.stop:2, 300:340] = below  # sparse matches below the trusted pixels
+        return _base_visibility(u, v, np.full(u.size, own), d, ground, bottom_row=400)
+
+    assert base(20.0) == "unmatched"  # a backlit rock: its untrusted face goes on at its disparity
+    assert base(_ground_disparity()[252:258:2, 300:340]) == "seen"  # a float: the ground behind it
+    assert base(30.0) == "occluded"  # a nearer rock in front of its foot
+    # far, the matcher's fronto-parallel steps hold the ground's disparity for rows: within
+    # 2 px of the plane the same disparity below is no face
+    far_v, far_u = (a.ravel() for a in np.mgrid[249:254, 300:340])
+    d = _ground_disparity()
+    d[255:261, 300:340] = 8.0  # the plane there: 6.2-8.2 px
+    assert _base_visibility(far_u, far_v, np.full(far_u.size, 8.0), d, ground, bottom_row=400) == "seen"
 
 
 def test_merge_split_clusters_joins_a_rock_split_in_two_only():
