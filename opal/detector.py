@@ -319,35 +319,40 @@ class Detector:
         # above it; a few noisy points there do not make a pebble a rock)
         for members in parts:
             in_part = np.flatnonzero(members)
-            members = np.zeros_like(members)
-            members[in_part[image_silhouette(u[in_part], v[in_part], min_share=s.cluster.silhouette_min_share)]] = True
-            above_line = members & obstacle
+            kept = np.zeros_like(members)
+            kept[in_part[image_silhouette(u[in_part], v[in_part], min_share=s.cluster.silhouette_min_share)]] = True
+            above_line = kept & obstacle
             if not above_line.any():
                 continue
             pixels_per_m2 = (float(np.median(d[above_line])) / geometry.baseline_m) ** 2
-            if (members.sum() < s.cluster.min_area_m2 * pixels_per_m2
+            if (kept.sum() < s.cluster.min_area_m2 * pixels_per_m2
                     or above_line.sum() < s.cluster.min_obstacle_area_m2 * pixels_per_m2):
                 continue
-            clusters.append(members)
+            clusters.append((members, kept))
         if clusters:
-            boxes = np.array([[u[m].min(), v[m].min(), u[m].max() + 1, v[m].max() + 1] for m in clusters], float)
-            ranges = np.array([[d[m].min(), d[m].max()] for m in clusters])
+            boxes = np.array([[u[k].min(), v[k].min(), u[k].max() + 1, v[k].max() + 1] for _, k in clusters], float)
+            ranges = np.array([[d[k].min(), d[k].max()] for _, k in clusters])
             groups = merge_split_clusters(boxes, ranges, config=s.cluster)
-            clusters = [np.logical_or.reduce([clusters[i] for i in np.flatnonzero(groups == g)])
+            clusters = [tuple(np.logical_or.reduce([clusters[i][j] for i in np.flatnonzero(groups == g)]) for j in (0, 1))
                         for g in range(groups.max() + 1)]
         measurements, ranges, cluster_points = [], [], []
         camera_x = float(geometry.T_rover_camera[0, 3])
-        for members in clusters:
-            points = ClusterPoints(u_px=u[members], v_px=v[members], disparity_px=d[members],
-                                   points_camera_m=points_camera[members], points_rover_m=points_rover[members],
-                                   height_m=heights[members], obstacle=obstacle[members])
+        # the measures (distance, width, height, the float test) are of all the cluster's points,
+        # strays too: a rock's shaded face can cut its far rim off the silhouette, and a width
+        # short by that rim would put the rock out of the path. The box is the silhouette's.
+        for members, kept in clusters:
+            points, silhouette = (ClusterPoints(u_px=u[m], v_px=v[m], disparity_px=d[m], points_camera_m=points_camera[m],
+                                                points_rover_m=points_rover[m], height_m=heights[m], obstacle=obstacle[m])
+                                  for m in (members, kept))
             base = _base_visibility(points.u_px, points.v_px, points.disparity_px, disparity.disparity_px, ground,
                                     bottom_row=roi.bottom)
             measurement = measure_cluster(points, camera_x_m=camera_x, base_hidden=base != "seen",
                                           config=s.classify)
-            box = _box_to_view_edges(measurement.box_rectified_px, points, roi, width=disparity.disparity_px.shape[1])
+            box = (int(silhouette.u_px.min()), int(silhouette.v_px.min()),
+                   int(silhouette.u_px.max()) + 1, int(silhouette.v_px.max()) + 1)
+            box = _box_to_view_edges(box, silhouette, roi, width=disparity.disparity_px.shape[1])
             if base in ("seen", "unmatched"):  # the silhouette reaches the ground, not a nearer rock
-                box = _box_to_ground(box, points, ground, roi)
+                box = _box_to_ground(box, silhouette, ground, roi)
             box = _box_over_shaded_face(box, disparity.disparity_px, ground, roi,
                                         unmatched_share=s.classify.shaded_face_share)
             measurement = dataclasses.replace(measurement, box_rectified_px=box)
@@ -471,16 +476,20 @@ def _box_over_shaded_face(box: tuple[int, int, int, int], disparity_px: np.ndarr
 def _base_visibility(u_px: np.ndarray, v_px: np.ndarray, d_px: np.ndarray, disparity_px: np.ndarray,
                      ground: GroundModel, *, bottom_row: int, face_margin_px: float = 2.0) -> str:
     """How a cluster's base shows: "seen", or why not: "cut" by the ROI's bottom, "occluded" by
-    something nearer, "unmatched" (the rock's foot in dark shade, or its face going on below
-    without trusted points).
+    something nearer, "unmatched" (the rock's foot in dark shade, or its face going on down to
+    the ground without trusted points).
 
     Judged column by column, just below the cluster's lowest pixel in that column: something
     nearer there has a larger disparity than the cluster's in that column; the ground behind a
     floating mismatch a smaller one. A rock seen over a nearer rock is occluded in some columns
-    only, so a quarter of the judged columns is enough. A column whose pixels below are mostly
-    at the cluster's own disparity, where the ground plane's is ``face_margin_px`` or more
-    smaller (beyond the matcher's fronto-parallel steps on far ground), is the rock's face
-    going on down (a backlit rock's rim is all that is trusted of it): no evidence either way.
+    only, so a quarter of the judged columns is enough.
+
+    A column is not judged when the rock's face goes on down to the ground: from its lowest
+    pixel to the row where the ground plane has the column's disparity, nothing matched lies
+    behind it, and at least 3 pixels are at its disparity where the plane's is
+    ``face_margin_px`` or more smaller (so that far ground, which the matcher holds at one
+    disparity for rows, is no face). Only the rim of a rock with the sun behind it is trusted;
+    a lit-up sky has the sky or the rocks behind under it.
     """
     if int(v_px.max()) >= bottom_row - 3:
         return "cut"
@@ -490,21 +499,35 @@ def _base_visibility(u_px: np.ndarray, v_px: np.ndarray, d_px: np.ndarray, dispa
     for c in sample_columns:
         in_column = u_px == c
         row = int(v_px[in_column].max())
-        rows = np.arange(row + 2, min(row + 8, disparity_px.shape[0]))
-        strip = disparity_px[rows, c]
-        matched = np.isfinite(strip)
-        if matched.sum() < 3:
-            continue
-        rows, strip = rows[matched], strip[matched]
         own = float(np.median(d_px[in_column]))
-        plane = ground.plane_disparity(np.full(rows.size, float(c)), rows.astype(np.float64))
-        if np.mean((np.abs(strip - own) <= 1.0) & (own - plane >= face_margin_px)) > 0.5:
+        if _face_reaches_ground(disparity_px[:, c], c, row, own, ground, bottom_row=bottom_row,
+                                margin_px=face_margin_px):
+            continue
+        strip = disparity_px[row + 2:min(row + 8, disparity_px.shape[0]), c]
+        strip = strip[np.isfinite(strip)]
+        if strip.size < 3:
             continue
         judged += 1
         occluded += float(np.median(strip)) > own + 1.0
     if judged < 0.5 * sample_columns.size:  # mostly unmatched below: no evidence of floating
         return "unmatched"
     return "occluded" if occluded >= 0.25 * judged else "seen"
+
+
+def _face_reaches_ground(column_px: np.ndarray, u: int, row: int, own_px: float, ground: GroundModel, *,
+                         bottom_row: int, margin_px: float) -> bool:
+    """Whether a column's pixels under ``row`` continue a face at ``own_px`` down to the ground."""
+    contact = ground.plane_row(float(u), own_px)
+    if not np.isfinite(contact):
+        return False
+    rows = np.arange(row + 2, int(np.clip(np.ceil(contact), row + 2, bottom_row)))
+    values = column_px[rows]
+    matched = np.isfinite(values)
+    rows, values = rows[matched], values[matched]
+    if np.any(values < own_px - 1.0):
+        return False
+    plane = ground.plane_disparity(np.full(rows.size, float(u)), rows.astype(np.float64))
+    return int(np.sum((np.abs(values - own_px) <= 1.0) & (own_px - plane >= margin_px))) >= 3
 
 
 def _std(image: np.ndarray) -> float:

@@ -15,8 +15,11 @@ from opal.app.config import load_config
 from opal.calibration import load_calibration
 from opal.clip import open_clip
 from opal.cluster import box_iou
-from opal.detector import STAGES, Detector
+from opal.detector import STAGES, Detector, _Clock
+from opal.ground import AttitudePrior, expected_plane, fit_ground
+from opal.roi import Roi
 from opal.status import InputError, StatusCode
+from opal.stereo import Disparity
 from opal.synth.generate import SynthSettings, synthesize_clip
 
 CONFIG = load_config()
@@ -154,3 +157,40 @@ def test_restoring_rock_tops_measures_a_rock_nearer_its_true_height(approach, de
     plain, restored = near_detection(plain_settings), near_detection(SETTINGS)
     assert restored.n_points > plain.n_points
     assert plain.height_m < restored.height_m <= true_height + 0.01
+
+
+def test_a_rocks_far_rim_cut_off_its_silhouette_still_counts_for_its_width(detector_and_pair):
+    # a rock 1 m away, lit face, shaded face (unmatched), far rim: the rim is a piece of its own
+    # in the image, under 10% of the cluster, so the box leaves it; the width, which decides
+    # whether the rock is in the path, must not
+    calibration = detector_and_pair[0].calibration
+    roi = Roi(top=200, bottom=470, left=10, right=630, horizon_row=230)
+
+    def detect(silhouette_min_share):
+        settings = dataclasses.replace(SETTINGS, cluster=dataclasses.replace(
+            SETTINGS.cluster, silhouette_min_share=silhouette_min_share))
+        detector = Detector(calibration, settings)
+        g = detector.geometry
+        alpha, beta, gamma, _ = expected_plane(AttitudePrior(), g)
+        v, u = np.mgrid[0:g.image_size[1], 0:g.image_size[0]].astype(np.float64)
+        d = (alpha * (u - g.cx_px) + beta * (v - g.cy_px) + gamma).astype(np.float32)
+        d[d < 1] = np.nan
+        ground = fit_ground(Disparity(disparity_px=d.copy(), confidence=np.ones_like(d)), roi, g,
+                            prior=AttitudePrior(), nominal_height_m=0.1, min_confidence=0.5,
+                            config=settings.ground).model
+        d_rock = g.focal_baseline / 1.0
+        contact = int(ground.plane_row(320.0, d_rock))
+        rows = slice(contact - 60, contact)
+        d[rows, 300:340] = d_rock  # the lit face
+        d[rows, 340:349] = np.nan  # the shaded face
+        d[rows, 349:352] = d_rock  # the far rim
+        detections, _ = detector._obstacles(Disparity(disparity_px=d, confidence=np.ones_like(d)),
+                                            np.ones(d.shape, bool), ground, roi, _Clock())
+        assert len(detections) == 1
+        return detections[0], g
+
+    whole, g = detect(0.0)
+    cut, _ = detect(SETTINGS.cluster.silhouette_min_share)
+    assert cut.box_px[2] < whole.box_px[2]  # the box is the silhouette's
+    assert cut.width_m == whole.width_m >= 0.95 * (352 - 300) / g.focal_px  # the width is the rock's
+    assert cut.distance_m == whole.distance_m and cut.lateral_m == whole.lateral_m

@@ -369,20 +369,30 @@ def test_image_silhouette_drops_stray_pixels_the_top_view_joined_to_a_rock():
     assert image_silhouette(np.zeros(0, int), np.zeros(0, int), min_share=0.1).size == 0
 
 
-def test_base_of_a_backlit_rock_is_its_face_going_on_below_not_a_float():
+def test_base_of_a_backlit_rock_is_its_face_going_on_to_the_ground_not_a_float():
     ground = fit_ground(_disparity(_ground_disparity()), _roi(), GEOMETRY, prior=AttitudePrior(),
                         nominal_height_m=0.10, min_confidence=0.5, config=GroundConfig()).model
     v, u = (a.ravel() for a in np.mgrid[240:250, 300:340])  # trusted pixels 10 cm up a rock 1 m away
+    contact = int(np.ceil(ground.plane_row(320.0, 20.0)))  # where it meets the ground: row 290
 
-    def base(below, own=20.0, rows=np.s_[252:258]):
+    def base(below, rows=np.s_[250:contact]):
         d = _ground_disparity()
         d[rows, 300:340] = np.nan
-        d[rows.start:rows.stop:2, 300:340] = below  # sparse matches below the trusted pixels
-        return _base_visibility(u, v, np.full(u.size, own), d, ground, bottom_row=400)
+        d[rows.start:rows.stop:2, 300:340] = below  # sparse matches under the trusted pixels
+        return _base_visibility(u, v, np.full(u.size, 20.0), d, ground, bottom_row=400)
 
-    assert base(20.0) == "unmatched"  # a backlit rock: its untrusted face goes on at its disparity
-    assert base(_ground_disparity()[252:258:2, 300:340]) == "seen"  # a float: the ground behind it
-    assert base(30.0) == "occluded"  # a nearer rock in front of its foot
+    assert base(20.0) == "unmatched"  # a backlit rock: its untrusted face goes on to the ground
+    d = _ground_disparity()
+    d[250:262, 300:340] = 20.0  # a face that ends over the ground behind it: a float
+    assert _base_visibility(u, v, np.full(u.size, 20.0), d, ground, bottom_row=400) == "seen"
+    assert base(_ground_disparity()[250:contact:2, 300:340]) == "seen"  # the ground behind a float
+    assert base(30.0, rows=np.s_[250:258]) == "occluded"  # a nearer rock in front of its foot
+    # a lit-up sky over a rock: the rock behind it under it, however much of the blob's own
+    # disparity the filter smeared down
+    d = _ground_disparity()
+    d[250:contact, 300:340] = 20.0
+    d[270:275, 300:340] = 12.0
+    assert _base_visibility(u, v, np.full(u.size, 20.0), d, ground, bottom_row=400) == "seen"
     # far, the matcher's fronto-parallel steps hold the ground's disparity for rows: within
     # 2 px of the plane the same disparity below is no face
     far_v, far_u = (a.ravel() for a in np.mgrid[249:254, 300:340])
