@@ -84,8 +84,8 @@ cluster:                    # thesis 6.7 + 6.8: top view of lateral metres x dis
                             # measured (P / R): 6 cm2 0.88 / 0.80, 9 cm2 0.91 / 0.79, 12 cm2 0.94 / 0.75 (README)
   min_obstacle_area_m2: 0.0001 # of it above the obstacle line: a cap, not a few stray points
   split_valley_fraction: 0.25 # a cluster whose disparities thin out to this share between two peaks is two rocks
-                            # measured (P / R) 0.15: 0.951 / 0.900 (386 of 429), seed 7 0.748 / 0.775;
-                            # 0.25: 0.951 / 0.907, seed 7 0.741 / 0.788; tracked, seed 7 pays (README)
+                            # measured (P / R) 0.15: 0.951 / 0.900 (386 of 429), seed 7 0.759 / 0.785;
+                            # 0.25: 0.951 / 0.907, seed 7 0.753 / 0.798; tracked, seed 7 pays (README)
   silhouette_min_share: 0.1 # the pieces of a cluster, in the image, holding less than this share are
                             # stray pixels the top view joined to it (0: keep all). 0.05-0.3 measured alike
   merge_containment: 0.7

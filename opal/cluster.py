@@ -173,8 +173,8 @@ def image_silhouette(u_px: np.ndarray, v_px: np.ndarray, *, min_share: float) ->
     """Which of a cluster's pixels make its silhouette in the image: the connected pieces.
 
     The top view joins points by lateral position and disparity only, so a few mismatched
-    pixels far off in the image (the skyline behind a far rock, a pebble's shadow beside it)
-    can fall into a rock's cells and stretch its box over the ground beside it. A rock is one
+    pixels far off in the image (specks of the skyline behind a far rock) can fall into a
+    rock's cells and stretch its box over the ground beside it. A rock is one
     piece in the image: pixels one apart are joined (the texture mask leaves such holes),
     and the pieces holding at least ``min_share`` of the pixels are kept, the largest always.
 

@@ -313,10 +313,10 @@ class Detector:
             edges = [-np.inf, *(edge for gap in gaps for edge in gap), np.inf]
             parts += [members & (d >= lo) & (d < hi) for lo, hi in zip(edges[::2], edges[1::2])]
         clusters = []
-        # each part is cut to its pieces in the image, then: a face of area A at disparity d covers
-        # A * (d / b)^2 pixels: the rock's above the base
-        # line, and enough of it above the obstacle line (a small rock's cap is all there is
-        # above it; a few noisy points there do not make a pebble a rock)
+        # each part is cut to its silhouette, its pieces in the image; a face of area A at
+        # disparity d covers A * (d / b)^2 pixels: the silhouette's above the base line, and
+        # enough of it above the obstacle line (a small rock's cap is all there is above it; a
+        # few noisy points there do not make a pebble a rock)
         for members in parts:
             in_part = np.flatnonzero(members)
             kept = np.zeros_like(members)
@@ -337,9 +337,9 @@ class Detector:
                         for g in range(groups.max() + 1)]
         measurements, ranges, cluster_points = [], [], []
         camera_x = float(geometry.T_rover_camera[0, 3])
-        # the measures (distance, width, height, the float test) are of all the cluster's points,
-        # strays too: a rock's shaded face can cut its far rim off the silhouette, and a width
-        # short by that rim would put the rock out of the path. The box is the silhouette's.
+        # the box is the silhouette's; the measures (distance, width, height, the float test) are
+        # of all the cluster's points, the dropped pieces too: they may be the rock's own, and a
+        # width short by them can put a rock out of the path (README: an unsafe frame on seed 7)
         for members, kept in clusters:
             points, silhouette = (ClusterPoints(u_px=u[m], v_px=v[m], disparity_px=d[m], points_camera_m=points_camera[m],
                                                 points_rover_m=points_rover[m], height_m=heights[m], obstacle=obstacle[m])
