@@ -330,7 +330,7 @@ class Detector:
                 continue
             clusters.append((members, kept))
         if clusters:
-            boxes = np.array([[u[k].min(), v[k].min(), u[k].max() + 1, v[k].max() + 1] for _, k in clusters], float)
+            boxes = np.array([_pixel_box(u[k], v[k]) for _, k in clusters], float)
             ranges = np.array([[d[k].min(), d[k].max()] for _, k in clusters])
             groups = merge_split_clusters(boxes, ranges, config=s.cluster)
             clusters = [tuple(np.logical_or.reduce([clusters[i][j] for i in np.flatnonzero(groups == g)]) for j in (0, 1))
@@ -348,9 +348,8 @@ class Detector:
                                     bottom_row=roi.bottom)
             measurement = measure_cluster(points, camera_x_m=camera_x, base_hidden=base != "seen",
                                           config=s.classify)
-            box = (int(silhouette.u_px.min()), int(silhouette.v_px.min()),
-                   int(silhouette.u_px.max()) + 1, int(silhouette.v_px.max()) + 1)
-            box = _box_to_view_edges(box, silhouette, roi, width=disparity.disparity_px.shape[1])
+            box = _box_to_view_edges(_pixel_box(silhouette.u_px, silhouette.v_px), silhouette, roi,
+                                     width=disparity.disparity_px.shape[1])
             if base in ("seen", "unmatched"):  # the silhouette reaches the ground, not a nearer rock
                 box = _box_to_ground(box, silhouette, ground, roi)
             box = _box_over_shaded_face(box, disparity.disparity_px, ground, roi,
@@ -409,6 +408,11 @@ def _consistent_share(left: np.ndarray, right: np.ndarray) -> float:
     columns = np.clip(np.round(np.arange(w)[None, :] - d_left).astype(np.int64), 0, w - 1)
     back = np.take_along_axis(d_right, columns, axis=1)
     return float(((d_left >= 0) & (np.abs(back - d_left) <= 1.0)).mean())
+
+
+def _pixel_box(u_px: np.ndarray, v_px: np.ndarray) -> tuple[int, int, int, int]:
+    """[x0, y0, x1, y1] of pixels, x1 and y1 exclusive."""
+    return int(u_px.min()), int(v_px.min()), int(u_px.max()) + 1, int(v_px.max()) + 1
 
 
 def _box_to_ground(box: tuple[int, int, int, int], points: ClusterPoints, ground: GroundModel, roi: Roi
