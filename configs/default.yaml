@@ -152,11 +152,13 @@ synth:                      # opal synth: the synthetic clip generator
   video_fps: 10.0           # --video-rate: continuous walking filmed at this rate
   speed_m_s: 0.05           # so a frame every step_m / speed_m_s = 1 s
   turn_step_rad: 0.2617993877991494   # 15 degrees a frame when turning on the spot
-  stand_s: 2.0              # standing still before the first frame
+  stand_s: 2.0              # standing still before the first frame; 0: walking from it (no standstill)
   stride_m: 0.14            # per leg revolution at full grip
   track_width_m: 0.16
   slip_mean: 0.06           # legs turn 1 / (1 - slip) times what the ground gives
-  slip_std: 0.03
+  slip_std: 0.03            # a step's slip spread, common to both sides (the soil under the rover)
+  slip_side_std: 0.01       # each side's own part of it: feet 16 cm apart stand on nearly one soil
+  slip_max: 0.45            # a step's drawn slip is clipped to [0, this]
   bob_roll_rad: 0.04363323129985824   # 2.5 degrees of gait roll
   bob_pitch_rad: 0.03490658503988659  # 2 degrees of gait pitch
   bob_height_m: 0.004
@@ -164,7 +166,9 @@ synth:                      # opal synth: the synthetic clip generator
   odometry_rate_hz: 20.0
   imu_rate_hz: 50.0
   gyro_noise_rad_s: 0.002
-  gyro_bias_rad_s: 0.004    # std of the per-clip gyro bias
+  gyro_bias_rad_s: 0.004    # spread of the per-clip gyro bias, per axis (0.23 deg/s)
+  gyro_bias_uniform: false  # true: uniform in +-gyro_bias_rad_s per axis; false: normal with that std
+  log_clock_offset_s: 0.0   # the logs' clock behind the camera's: rows stamped t - this (opal run --log-offset-s)
   accel_noise_m_s2: 0.02
   gravity_m_s2: 1.62        # the Moon
   image_noise: 1.5          # read noise, grey levels (shot noise on top)

@@ -16,11 +16,16 @@ class SynthConfig:
     video_fps: float = 10.0  # --video-rate: continuous walking filmed at this rate
     speed_m_s: float = 0.05  # so a frame every step_m / speed_m_s = 1 s
     turn_step_rad: float = math.radians(15.0)
-    stand_s: float = 2.0  # standing still before the first frame (gyro bias can be learnt)
+    stand_s: float = 2.0  # standing still before the first frame (gyro bias can be learnt); 0: walking from it
     stride_m: float = 0.14  # per leg revolution at full grip
     track_width_m: float = 0.16
     slip_mean: float = 0.06
-    slip_std: float = 0.03
+    slip_std: float = 0.03  # spread of a step's slip, common to both sides (the soil under the rover)
+    # each side's own part of a step's slip: the feet of the two sides, 16 cm apart, stand on
+    # nearly the same soil, so their slips move together and differ by this (a stone under one
+    # foot). The two sides' difference is what makes the legs' heading wander
+    slip_side_std: float = 0.01
+    slip_max: float = 0.45  # a step's drawn slip is clipped to [0, this]
     bob_roll_rad: float = math.radians(2.5)
     bob_pitch_rad: float = math.radians(2.0)
     bob_height_m: float = 0.004
@@ -28,7 +33,9 @@ class SynthConfig:
     odometry_rate_hz: float = 20.0
     imu_rate_hz: float = 50.0
     gyro_noise_rad_s: float = 0.002
-    gyro_bias_rad_s: float = 0.004  # std of the per-clip bias
+    gyro_bias_rad_s: float = 0.004  # spread of the per-clip bias, per axis
+    gyro_bias_uniform: bool = False  # true: each axis's bias uniform in +-gyro_bias_rad_s, else normal with that std
+    log_clock_offset_s: float = 0.0  # the logs' clock is behind the camera's: rows are stamped t - this
     accel_noise_m_s2: float = 0.02
     gravity_m_s2: float = 1.62  # the Moon
     image_noise: float = 1.5
@@ -50,11 +57,12 @@ class SynthConfig:
         for name in ("step_m", "video_fps", "speed_m_s", "turn_step_rad", "stride_m",
                      "track_width_m", "odometry_rate_hz", "imu_rate_hz", "exposure_gain"):
             require(getattr(self, name) > 0, f"{name}: must be > 0, got {getattr(self, name)}")
-        for name in ("stand_s", "slip_std", "bob_roll_rad", "bob_pitch_rad", "bob_height_m",
+        for name in ("stand_s", "slip_std", "slip_side_std", "bob_roll_rad", "bob_pitch_rad", "bob_height_m",
                      "heading_drift_rad_per_m", "gyro_noise_rad_s", "gyro_bias_rad_s",
                      "accel_noise_m_s2", "image_noise", "lens_blur_px", "ambient", "gravity_m_s2"):
             require(getattr(self, name) >= 0, f"{name}: must be >= 0, got {getattr(self, name)}")
         require(0 <= self.slip_mean < 0.5, f"slip_mean: must be in [0, 0.5), got {self.slip_mean}")
+        require(0 < self.slip_max < 0.5, f"slip_max: must be in (0, 0.5), got {self.slip_max}")
         require(abs(self.distortion_k1) < 0.5, "distortion_k1: must be within +-0.5")
         require(1 <= self.supersample <= 4, f"supersample: must be in [1, 4], got {self.supersample}")
         require(0 < self.sun_elevation_rad < math.pi / 2,

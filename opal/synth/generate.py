@@ -17,7 +17,15 @@ from opal.clip import ClipInfo, ClipWriter, OdometryLog, StereoLayout, Truth, Tr
 from opal.config import CameraConfig
 from opal.synth import faults as fault_lib
 from opal.synth.config import SynthConfig
-from opal.synth.motion import frame_interval_s, make_imu, make_odometry, make_trajectory, plan_length_frames
+from opal.synth.motion import (
+    draw_gyro_bias,
+    frame_interval_s,
+    make_imu,
+    make_odometry,
+    make_trajectory,
+    on_log_clock,
+    plan_length_frames,
+)
 from opal.synth.render import CameraModel, Lighting, Scene, Sky, area_mean, expose_image
 from opal.synth.rocks import place_rock
 from opal.synth.scenarios import Scenario, build_scenario
@@ -190,8 +198,9 @@ def synthesize_clip(
                 keep = (odometry.t_s < t0 - fault_lib.ODOMETRY_GAP_S[0]) | (odometry.t_s > t0 + fault_lib.ODOMETRY_GAP_S[1])
                 odometry = OdometryLog(t_s=odometry.t_s[keep], left_rev=odometry.left_rev[keep],
                                        right_rev=odometry.right_rev[keep])
-        writer.write_odometry(odometry)
-        writer.write_imu(make_imu(trajectory, synth, log_rng))
+        writer.write_odometry(on_log_clock(odometry, synth))
+        gyro_bias = draw_gyro_bias(synth, log_rng)
+        writer.write_imu(on_log_clock(make_imu(trajectory, synth, log_rng, bias_rad_s=gyro_bias), synth))
         yaw_world_scene = float(np.arctan2(T_world_scene[1, 0], T_world_scene[0, 0]))
         rocks = tuple(
             TruthRock(id=r.id, center_m=tuple(round(float(v), 5) for v in (T_world_scene[:3, :3] @ r.center_m + T_world_scene[:3, 3])),
@@ -200,7 +209,9 @@ def synthesize_clip(
             for r in scene.rocks
         )
         extra = {"scenario": name, "description": scenario.description, "seed": settings.seed,
-                 "faults_injected": [{"fault": f, "frame": i} for f, i in plan.onsets]}
+                 "faults_injected": [{"fault": f, "frame": i} for f, i in plan.onsets],
+                 "gyro_bias_rad_s": [round(float(v), 6) for v in gyro_bias],
+                 "log_clock_offset_s": synth.log_clock_offset_s}
         writer.write_truth(Truth(rocks=rocks, frames=tuple(frames), source="synthetic", extra=extra))
     obstacles = sum(1 for r in scene.rocks if r.size_m[2] > obstacle_height_m)
     return SynthSummary(path=out, frames=n_frames, rocks=len(scene.rocks), obstacles=obstacles,

@@ -8,6 +8,7 @@ sees gravity and noise.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Literal
 
@@ -153,13 +154,18 @@ def make_trajectory(plan: list[Segment], n_frames: int, terrain: Terrain, config
 
 
 def make_odometry(trajectory: Trajectory, config: SynthConfig, rng: np.random.Generator) -> OdometryLog:
-    """Cumulative leg revolutions of each side, with slip (the legs turn more than the ground)."""
+    """Cumulative leg revolutions of each side, with slip (the legs turn more than the ground).
+
+    A step's slip is common to both sides (``slip_mean``, ``slip_std``: the soil under the rover)
+    plus each side's own part (``slip_side_std``), clipped to [0, ``slip_max``].
+    """
     v, w = trajectory.v_m_s, trajectory.yaw_rate_rad_s
     ground_left = (v - w * config.track_width_m / 2.0) * DT_S
     ground_right = (v + w * config.track_width_m / 2.0) * DT_S
-    # slip changes every step (half a stride of the legs), more when turning on the spot
+    # slip changes every step (half a second of walking), more when turning on the spot
     steps = int(np.ceil(v.size * DT_S / 0.5)) + 1
-    slip = np.clip(rng.normal(config.slip_mean, config.slip_std, (steps, 2)), 0.0, 0.45)
+    common = rng.normal(config.slip_mean, config.slip_std, (steps, 1))
+    slip = np.clip(common + rng.normal(0.0, config.slip_side_std, (steps, 2)), 0.0, config.slip_max)
     which = (np.arange(v.size) * DT_S / 0.5).astype(int)
     turning = (v == 0) & (w != 0)
     slip_left = np.clip(slip[which, 0] + 0.05 * turning, 0.0, 0.5)
@@ -171,8 +177,20 @@ def make_odometry(trajectory: Trajectory, config: SynthConfig, rng: np.random.Ge
                        right_rev=np.interp(t_log, trajectory.t_s, right))
 
 
-def make_imu(trajectory: Trajectory, config: SynthConfig, rng: np.random.Generator) -> ImuLog:
-    """Gyro (body rates + bias + noise) and accelerometer (specific force + noise), rover frame."""
+def draw_gyro_bias(config: SynthConfig, rng: np.random.Generator) -> np.ndarray:
+    """A clip's gyro bias (3,) rad/s, rover axes: normal with std ``gyro_bias_rad_s`` per axis, or
+    uniform in +-``gyro_bias_rad_s`` (``gyro_bias_uniform``: every magnitude up to it as likely)."""
+    if config.gyro_bias_uniform:
+        return rng.uniform(-config.gyro_bias_rad_s, config.gyro_bias_rad_s, 3)
+    return rng.normal(0.0, config.gyro_bias_rad_s, 3)
+
+
+def make_imu(trajectory: Trajectory, config: SynthConfig, rng: np.random.Generator, *,
+             bias_rad_s: np.ndarray | None = None) -> ImuLog:
+    """Gyro (body rates + bias + noise) and accelerometer (specific force + noise), rover frame.
+
+    ``bias_rad_s`` (3,): the clip's gyro bias; None draws it (:func:`draw_gyro_bias`).
+    """
     rotations = Rotation.from_euler("ZYX", np.stack([trajectory.yaw_rad, trajectory.pitch_rad,
                                                      trajectory.roll_rad], axis=1))
     # body rate between dense samples: log of the relative rotation
@@ -186,7 +204,15 @@ def make_imu(trajectory: Trajectory, config: SynthConfig, rng: np.random.Generat
     specific_body = rotations.inv().apply(specific_world)
     t_log = np.arange(0.0, trajectory.t_s[-1], 1.0 / config.imu_rate_hz)
     index = np.clip(np.searchsorted(trajectory.t_s, t_log), 0, trajectory.t_s.size - 1)
-    bias = rng.normal(0.0, config.gyro_bias_rad_s, 3)
+    bias = draw_gyro_bias(config, rng) if bias_rad_s is None else np.asarray(bias_rad_s, dtype=np.float64)
     gyro = rates[index] + bias + rng.normal(0.0, config.gyro_noise_rad_s, (t_log.size, 3))
     accel = specific_body[index] + rng.normal(0.0, config.accel_noise_m_s2, (t_log.size, 3))
     return ImuLog(t_s=t_log, gyro_rad_s=gyro, accel_m_s2=accel)
+
+
+def on_log_clock(log: OdometryLog | ImuLog, config: SynthConfig) -> OdometryLog | ImuLog:
+    """The log as its own clock stamps it: ``log_clock_offset_s`` behind the camera's
+    (``opal run --log-offset-s`` adds it back)."""
+    if config.log_clock_offset_s == 0.0:
+        return log
+    return dataclasses.replace(log, t_s=log.t_s - config.log_clock_offset_s)
