@@ -123,15 +123,32 @@ tracking:                   # tracking/: static rocks, gated GNN, a cautious lif
   max_point_height_m: 0.6
   min_point_height_m: -0.15
 
-odometry:                   # mapping/odometry.py: legs for distance, IMU for attitude
+odometry:                   # mapping/odometry.py: an error-state Kalman filter of attitude, position, gyro bias
   stride_m: 0.14            # ground per leg revolution at full grip
+  track_width_m: 0.16       # between the two sides' feet (the synth's): (right - left) ground / this = yaw
   slip: 0.06                # expected slip: the ground gives (1 - slip) of the stride
-  slip_sigma: 0.03
-  tilt_time_constant_s: 2.0 # complementary filter: gravity corrects pitch/roll this slowly
-  gyro_noise_rad_s: 0.002
-  turn_scale_sigma: 0.01    # heading error per radian turned
-  max_gap_s: 0.5            # odometry older than this at a frame: pose predicted, status 12
-  standing_rev_per_s: 0.01  # legs slower than this: standing still (gyro bias estimated)
+  slip_sigma: 0.03          # its spread, correlated over a stride: along-track variance slip_sigma^2 x stride per metre
+  legs_yaw_noise_rad_per_sqrt_m: 0.014  # the legs' heading random walk: the sides' slips differing by 1% a
+                            # 2.5 cm step (synth.slip_side_std): sqrt(2 x 0.01^2 x 0.025 m) / 0.16 m per sqrt(m)
+  legs_turn_scale_sigma: 0.06   # turning on the spot the legs' differential reads (1 + k) x the turn: the
+                            # scuffing legs slip more than walking (the synth: 5% more); k's spread
+  legs_turn_scale_time_s: 10.0  # k forgets at this time constant: the gait's slip changes between turns
+  gyro_noise_rad_s: 0.002   # white noise of one gyro reading (the synth's)
+  gyro_bias_sigma_rad_s: 0.005  # the bias before any is learnt: a MEMS gyro keeps 0.1-0.5 deg/s after its
+                            # start-up calibration (DESIGN.md); 0.29 deg/s a axis
+  gyro_bias_walk_rad_s_per_sqrt_s: 2.0e-06  # in-run bias instability: 25 deg/h of random walk over an hour
+  turn_scale_sigma: 0.01    # gyro scale-factor uncertainty: heading variance 0.01^2 per radian turned
+  gravity_tilt_sigma_rad: 0.03  # tilt error of the accelerometer's direction averaged over a half stride on
+                            # the walking rover: its body accelerations / g; 0.05 m/s^2 of gait jolts on the
+                            # Moon's 1.62 m/s^2 are 1.8 degrees
+  gravity_correlation_s: 1.4    # the jolts repeat with the gait (a half stride: 0.07 m at 0.05 m/s): the readings
+                            # of this long are one measurement, not many (their mean updates once a window)
+  gate_probability: 0.999   # chi-square gate of every update: a side slipping alone, a jolt, a bump while standing
+  max_gap_s: 0.5            # a log older than this at a frame: pose predicted, status 12
+  standing_rev_per_s: 0.01  # legs slower than this: standing still (zero-rate update of the gyro bias)
+  max_heading_sigma_rad: 0.047  # heading sigma above this: status 13 (pose uncertain). 2 sigma of it swings a
+                            # rock at the stop distance (0.534 m) sideways by 5 cm, a third of the corridor's
+                            # half width (0.15 m): 0.05 / (2 x 0.534)
 
 map:                        # mapping/rockmap.py and the report
   behind_radius_m: 3.0      # rocks farther behind are forgotten

@@ -39,24 +39,40 @@ class ZonesConfig:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class OdometryConfig:
-    """Leg odometry and IMU attitude (SHRIMP-class rover, synth defaults measured alike)."""
+    """Leg and IMU odometry: the error-state Kalman filter's model (SHRIMP-class rover; the synth's
+    defaults measured alike). Physical meaning and the reason for each value: configs/default.yaml."""
 
     stride_m: float = 0.14  # ground per leg revolution at full grip
+    track_width_m: float = 0.16  # between the two sides' feet: the legs' differential turns into yaw by it
     slip: float = 0.06  # expected slip: the ground gives (1 - slip) of the stride
     slip_sigma: float = 0.03  # its spread, per stride: the along-track error grows with distance
-    tilt_time_constant_s: float = 2.0  # complementary filter: the accelerometer corrects tilt this slowly
-    gyro_noise_rad_s: float = 0.002
+    # the legs' heading wanders as the two sides' slips differ step by step: per sqrt(m) of leg travel
+    legs_yaw_noise_rad_per_sqrt_m: float = 0.014
+    legs_turn_scale_sigma: float = 0.06  # the legs' differential reads a turn (1 + k) times: k's spread
+    legs_turn_scale_time_s: float = 10.0  # k changes as the gait does (walking, turning on the spot)
+    gyro_noise_rad_s: float = 0.002  # white noise of one gyro reading
+    gyro_bias_sigma_rad_s: float = 0.005  # the bias before any is learnt (after the start-up calibration)
+    gyro_bias_walk_rad_s_per_sqrt_s: float = 2.0e-6  # bias instability: a random walk
     turn_scale_sigma: float = 0.01  # gyro scale-factor uncertainty: heading error per radian turned
-    max_gap_s: float = 0.5  # odometry older than this at a frame: the pose is predicted (status 12)
-    standing_rev_per_s: float = 0.01  # leg motion below this is standing still (gyro bias estimation)
+    gravity_tilt_sigma_rad: float = 0.03  # tilt error of the accelerometer's mean over a window, walking
+    gravity_correlation_s: float = 1.4  # the gait's jolts repeat: the readings of a window this long are one
+    gate_probability: float = 0.999  # chi-square gate of every update (legs' slip, jolts, bumps)
+    max_gap_s: float = 0.5  # a log older than this at a frame: the pose is predicted (status 12)
+    standing_rev_per_s: float = 0.01  # leg motion below this is standing still (zero-rate update)
+    max_heading_sigma_rad: float = 0.047  # the heading's sigma above this: pose uncertain (status 13)
 
     def __post_init__(self) -> None:
-        for name in ("stride_m", "tilt_time_constant_s", "max_gap_s"):
+        for name in ("stride_m", "track_width_m", "max_gap_s", "legs_turn_scale_time_s",
+                     "gravity_tilt_sigma_rad", "gravity_correlation_s", "gyro_noise_rad_s",
+                     "gyro_bias_sigma_rad_s", "max_heading_sigma_rad"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be > 0, got {getattr(self, name)}")
         if not 0 <= self.slip < 0.5:
             raise ValueError(f"slip: must be in [0, 0.5), got {self.slip}")
-        for name in ("slip_sigma", "gyro_noise_rad_s", "turn_scale_sigma", "standing_rev_per_s"):
+        if not 0 < self.gate_probability < 1:
+            raise ValueError(f"gate_probability: must be in (0, 1), got {self.gate_probability}")
+        for name in ("slip_sigma", "legs_yaw_noise_rad_per_sqrt_m", "legs_turn_scale_sigma",
+                     "gyro_bias_walk_rad_s_per_sqrt_s", "turn_scale_sigma", "standing_rev_per_s"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)}")
 

@@ -1,24 +1,44 @@
 """Leg and IMU odometry: where the rover is at each frame, and how sure of it.
 
-Distance from the legs: each side's tripod revolutions times the stride, less the expected slip;
-the two sides' mean moves the rover along its own forward axis (turning on the spot moves them
-in opposite directions: no distance). Attitude from the IMU by a complementary filter: the gyro,
-less its bias, integrates the rotation; the accelerometer pulls pitch and roll slowly toward
-gravity. A complementary filter rather than an EKF: the accelerometer's errors on a walking
-rover are gait jerks, neither white nor modelled, and yaw is not observable from it at all, so
-a filter with a time constant says what is known without a noise model the data cannot support.
-The gyro bias is the mean rate while the legs stand still (before the walk, and at every stop).
+An error-state Kalman filter (Sola, "Quaternion kinematics for the error-state Kalman filter",
+2017, sections 5 and 7, with a world-frame attitude error). The nominal state is the attitude R
+(rover -> odometry frame: gravity-aligned, heading 0 at the first IMU reading), the position, the
+gyro's bias on all three axes and k, the scale error of the legs' turn reading; the error state
+is
+
+    dx = [dtheta (3, world-frame rotation), dp (3), db (3), dk (1)]    P: (10, 10)
+
+- Predict, at each IMU reading: R <- R Exp((gyro - b) dt); the attitude error grows with the
+  gyro's noise and, through -R dt, with the bias' error.
+- The legs move the rover along its own forward axis by the two sides' mean revolutions times the
+  stride times (1 - slip); their doubt grows along the track, and a heading error turns into a
+  sideways error through the state's correlation.
+- The legs' differential, (right - left) revolutions x stride x (1 - slip) / track width over a
+  leg row's interval, is a measurement of the yaw rate, (1 + k) (gyro_z - b_z): the legs see yaw
+  without the gyro's bias, the gyro sees it without the legs' slip. Chi-square gated: one side
+  slipping alone is rejected.
+- The accelerometer's direction is a measurement of the up axis in the rover frame (pitch and
+  roll; yaw is not observable from it), gated against the gait's jolts.
+- When neither side's legs move, the gyro's mean over the interval is a measurement of its bias
+  (zero-rate update). Turning on the spot moves both sides, oppositely: not standing.
+
+The world is the rover frame at the first frame (DESIGN.md): when it is fixed, the position and
+heading errors are re-referenced to it (their rows and columns of P zeroed: they are exactly known
+there, by definition), so the reported covariance is the doubt grown since the first frame.
 
 Incremental and causal, as on the rover: rows are added as they arrive (a whole log at once for a
 recorded clip, a few rows per request for ``opal serve``); ``pose_at(t)`` integrates the rows up
 to ``t`` in time order and then drops them, so the state does not grow with the walk (only the
-rows not yet integrated are kept, capped for a streaming source).
+rows not yet integrated are kept, capped for a streaming source). The same rows give the same
+poses however they are split into calls.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
+from statistics import NormalDist
 from typing import Any
 
 import cv2
@@ -30,6 +50,15 @@ from tracking.models import Pose
 NO_ODOMETRY = "no odometry: tracking in the rover frame, the pose held at the start"
 MAX_PENDING_ROWS = 100_000  # rows added but not yet integrated (about half an hour of IMU at 50 Hz)
 
+# error-state indices
+TH, POS, BIAS, K = slice(0, 3), slice(3, 6), slice(6, 9), 9
+YAW = 2  # dtheta's z: the heading error about the odometry frame's vertical
+N_ERROR = 10
+_E_Z_CROSS = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # [e_z]x
+_EYE3 = np.eye(3)
+for _constant in (_E_Z_CROSS, _EYE3):
+    _constant.setflags(write=False)
+
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class FramePose:
@@ -40,32 +69,36 @@ class FramePose:
     distance_m: float  # walked since the start of the logs
     note: str = ""  # why it is stale, for the report
 
+    @property
+    def heading_sigma_rad(self) -> float:
+        return math.sqrt(self.pose.yaw_variance_rad2)
+
 
 @dataclass(slots=True)
 class OdometryState:
-    """Everything the integration remembers: the same size whatever the length of the walk, plus
-    the rows added but not integrated yet (newer than the last pose asked for)."""
+    """Everything the filter remembers: the same size whatever the length of the walk, plus the
+    rows added but not integrated yet (newer than the last pose asked for)."""
 
-    imu_t0: float | None = None  # the first IMU sample
-    imu_t: float | None = None  # the last IMU sample integrated
+    imu_t: float | None = None  # the last IMU reading integrated
     R: np.ndarray = field(default_factory=lambda: np.eye(3))  # rover -> odometry frame
-    bias_sum: np.ndarray = field(default_factory=lambda: np.zeros(3))  # gyro sums while standing
-    bias_count: int = 0
+    position: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    bias: np.ndarray = field(default_factory=lambda: np.zeros(3))  # gyro bias, rad/s, rover axes
+    turn_scale: float = 0.0  # k: the legs' differential reads a turn (1 + k) times
+    P: np.ndarray = field(default_factory=lambda: np.zeros((N_ERROR, N_ERROR)))  # error-state covariance
     pending_sum: np.ndarray = field(default_factory=lambda: np.zeros(3))  # gyro since the last legs row
+    pending_up_sum: np.ndarray = field(default_factory=lambda: np.zeros(3))  # R^T e_z at those readings
+    pending_vertical: float = 0.0  # their sum of e_z . R gyro: the gyro's rate about the vertical
     pending_count: int = 0
-    walk: float = 0.0  # heading variance from the gyro noise's random walk
-    turned: float = 0.0  # radians turned (gyro scale error)
-    yaw_var: float = 0.0
+    gravity_sum: np.ndarray = field(default_factory=lambda: np.zeros(2))  # measured up's x, y since gravity_t
+    gravity_count: int = 0
+    gravity_t: float | None = None  # the start of the accelerometer's window
     legs_t: float | None = None  # the last legs row integrated
     legs_left: float = 0.0
     legs_right: float = 0.0
-    position: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    position_cov: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
-    lateral_sigma: float = 0.0
+    forward: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0]))  # R's x at the last legs row
     distance: float = 0.0
-    T_world_odo: np.ndarray | None = None  # fixed by the first pose asked for
-    world_cov0: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
-    world_yaw_var0: float = 0.0
+    rejected_count: int = 0  # updates the chi-square gate refused (slip, jolts)
+    T_world_odo: np.ndarray | None = None  # fixed by the first pose asked for after the first IMU row
     legs_rows: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))  # added, not yet integrated
     imu_rows: np.ndarray = field(default_factory=lambda: np.empty((0, 7)))  # t, gyro xyz, accel xyz
 
@@ -87,11 +120,13 @@ class OdometryState:
         values = {}
         for name in names:
             value, default = data[name], getattr(defaults, name)
-            if isinstance(default, np.ndarray) or name == "T_world_odo":
-                if value is None and name == "T_world_odo":
-                    values[name] = None
-                    continue
-                array = np.array(value, dtype=np.float64)
+            if name in _OPTIONAL and value is None:
+                values[name] = None
+            elif isinstance(default, np.ndarray) or name == "T_world_odo":
+                try:
+                    array = np.array(value, dtype=np.float64)
+                except (TypeError, ValueError):
+                    raise ValueError(f"odometry state {name}: must be an array of numbers") from None
                 shape = (4, 4) if name == "T_world_odo" else default.shape
                 if name.endswith("_rows") and array.size == 0:
                     array = array.reshape(default.shape)
@@ -100,19 +135,21 @@ class OdometryState:
                 if array.shape != shape or not np.all(np.isfinite(array)):
                     raise ValueError(f"odometry state {name}: must be {shape} finite numbers")
                 values[name] = array
-            elif value is None:
-                if name not in ("imu_t0", "imu_t", "legs_t"):
-                    raise ValueError(f"odometry state {name}: must be a number")
-                values[name] = None
-            else:
+            elif isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
                 values[name] = int(value) if name.endswith("count") else float(value)
+            else:
+                raise ValueError(f"odometry state {name}: must be a finite number, got {value!r}")
         return OdometryState(**values)
+
+
+_OPTIONAL = ("imu_t", "legs_t", "gravity_t", "T_world_odo")
 
 
 class Odometry:
     """Integrates leg and IMU rows as they come; ``pose_at(t)`` returns the causal world pose.
 
     The world is the odometry frame at the first ``pose_at`` (the first frame): the rover there.
+    ``log_offset_s`` is added to every row's time: the logs' clock on the camera's.
 
     Example:
         odometry = Odometry(OdometryConfig())
@@ -121,13 +158,19 @@ class Odometry:
     """
 
     def __init__(self, config: OdometryConfig, state: OdometryState | None = None, *,
-                 max_pending_rows: int | None = MAX_PENDING_ROWS) -> None:
+                 max_pending_rows: int | None = MAX_PENDING_ROWS, log_offset_s: float = 0.0) -> None:
+        if not math.isfinite(log_offset_s):
+            raise ValueError(f"log_offset_s must be a finite number, got {log_offset_s}")
         self.config = config
         self.max_pending_rows = max_pending_rows  # None: no cap (a recorded log, added whole)
+        self.log_offset_s = float(log_offset_s)
         self.state = state if state is not None else OdometryState()
+        self._gate1 = chi2_quantile(config.gate_probability, 1)
+        self._gate2 = chi2_quantile(config.gate_probability, 2)
+        self._gate3 = chi2_quantile(config.gate_probability, 3)
 
     @staticmethod
-    def from_logs(legs, imu, config: OdometryConfig, *, t_world_s: float) -> Odometry:
+    def from_logs(legs, imu, config: OdometryConfig, *, t_world_s: float, log_offset_s: float = 0.0) -> Odometry:
         """An odometry holding whole logs, its world fixed at ``t_world_s`` (a clip's first frame).
 
         Raises:
@@ -135,7 +178,7 @@ class Odometry:
         """
         if np.asarray(legs.t_s).size < 2 or np.asarray(imu.t_s).size < 2:
             raise ValueError("the odometry and IMU logs need at least two rows each")
-        odometry = Odometry(config, max_pending_rows=None)
+        odometry = Odometry(config, max_pending_rows=None, log_offset_s=log_offset_s)
         odometry.add_legs(legs.t_s, legs.left_rev, legs.right_rev)
         odometry.add_imu(imu.t_s, imu.gyro_rad_s, imu.accel_m_s2)
         odometry.pose_at(t_world_s)
@@ -150,7 +193,7 @@ class Odometry:
             ValueError: Rows not finite, not increasing in time, older than rows already
                 integrated, or more than MAX_PENDING_ROWS waiting.
         """
-        rows = np.column_stack([np.asarray(t_s, dtype=np.float64).ravel(),
+        rows = np.column_stack([np.asarray(t_s, dtype=np.float64).ravel() + self.log_offset_s,
                                 np.asarray(left_rev, dtype=np.float64).ravel(),
                                 np.asarray(right_rev, dtype=np.float64).ravel()])
         s = self.state
@@ -163,7 +206,7 @@ class Odometry:
         Raises:
             ValueError: As :meth:`add_legs`.
         """
-        t = np.asarray(t_s, dtype=np.float64).reshape(-1, 1)
+        t = np.asarray(t_s, dtype=np.float64).reshape(-1, 1) + self.log_offset_s
         gyro = np.asarray(gyro_rad_s, dtype=np.float64).reshape(-1, 3)
         accel = np.asarray(accel_m_s2, dtype=np.float64).reshape(-1, 3)
         if not t.shape[0] == gyro.shape[0] == accel.shape[0]:
@@ -176,8 +219,8 @@ class Odometry:
     # -- output --------------------------------------------------------------------------------
 
     def pose_at(self, t_s: float) -> FramePose:
-        """The world pose at ``t_s`` from the rows up to ``t_s``; stale when the legs' last row is
-        older than ``max_gap_s`` (the pose then holds the last position: predicted).
+        """The world pose at ``t_s`` from the rows up to ``t_s``; stale when a log's last row is
+        older than ``max_gap_s`` (the pose then holds the last position, its doubt growing).
 
         Times must not go back: rows up to ``t_s`` are integrated and dropped.
         """
@@ -186,27 +229,32 @@ class Odometry:
         if latest is not None and t_s < latest:
             raise ValueError(f"pose asked at {t_s:.3f} s, but rows up to {latest:.3f} s are integrated")
         self._integrate_until(t_s)
+        if s.imu_t is None:  # nothing yet: the start, held
+            note = NO_ODOMETRY if s.legs_t is None else f"no IMU rows up to {t_s:.2f} s: the pose is held"
+            return FramePose(pose=Pose(T_world_rover=np.eye(4)), stale=True, distance_m=float(s.distance), note=note)
         T = np.eye(4)
         T[:3, :3], T[:3, 3] = s.R, s.position
         if s.T_world_odo is None:
             s.T_world_odo = np.linalg.inv(T)
-            s.world_cov0, s.world_yaw_var0 = s.position_cov.copy(), s.yaw_var
+            # the world is the rover here: its position and heading are exactly known in it
+            for index in (*range(POS.start, POS.stop), YAW):
+                s.P[index, :] = 0.0
+                s.P[:, index] = 0.0
         R0 = s.T_world_odo[:3, :3]
-        cov = R0 @ (s.position_cov - s.world_cov0) @ R0.T
+        cov = R0 @ s.P[POS, POS] @ R0.T
         cov = 0.5 * (cov + cov.T) + np.eye(3) * 1e-8
-        yaw_var = max(s.yaw_var - s.world_yaw_var0, 0.0)
-        note = ""
-        if s.legs_t is None:
-            stale, note = True, NO_ODOMETRY
-        else:
-            gap = t_s - s.legs_t
-            stale = bool(gap > c.max_gap_s)
-            if stale:  # unknown motion since the last row: a stride of doubt a second
-                cov = cov + np.eye(3) * (c.stride_m * gap) ** 2
-                note = f"odometry {gap:.2f} s old: the pose is predicted"
+        yaw_var = max(float(s.P[YAW, YAW]), 0.0)
+        notes = []
+        for name, last in (("odometry", s.legs_t), ("imu", s.imu_t)):
+            gap = math.inf if last is None else t_s - last
+            if gap > c.max_gap_s:
+                notes.append(f"no {name} rows yet" if last is None else f"{name} {gap:.2f} s old")
+                if name == "odometry" and last is not None:  # unknown motion: a stride of doubt a second
+                    cov = cov + np.eye(3) * (c.stride_m * gap) ** 2
+        note = "; ".join(notes) + ": the pose is predicted" if notes else ""
         return FramePose(pose=Pose(T_world_rover=s.T_world_odo @ T, position_covariance_m2=cov,
                                    yaw_variance_rad2=yaw_var),
-                         stale=stale, distance_m=float(s.distance), note=note)
+                         stale=bool(notes), distance_m=float(s.distance), note=note)
 
     # -- integration ---------------------------------------------------------------------------
 
@@ -228,52 +276,192 @@ class Odometry:
         s, c = self.state, self.config
         t, gyro, accel = float(row[0]), row[1:4], row[4:7]
         if s.imu_t is None:  # the first attitude: level it on the accelerometer, heading 0
-            s.imu_t0 = s.imu_t = t
+            s.imu_t = t
             s.R = _tilt_from_gravity(accel, yaw=0.0)
+            s.forward = s.R[:, 0].copy()
+            s.P = np.zeros((N_ERROR, N_ERROR))
+            s.P[0, 0] = s.P[1, 1] = c.gravity_tilt_sigma_rad**2
+            s.P[BIAS, BIAS] = np.eye(3) * c.gyro_bias_sigma_rad_s**2
+            s.P[K, K] = c.legs_turn_scale_sigma**2
             return
         dt = t - s.imu_t
-        bias = s.bias_sum / s.bias_count if s.bias_count else np.zeros(3)
-        omega = gyro - bias
-        R = s.R @ _exp(omega * dt)
-        s.turned += abs(float(omega[2])) * dt
-        # tilt correction: rotate toward the measured gravity, keeping the heading
-        target = _tilt_from_gravity(accel, yaw=float(np.arctan2(R[1, 0], R[0, 0])))
-        s.R = _blend(R, target, min(1.0, dt / c.tilt_time_constant_s))
-        # heading variance: the bias estimate's error over the elapsed time, the noise's random
-        # walk, and the gyro's scale error over the angle turned
-        bias_sigma = c.gyro_noise_rad_s / np.sqrt(max(s.bias_count, 1))
-        s.walk += (c.gyro_noise_rad_s * dt) ** 2
-        s.yaw_var = float((bias_sigma * (t - s.imu_t0)) ** 2 + s.walk + (c.turn_scale_sigma * s.turned) ** 2)
         s.imu_t = t
+        self._predict(gyro, dt)
+        self._update_gravity(accel, dt)
         # standing or not is known when the legs row closing this interval comes
+        up = s.R[2, :]
         s.pending_sum = s.pending_sum + gyro
+        s.pending_up_sum = s.pending_up_sum + up
+        s.pending_vertical += float(up @ gyro)
         s.pending_count += 1
+
+    def _predict(self, gyro: np.ndarray, dt: float) -> None:
+        """Sola (2017) 7.2 with a global attitude error: dtheta' = dtheta - R db dt + noise."""
+        s, c = self.state, self.config
+        omega = gyro - s.bias
+        R = s.R
+        s.R = R @ _exp(omega * dt)
+        P = s.P
+        A = -R * dt  # d dtheta / d db
+        P[TH, :] += A @ P[BIAS, :]
+        P[:, TH] += P[:, BIAS] @ A.T
+        # gyro noise over the reading; its scale error over the angle turned (taken as correlated
+        # over a radian: heading variance turn_scale_sigma^2 per radian turned)
+        turned = abs(float((R @ omega)[2])) * dt
+        P[TH, TH] += _EYE3 * (c.gyro_noise_rad_s * dt) ** 2
+        P[YAW, YAW] += c.turn_scale_sigma**2 * turned
+        P[BIAS, BIAS] += _EYE3 * (c.gyro_bias_walk_rad_s_per_sqrt_s**2 * dt)
+        # k: first-order Gauss-Markov, spread legs_turn_scale_sigma, time constant legs_turn_scale_time_s
+        phi = math.exp(-dt / c.legs_turn_scale_time_s)
+        s.turn_scale *= phi
+        P[K, :] *= phi
+        P[:, K] *= phi
+        P[K, K] += c.legs_turn_scale_sigma**2 * (1.0 - phi * phi)
+
+    def _update_gravity(self, accel: np.ndarray, dt: float) -> None:
+        """The accelerometer's direction measures the up axis: R f / |f| = e_z + [e_z]x dtheta.
+
+        Its error on a walking rover is the gait's accelerations over gravity, not white: they
+        repeat with the stride, so the readings of ``gravity_correlation_s`` are one measurement
+        of ``gravity_tilt_sigma_rad``: their mean (turned into the odometry frame reading by
+        reading, so the gait's own roll and pitch cancel) updates the filter once a window. A
+        reading further from the predicted up than its share of that doubt allows (a jolt: a
+        step's impact, a stop) is left out of the mean.
+        """
+        s, c = self.state, self.config
+        norm = float(np.linalg.norm(accel))
+        if not norm > 0:
+            return
+        up = s.R @ accel / norm  # the measured up, odometry frame
+        share = c.gravity_correlation_s / dt if dt > 0 else 1.0  # readings in one correlation time
+        if float(up[0] ** 2 + up[1] ** 2) > self._gate2 * c.gravity_tilt_sigma_rad**2 * max(share, 1.0):
+            s.rejected_count += 1
+        else:
+            s.gravity_sum = s.gravity_sum + up[:2]
+            s.gravity_count += 1
+        if s.gravity_t is None:
+            s.gravity_t = s.imu_t - dt
+        if s.imu_t - s.gravity_t >= c.gravity_correlation_s:
+            if s.gravity_count:
+                R = np.eye(2) * c.gravity_tilt_sigma_rad**2
+                self._update(s.gravity_sum / s.gravity_count, _E_Z_CROSS[:2], TH, R, self._gate2)
+            s.gravity_sum, s.gravity_count, s.gravity_t = np.zeros(2), 0, s.imu_t
 
     def _legs_row(self, row: np.ndarray) -> None:
         s, c = self.state, self.config
         t, left, right = (float(v) for v in row)
-        if s.legs_t is not None:
+        if s.legs_t is not None and t > s.legs_t:
             dt = t - s.legs_t
             d_left, d_right = left - s.legs_left, right - s.legs_right
+            n = s.pending_count
+            gyro_mean = s.pending_sum / n if n else None
             # standing: neither side's legs move (turning on the spot moves both, oppositely)
             if max(abs(d_left), abs(d_right)) < c.standing_rev_per_s * dt:
-                s.bias_sum = s.bias_sum + s.pending_sum
-                s.bias_count += s.pending_count
-            step = 0.5 * (d_left + d_right) * c.stride_m * (1.0 - c.slip)
-            if step != 0.0:
-                R = s.R
-                s.position = s.position + R[:, 0] * step
-                ds = abs(step)
-                # slip is correlated over a stride: along-track variance grows with distance; a
-                # heading error is a bias: the sideways error grows with distance times it
-                yaw_sigma = float(np.sqrt(s.yaw_var))
-                along = c.slip_sigma**2 * ds * c.stride_m
-                sideways = (s.lateral_sigma + yaw_sigma * ds) ** 2 - s.lateral_sigma**2
-                s.lateral_sigma += yaw_sigma * ds
-                s.position_cov = s.position_cov + R @ np.diag([along, sideways, along]) @ R.T
-                s.distance += ds
-        s.pending_sum, s.pending_count = np.zeros(3), 0
+                if gyro_mean is not None and s.imu_t is not None:
+                    R = np.eye(3) * (c.gyro_noise_rad_s**2 / n)
+                    self._update(gyro_mean - s.bias, np.eye(3), BIAS, R, self._gate3)
+            else:
+                ground = c.stride_m * (1.0 - c.slip)
+                step_left, step_right = d_left * ground, d_right * ground
+                self._walk(0.5 * (step_left + step_right))
+                if gyro_mean is not None and s.imu_t is not None:
+                    travel = 0.5 * (abs(step_left) + abs(step_right))
+                    self._update_legs_yaw((step_right - step_left) / c.track_width_m / dt, travel, dt,
+                                          on_spot=step_left * step_right < 0)
+        s.pending_sum, s.pending_up_sum, s.pending_vertical, s.pending_count = np.zeros(3), np.zeros(3), 0.0, 0
         s.legs_t, s.legs_left, s.legs_right = t, left, right
+        s.forward = s.R[:, 0].copy()
+
+    def _walk(self, step: float) -> None:
+        """Move along the rover's forward axis (its mean over the interval); dp' = dp - [v]x dtheta."""
+        s, c = self.state, self.config
+        if step == 0.0:
+            return
+        forward = s.forward + s.R[:, 0]
+        v = forward / np.linalg.norm(forward) * step
+        s.position = s.position + v
+        P = s.P
+        A = -_cross_matrix(v)  # d dp / d dtheta
+        P[POS, :] += A @ P[TH, :]
+        P[:, POS] += P[:, TH] @ A.T
+        # slip is correlated over a stride: along-track (and up the slope) variance grows with distance
+        along = c.slip_sigma**2 * abs(step) * c.stride_m
+        R = s.R
+        P[POS, POS] += R @ np.diag([along, 0.0, along]) @ R.T
+        s.distance += abs(step)
+
+    def _update_legs_yaw(self, rate: float, travel: float, dt: float, *, on_spot: bool) -> None:
+        """The legs' yaw rate measures e_z . R (gyro - b), the turn about the vertical; (1 + k)
+        times it when turning on the spot (the two sides' legs moving oppositely scuff).
+
+        k is only for turns on the spot: on a curve of constant radius a scale error and the
+        bias are one unknown, and the filter would wander along it; there the slip's spread is
+        in the noise.
+
+        The vertical, not the rover's own z: the gait's roll and pitch make the gyro's z read
+        -pitch_rate sin(roll) besides the turn, which the legs do not see (a regression of the
+        legs on it would find k < 0 and a bias that is none).
+        """
+        s, c = self.state, self.config
+        readings = s.pending_count
+        up = s.pending_up_sum / readings  # mean R^T e_z over the interval
+        omega_z = float(s.pending_vertical / readings - up @ s.bias)
+        scale = 1.0 + s.turn_scale if on_spot else 1.0
+        predicted = scale * omega_z
+        H = np.zeros((1, N_ERROR))
+        H[0, BIAS] = -scale * up
+        H[0, K] = omega_z if on_spot else 0.0
+        # the legs' random walk over this interval's travel; the slip's spread scaling the turn
+        # read (correlated over a stride, as along the track: slip_sigma^2 (rate dt)^2 stride / travel);
+        # and the gyro readings' noise
+        R = (c.legs_yaw_noise_rad_per_sqrt_m**2 * travel / dt**2
+             + c.slip_sigma**2 * rate**2 * c.stride_m / travel
+             + scale**2 * c.gyro_noise_rad_s**2 / readings)
+        self._update(np.array([rate - predicted]), H, slice(0, N_ERROR), np.array([[R]]), self._gate1)
+
+    def _update(self, y: np.ndarray, H: np.ndarray, columns: slice, R: np.ndarray, gate: float) -> bool:
+        """Kalman update of the error state on innovation y (m,), H (m, columns), noise R (m, m);
+        inject the correction into the nominal state. False when the chi-square gate refuses it."""
+        s = self.state
+        P = s.P
+        PHt = P[:, columns] @ H.T  # (10, m)
+        S = H @ PHt[columns] + R
+        S_inv = 1.0 / S if S.shape == (1, 1) else np.linalg.inv(S)
+        if float(y @ S_inv @ y) > gate:
+            s.rejected_count += 1
+            return False
+        K_gain = PHt @ S_inv
+        dx = K_gain @ y
+        s.P = P - K_gain @ PHt.T
+        s.P = 0.5 * (s.P + s.P.T)
+        # inject: R_true = Exp(dtheta) R (world-frame error)
+        s.R = _exp(dx[TH]) @ s.R
+        s.position = s.position + dx[POS]
+        s.bias = s.bias + dx[BIAS]
+        s.turn_scale += float(dx[K])
+        return True
+
+
+def chi2_quantile(probability: float, dof: int) -> float:
+    """The chi-square quantile for 1, 2 or 3 degrees of freedom (closed forms; no scipy.stats).
+
+    Raises:
+        ValueError: For another number of degrees of freedom or a probability outside (0, 1).
+    """
+    if not 0 < probability < 1:
+        raise ValueError(f"probability must be in (0, 1), got {probability}")
+    if dof == 1:
+        return NormalDist().inv_cdf(0.5 + probability / 2) ** 2
+    if dof == 2:
+        return -2.0 * math.log1p(-probability)
+    if dof != 3:
+        raise ValueError(f"dof must be 1, 2 or 3, got {dof}")
+    lo, hi = 0.0, 100.0  # P(chi2_3 <= x) = erf(sqrt(x/2)) - sqrt(2x/pi) exp(-x/2), increasing
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        cdf = math.erf(math.sqrt(mid / 2)) - math.sqrt(2 * mid / math.pi) * math.exp(-mid / 2)
+        lo, hi = (mid, hi) if cdf < probability else (lo, mid)
+    return 0.5 * (lo + hi)
 
 
 def _append(pending: np.ndarray, rows: np.ndarray, last_t: float | None, name: str,
@@ -294,6 +482,11 @@ def _plain(value: Any) -> Any:
     return value.tolist() if isinstance(value, np.ndarray) else value
 
 
+def _cross_matrix(v: np.ndarray) -> np.ndarray:
+    """[v]x: the (3, 3) matrix of the cross product v x ."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
 def _tilt_from_gravity(specific_force: np.ndarray, *, yaw: float) -> np.ndarray:
     """The rotation rover -> odometry frame with this heading whose up agrees with the accelerometer.
 
@@ -304,12 +497,6 @@ def _tilt_from_gravity(specific_force: np.ndarray, *, yaw: float) -> np.ndarray:
     pitch = float(np.arctan2(-f[0], np.hypot(f[1], f[2])))
     roll = float(np.arctan2(f[1], f[2]))
     return _exp(np.array([0.0, 0.0, yaw])) @ _exp(np.array([0.0, pitch, 0.0])) @ _exp(np.array([roll, 0.0, 0.0]))
-
-
-def _blend(R: np.ndarray, target: np.ndarray, weight: float) -> np.ndarray:
-    """R moved ``weight`` of the way toward ``target`` (on the rotation group)."""
-    delta = cv2.Rodrigues(R.T @ target)[0].ravel()
-    return R @ _exp(weight * delta)
 
 
 def _exp(rotvec: np.ndarray) -> np.ndarray:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -9,15 +10,15 @@ import numpy as np
 import pytest
 
 from mapping.config import OdometryConfig
-from mapping.odometry import Odometry, OdometryState
+from mapping.odometry import Odometry, OdometryState, chi2_quantile
 from opal.clip import OdometryLog
 from opal.synth.config import SynthConfig
 from opal.synth.motion import Segment, make_imu, make_odometry, make_trajectory, plan_length_frames
 from opal.synth.terrain import TerrainSpec, make_terrain
 
 
-def _walk(plan, seed):
-    config = SynthConfig()
+def _walk(plan, seed, **synth):
+    config = dataclasses.replace(SynthConfig(), **synth)
     terrain = make_terrain(TerrainSpec(), np.random.default_rng(seed))
     n = plan_length_frames(plan, config, video_rate=False)
     trajectory = make_trajectory(plan, n, terrain, config, np.random.default_rng(seed))
@@ -109,6 +110,7 @@ def test_rows_streamed_in_pieces_give_the_poses_of_the_whole_logs_and_survive_a_
 def test_bad_rows_and_a_pose_back_in_time_are_clear_errors():
     odometry = Odometry(OdometryConfig())
     odometry.add_legs([0.0, 0.05], [0.0, 0.0], [0.0, 0.0])
+    odometry.add_imu([0.0, 0.02], [[0, 0, 0]] * 2, [[0, 0, 9.8]] * 2)
     with pytest.raises(ValueError, match="times must increase"):
         odometry.add_legs([0.04], [0.0], [0.0])
     with pytest.raises(ValueError, match="finite"):
@@ -120,3 +122,96 @@ def test_bad_rows_and_a_pose_back_in_time_are_clear_errors():
         odometry.pose_at(0.01)
     with pytest.raises(ValueError, match="fields"):
         OdometryState.from_dict({"R": [[1, 0, 0]]})
+    state = odometry.state.to_dict()
+    with pytest.raises(ValueError, match=r"odometry state P: must be \(10, 10\) finite numbers"):
+        OdometryState.from_dict({**state, "P": [[0.0] * 3] * 3})
+    with pytest.raises(ValueError, match="odometry state distance: must be a finite number"):
+        OdometryState.from_dict({**state, "distance": "far"})
+    with pytest.raises(ValueError, match="log_offset_s must be a finite number"):
+        Odometry(OdometryConfig(), log_offset_s=math.nan)
+
+
+# no standstill at all, and a MEMS gyro's bias after its start-up calibration at its worst
+NO_STANDSTILL = {"stand_s": 0.0, "gyro_bias_rad_s": math.radians(0.5), "gyro_bias_uniform": True}
+
+
+def _heading_errors(trajectory, odometry, times):
+    T_world_true = np.linalg.inv(trajectory.pose_at(float(times[0])))
+    out = []
+    for t in times:
+        estimate = odometry.pose_at(float(t))
+        error = _yaw(estimate.pose.T_world_rover) - _yaw(T_world_true @ trajectory.pose_at(float(t)))
+        out.append(((error + math.pi) % (2 * math.pi) - math.pi, estimate.heading_sigma_rad))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_pose_at_walk_from_the_first_frame_with_a_biased_gyro_keeps_the_heading(seed):
+    # the legs' differential sees the turn without the bias: fused, the heading holds and its
+    # reported sigma covers the error (the old gyro-only heading drifted up to 0.5 deg/s x 70 s here)
+    plan = [Segment(kind="walk", amount=1.5, curvature_per_m=0.4), Segment(kind="turn", amount=math.radians(-40)),
+            Segment(kind="walk", amount=1.5, curvature_per_m=-0.3)]
+    trajectory, legs, imu = _walk(plan, seed, **NO_STANDSTILL)
+    times = trajectory.frame_t_s
+    odometry = Odometry.from_logs(legs, imu, OdometryConfig(), t_world_s=float(times[0]))
+    errors = _heading_errors(trajectory, odometry, times)
+    assert abs(math.degrees(errors[-1, 0])) <= 5.0, math.degrees(errors[-1, 0])  # the issue's worst case
+    # one walk's errors are one draw (the share inside 2 sigma over many: benchmarks/odometry_walks.py)
+    assert abs(errors[-1, 0]) <= 3 * errors[-1, 1]
+
+
+def test_pose_at_zero_rate_updates_learn_the_bias_while_standing():
+    trajectory, legs, imu = _walk([Segment(kind="stand", amount=20.0)], 0, **NO_STANDSTILL)
+    odometry = Odometry.from_logs(legs, imu, OdometryConfig(), t_world_s=0.0)
+    end = odometry.pose_at(float(trajectory.frame_t_s[-1]))
+    assert abs(_yaw(end.pose.T_world_rover)) < math.radians(0.1)
+    assert end.heading_sigma_rad < math.radians(0.3)  # gyro noise and the first seconds before the bias is known
+    assert odometry.state.P[8, 8] < (0.1 * OdometryConfig().gyro_bias_sigma_rad_s) ** 2  # the bias' z learnt
+
+
+def test_pose_at_one_side_slipping_alone_is_gated_out():
+    plan = [Segment(kind="walk", amount=1.0)]
+    trajectory, legs, imu = _walk(plan, 0, **NO_STANDSTILL)
+    slipped = legs.left_rev + np.clip((legs.t_s - 8.0) * 0.5, 0.0, 0.15)  # the left legs spin 0.15 rev in 0.3 s
+    odometry = Odometry.from_logs(OdometryLog(t_s=legs.t_s, left_rev=slipped, right_rev=legs.right_rev), imu,
+                                  OdometryConfig(), t_world_s=0.0)
+    errors = _heading_errors(trajectory, odometry, trajectory.frame_t_s)
+    assert odometry.state.rejected_count >= 3
+    assert np.max(np.abs(errors[:, 0])) < math.radians(2.0)  # the spin would have turned it 7 degrees
+
+
+def test_odometry_log_offset_puts_the_logs_on_the_camera_clock():
+    plan = [Segment(kind="walk", amount=0.5)]
+    trajectory, legs, imu = _walk(plan, 0, **NO_STANDSTILL)
+    late = 100.0  # the logs' clock runs 100 s behind the camera's
+    shifted = (OdometryLog(t_s=legs.t_s - late, left_rev=legs.left_rev, right_rev=legs.right_rev),
+               type(imu)(t_s=imu.t_s - late, gyro_rad_s=imu.gyro_rad_s, accel_m_s2=imu.accel_m_s2))
+    a = Odometry.from_logs(legs, imu, OdometryConfig(), t_world_s=0.0)
+    b = Odometry.from_logs(*shifted, OdometryConfig(), t_world_s=0.0, log_offset_s=late)
+    for t in trajectory.frame_t_s[1:]:  # (t - 100) + 100 rounds: a gravity window may end a reading apart
+        np.testing.assert_allclose(b.pose_at(float(t)).pose.T_world_rover, a.pose_at(float(t)).pose.T_world_rover,
+                                   atol=1e-3)
+
+
+def test_pose_at_before_the_logs_is_held_and_stale():
+    trajectory, legs, imu = _walk([Segment(kind="walk", amount=0.3)], 0, **NO_STANDSTILL)
+    odometry = Odometry(OdometryConfig(), log_offset_s=5.0)  # the logs begin 5 s into the clip
+    odometry.add_legs(legs.t_s, legs.left_rev, legs.right_rev)
+    odometry.add_imu(imu.t_s, imu.gyro_rad_s, imu.accel_m_s2)
+    before, after = odometry.pose_at(2.0), odometry.pose_at(9.0)
+    assert before.stale and "no odometry" in before.note
+    np.testing.assert_array_equal(before.pose.T_world_rover, np.eye(4))
+    assert not after.stale and 0.1 < after.distance_m < 0.3
+
+
+@pytest.mark.parametrize(("dof", "probability", "expected"), [
+    (1, 0.99, 6.6349), (2, 0.99, 9.2103), (3, 0.99, 11.3449), (3, 0.999, 16.2662), (1, 0.5, 0.4549)])
+def test_chi2_quantile_known_values(dof, probability, expected):
+    assert chi2_quantile(probability, dof) == pytest.approx(expected, abs=1e-3)
+
+
+def test_chi2_quantile_bad_arguments_raise():
+    with pytest.raises(ValueError, match="dof must be 1, 2 or 3"):
+        chi2_quantile(0.99, 4)
+    with pytest.raises(ValueError, match=r"probability must be in \(0, 1\)"):
+        chi2_quantile(1.0, 2)
