@@ -7,13 +7,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from mapping.config import MapConfig
-from tracking.models import Pose
+from tracking.models import Pose, PoseDoubt
 from tracking.tracker import Tracker
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
 class MapRock:
-    """A rock the rover remembers (world frame; its measured point is the rock's front face)."""
+    """A rock the rover remembers (world frame; its measured point is the rock's front face).
+
+    covariance_m2 is the track's own; ``doubt`` the pose's when it was last measured (the
+    odometry's doubt grown since is added where the rock is judged: mapping.zones).
+    """
 
     id: int
     state: str
@@ -26,6 +30,7 @@ class MapRock:
     hits: int
     misses: int
     in_view: bool
+    doubt: PoseDoubt
 
 
 class RockMap:
@@ -59,7 +64,8 @@ class RockMap:
         self.rocks = tuple(
             MapRock(id=t.id, state=t.state.value, position_m=t.position_m, covariance_m2=t.covariance_m2,
                     width_m=t.width_m, height_m=t.height_m, first_seen_t_s=t.stats.born_t_s,
-                    last_seen_t_s=t.stats.last_hit_t_s, hits=t.stats.hits, misses=t.misses, in_view=t.in_view)
+                    last_seen_t_s=t.stats.last_hit_t_s, hits=t.stats.hits, misses=t.misses, in_view=t.in_view,
+                    doubt=t.doubt)
             for t in tracker.tracks if t.believed
         )
         return tuple(forget_ids)

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from tracking.models import landmark_filter
+from tracking.models import PoseDoubt, landmark_filter
 from tracking.quality import TrackStats
 from tracking.tracker import Track, Tracker, TrackState
 
@@ -54,6 +54,8 @@ def tracker_to_dict(tracker: Tracker) -> dict[str, Any]:
             "born_frame": t.born_frame, "window": t.window, "misses": t.misses, "height_m": t.height_m,
             "width_m": t.width_m, "box_px": None if t.box_px is None else list(t.box_px), "in_view": t.in_view,
             "pending_s": t.pending_s, "view_xy": list(t.view_xy),
+            "doubt": {"position_covariance_m2": t.doubt.position_covariance_m2.tolist(),
+                      "yaw_variance_rad2": t.doubt.yaw_variance_rad2},
             "stats": {"born_t_s": t.stats.born_t_s, "last_hit_t_s": t.stats.last_hit_t_s, "hits": t.stats.hits,
                       "expected_misses": t.stats.expected_misses, "unseen_frames": t.stats.unseen_frames,
                       "nis": t.stats.nis[-MAX_NIS_KEPT:]},
@@ -74,6 +76,10 @@ def tracker_from_dict(tracker: Tracker, data: dict[str, Any]) -> None:
             if x.shape != (3,) or P.shape != (3, 3) or not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
                 raise ValueError(f"track {item.get('id')}: x must be 3 and P 3x3 finite numbers")
             stats = item["stats"]
+            doubt = item.get("doubt")  # absent in checkpoints written before issue 23: none
+            doubt = PoseDoubt() if doubt is None else PoseDoubt(
+                position_covariance_m2=np.array(doubt["position_covariance_m2"], dtype=np.float64),
+                yaw_variance_rad2=float(doubt["yaw_variance_rad2"]))
             tracks.append(Track(
                 id=int(item["id"]), kf=landmark_filter(x, P), state=TrackState(item["state"]),
                 stats=TrackStats(born_t_s=float(stats["born_t_s"]), last_hit_t_s=float(stats["last_hit_t_s"]),
@@ -84,7 +90,7 @@ def tracker_from_dict(tracker: Tracker, data: dict[str, Any]) -> None:
                 box_px=None if item["box_px"] is None else tuple(int(v) for v in item["box_px"]),
                 in_view=bool(item["in_view"]), pending_s=float(item["pending_s"]),
                 view_xy=tuple(float(v) for v in item["view_xy"]),
-                process_noise=tracker.config.process_noise_m_per_sqrt_s,
+                process_noise=tracker.config.process_noise_m_per_sqrt_s, doubt=doubt,
             ))
         tracker.tracks = tracks
         tracker._next_id = int(data["next_id"])

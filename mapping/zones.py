@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mapping.config import ZonesConfig
+from tracking.models import doubt_grown
 
 
 class Zone(enum.Enum):
@@ -56,13 +57,17 @@ class Closest:
 def closest_in_corridor(rocks, pose, *, camera_x_m: float, zones: ZonesConfig) -> Closest | None:
     """The rock in the corridor whose near edge of uncertainty (distance - margin sigma) is least.
 
-    The rock's distance sigma combines its own covariance with the pose's (rover frame, forward);
-    it is in the corridor when its inner edge, less the margin times its lateral sigma, is.
-    A rock counts until it is surely behind the camera (a rock under the rover is blind).
+    The rock's distance sigma combines its own covariance with the pose's doubt grown since it
+    was last measured (rover frame, forward): the position's growth, and the heading's through
+    the lever arm (a rock ahead swings sideways, a rock aside along the track), so the margins
+    widen as the pose gets less sure and never narrow with it. It is in the corridor when its
+    inner edge, less the margin times its lateral sigma, is. A rock counts until it is surely
+    behind the camera (a rock under the rover is blind).
     """
     best, best_edge = None, np.inf
     R = pose.T_world_rover[:3, :3]
-    for rock in rocks:
+    grown = doubt_grown([rock.doubt for rock in rocks], pose, np.array([rock.position_m for rock in rocks]))
+    for rock, pose_doubt in zip(rocks, grown):
         p = pose.to_rover(rock.position_m[None])[0]
         forward = float(p[0]) - camera_x_m
         # the measured point is the rock's front face; how far it reaches back is not seen, so it
@@ -70,7 +75,7 @@ def closest_in_corridor(rocks, pose, *, camera_x_m: float, zones: ZonesConfig) -
         reach_back = zones.unseen_length_factor * max(rock.width_m, rock.height_m)
         if forward < -reach_back:
             continue  # passed
-        cov = R.T @ (rock.covariance_m2 + pose.position_covariance_m2) @ R
+        cov = R.T @ (rock.covariance_m2 + pose_doubt) @ R
         sigma = float(np.sqrt(max(cov[0, 0], 0.0)))
         # beside the path only if it is so by the margin of its lateral doubt as well: the inner
         # edge is judged where it may be, as the distance is (a rock's limb is seen at a grazing

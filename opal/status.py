@@ -12,6 +12,7 @@ class StatusCode(enum.IntEnum):
     NO_GROUND = 10  # no plausible ground plane: the frame's detections are dropped
     LOW_TEXTURE = 11  # too little texture to match
     ODOMETRY_STALE = 12  # odometry missing or stale: the pose is predicted
+    POSE_UNCERTAIN = 13  # the heading's sigma over odometry.max_heading_sigma_rad: margins widened
     BAD_FRAME = 20  # unreadable or malformed frame
     BAD_CALIBRATION = 21  # calibration unusable
     INTERNAL_ERROR = 30  # an internal error was caught

@@ -64,22 +64,65 @@ class Measurement:
         object.__setattr__(self, "covariance_m2", covariance)
 
 
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class PoseDoubt:
+    """How uncertain the pose was when a rock was last measured from it (a track's mark).
+
+    position_covariance_m2: (3, 3) world frame; yaw_variance_rad2: the heading's variance. Both
+    since the world's origin (the first frame), as the pose carries them.
+    """
+
+    position_covariance_m2: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    yaw_variance_rad2: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position_covariance_m2",
+                           _frozen(self.position_covariance_m2, (3, 3), "position_covariance_m2"))
+        if not (np.isfinite(self.yaw_variance_rad2) and self.yaw_variance_rad2 >= 0):
+            raise ValueError(f"yaw_variance_rad2 must be >= 0, got {self.yaw_variance_rad2}")
+
+    @staticmethod
+    def of(pose: Pose) -> PoseDoubt:
+        return PoseDoubt(position_covariance_m2=pose.position_covariance_m2, yaw_variance_rad2=pose.yaw_variance_rad2)
+
+
+def doubt_grown(marks: list[PoseDoubt], pose: Pose, points_world: np.ndarray) -> np.ndarray:
+    """The pose's doubt grown since each mark, at each point: (N, 3, 3) world covariances.
+
+    A rock measured from the pose of its mark sits, relative to the rover now, as uncertain as
+    the odometry has become since: the position covariance's growth (its positive part) plus
+    the heading variance's growth through the lever arm (a yaw error dpsi moves a point by
+    e_z x (point - rover) dpsi, along the track and across it). Never negative: a pose that got
+    surer since does not make a remembered rock surer.
+
+    Args:
+        marks: N pose doubts; pose: the pose now; points_world: (N, 3) the rocks, world frame.
+    """
+    n = len(marks)
+    if n == 0:
+        return np.zeros((0, 3, 3))
+    points_world = np.asarray(points_world, dtype=np.float64).reshape(n, 3)
+    grown = pose.position_covariance_m2[None] - np.array([m.position_covariance_m2 for m in marks])
+    values, vectors = np.linalg.eigh(0.5 * (grown + grown.transpose(0, 2, 1)))
+    grown = (vectors * np.maximum(values, 0.0)[:, None, :]) @ vectors.transpose(0, 2, 1)
+    yaw = np.maximum(pose.yaw_variance_rad2 - np.array([m.yaw_variance_rad2 for m in marks]), 0.0)
+    arm = points_world - pose.T_world_rover[:3, 3]
+    lever = np.stack([-arm[:, 1], arm[:, 0], np.zeros(n)], axis=1)  # e_z x arm
+    return grown + yaw[:, None, None] * lever[:, :, None] * lever[:, None, :]
+
+
 def world_measurements(measurements: list[Measurement], pose: Pose) -> tuple[np.ndarray, np.ndarray]:
     """The measurements in the world frame: positions (N, 3) and covariances (N, 3, 3).
 
-    The stereo covariance is rotated into the world; the pose adds its position covariance and
-    its heading variance through the lever arm (a yaw error dpsi moves a point by
-    e_z x (p - rover) dpsi).
+    The stereo covariance is rotated into the world, and that is all: a measurement is exact
+    relative to the pose it was made from. The pose's doubt enters a track as it grows after
+    (:func:`doubt_grown`), so the map follows the odometry's drift instead of averaging it.
     """
     if not measurements:
         return np.zeros((0, 3)), np.zeros((0, 3, 3))
     R, t = pose.T_world_rover[:3, :3], pose.T_world_rover[:3, 3]
     positions = np.array([m.position_m for m in measurements]) @ R.T + t
     covariances = R @ np.array([m.covariance_m2 for m in measurements]) @ R.T
-    arm = positions - t
-    lever = np.stack([-arm[:, 1], arm[:, 0], np.zeros(len(arm))], axis=1)  # e_z x arm
-    covariances = (covariances + pose.position_covariance_m2
-                   + pose.yaw_variance_rad2 * lever[:, :, None] * lever[:, None, :])
     return positions, 0.5 * (covariances + covariances.transpose(0, 2, 1))
 
 

@@ -18,7 +18,16 @@ import numpy as np
 
 from tracking.association import assign, chi2_bound, implausible, mahalanobis_sq
 from tracking.config import TrackerConfig
-from tracking.models import Measurement, Pose, landmark_filter, random_walk_noise, rock_footprint, world_measurements
+from tracking.models import (
+    Measurement,
+    Pose,
+    PoseDoubt,
+    doubt_grown,
+    landmark_filter,
+    random_walk_noise,
+    rock_footprint,
+    world_measurements,
+)
 from tracking.quality import TrackStats
 
 
@@ -38,7 +47,12 @@ class SensorView:
 
 @dataclass(slots=True, eq=False)
 class Track:
-    """One rock. ``kf`` holds its world position; size and box are the latest measured."""
+    """One rock. ``kf`` holds its world position; size and box are the latest measured.
+
+    ``doubt`` is the pose's doubt when it was last measured: the odometry's doubt grown since
+    (position, and heading through the lever arm) is the rock's process noise, so a rock
+    remembered long is as uncertain, relative to the rover, as the pose it was measured from.
+    """
 
     id: int
     kf: object
@@ -54,6 +68,7 @@ class Track:
     pending_s: float = 0.0  # time since the filter was last predicted
     view_xy: tuple[float, float] = (1.0, 0.0)  # world direction it was last seen in (unit)
     process_noise: float = 0.0  # m / sqrt(s), the tracker's
+    doubt: PoseDoubt = field(default_factory=PoseDoubt)  # the pose's at the last measurement
 
     @property
     def position_m(self) -> np.ndarray:
@@ -61,7 +76,8 @@ class Track:
 
     @property
     def covariance_m2(self) -> np.ndarray:
-        """The position covariance now (the pending prediction included)."""
+        """The position covariance now (the pending random walk included; the pose's doubt grown
+        since the last measurement is added where it is judged: :func:`tracking.models.doubt_grown`)."""
         return self.kf.P + random_walk_noise(self.pending_s, self.process_noise)
 
     @property
@@ -113,6 +129,8 @@ class Tracker:
         # (filterpy, over the whole elapsed time) when it is updated; gating adds the pending Q
         for track in self.tracks:
             track.pending_s += max(dt, 0.0)
+        # the odometry's doubt grown since each track was last measured: its pending process noise
+        grown = doubt_grown([t.doubt for t in self.tracks], pose, np.array([t.kf.x[:, 0] for t in self.tracks]))
         visible = self._expected_visible(pose)
         for track, seen in zip(self.tracks, visible):
             track.in_view = bool(seen)
@@ -141,13 +159,13 @@ class Tracker:
                 continue
             x = np.array([self.tracks[i].kf.x[:, 0] for i in rows])
             pending = np.array([self.tracks[i].pending_s for i in rows])
-            P = np.array([self.tracks[i].kf.P for i in rows]) + (
+            P = np.array([self.tracks[i].kf.P for i in rows]) + grown[rows] + (
                 self.config.process_noise_m_per_sqrt_s**2 * pending)[:, None, None] * np.eye(3)
             costs = mahalanobis_sq(x, P, z[free], R[free])
             result = assign(costs, self._gate)
             for r, c in result.pairs:
                 track, j = self.tracks[rows[r]], free[c]
-                self._update(track, measurements[usable[j]], z[j], R[j], t_s)
+                self._update(track, measurements[usable[j]], z[j], R[j], t_s, grown[rows[r]], pose)
                 track.view_xy = _direction(z[j][:2] - pose.T_world_rover[:2, 3])
                 hit[rows[r]] = True
                 ids[usable[j]] = track.id
@@ -159,20 +177,22 @@ class Tracker:
             track.in_view = track.in_view or bool(was_hit)  # detected now counts as in view
         deleted = self._lifecycle(hit, visible)
         for j in free:
-            track = self._new_track(frame, measurements[usable[j]], z[j], R[j], t_s)
+            track = self._new_track(frame, measurements[usable[j]], z[j], R[j], t_s, pose)
             track.view_xy = _direction(z[j][:2] - pose.T_world_rover[:2, 3])
             ids[usable[j]] = track.id
             touched.add(track.id)
-        deleted += self._merge_duplicates(touched)
+        deleted += self._merge_duplicates(touched, pose)
         return StepResult(track_ids=tuple(ids), rejected=tuple(rejected), deleted=tuple(deleted))
 
     def forget(self, ids: set[int]) -> None:
         """Drop these tracks (the map bounds its memory)."""
         self.tracks = [t for t in self.tracks if t.id not in ids]
 
-    def _update(self, track: Track, m: Measurement, z: np.ndarray, R: np.ndarray, t_s: float) -> None:
-        track.kf.predict(Q=random_walk_noise(track.pending_s, self.config.process_noise_m_per_sqrt_s))
+    def _update(self, track: Track, m: Measurement, z: np.ndarray, R: np.ndarray, t_s: float,
+                grown: np.ndarray, pose: Pose) -> None:
+        track.kf.predict(Q=random_walk_noise(track.pending_s, self.config.process_noise_m_per_sqrt_s) + grown)
         track.pending_s = 0.0
+        track.doubt = PoseDoubt.of(pose)
         track.kf.update(z.reshape(3, 1), R=R)
         track.stats.nis.append(float(track.kf.mahalanobis) ** 2)  # y^T S^-1 y of this update
         track.stats.hits += 1
@@ -185,11 +205,12 @@ class Tracker:
         if track.state is TrackState.LOST:
             track.state = TrackState.CONFIRMED
 
-    def _new_track(self, frame: int, m: Measurement, z: np.ndarray, R: np.ndarray, t_s: float) -> Track:
+    def _new_track(self, frame: int, m: Measurement, z: np.ndarray, R: np.ndarray, t_s: float,
+                   pose: Pose) -> Track:
         track = Track(id=self._next_id, kf=landmark_filter(z, R), state=TrackState.TENTATIVE,
                       stats=TrackStats(born_t_s=t_s, last_hit_t_s=t_s), born_frame=frame, window=[True],
                       height_m=m.height_m, width_m=m.width_m, box_px=m.box_px,
-                      process_noise=self.config.process_noise_m_per_sqrt_s)
+                      process_noise=self.config.process_noise_m_per_sqrt_s, doubt=PoseDoubt.of(pose))
         self._next_id += 1
         if self.config.confirm_hits <= 1:
             track.state = TrackState.CONFIRMED
@@ -249,7 +270,7 @@ class Tracker:
             in_view[candidates[np.any(nearer & covers & as_high, axis=1)]] = False
         return in_view
 
-    def _merge_duplicates(self, touched: set[int]) -> list[int]:
+    def _merge_duplicates(self, touched: set[int], pose: Pose) -> list[int]:
         """Merge tracks on one rock: their footprints (``rock_footprint``) overlap (two rocks
         cannot), or they are statistically one and closer than half a rock's width.
 
@@ -278,8 +299,11 @@ class Tracker:
             if a is b or a.id in gone or b.id in gone:
                 continue
             d = a.kf.x[:, 0] - b.kf.x[:, 0]
-            if not overlap[r, j] and float(d @ np.linalg.solve(a.covariance_m2 + b.covariance_m2, d)) >= self._merge_gate:
-                continue
+            if not overlap[r, j]:
+                grown = doubt_grown([a.doubt, b.doubt], pose, np.array([a.kf.x[:, 0], b.kf.x[:, 0]]))
+                S = a.covariance_m2 + b.covariance_m2 + grown[0] + grown[1]
+                if float(d @ np.linalg.solve(S, d)) >= self._merge_gate:
+                    continue
             a.stats.hits += b.stats.hits
             a.stats.nis.extend(b.stats.nis)
             if b.believed and not a.believed:

@@ -22,10 +22,10 @@ from opal.calibration import StereoCalibration
 from opal.clip import StereoPair
 from opal.detector import STAGES, Detector, DetectionResult
 from opal.status import FrameError, StatusCode
-from tracking.models import Pose
+from tracking.models import Pose, PoseDoubt
 from tracking.tracker import Tracker
 
-DEGRADED = {StatusCode.NO_GROUND, StatusCode.LOW_TEXTURE, StatusCode.ODOMETRY_STALE}
+DEGRADED = {StatusCode.NO_GROUND, StatusCode.LOW_TEXTURE, StatusCode.ODOMETRY_STALE, StatusCode.POSE_UNCERTAIN}
 
 
 def status_word(code: StatusCode) -> str:
@@ -82,6 +82,11 @@ class Runtime:
             track_ids, rocks = (None,) * len(detections), _detections_as_rocks(detections, pose)
         if frame_pose.stale and code is StatusCode.OK:
             code, message = StatusCode.ODOMETRY_STALE, frame_pose.note or "odometry missing: the pose is predicted"
+        bound = self.config.odometry.max_heading_sigma_rad
+        if frame_pose.heading_sigma_rad > bound and code is StatusCode.OK:
+            code = StatusCode.POSE_UNCERTAIN
+            message = (f"heading sigma {math.degrees(frame_pose.heading_sigma_rad):.1f} deg over its bound "
+                       f"{math.degrees(bound):.1f} deg: the pose is uncertain, margins widened")
         state = self.state
         state.last_frame = frame
         state.usable_frames += usable
@@ -110,8 +115,7 @@ class Runtime:
             "tracks": [{"id": t.id, "state": t.state.value, "position_m": [round(v, 4) for v in t.position_m],
                         "sigma_m": [round(float(math.sqrt(max(v, 0.0))), 4) for v in np.diag(t.covariance_m2)],
                         "hits": t.stats.hits, "misses": t.misses} for t in (self.tracker.tracks if self.tracking else ())],
-            "pose": {"x_m": round(float(T[0, 3]), 4), "y_m": round(float(T[1, 3]), 4),
-                     "yaw_rad": round(float(math.atan2(T[1, 0], T[0, 0])), 5)},
+            "pose": pose_block(pose),
             "timing_ms": timings,
         }
         return report, result
@@ -146,8 +150,19 @@ def _detections_as_rocks(detections, pose: Pose) -> tuple:
     R, t = pose.T_world_rover[:3, :3], pose.T_world_rover[:3, 3]
     return tuple(MapRock(id=0, state="detected", position_m=R @ d.position_rover_m + t,
                          covariance_m2=R @ d.covariance_rover_m2 @ R.T, width_m=d.width_m, height_m=d.height_m,
-                         first_seen_t_s=0.0, last_seen_t_s=0.0, hits=1, misses=0, in_view=True)
+                         first_seen_t_s=0.0, last_seen_t_s=0.0, hits=1, misses=0, in_view=True,
+                         doubt=PoseDoubt.of(pose))
                  for d in detections)
+
+
+def pose_block(pose: Pose) -> dict[str, float]:
+    """The report's pose: world position and heading, and their sigmas (the world: the first frame)."""
+    T, cov = pose.T_world_rover, pose.position_covariance_m2
+    return {"x_m": round(float(T[0, 3]), 4), "y_m": round(float(T[1, 3]), 4),
+            "yaw_rad": round(float(math.atan2(T[1, 0], T[0, 0])), 5),
+            "x_sigma_m": round(math.sqrt(max(float(cov[0, 0]), 0.0)), 4),
+            "y_sigma_m": round(math.sqrt(max(float(cov[1, 1]), 0.0)), 4),
+            "yaw_sigma_rad": round(math.sqrt(pose.yaw_variance_rad2), 5)}
 
 
 def pose_unknown() -> FramePose:
@@ -166,11 +181,15 @@ class RunSummary:
     zones: tuple[str, ...]
 
 
-def open_odometry(clip, config: Config):
-    """The clip's odometry, checked to cover its frames; None when the clip has no logs.
+def open_odometry(clip, config: Config, *, log_offset_s: float = 0.0):
+    """The clip's odometry; None when the clip has no logs.
+
+    ``log_offset_s`` is added to the logs' times to put them on the camera's clock. Frames the
+    logs do not cover (before their first row, or more than ``odometry.max_gap_s`` after their
+    last) get a predicted pose (status 12).
 
     Raises:
-        InputError: Naming the log that does not cover the clip.
+        InputError: Naming the log that has fewer than two rows or covers none of the frames.
     """
     from mapping.odometry import Odometry
     from opal.status import InputError
@@ -179,16 +198,20 @@ def open_odometry(clip, config: Config):
         return None
     legs, imu = clip.read_odometry(), clip.read_imu()
     first, last = float(clip.times.t_s[0]), float(clip.times.t_s[-1])
-    slack = config.odometry.max_gap_s
+    offset = f" with --log-offset-s {log_offset_s:g}" if log_offset_s else ""
     for name, log_t in (("odometry.csv", legs.t_s), ("imu.csv", imu.t_s)):
-        if log_t.size < 2 or log_t[0] > first + slack or log_t[-1] < last - slack:
-            span = f"{log_t[0]:.2f}-{log_t[-1]:.2f} s" if log_t.size else "nothing"
-            raise InputError(clip.path / name, f"covers {span}, the clip's frames {first:.2f}-{last:.2f} s")
-    return Odometry.from_logs(legs, imu, config.odometry, t_world_s=first)
+        if log_t.size < 2:
+            raise InputError(clip.path / name, f"has {log_t.size} rows: at least two are needed")
+        start, end = float(log_t[0]) + log_offset_s, float(log_t[-1]) + log_offset_s
+        if start > last or end + config.odometry.max_gap_s < first:
+            raise InputError(clip.path / name, f"covers {start:.2f}-{end:.2f} s{offset}, none of the clip's "
+                             f"frames at {first:.2f}-{last:.2f} s: is its clock offset from the camera's "
+                             "(opal run --log-offset-s)?")
+    return Odometry.from_logs(legs, imu, config.odometry, t_world_s=first, log_offset_s=log_offset_s)
 
 
 def run_clip(clip_path, config: Config, report_path, *, resume: bool = False, state_path=None,
-             progress=None, on_frame=None, tracking: bool = True) -> RunSummary:
+             progress=None, on_frame=None, tracking: bool = True, log_offset_s: float = 0.0) -> RunSummary:
     """Stream a clip through the runtime, a report line per frame, checkpointing the memory.
 
     Args:
@@ -197,6 +220,7 @@ def run_clip(clip_path, config: Config, report_path, *, resume: bool = False, st
         progress: Called with (done, total) after each frame.
         on_frame: Called with (report, pair, detection result, frame pose) after each frame.
         tracking: False runs the memoryless per-frame detector alone (a baseline for analysis).
+        log_offset_s: Added to the odometry and IMU logs' times: the logs' clock on the camera's.
     """
     import json
     from pathlib import Path
@@ -208,7 +232,7 @@ def run_clip(clip_path, config: Config, report_path, *, resume: bool = False, st
     codes: dict[int, int] = {}
     zones: list[str] = []
     with open_clip(clip_path) as clip:
-        odometry = open_odometry(clip, config)
+        odometry = open_odometry(clip, config, log_offset_s=log_offset_s)
         runtime = Runtime(clip.calibration, config, tracking=tracking)
         resumed_from = None
         if resume and state_path.exists():

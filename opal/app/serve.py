@@ -44,9 +44,10 @@ class Service:
     """
 
     def __init__(self, calibration: StereoCalibration, config: Config, *, state_path: Path | None,
-                 resume: bool = True) -> None:
+                 resume: bool = True, log_offset_s: float = 0.0) -> None:
         self.calibration = calibration
         self.config = config
+        self.log_offset_s = log_offset_s  # added to the rows' times: the logs' clock on the camera's
         self.state_path = state_path
         self.started = time.monotonic()
         self.resumed_frames = 0
@@ -56,14 +57,15 @@ class Service:
 
     def _fresh(self) -> None:
         self.runtime = Runtime(self.calibration, self.config)
-        self.odometry = Odometry(self.config.odometry)
+        self.odometry = Odometry(self.config.odometry, log_offset_s=self.log_offset_s)
         self.frames = 0
         self.last_t_s: float | None = None
 
     def _load(self) -> None:
         try:
             extra = self.runtime.load(self.state_path)
-            self.odometry = Odometry(self.config.odometry, OdometryState.from_dict(extra["odometry"]))
+            self.odometry = Odometry(self.config.odometry, OdometryState.from_dict(extra["odometry"]),
+                                     log_offset_s=self.log_offset_s)
             self.frames = int(extra["frames"])
             self.last_t_s = None if extra["last_t_s"] is None else float(extra["last_t_s"])
         except (ValueError, KeyError, TypeError) as exc:

@@ -7,7 +7,7 @@ import pytest
 
 from tracking.association import assign, chi2_bound, implausible, mahalanobis_sq
 from tracking.config import TrackerConfig
-from tracking.models import Measurement, Pose, landmark_filter, world_measurements
+from tracking.models import Measurement, Pose, PoseDoubt, doubt_grown, landmark_filter, world_measurements
 from tracking.quality import average_nis, nis_band
 from tracking.tracker import SensorView, Tracker, TrackState
 
@@ -64,13 +64,50 @@ def test_implausible_floating_and_buried_points():
     assert implausible(Measurement(position_m=[1.0, 0, 0.05], covariance_m2=cov), config) == ""
 
 
-def test_world_measurement_adds_heading_uncertainty_sideways():
-    m = Measurement(position_m=[2.0, 0.0, 0.05], covariance_m2=np.eye(3) * 1e-6)
-    pose = Pose(T_world_rover=np.eye(4), yaw_variance_rad2=0.01**2)
-    _, (cov,) = world_measurements([m], pose)
-    assert cov[1, 1] == pytest.approx(1e-6 + (2.0 * 0.01) ** 2) and cov[0, 0] == pytest.approx(1e-6)
+def test_world_measurements_rotate_the_stereo_covariance_and_add_no_pose_doubt():
+    m = Measurement(position_m=[2.0, 0.0, 0.05], covariance_m2=np.diag([4e-4, 1e-6, 1e-6]))
+    pose = Pose(T_world_rover=pose_at(0.0, yaw=np.pi / 2).T_world_rover, position_covariance_m2=np.eye(3) * 0.01,
+                yaw_variance_rad2=0.01**2)
+    (position,), (cov,) = world_measurements([m], pose)
+    np.testing.assert_allclose(position, [0.0, 2.0, 0.05], atol=1e-12)
+    np.testing.assert_allclose(cov, np.diag([1e-6, 4e-4, 1e-6]), atol=1e-15)  # depth now along world y
 
 
+def test_doubt_grown_puts_the_heading_growth_through_the_lever_arm_and_is_never_negative():
+    mark = PoseDoubt(position_covariance_m2=np.eye(3) * 1e-4, yaw_variance_rad2=0.01**2)
+    pose = Pose(T_world_rover=pose_at(1.0).T_world_rover, position_covariance_m2=np.diag([4e-4, 1e-4, 1e-4]),
+                yaw_variance_rad2=0.02**2)
+    ahead, aside = doubt_grown([mark, mark], pose, np.array([[3.0, 0.0, 0.05], [1.0, 1.0, 0.05]]))
+    grown_yaw = 0.02**2 - 0.01**2
+    assert ahead[0, 0] == pytest.approx(3e-4) and ahead[1, 1] == pytest.approx(grown_yaw * 2.0**2)  # sideways
+    assert aside[0, 0] == pytest.approx(3e-4 + grown_yaw * 1.0**2) and aside[1, 1] == pytest.approx(0.0, abs=1e-15)
+    surer = Pose(T_world_rover=np.eye(4))  # the pose got surer since: the rock does not
+    np.testing.assert_allclose(doubt_grown([mark], surer, np.array([[3.0, 0.0, 0.05]])), 0.0, atol=1e-15)
+    assert doubt_grown([], surer, np.zeros((0, 3))).shape == (0, 3, 3)
+
+
+def test_tracker_follows_a_drifting_heading_while_the_rock_is_in_view():
+    # the rover walks straight at a rock 0.12 m left of its path; the odometry's heading drifts
+    # 0.3 degrees a frame to the right, its reported sigma growing alike. The measurements are
+    # exact relative to the rover: the rock's lateral offset now must follow them, not the
+    # average of where the drifting poses put it
+    rock = np.array([2.2, 0.12, 0.05])
+    tracker = Tracker(TrackerConfig(), SensorView())
+    errors = []
+    for i in range(30):
+        x = 0.05 * i
+        drift = -np.radians(0.3) * i
+        true_pose = pose_at(x)
+        estimated = Pose(T_world_rover=pose_at(x, yaw=drift).T_world_rover,
+                         yaw_variance_rad2=(1.5 * drift) ** 2)  # the odometry's reported doubt
+        p = true_pose.to_rover(rock[None])[0]
+        m = Measurement(position_m=p, covariance_m2=stereo_cov(p, 1.0), height_m=0.1, width_m=0.1)
+        tracker.step(i, float(i), estimated, [m])
+        (track,) = tracker.tracks
+        told = estimated.to_rover(track.position_m[None])[0]  # where the map puts it, rover frame now
+        errors.append(told[1] - p[1])
+    errors = np.abs(errors)
+    assert np.median(errors[5:]) <= 0.005 and errors.max() <= 0.01, errors  # issue 23: it lagged 11 cm
 def _run(tracker: Tracker, frames: int, make, start: float = 0.0, step_m: float = 0.05):
     """Walk forward ``step_m`` a frame; ``make(i, pose)`` returns that frame's measurements."""
     results = []

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from opal.app.config import Config
@@ -12,6 +13,7 @@ example:
   opal run clips/two_rocks --report out/two_rocks.jsonl
   opal run clips/two_rocks --report out/two_rocks.jsonl --resume   # after a crash: go on from the checkpoint
   opal run stereo.mp4 --calibration calib.yaml --odometry odo.csv --imu imu.csv   # a StereoPi recording
+  opal run clips/walk --log-offset-s -1000.0   # logs stamped from the rover's boot, 1000 s before the camera's 0
 """
 
 
@@ -30,6 +32,9 @@ def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentP
     parser.add_argument("--odometry", type=Path, help="odometry.csv (t_s,left_rev,right_rev), for a video")
     parser.add_argument("--imu", type=Path, help="imu.csv (t_s,gx,gy,gz,ax,ay,az), for a video")
     parser.add_argument("--fps", type=float, help="the video's frame rate, when its container does not say")
+    parser.add_argument("--log-offset-s", type=float, default=0.0, metavar="S",
+                        help="seconds added to every odometry and IMU time to put them on the camera's clock "
+                             "(a log row stamped t was taken at camera time t + S; default 0)")
     parser.add_argument("--report", type=Path, help="JSONL report to write (default: CLIP/report.jsonl)")
     parser.add_argument("--state", type=Path, help="checkpoint file (default: REPORT.state.json)")
     parser.add_argument("--resume", action="store_true", help="continue from the checkpoint")
@@ -45,6 +50,8 @@ def run(args: argparse.Namespace, config: Config) -> int:
 
     from opal.status import InputError
 
+    if not math.isfinite(args.log_offset_s):
+        raise InputError("--log-offset-s", f"must be a finite number of seconds, got {args.log_offset_s}")
     clip = Path(args.clip)
     if clip.is_file():
         from opal.clip import clip_from_video
@@ -66,7 +73,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
     bar, progress = progress_bar("opal run", args.quiet)
     with bar:
         summary = run_clip(clip, config, report, resume=args.resume, state_path=args.state, progress=progress,
-                           tracking=not args.no_tracking)
+                           tracking=not args.no_tracking, log_offset_s=args.log_offset_s)
     codes = ", ".join(f"{code}: {count}" for code, count in sorted(summary.codes.items()))
     resumed = f" (resumed after frame {summary.resumed_from})" if summary.resumed_from is not None else ""
     print(f"{summary.frames} frames{resumed}; status codes {codes or 'none'}; final zone "

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import signal
 import tempfile
 import threading
@@ -36,6 +37,9 @@ def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentP
     parser.add_argument("--state", type=Path, default=Path("opal-serve.state.json"),
                         help="checkpoint of the memory (default ./opal-serve.state.json)")
     parser.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint; start empty")
+    parser.add_argument("--log-offset-s", type=float, default=0.0, metavar="S",
+                        help="seconds added to every odometry and IMU row's time to put it on the camera's clock "
+                             "(as opal run --log-offset-s; default 0)")
     parser.add_argument("--selftest", action="store_true",
                         help="stream a clip through a real socket on loopback and compare with opal run")
     parser.add_argument("--clip", type=Path, help="for --selftest: the clip (default: a 12-frame synth clip with faults)")
@@ -50,12 +54,15 @@ def run(args: argparse.Namespace, config: Config) -> int:
         return _selftest(args, config)
     if args.calibration is None:
         raise InputError("--calibration", "opal serve needs the cameras' calibration.yaml")
+    if not math.isfinite(args.log_offset_s):
+        raise InputError("--log-offset-s", f"must be a finite number of seconds, got {args.log_offset_s}")
     from opal.app.serve import Service, listen, serve
     from opal.calibration import load_calibration
 
     calibration = load_calibration(args.calibration)
     try:
-        service = Service(calibration, config, state_path=args.state, resume=not args.fresh)
+        service = Service(calibration, config, state_path=args.state, resume=not args.fresh,
+                          log_offset_s=args.log_offset_s)
     except ValueError as exc:
         raise InputError(args.state, str(exc).removeprefix(f"{args.state}: ")) from None
     host = args.host or config.serve.host

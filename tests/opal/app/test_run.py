@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -21,6 +22,7 @@ CONFIG = load_config()
 REPORT_KEYS = {"frame", "t_s", "status", "code", "message", "closest", "zone", "detections", "tracks",
                "pose", "timing_ms"}
 SEVERITY = {"clear": 0, "stop": 1, "danger": 2, "blind": 3}
+POSE_KEYS = {"x_m", "y_m", "yaw_rad", "x_sigma_m", "y_sigma_m", "yaw_sigma_rad"}
 
 
 def _lines(path: Path) -> list[dict]:
@@ -38,6 +40,7 @@ def test_run_reports_every_frame_with_the_design_fields(faulty, tmp_path: Path, 
     lines = _lines(report)
     assert [r["frame"] for r in lines] == list(range(14))
     assert all(set(r) == REPORT_KEYS for r in lines)
+    assert all(set(r["pose"]) == POSE_KEYS for r in lines)
     by_frame = {r["frame"]: r for r in lines}
     assert by_frame[3]["code"] == 20 and by_frame[3]["status"] == "error"  # dropped
     assert by_frame[5]["code"] == 20 and by_frame[5]["message"]  # truncated PNG
@@ -135,3 +138,58 @@ def test_run_without_tracking_is_the_memoryless_baseline(faulty, tmp_path: Path)
     assert len(lines) == 14 and all(r["tracks"] == [] for r in lines)
     assert all(d["track_id"] is None for r in lines for d in r["detections"])
     assert any(r["closest"] is not None and r["closest"]["track_id"] is None for r in lines)
+
+
+def _shift_logs(clip: Path, by_s: float, *, after_s: float = -float("inf")) -> None:
+    """Rewrite the clip's logs stamped ``by_s`` later, keeping the rows from ``after_s`` on."""
+    from opal.clip import ImuLog, OdometryLog, read_imu, read_odometry, write_imu, write_odometry
+
+    legs, imu = read_odometry(clip / "odometry.csv"), read_imu(clip / "imu.csv")
+    keep, keep_imu = legs.t_s >= after_s, imu.t_s >= after_s
+    write_odometry(OdometryLog(t_s=legs.t_s[keep] + by_s, left_rev=legs.left_rev[keep],
+                               right_rev=legs.right_rev[keep]), clip / "odometry.csv")
+    write_imu(ImuLog(t_s=imu.t_s[keep_imu] + by_s, gyro_rad_s=imu.gyro_rad_s[keep_imu],
+                     accel_m_s2=imu.accel_m_s2[keep_imu]), clip / "imu.csv")
+
+
+def test_run_log_offset_puts_the_logs_on_the_camera_clock_and_an_uncertain_heading_says_13(
+        faulty, tmp_path: Path, capsys):
+    import shutil
+
+    from opal.app.runtime import open_odometry, pose_block
+    from opal.clip import open_clip
+
+    clip = tmp_path / "clip"
+    shutil.copytree(faulty, clip)
+    with open_clip(faulty) as original:  # the poses of the logs as recorded
+        odometry = open_odometry(original, CONFIG)
+        expected = [pose_block(odometry.pose_at(float(t)).pose) for t in original.times.t_s]
+    _shift_logs(clip, 1000.0)  # stamped from the rover's boot, 1000 s before the camera's 0
+    report = tmp_path / "r.jsonl"
+    assert main(["run", str(clip), "--report", str(report), "--quiet"]) == 2
+    assert re.search(r"odometry.csv: covers 1000.00-10\d\d.\d\d s, none of the clip's frames at 2.00-15.00 s"
+                     r".*--log-offset-s", capsys.readouterr().err)
+    bound = 0.002  # rad: the walk's heading sigma passes it after a few frames
+    assert main(["run", str(clip), "--report", str(report), "--quiet", "--log-offset-s", "-1000",
+                 "--set", f"odometry.max_heading_sigma_rad={bound}"]) == 0
+    lines = _lines(report)
+    for r, pose in zip(lines, expected):
+        assert r["pose"] == pytest.approx(pose, abs=2e-4)
+    uncertain = [r for r in lines if r["pose"]["yaw_sigma_rad"] > bound and r["code"] in (0, 13)]
+    assert uncertain and all(r["code"] == 13 and r["status"] == "degraded" and "heading sigma" in r["message"]
+                             for r in uncertain)
+    assert all(r["code"] != 13 for r in lines if r["pose"]["yaw_sigma_rad"] <= bound)
+
+
+def test_run_frames_the_logs_do_not_cover_are_predicted_with_code_12(faulty, tmp_path: Path):
+    import shutil
+
+    clip = tmp_path / "clip"
+    shutil.copytree(faulty, clip)
+    _shift_logs(clip, 0.0, after_s=7.5)  # the logs begin between frames 5 (7 s) and 6 (8 s)
+    report = tmp_path / "r.jsonl"
+    run_clip(clip, CONFIG, report)
+    lines = _lines(report)
+    assert all(r["code"] in (12, 20) and r["pose"]["x_m"] == 0.0 for r in lines[:6])
+    assert "no odometry" in lines[0]["message"]
+    assert [r["frame"] for r in lines[6:] if r["code"] == 12] == [9, 10, 11]  # the gap injected at frame 9
