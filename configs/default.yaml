@@ -128,8 +128,9 @@ odometry:                   # mapping/odometry.py: an error-state Kalman filter 
   track_width_m: 0.16       # between the two sides' feet (the synth's): (right - left) ground / this = yaw
   slip: 0.06                # expected slip: the ground gives (1 - slip) of the stride
   slip_sigma: 0.03          # its spread, correlated over a stride: along-track variance slip_sigma^2 x stride per metre
-  legs_yaw_noise_rad_per_sqrt_m: 0.014  # the legs' heading random walk: the sides' slips differing by 1% a
-                            # 2.5 cm step (synth.slip_side_std): sqrt(2 x 0.01^2 x 0.025 m) / 0.16 m per sqrt(m)
+  legs_yaw_noise_rad_per_sqrt_m: 0.015  # the legs' heading random walk, per sqrt(m) walked: the sides' slips
+                            # differing by 1% a 2.5 cm step (synth.slip_side_std) give sqrt(2 x 0.01^2 x 0.025) / 0.16
+                            # = 0.014; measured on 300 straight synth walks 0.015 (1.50 deg at 3 m)
   legs_turn_scale_sigma: 0.06   # turning on the spot the legs' differential reads (1 + k) x the turn: the
                             # scuffing legs slip more than walking (the synth: 5% more); k's spread
   legs_turn_scale_time_s: 10.0  # k forgets at this time constant: the gait's slip changes between turns

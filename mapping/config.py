@@ -47,7 +47,7 @@ class OdometryConfig:
     slip: float = 0.06  # expected slip: the ground gives (1 - slip) of the stride
     slip_sigma: float = 0.03  # its spread, per stride: the along-track error grows with distance
     # the legs' heading wanders as the two sides' slips differ step by step: per sqrt(m) of leg travel
-    legs_yaw_noise_rad_per_sqrt_m: float = 0.014
+    legs_yaw_noise_rad_per_sqrt_m: float = 0.015
     legs_turn_scale_sigma: float = 0.06  # the legs' differential reads a turn (1 + k) times: k's spread
     legs_turn_scale_time_s: float = 10.0  # k changes as the gait does (walking, turning on the spot)
     gyro_noise_rad_s: float = 0.002  # white noise of one gyro reading

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -9,6 +11,7 @@ from opal.calibration import Mount, StereoCalibration
 from opal.clip import (
     ClipInfo,
     ClipWriter,
+    FrameTimes,
     ImuLog,
     OdometryLog,
     StereoLayout,
@@ -17,6 +20,14 @@ from opal.clip import (
     TruthFrame,
     TruthFrameRock,
     TruthRock,
+    read_frame_times,
+    read_imu,
+    read_odometry,
+    read_truth,
+    write_frame_times,
+    write_imu,
+    write_odometry,
+    write_truth,
 )
 
 SMALL_SIZE = (64, 48)
@@ -76,3 +87,39 @@ def write_clip(path: Path, *, n_frames: int = 4, layout: StereoLayout = StereoLa
                                     accel_m_s2=rng.normal([0, 0, 9.81], 0.05, (t.size, 3))))
             writer.write_truth(make_truth(n_frames))
     return path
+
+
+def cut_clip(source: Path, out: Path, first_frame: int) -> Path:
+    """The clip as a recording begun at ``first_frame``: frames from it on (numbered from 0), log
+    rows from its time on (mid-walk: no standstill before), truth in the world of its rover frame.
+
+    Only for PNG-pair clips (copies the files).
+    """
+    times = read_frame_times(source / "frames.csv")
+    t0 = float(times.t_s[first_frame])
+    out.mkdir(parents=True)
+    for name in ("clip.yaml", "calibration.yaml"):
+        shutil.copy(source / name, out / name)
+    for side in ("left", "right"):
+        (out / side).mkdir()
+        for new, old in enumerate(times.frame[first_frame:]):
+            if (source / side / f"{old:06d}.png").exists():
+                shutil.copy(source / side / f"{old:06d}.png", out / side / f"{new:06d}.png")
+    kept = times.frame[first_frame:]
+    write_frame_times(FrameTimes(frame=np.arange(kept.size), t_s=times.t_s[first_frame:]), out / "frames.csv")
+    legs, imu = read_odometry(source / "odometry.csv"), read_imu(source / "imu.csv")
+    keep, keep_imu = legs.t_s >= t0, imu.t_s >= t0
+    write_odometry(OdometryLog(t_s=legs.t_s[keep], left_rev=legs.left_rev[keep], right_rev=legs.right_rev[keep]),
+                   out / "odometry.csv")
+    write_imu(ImuLog(t_s=imu.t_s[keep_imu], gyro_rad_s=imu.gyro_rad_s[keep_imu],
+                     accel_m_s2=imu.accel_m_s2[keep_imu]), out / "imu.csv")
+    truth = read_truth(source / "truth.json")
+    T_new_old = np.linalg.inv(truth.frames[first_frame].T_world_rover)
+    yaw = float(np.arctan2(T_new_old[1, 0], T_new_old[0, 0]))
+    rocks = tuple(dataclasses.replace(r, center_m=tuple(float(v) for v in T_new_old[:3, :3] @ r.center_m
+                                                        + T_new_old[:3, 3]), yaw_rad=r.yaw_rad + yaw)
+                  for r in truth.rocks)
+    frames = tuple(dataclasses.replace(f, frame=f.frame - first_frame, T_world_rover=T_new_old @ f.T_world_rover)
+                   for f in truth.frames[first_frame:])
+    write_truth(dataclasses.replace(truth, rocks=rocks, frames=frames), out / "truth.json")
+    return out

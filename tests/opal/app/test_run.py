@@ -193,3 +193,27 @@ def test_run_frames_the_logs_do_not_cover_are_predicted_with_code_12(faulty, tmp
     assert all(r["code"] in (12, 20) and r["pose"]["x_m"] == 0.0 for r in lines[:6])
     assert "no odometry" in lines[0]["message"]
     assert [r["frame"] for r in lines[6:] if r["code"] == 12] == [9, 10, 11]  # the gap injected at frame 9
+
+
+@pytest.mark.slow
+def test_run_a_clip_cut_to_begin_mid_walk_keeps_the_tracks_and_the_closest_rock(rendered_clip, tmp_path: Path):
+    from tests.helpers import cut_clip
+
+    clip = rendered_clip("two_rocks_in_line")  # walking from frame 0: cut at 5, its logs begin mid-walk
+    cut = cut_clip(clip, tmp_path / "cut", 5)
+    full_report, cut_report = tmp_path / "full.jsonl", tmp_path / "cut.jsonl"
+    run_clip(clip, CONFIG, full_report)
+    run_clip(cut, CONFIG, cut_report)
+    full, cut_lines = _lines(full_report)[5:], _lines(cut_report)
+
+    def believed(r):
+        return sum(t["state"] != "tentative" for t in r["tracks"])
+
+    for a, b in list(zip(full, cut_lines))[3:]:  # after its first 3 frames (a rock is confirmed by 3 hits)
+        assert believed(a) == believed(b), (a["frame"], believed(a), believed(b))
+        assert (a["closest"] is None) == (b["closest"] is None), a["frame"]
+        if a["closest"] is not None:
+            assert abs(a["closest"]["distance_m"] - b["closest"]["distance_m"]) < 0.03, a["frame"]
+            assert abs(a["closest"]["lateral_m"] - b["closest"]["lateral_m"]) < 0.03, a["frame"]
+    ids = {t["id"] for r in cut_lines for t in r["tracks"] if t["state"] != "tentative"}
+    assert len(ids) == len({t["id"] for r in full[3:] for t in r["tracks"] if t["state"] != "tentative"})

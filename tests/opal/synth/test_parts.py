@@ -10,7 +10,16 @@ import pytest
 from opal.synth.config import SynthConfig
 from opal.synth.faults import FAULTS, add_dust, add_sky_glitch, parse_faults
 from opal.synth.render import CameraModel, area_mean
-from opal.synth.motion import DT_S, Segment, make_imu, make_odometry, make_trajectory, plan_length_frames
+from opal.synth.motion import (
+    DT_S,
+    Segment,
+    draw_gyro_bias,
+    make_imu,
+    make_odometry,
+    make_trajectory,
+    on_log_clock,
+    plan_length_frames,
+)
 from opal.synth.rocks import RockSpec, make_rock_shape, place_rock
 from opal.synth.scenarios import PEBBLE_MAX_HEIGHT_M, SCENARIOS, build_scenario
 from opal.synth.terrain import Crater, TerrainSpec, make_terrain
@@ -145,6 +154,29 @@ def test_make_odometry_counts_slip_and_turns():
     revs = (log.left_rev[walk_end] + log.right_rev[walk_end]) / 2
     assert revs * config.stride_m == pytest.approx(1.4 / (1 - config.slip_mean), rel=0.03)
     assert log.right_rev[-1] - log.right_rev[walk_end] > 0 > log.left_rev[-1] - log.left_rev[walk_end]
+
+
+def test_make_odometry_sides_slip_together_and_differ_by_their_own_part():
+    # no heading drift: the true path is straight, so any difference between the sides is slip
+    config = SynthConfig(heading_drift_rad_per_m=0.0, slip_std=0.05, slip_side_std=0.0, stand_s=0.0)
+    trajectory, _ = _walk([Segment(kind="walk", amount=1.0)], config=config)
+    same = make_odometry(trajectory, config, np.random.default_rng(0))
+    np.testing.assert_allclose(same.left_rev, same.right_rev, atol=1e-12)
+    apart = SynthConfig(heading_drift_rad_per_m=0.0, slip_std=0.05, slip_side_std=0.01, stand_s=0.0)
+    log = make_odometry(trajectory, apart, np.random.default_rng(0))
+    assert 0 < abs(log.right_rev[-1] - log.left_rev[-1]) * config.stride_m < 0.01  # a few mm over a metre
+    clipped = make_odometry(trajectory, SynthConfig(slip_mean=0.3, slip_max=0.1, stand_s=0.0), np.random.default_rng(0))
+    assert clipped.left_rev[-1] * config.stride_m <= 1.0 / (1 - 0.1) + 1e-9  # no step slipped more than 10%
+
+
+def test_draw_gyro_bias_uniform_stays_within_its_bound_and_logs_take_the_clock_offset():
+    config = SynthConfig(gyro_bias_rad_s=0.0087, gyro_bias_uniform=True, log_clock_offset_s=100.0)
+    biases = np.array([draw_gyro_bias(config, np.random.default_rng(seed)) for seed in range(200)])
+    assert np.abs(biases).max() <= 0.0087 and np.abs(biases).max() > 0.008  # every magnitude up to it
+    trajectory, _ = _walk([Segment(kind="walk", amount=0.2)])
+    log = make_odometry(trajectory, config, np.random.default_rng(0))
+    np.testing.assert_allclose(on_log_clock(log, config).t_s, log.t_s - 100.0)
+    assert on_log_clock(log, SynthConfig()) is log
 
 
 def test_make_imu_gyro_integrates_to_the_turn_and_accel_sees_gravity():
