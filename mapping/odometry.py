@@ -16,7 +16,7 @@ is
 - The legs' differential, (right - left) revolutions x stride x (1 - slip) / track width over a
   leg row's interval, is a measurement of the yaw rate, (1 + k) (gyro_z - b_z): the legs see yaw
   without the gyro's bias, the gyro sees it without the legs' slip. Chi-square gated: one side
-  slipping alone is rejected.
+  slipping alone barely counts.
 - The accelerometer's direction is a measurement of the up axis in the rover frame (pitch and
   roll; yaw is not observable from it), gated against the gait's jolts.
 - When neither side's legs move, the gyro's mean over the interval is a measurement of its bias
@@ -97,7 +97,7 @@ class OdometryState:
     legs_right: float = 0.0
     forward: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0]))  # R's x at the last legs row
     distance: float = 0.0
-    rejected_count: int = 0  # updates the chi-square gate refused (slip, jolts)
+    gated_count: int = 0  # updates over the chi-square gate, down-weighted (slip, jolts); jolted accelerometer readings left out
     T_world_odo: np.ndarray | None = None  # fixed by the first pose asked for after the first IMU row
     legs_rows: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))  # added, not yet integrated
     imu_rows: np.ndarray = field(default_factory=lambda: np.empty((0, 7)))  # t, gyro xyz, accel xyz
@@ -335,7 +335,7 @@ class Odometry:
         up = s.R @ accel / norm  # the measured up, odometry frame
         share = c.gravity_correlation_s / dt if dt > 0 else 1.0  # readings in one correlation time
         if float(up[0] ** 2 + up[1] ** 2) > self._gate2 * c.gravity_tilt_sigma_rad**2 * max(share, 1.0):
-            s.rejected_count += 1
+            s.gated_count += 1
         else:
             s.gravity_sum = s.gravity_sum + up[:2]
             s.gravity_count += 1
@@ -421,15 +421,24 @@ class Odometry:
 
     def _update(self, y: np.ndarray, H: np.ndarray, columns: slice, R: np.ndarray, gate: float) -> bool:
         """Kalman update of the error state on innovation y (m,), H (m, columns), noise R (m, m);
-        inject the correction into the nominal state. False when the chi-square gate refuses it."""
+        inject the correction into the nominal state.
+
+        Over the chi-square gate the measurement is not thrown away but taken as that much less
+        sure: its innovation covariance S is scaled by NIS / gate, so its NIS is the gate's and its
+        pull 1 / (NIS / gate) of a full one (a side slipping alone: a hundredth). Throwing such
+        updates away biased the bias wherever the legs were noisier than modelled, since the
+        ones refused lay on one side of a wrong estimate. False when it was over the gate.
+        """
         s = self.state
         P = s.P
         PHt = P[:, columns] @ H.T  # (10, m)
         S = H @ PHt[columns] + R
         S_inv = 1.0 / S if S.shape == (1, 1) else np.linalg.inv(S)
-        if float(y @ S_inv @ y) > gate:
-            s.rejected_count += 1
-            return False
+        nis = float(y @ S_inv @ y)
+        inside = nis <= gate
+        if not inside:
+            s.gated_count += 1
+            S_inv = S_inv * (gate / nis)
         K_gain = PHt @ S_inv
         dx = K_gain @ y
         s.P = P - K_gain @ PHt.T
@@ -439,7 +448,7 @@ class Odometry:
         s.position = s.position + dx[POS]
         s.bias = s.bias + dx[BIAS]
         s.turn_scale += float(dx[K])
-        return True
+        return inside
 
 
 def chi2_quantile(probability: float, dof: int) -> float:

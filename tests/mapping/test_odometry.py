@@ -169,14 +169,14 @@ def test_pose_at_zero_rate_updates_learn_the_bias_while_standing():
     assert odometry.state.P[8, 8] < (0.1 * OdometryConfig().gyro_bias_sigma_rad_s) ** 2  # the bias' z learnt
 
 
-def test_pose_at_one_side_slipping_alone_is_gated_out():
+def test_pose_at_one_side_slipping_alone_is_gated_and_barely_counts():
     plan = [Segment(kind="walk", amount=1.0)]
     trajectory, legs, imu = _walk(plan, 0, **NO_STANDSTILL)
     slipped = legs.left_rev + np.clip((legs.t_s - 8.0) * 0.5, 0.0, 0.15)  # the left legs spin 0.15 rev in 0.3 s
     odometry = Odometry.from_logs(OdometryLog(t_s=legs.t_s, left_rev=slipped, right_rev=legs.right_rev), imu,
                                   OdometryConfig(), t_world_s=0.0)
     errors = _heading_errors(trajectory, odometry, trajectory.frame_t_s)
-    assert odometry.state.rejected_count >= 3
+    assert odometry.state.gated_count >= 3
     assert np.max(np.abs(errors[:, 0])) < math.radians(2.0)  # the spin would have turned it 7 degrees
 
 
