@@ -14,7 +14,8 @@ pose at each frame (a frame every 1 s, 5 cm walked), against the truth's.
 
 Printed: the heading error at the walk's end (3 m; median and worst), the error of the distance
 walked (the odometry's against the true path's length, %) and of the end position (% of the
-distance), and the share of frames whose heading error is inside the reported 2 sigma.
+distance), the share of frames whose heading error is inside the reported 2 sigma, and the
+odometry's time (``Odometry.from_logs`` and a pose a frame) per second of logs.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import time
 
 import numpy as np
 
@@ -61,11 +63,13 @@ def run_walk(seed: int, synth: SynthConfig, odometry_config: OdometryConfig) -> 
     walked = np.concatenate([[0.0], np.cumsum(np.abs(trajectory.v_m_s[:-1]) * np.diff(trajectory.t_s))])
     t_end = float(trajectory.t_s[np.searchsorted(walked, walked[-1] - 1e-9)])
     frames = frames[frames <= t_end + 1e-9]
+    start = time.perf_counter()
     odometry = Odometry.from_logs(legs, imu, odometry_config, t_world_s=float(frames[0]))
+    estimates = [odometry.pose_at(float(t)) for t in frames]
+    seconds = time.perf_counter() - start
     T_world_true = np.linalg.inv(trajectory.pose_at(float(frames[0])))
     errors, sigmas = [], []
-    for t in frames:
-        estimate = odometry.pose_at(float(t))
+    for t, estimate in zip(frames, estimates):
         truth = T_world_true @ trajectory.pose_at(float(t))
         errors.append(_wrap(yaw_of(estimate.pose.T_world_rover) - yaw_of(truth)))
         sigmas.append(math.sqrt(estimate.pose.yaw_variance_rad2))
@@ -73,7 +77,8 @@ def run_walk(seed: int, synth: SynthConfig, odometry_config: OdometryConfig) -> 
     position_error = float(np.linalg.norm(estimate.pose.T_world_rover[:2, 3] - truth[:2, 3]))
     return {"heading_error_rad": np.array(errors), "heading_sigma_rad": np.array(sigmas),
             "distance_error": (estimate.distance_m - true_walked) / true_walked,
-            "position_error": position_error / true_walked}
+            "position_error": position_error / true_walked,
+            "ms_per_log_second": 1000.0 * seconds / float(frames[-1] - frames[0])}
 
 
 def _wrap(angle: float) -> float:
@@ -98,13 +103,15 @@ def main() -> None:
     inside = np.concatenate([np.abs(r["heading_error_rad"][1:]) <= 2 * r["heading_sigma_rad"][1:] for r in results])
     distance = 100 * np.abs([r["distance_error"] for r in results])
     position = 100 * np.array([r["position_error"] for r in results])
-    print(f"{args.walks} walks of {WALK_M} m, no standstill (stand_s {args.stand_s}), gyro bias uniform in "
+    print(f"{args.walks} walks of {WALK_M} m, standing {args.stand_s} s before the first frame, gyro bias uniform in "
           f"+-{args.bias_deg_s} deg/s per axis, slip 0-15% a step, side std {args.slip_side_std}")
     print(f"heading error at {WALK_M} m: median {np.median(end):.2f} deg, 90% {np.percentile(end, 90):.2f}, "
-          f"worst {end.max():.2f}")
+          f"worst {end.max():.2f}; over 2 deg {np.sum(end > 2)}, over 5 deg {np.sum(end > 5)} of {end.size} walks")
     print(f"distance walked error: median {np.median(distance):.2f}%, worst {distance.max():.2f}%")
     print(f"end position error: median {np.median(position):.2f}% of the distance, worst {position.max():.2f}%")
     print(f"frames with the heading error inside 2 sigma: {100 * inside.mean():.1f}% of {inside.size}")
+    print(f"odometry time: {np.median([r['ms_per_log_second'] for r in results]):.2f} ms per second of logs "
+          "(median over the walks)")
     print(f"reported heading sigma at the end: median {np.degrees(np.median([r['heading_sigma_rad'][-1] for r in results])):.2f} deg")
 
 

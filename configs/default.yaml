@@ -144,7 +144,8 @@ odometry:                   # mapping/odometry.py: an error-state Kalman filter 
                             # Moon's 1.62 m/s^2 are 1.8 degrees
   gravity_correlation_s: 1.4    # the jolts repeat with the gait (a half stride: 0.07 m at 0.05 m/s): the readings
                             # of this long are one measurement, not many (their mean updates once a window)
-  gate_probability: 0.999   # chi-square gate of every update: a side slipping alone, a jolt, a bump while standing
+  gate_probability: 0.999   # chi-square gate of every update: beyond it an update pulls gate / NIS of a full one
+                            # (a side slipping alone, a bump while standing); an accelerometer reading, left out
   max_gap_s: 0.5            # a log older than this at a frame: pose predicted, status 12
   standing_rev_per_s: 0.01  # legs slower than this: standing still (zero-rate update of the gyro bias)
   max_heading_sigma_rad: 0.047  # heading sigma above this: status 13 (pose uncertain). 2 sigma of it swings a

@@ -56,7 +56,7 @@ class OdometryConfig:
     turn_scale_sigma: float = 0.01  # gyro scale-factor uncertainty: heading error per radian turned
     gravity_tilt_sigma_rad: float = 0.03  # tilt error of the accelerometer's mean over a window, walking
     gravity_correlation_s: float = 1.4  # the gait's jolts repeat: the readings of a window this long are one
-    gate_probability: float = 0.999  # chi-square gate of every update (legs' slip, jolts, bumps)
+    gate_probability: float = 0.999  # chi-square gate: beyond it an update is down-weighted (slip, jolts, bumps)
     max_gap_s: float = 0.5  # a log older than this at a frame: the pose is predicted (status 12)
     standing_rev_per_s: float = 0.01  # leg motion below this is standing still (zero-rate update)
     max_heading_sigma_rad: float = 0.047  # the heading's sigma above this: pose uncertain (status 13)

@@ -356,7 +356,8 @@ class Odometry:
             n = s.pending_count
             gyro_mean = s.pending_sum / n if n else None
             # standing: neither side's legs move (turning on the spot moves both, oppositely)
-            if max(abs(d_left), abs(d_right)) < c.standing_rev_per_s * dt:
+            moved = max(abs(d_left), abs(d_right))
+            if moved < c.standing_rev_per_s * dt or moved == 0.0:
                 if gyro_mean is not None and s.imu_t is not None:
                     R = np.eye(3) * (c.gyro_noise_rad_s**2 / n)
                     self._update(gyro_mean - s.bias, np.eye(3), BIAS, R, self._gate3)
