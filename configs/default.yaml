@@ -190,3 +190,19 @@ serve:                      # opal serve: the socket service for the master prog
 label:                      # opal label: CSRT carries hand-placed boxes through a clip
   psr_threshold: 0.035      # CSRT's own confidence test (OpenCV's default): below it the box is lost
   min_inside_fraction: 0.6  # less of the box inside the image: it left the view
+
+bag:                        # ROS bags read as clips (opal run/reconstruct/inspect BAG); "" = found in the bag
+  left_topic: ""            # sensor_msgs/msg/Image or CompressedImage; found by "left" in its name
+  right_topic: ""
+  stereo_topic: ""          # one side-by-side (left|right) image topic instead of the two
+  imu_topic: ""             # sensor_msgs/msg/Imu in the rover frame (x forward, y left, z up)
+  legs_topic: ""            # sensor_msgs/msg/JointState with the tripods' shaft angles
+  left_joint: left_tripod   # joint names in it; angle in radians, revolutions = angle / 2 pi
+  right_joint: right_tripod
+  pair_tolerance: 0.25      # left/right stamps this fraction of the frame interval apart are a pair:
+                            # synchronised cameras are ms apart; a quarter refuses the neighbour frame
+
+video:                      # annotated.mp4: H.264 (yuv420p) that browsers play
+  min_fps: 2.0              # played at the clip's rate held in [min, max]: half a second a frame
+  max_fps: 10.0             # reads the banner; a 1 fps rover clip plays at 2, a 30 fps video at 10
+  crf: 20                   # x264 quality (23 its default): keeps 1-px boxes and small text sharp

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import enum
+import hashlib
 import json
 import math
 import shutil
@@ -492,6 +493,19 @@ def _load_clip_info(path: Path) -> ClipInfo:
         raise InputError(path, str(exc)) from None
 
 
+INPUT_FILES = ("clip.yaml", "calibration.yaml", "frames.csv", "odometry.csv", "imu.csv")
+
+
+def content_digest(folder: Path, names: Sequence[str] = INPUT_FILES) -> str:
+    """A hash of a clip's small files: which frames, when, the calibration and logs, cheaply."""
+    digest = hashlib.sha256()
+    for name in names:
+        path = Path(folder) / name
+        digest.update(name.encode())
+        digest.update(path.read_bytes() if path.is_file() else b"-")
+    return digest.hexdigest()[:16]
+
+
 class Clip:
     """An opened clip: metadata, calibration and logs loaded; frames read on demand.
 
@@ -549,6 +563,14 @@ class Clip:
         """Read truth.json."""
         return read_truth(self.path / "truth.json")
 
+    def source_of(self, name: str) -> Path:
+        """The file ``name`` of the clip, for messages."""
+        return self.path / name
+
+    def identity(self) -> str:
+        """A digest of what a run reads besides the images (:data:`INPUT_FILES`)."""
+        return content_digest(self.path)
+
     def _read_png(self, side: str, frame: int) -> np.ndarray:
         file = self.path / side / f"{frame:06d}.png"
         if not file.is_file():
@@ -605,12 +627,19 @@ class Clip:
                 yield frame, t_s, exc
 
 
-def open_clip(path: str | Path) -> Clip:
-    """Open a clip folder, checking its metadata, calibration and frames.csv.
+def open_clip(path: str | Path, *, bag: Any = None) -> Clip:
+    """Open a clip folder, checking its metadata, calibration and frames.csv; or a ROS bag,
+    read as a clip (:mod:`opal.bag`; ``bag``: its :class:`~opal.bag.reader.BagOptions`).
 
     Raises:
         InputError: One line naming the file and the problem.
     """
+    from opal.bag import is_bag
+
+    if is_bag(path):
+        from opal.bag.reader import open_bag
+
+        return open_bag(path, bag)
     return Clip(Path(path))
 
 

@@ -120,12 +120,9 @@ def code_version() -> str:
 
 def clip_identity(clip: Path) -> str:
     """A hash of a clip's small files (which frames, when, calibration, truth): its content, cheaply."""
-    digest = hashlib.sha256()
-    for name in ("clip.yaml", "calibration.yaml", "frames.csv", "odometry.csv", "imu.csv", "truth.json"):
-        path = clip / name
-        digest.update(name.encode())
-        digest.update(path.read_bytes() if path.is_file() else b"-")
-    return digest.hexdigest()[:16]
+    from opal.clip import INPUT_FILES, content_digest
+
+    return content_digest(clip, (*INPUT_FILES, "truth.json"))
 
 
 def task_key(identity: str, overrides: tuple[str, ...], version: str, config_text: str) -> str:

@@ -15,6 +15,7 @@ from typing import Any
 
 import yaml
 
+from opal.bag.config import BagConfig
 from mapping.config import MapConfig, OdometryConfig, ZonesConfig
 from tracking.config import TrackerConfig
 from opal.synth.config import SynthConfig
@@ -74,6 +75,31 @@ class ServeConfig:
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class VideoConfig:
+    """``annotated.mp4`` (opal reconstruct, demo): H.264 that browsers play, at a rate to follow.
+
+    The video plays at the clip's own rate held within [min_fps, max_fps]: a rover photo
+    every 5 cm is one frame a second, too slow to watch (42 frames, 42 s), and a 30 fps video
+    is too fast to read a frame's banner; half a second a frame (2 fps) is enough to read the
+    zone and the closest distance, and from 10 fps on the walk looks continuous.
+    """
+
+    min_fps: float = 2.0
+    max_fps: float = 10.0
+    crf: int = 20  # x264 quality (0 lossless, 23 its default): 20 keeps the 1-px boxes and small text sharp
+
+    def __post_init__(self) -> None:
+        if not 0 < self.min_fps <= self.max_fps <= 120:
+            raise ValueError(f"min_fps: must satisfy 0 < min_fps <= max_fps <= 120, got {self.min_fps}, {self.max_fps}")
+        if not 0 <= self.crf <= 51:
+            raise ValueError(f"crf: must be 0-51 (x264), got {self.crf}")
+
+    def playback_fps(self, clip_fps: float) -> float:
+        """The rate the video plays at, for a clip recorded at ``clip_fps``."""
+        return min(max(clip_fps, self.min_fps), self.max_fps)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Config:
     """Every tunable of the system, one section per stage or package."""
 
@@ -92,6 +118,8 @@ class Config:
     synth: SynthConfig = field(default_factory=SynthConfig)
     serve: ServeConfig = field(default_factory=ServeConfig)
     label: LabelConfig = field(default_factory=LabelConfig)
+    bag: BagConfig = field(default_factory=BagConfig)
+    video: VideoConfig = field(default_factory=VideoConfig)
 
     def detector_settings(self):
         """The sections the per-frame detector uses, as its ``DetectorSettings``."""

@@ -1,6 +1,7 @@
 """Offline map reconstruction: the run, plus each rock's points fused over every frame (open3d).
 
-Outputs in the folder: report.jsonl, map.json, rocks.ply, map.png, annotated.mp4.
+Outputs in the folder: report.jsonl, map.json, rocks.ply, map.png, annotated.mp4 (H.264, so a
+browser plays it).
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ from opal.app.config import Config
 from opal.app.runtime import run_clip
 from tracking.models import rock_footprint
 
+MAP_MARGIN_M = 0.3  # map.png: room round what is drawn
+MAP_MIN_SPAN_M = 1.0  # and at least this much on each axis
 VOXEL_M = 0.005
 OUTLIER_NEIGHBOURS = 20
 OUTLIER_STD_RATIO = 2.0
@@ -106,22 +109,82 @@ def fuse_rock(rock_id: int, evidence: RockPoints, *, front_m: np.ndarray, width_
                       points=int(kept.shape[0]), nearest_seen_m=evidence.nearest_m), kept
 
 
-def reconstruct(clip_path, out: Path, config: Config, *, progress=None) -> dict[str, Any]:
-    """Run the clip, fuse the rocks, write the map, pictures and video; return map.json's data."""
-    from opal.clip import open_clip
+class H264Writer:
+    """An H.264 mp4 (yuv420p, the one kind every browser plays) written frame by frame (PyAV).
+
+    Example:
+        with H264Writer(path, (640, 480), fps=2.0, crf=20) as video:
+            video.write(bgr_image)
+    """
+
+    def __init__(self, path: Path, size: tuple[int, int], *, fps: float, crf: int) -> None:
+        from fractions import Fraction
+
+        import av
+
+        w, h = size
+        self.size = (w + w % 2, h + h % 2)  # 4:2:0 needs even sides
+        self.container = av.open(str(path), mode="w", options={"movflags": "+faststart"})  # playable while loading
+        self.stream = self.container.add_stream("libx264", rate=Fraction(fps).limit_denominator(1000))
+        self.stream.width, self.stream.height = self.size
+        self.stream.pix_fmt = "yuv420p"
+        self.stream.options = {"crf": str(crf)}
+        self.frames = 0
+
+    def write(self, image: np.ndarray) -> None:
+        """Append an (H, W, 3) uint8 BGR frame of the writer's size (odd sides padded)."""
+        import av
+
+        w, h = self.size
+        if image.shape[:2] != (h, w):
+            image = cv2.copyMakeBorder(image, 0, h - image.shape[0], 0, w - image.shape[1], cv2.BORDER_REPLICATE)
+        for packet in self.stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format="bgr24")):
+            self.container.mux(packet)
+        self.frames += 1
+
+    def close(self) -> None:
+        """Flush the encoder and finish the file."""
+        for packet in self.stream.encode():
+            self.container.mux(packet)
+        self.container.close()
+
+    def __enter__(self) -> H264Writer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def reconstruct(clip_path, out: Path, config: Config, *, progress=None, calibration: Path | None = None,
+                rerun: Path | None = None) -> dict[str, Any]:
+    """Run the clip (or bag), fuse the rocks, write the map, pictures and video; return map.json's data.
+
+    Args:
+        calibration: A calibration.yaml replacing a bag's CameraInfo (bags only).
+        rerun: Also write a Rerun recording of the run and the map there.
+    """
+    from opal.app.source import open_source
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    with open_source(clip_path, config, calibration=calibration) as clip:
+        return _reconstruct(clip, out, config, progress=progress, rerun=rerun)
+
+
+def _reconstruct(clip, out: Path, config: Config, *, progress, rerun: Path | None) -> dict[str, Any]:
     evidence: dict[int, RockPoints] = {}
     trajectory: list[list[float]] = []
-    frames_video = out / "annotated.mp4"
-    writer: cv2.VideoWriter | None = None
-    with open_clip(clip_path) as clip:
-        fps = clip.info.fps
-        size = clip.info.image_size
+    size = clip.info.image_size
+    log = None
+    if rerun is not None:
+        from opal.app.rerun_log import RerunLog
+
+        log = RerunLog(rerun, max_disparity_px=config.stereo.num_disparities, name=clip.info.name)
+    video = H264Writer(out / "annotated.mp4", size, fps=config.video.playback_fps(clip.info.fps), crf=config.video.crf)
 
     def on_frame(report, pair, result, frame_pose) -> None:
-        nonlocal writer
+        if log is not None:
+            log.on_frame(report, pair, result, frame_pose)
         T = frame_pose.pose.T_world_rover
         trajectory.append([float(T[0, 3]), float(T[1, 3]), float(math.atan2(T[1, 0], T[0, 0]))])
         if result is not None:
@@ -135,15 +198,12 @@ def reconstruct(clip_path, out: Path, config: Config, *, progress=None) -> dict[
                 rock.viewpoints.append(T[:3, 3].copy())
                 rock.nearest_m = min(rock.nearest_m, detection.distance_m)
                 rock.width_m = detection.width_m
-        if writer is None:
-            writer = cv2.VideoWriter(str(frames_video), cv2.VideoWriter_fourcc(*"mp4v"), max(fps, 1.0), size)
-        writer.write(annotate(pair, report, size))
+        video.write(annotate(pair, report, size))
 
     try:
-        summary = run_clip(clip_path, config, out / "report.jsonl", progress=progress, on_frame=on_frame)
+        summary = run_clip(clip, config, out / "report.jsonl", progress=progress, on_frame=on_frame)
     finally:
-        if writer is not None:
-            writer.release()
+        video.close()
     final = json.loads((out / "report.jsonl").read_text().splitlines()[-1])
     believed = {t["id"]: t for t in final["tracks"] if t["state"] != "tentative"}
     rocks, clouds = [], []
@@ -156,7 +216,10 @@ def reconstruct(clip_path, out: Path, config: Config, *, progress=None) -> dict[
             rocks.append(fused[0])
             clouds.append((rock_id, fused[1]))
     write_ply(out / "rocks.ply", clouds)
-    data = {"format": "opal-map/1", "clip": str(clip_path), "frames": summary.frames,
+    if log is not None:
+        log.log_map([r.to_dict() for r in rocks], clouds)
+        log.close()
+    data = {"format": "opal-map/1", "clip": str(clip.path), "clip_name": clip.info.name, "frames": summary.frames,
             "rocks": [r.to_dict() for r in rocks], "trajectory": trajectory,
             "tracks": final["tracks"], "zones": list(summary.zones), "codes": summary.codes}
     (out / "map.json").write_text(json.dumps(data, indent=1))
@@ -260,12 +323,21 @@ def draw_map(path: Path, data: dict[str, Any], config: Config) -> None:
     fig.colorbar(sm, ax=ax, shrink=0.7, label="rock height (m)")
     ax.set_xlabel("world y (m, left +)")
     ax.set_ylabel("world x (m, forward at start)")
-    ax.invert_xaxis()
-    ax.set_aspect("equal")
+    # limits round everything drawn (at least MAP_MIN_SPAN_M a side), equal metres on both axes: the
+    # shorter side grows to fill the figure instead of a straight walk shrinking into a strip
+    drawn = np.vstack([trajectory[:, :2]] + [np.array(line.get_xydata())[:, ::-1] for line in ax.get_lines()]
+                      + [np.array([[*p.center[::-1]]]) + np.array([[-1, -1], [1, 1]]) * [p.height / 2, p.width / 2]
+                         for p in ax.patches])
+    lo, hi = drawn.min(axis=0) - MAP_MARGIN_M, drawn.max(axis=0) + MAP_MARGIN_M
+    middle, half = (lo + hi) / 2, np.maximum((hi - lo) / 2, MAP_MIN_SPAN_M / 2)
+    ax.dataLim.set_points(np.array([middle[::-1] - half[::-1], middle[::-1] + half[::-1]]))
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.autoscale_view(tight=True)
+    ax.invert_xaxis()  # left (+y) on the left, as seen from above
     ax.grid(True, lw=0.3)
     ax.set_title(f"OPAL map: {len(data['rocks'])} rocks, {data['frames']} frames\n"
                  "ellipses: rock size + 2 sigma; lines: corridor and zones at the last pose", fontsize=9)
-    ax.legend(loc="lower left", fontsize=7)
+    ax.legend(loc="best", fontsize=7)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

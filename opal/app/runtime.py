@@ -150,9 +150,15 @@ def _detections_as_rocks(detections, pose: Pose) -> tuple:
                  for d in detections)
 
 
-def pose_unknown() -> FramePose:
+def pose_unknown(note: str = NO_ODOMETRY) -> FramePose:
     """The pose when there is no odometry at all: the start, doubted."""
-    return FramePose(pose=Pose(T_world_rover=np.eye(4)), stale=True, distance_m=0.0, note=NO_ODOMETRY)
+    return FramePose(pose=Pose(T_world_rover=np.eye(4)), stale=True, distance_m=0.0, note=note)
+
+
+def missing_logs_note(clip) -> str:
+    """Why a clip runs without odometry, for its report lines: the logs it lacks."""
+    missing = " and ".join(str(clip.source_of(name)) for name in ("odometry.csv", "imu.csv") if not clip.has(name))
+    return f"no odometry ({missing} absent): tracking in the rover frame, the pose held at the start"
 
 
 @dataclass(frozen=True, slots=True)
@@ -164,6 +170,7 @@ class RunSummary:
     codes: dict[int, int]
     report_path: str
     zones: tuple[str, ...]
+    odometry_note: str = ""  # why the run had no odometry, when it had none
 
 
 def open_odometry(clip, config: Config):
@@ -183,36 +190,68 @@ def open_odometry(clip, config: Config):
     for name, log_t in (("odometry.csv", legs.t_s), ("imu.csv", imu.t_s)):
         if log_t.size < 2 or log_t[0] > first + slack or log_t[-1] < last - slack:
             span = f"{log_t[0]:.2f}-{log_t[-1]:.2f} s" if log_t.size else "nothing"
-            raise InputError(clip.path / name, f"covers {span}, the clip's frames {first:.2f}-{last:.2f} s")
+            raise InputError(clip.source_of(name), f"covers {span}, the clip's frames {first:.2f}-{last:.2f} s")
     return Odometry.from_logs(legs, imu, config.odometry, t_world_s=first)
 
 
+def clip_record(clip) -> dict[str, str]:
+    """What a checkpoint records of its clip: the name and a digest of its content."""
+    return {"name": clip.info.name, "identity": clip.identity()}
+
+
+def resume_from(runtime: Runtime, state_path, clip) -> None:
+    """Load the checkpoint of this clip into ``runtime``.
+
+    Raises:
+        InputError: Naming the checkpoint: unreadable, or of another clip (or of none recorded).
+    """
+    from opal.status import InputError
+
+    try:
+        extra = runtime.load(state_path)
+    except ValueError as exc:
+        raise InputError(state_path, str(exc).removeprefix(f"{state_path}: ")) from None
+    recorded, this = extra.get("clip"), clip_record(clip)
+    if recorded != this:
+        whose = (f"the checkpoint of clip {recorded.get('name')!r} ({recorded.get('identity')})"
+                 if isinstance(recorded, dict) else "a checkpoint that records no clip")
+        raise InputError(state_path, f"is {whose}, not of {this['name']!r} ({this['identity']}): "
+                                     "run without --resume, or give this clip's checkpoint with --state")
+
+
 def run_clip(clip_path, config: Config, report_path, *, resume: bool = False, state_path=None,
-             progress=None, on_frame=None, tracking: bool = True) -> RunSummary:
-    """Stream a clip through the runtime, a report line per frame, checkpointing the memory.
+             progress=None, on_frame=None, tracking: bool = True, calibration=None) -> RunSummary:
+    """Stream a clip (or a ROS bag) through the runtime, a report line per frame, checkpointing the memory.
 
     Args:
+        clip_path: A clip folder or bag, or a clip already opened (``open_source``).
         report_path: The JSONL report to write (on resume: kept up to the checkpoint, then appended).
         state_path: The checkpoint (default: the report's path + ".state.json").
-        progress: Called with (done, total) after each frame.
+        progress: Called with (done, total): (0, total) first, then after each frame.
         on_frame: Called with (report, pair, detection result, frame pose) after each frame.
         tracking: False runs the memoryless per-frame detector alone (a baseline for analysis).
+        calibration: A calibration.yaml replacing a bag's CameraInfo (bags only).
     """
     import json
+    from contextlib import nullcontext
     from pathlib import Path
 
-    from opal.clip import open_clip
+    from opal.app.source import open_source
 
     report_path = Path(report_path)
     state_path = Path(state_path) if state_path else report_path.with_name(report_path.name + ".state.json")
     codes: dict[int, int] = {}
     zones: list[str] = []
-    with open_clip(clip_path) as clip:
+    opened = hasattr(clip_path, "iter_pairs")  # a clip the caller opened (and closes)
+    with nullcontext(clip_path) if opened else open_source(clip_path, config, calibration=calibration) as clip:
         odometry = open_odometry(clip, config)
+        note = missing_logs_note(clip) if odometry is None else ""
+        no_pose = pose_unknown(note) if odometry is None else None
         runtime = Runtime(clip.calibration, config, tracking=tracking)
+        record = clip_record(clip)
         resumed_from = None
         if resume and state_path.exists():
-            runtime.load(state_path)
+            resume_from(runtime, state_path, clip)
             resumed_from = runtime.state.last_frame
             kept = []
             if report_path.exists():
@@ -226,21 +265,23 @@ def run_clip(clip_path, config: Config, report_path, *, resume: bool = False, st
         report_path.parent.mkdir(parents=True, exist_ok=True)
         total = len(clip)
         every = config.map.checkpoint_every_frames
+        if progress is not None:
+            progress(0, total)
         with report_path.open("a" if resumed_from is not None else "w", encoding="utf-8") as out:
             for done, (frame, t_s, pair) in enumerate(clip.iter_pairs(), start=1):
                 if resumed_from is not None and frame <= resumed_from:
                     continue
-                frame_pose = odometry.pose_at(t_s) if odometry is not None else pose_unknown()
+                frame_pose = odometry.pose_at(t_s) if odometry is not None else no_pose
                 report, result = runtime.process(frame, t_s, pair, frame_pose)
                 out.write(json.dumps(report) + "\n")
                 out.flush()
                 codes[report["code"]] = codes.get(report["code"], 0) + 1
                 zones.append(report["zone"])
                 if done % every == 0 or done == total:
-                    runtime.save(state_path)
+                    runtime.save(state_path, clip=record)
                 if on_frame is not None:
                     on_frame(report, pair, result, frame_pose)
                 if progress is not None:
                     progress(done, total)
     return RunSummary(frames=sum(codes.values()), resumed_from=resumed_from, codes=codes,
-                      report_path=str(report_path), zones=tuple(zones))
+                      report_path=str(report_path), zones=tuple(zones), odometry_note=note)

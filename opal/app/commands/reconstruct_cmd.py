@@ -6,11 +6,13 @@ import argparse
 from pathlib import Path
 
 from opal.app.config import Config
+from opal.app.source import BAG_HELP, add_bag_arguments, with_bag_topics
 
 EXAMPLE = """\
 example:
   opal reconstruct clips/two_rocks --out out/two_rocks_map
-  # then look at out/two_rocks_map/map.png and annotated.mp4
+  # then look at out/two_rocks_map/map.png and annotated.mp4 (H.264: a browser plays it)
+  opal reconstruct walk.mcap --out out/walk --rerun out/walk/map.rrd   # a ROS bag; open the .rrd with rerun
 """
 
 
@@ -24,9 +26,13 @@ def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentP
                     "map.png and annotated.mp4 into --out.",
         epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("clip", help="clip folder (opal-clip/1)")
+    parser.add_argument("clip", help=f"clip folder (opal-clip/1), or {BAG_HELP}")
     parser.add_argument("--out", type=Path, required=True, help="output folder")
+    parser.add_argument("--rerun", type=Path, metavar="FILE.rrd",
+                        help="also write a Rerun recording: images, boxes, disparity, 3D map with uncertainty, "
+                             "trajectory, zone and closest distance (needs rerun-sdk)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_bag_arguments(parser)
     parser.set_defaults(run=run)
 
 
@@ -35,9 +41,11 @@ def run(args: argparse.Namespace, config: Config) -> int:
     from opal.app.progress import progress_bar
     from opal.app.reconstruct import reconstruct
 
+    config = with_bag_topics(config, args)
     bar, progress = progress_bar("opal reconstruct", args.quiet)
     with bar:
-        data = reconstruct(args.clip, args.out, config, progress=progress)
+        data = reconstruct(args.clip, args.out, config, progress=progress, calibration=args.calibration,
+                           rerun=args.rerun)
     print(f"{data['frames']} frames, {len(data['rocks'])} rocks mapped")
     for rock in data["rocks"]:
         x, y, _ = rock["center_m"]
@@ -45,4 +53,6 @@ def run(args: argparse.Namespace, config: Config) -> int:
               f"{100 * rock['size_m'][0]:4.1f} cm wide, {rock['points']} points")
     for name in ("map.png", "annotated.mp4", "rocks.ply", "map.json", "report.jsonl"):
         print(f"  {args.out / name}")
+    if args.rerun:
+        print(f"  {args.rerun} (open with: rerun {args.rerun})")
     return 0

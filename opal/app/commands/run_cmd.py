@@ -6,12 +6,16 @@ import argparse
 from pathlib import Path
 
 from opal.app.config import Config
+from opal.app.source import add_bag_arguments, with_bag_topics
+from opal.bag import is_bag
 
 EXAMPLE = """\
 example:
   opal run clips/two_rocks --report out/two_rocks.jsonl
   opal run clips/two_rocks --report out/two_rocks.jsonl --resume   # after a crash: go on from the checkpoint
   opal run stereo.mp4 --calibration calib.yaml --odometry odo.csv --imu imu.csv   # a StereoPi recording
+  opal run walk.mcap --report out/walk.jsonl      # a ROS bag (topics found by type and name: opal inspect walk.mcap)
+  opal run walk/ --left-topic /cam/left/image_raw --right-topic /cam/right/image_raw --calibration calib.yaml
 """
 
 
@@ -25,17 +29,24 @@ def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentP
                     "with its code and the run goes on.",
         epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("clip", help="clip folder (opal-clip/1), or a side-by-side stereo video with --calibration")
-    parser.add_argument("--calibration", type=Path, help="calibration.yaml, for a video")
+    parser.add_argument("clip", help="clip folder (opal-clip/1), a ROS bag (rosbag2 folder, .mcap, .db3, .bag), "
+                                     "or a side-by-side stereo video with --calibration")
+    parser.add_argument("--calibration", type=Path,
+                        help="calibration.yaml: for a video; for a bag, instead of its CameraInfo topics")
     parser.add_argument("--odometry", type=Path, help="odometry.csv (t_s,left_rev,right_rev), for a video")
     parser.add_argument("--imu", type=Path, help="imu.csv (t_s,gx,gy,gz,ax,ay,az), for a video")
     parser.add_argument("--fps", type=float, help="the video's frame rate, when its container does not say")
-    parser.add_argument("--report", type=Path, help="JSONL report to write (default: CLIP/report.jsonl)")
+    parser.add_argument("--report", type=Path, help="JSONL report to write (default: CLIP/report.jsonl; "
+                                                     "for a bag BAG.report.jsonl beside it)")
     parser.add_argument("--state", type=Path, help="checkpoint file (default: REPORT.state.json)")
     parser.add_argument("--resume", action="store_true", help="continue from the checkpoint")
     parser.add_argument("--no-tracking", action="store_true",
                         help="the per-frame detector alone, no memory (a baseline for opal analyze --compare)")
+    parser.add_argument("--rerun", type=Path, metavar="FILE.rrd",
+                        help="also write a Rerun recording of the run (images, boxes, disparity, tracks in 3D, "
+                             "trajectory, zone, closest distance; needs rerun-sdk)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_bag_arguments(parser, calibration=False)
     parser.set_defaults(run=run)
 
 
@@ -46,7 +57,13 @@ def run(args: argparse.Namespace, config: Config) -> int:
     from opal.status import InputError
 
     clip = Path(args.clip)
-    if clip.is_file():
+    config = with_bag_topics(config, args)
+    calibration = None
+    if is_bag(clip):
+        if args.odometry or args.imu:
+            raise InputError(clip, "a bag has its own IMU and legs topics (--imu-topic, --legs-topic), not --odometry/--imu")
+        calibration = args.calibration
+    elif clip.is_file():
         from opal.clip import clip_from_video
 
         if args.calibration is None:
@@ -56,19 +73,34 @@ def run(args: argparse.Namespace, config: Config) -> int:
         report = args.report or clip.with_suffix(".report.jsonl")
         clip = clip_from_video(clip, args.calibration, report.with_name(report.stem + ".clip"),
                                odometry=args.odometry, imu=args.imu, fps=args.fps)
-        if args.odometry is None:
-            print("no odometry: the pose is held at the start, every frame reports code 12")
     elif args.calibration or args.odometry or args.imu:
         raise InputError(clip, "--calibration, --odometry and --imu are for a video; a clip folder has its own")
-    report = args.report or clip / "report.jsonl"
+    if is_bag(clip):  # beside the bag, not inside a rosbag2 folder
+        report = args.report or clip.parent / f"{clip.stem if clip.is_file() else clip.name}.report.jsonl"
+    else:
+        report = args.report or clip / "report.jsonl"
     from opal.app.progress import progress_bar
 
+    log = None
+    if args.rerun:
+        from opal.app.rerun_log import RerunLog
+
+        log = RerunLog(args.rerun, max_disparity_px=config.stereo.num_disparities, name=Path(clip).name)
     bar, progress = progress_bar("opal run", args.quiet)
-    with bar:
-        summary = run_clip(clip, config, report, resume=args.resume, state_path=args.state, progress=progress,
-                           tracking=not args.no_tracking)
+    try:
+        with bar:
+            summary = run_clip(clip, config, report, resume=args.resume, state_path=args.state, progress=progress,
+                               tracking=not args.no_tracking, calibration=calibration,
+                               on_frame=log.on_frame if log else None)
+    finally:
+        if log is not None:
+            log.close()
+    if summary.odometry_note:
+        print(f"{summary.odometry_note}; every frame reports code 12")
     codes = ", ".join(f"{code}: {count}" for code, count in sorted(summary.codes.items()))
     resumed = f" (resumed after frame {summary.resumed_from})" if summary.resumed_from is not None else ""
     print(f"{summary.frames} frames{resumed}; status codes {codes or 'none'}; final zone "
           f"{summary.zones[-1] if summary.zones else 'none'} -> {summary.report_path}")
+    if log is not None:
+        print(f"Rerun recording -> {args.rerun} (open with: rerun {args.rerun})")
     return 0

@@ -1,0 +1,613 @@
+"""Read a ROS bag as a clip: stereo pairs, calibration, IMU and leg logs.
+
+The topics are chosen by message type and, for the cameras, by ``left``/``right`` in their
+names (:func:`choose_topics`; the ``bag`` config section or ``--left-topic`` etc. choose
+instead). Opening the bag reads every image message's header stamp once and pairs left and
+right by stamp (:func:`pair_stamps`); an image without a partner is a frame of its own that
+reads as code 20, so nothing is dropped unseen. Images are decoded only when a frame is read.
+
+Conventions taken from ROS: header stamps are the time of the data (the bag's receive time where
+a stamp is zero); the IMU message is in the rover frame (REP 103: x forward, y left, z up, the
+acceleration with gravity); a tripod's ``JointState`` position is its shaft angle in radians,
+cumulative (an angle wrapped to +-pi is unwrapped), so revolutions = angle / 2 pi. The
+calibration comes from the two ``CameraInfo`` topics (K, D, R, P: see
+:func:`calibration_from_camera_info`), the mount from the config, unless a calibration.yaml is
+given.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import math
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from opal.bag import require_rosbags
+from opal.bag.config import BagConfig
+from opal.calibration import Mount, StereoCalibration, calibration_to_dict
+from opal.clip import (
+    ClipInfo,
+    FrameTimes,
+    ImuLog,
+    OdometryLog,
+    StereoLayout,
+    StereoPair,
+    Truth,
+    check_image,
+    decode_image,
+)
+from opal.status import FrameError, InputError
+
+log = logging.getLogger(__name__)
+
+IMAGE = "sensor_msgs/msg/Image"
+COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
+IMAGE_TYPES = (IMAGE, COMPRESSED_IMAGE)
+CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
+IMU = "sensor_msgs/msg/Imu"
+JOINT_STATE = "sensor_msgs/msg/JointState"
+# raw Image encodings OPAL takes: channels in the message, conversion to gray or BGR
+ENCODINGS = {"mono8": (1, None), "8UC1": (1, None), "bgr8": (3, None), "8UC3": (3, None),
+             "rgb8": (3, cv2.COLOR_RGB2BGR), "bgra8": (4, cv2.COLOR_BGRA2BGR),
+             "8UC4": (4, cv2.COLOR_BGRA2BGR), "rgba8": (4, cv2.COLOR_RGBA2BGR)}
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class BagOptions:
+    """How to read a bag: the config's ``bag`` section, the camera mount, and a calibration
+    that replaces the bag's CameraInfo (``--calibration``; its own mount then counts)."""
+
+    config: BagConfig = field(default_factory=BagConfig)
+    mount: Mount = field(default_factory=lambda: Mount(height_m=0.10))
+    calibration: StereoCalibration | None = None
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TopicChoice:
+    """The topics a bag is read from; None where the bag has none (and it was not named)."""
+
+    left: str | None = None
+    right: str | None = None
+    stereo: str | None = None  # one side-by-side image topic instead of left and right
+    left_info: str | None = None
+    right_info: str | None = None
+    imu: str | None = None
+    legs: str | None = None
+
+    def roles(self) -> dict[str, str]:
+        """Topic -> what it is used as."""
+        named = (("left", "left images"), ("right", "right images"), ("stereo", "side-by-side images"),
+                 ("left_info", "left calibration"), ("right_info", "right calibration"),
+                 ("imu", "IMU"), ("legs", "legs (odometry)"))
+        return {getattr(self, name): role for name, role in named if getattr(self, name)}
+
+
+def _choose_one(role: str, candidates: Sequence[str], where: Path, option: str) -> str | None:
+    if len(candidates) > 1:
+        raise InputError(where, f"several {role} topics ({', '.join(candidates)}): choose one with {option}")
+    return candidates[0] if candidates else None
+
+
+def _named(topic: str, types: Mapping[str, str], allowed: Sequence[str], where: Path, option: str) -> str:
+    if topic not in types:
+        raise InputError(where, f"{option} {topic}: no such topic (topics: {', '.join(sorted(types))})")
+    if types[topic] not in allowed:
+        raise InputError(where, f"{option} {topic}: is {types[topic]}, expected {' or '.join(allowed)}")
+    return topic
+
+
+def _camera_candidates(images: Sequence[str], types: Mapping[str, str], side: str) -> list[str]:
+    """Image topics of one side: named ``side``; a compressed copy (X/compressed beside X) and
+    processed images (when some are ``raw``: OPAL rectifies itself) left out."""
+    found = [t for t in images if side in t.lower()]
+    found = [t for t in found if not (types[t] == COMPRESSED_IMAGE and t.rsplit("/", 1)[0] in found)]
+    raw = [t for t in found if "raw" in t.lower()]
+    return raw or found
+
+
+def _info_for(image_topic: str, infos: Sequence[str], side: str) -> str | None:
+    """The CameraInfo beside an image topic: the one of the longest namespace the image's
+    topic is in (``/stereo/left/camera_info`` for ``/stereo/left/image_raw``)."""
+    inside = [t for t in infos if image_topic.startswith(t.rsplit("/", 1)[0] + "/")]
+    if inside:
+        return max(inside, key=len)
+    named = [t for t in infos if side in t.lower()]
+    return named[0] if len(named) == 1 else None
+
+
+def choose_topics(types: Mapping[str, str], config: BagConfig, *, where: Path) -> TopicChoice:
+    """Choose the topics of the cameras, their calibration, the IMU and the legs.
+
+    Args:
+        types: Topic -> message type, as in the bag.
+        config: Topics named there are taken as they are (and checked); the rest are found.
+        where: The bag, for error messages.
+
+    Raises:
+        InputError: A named topic is missing or of the wrong type, no camera topics are found,
+            or a role has several candidates (the message lists them and the option to choose).
+    """
+    images = sorted(t for t, kind in types.items() if kind in IMAGE_TYPES)
+    infos = sorted(t for t, kind in types.items() if kind == CAMERA_INFO)
+    left = right = stereo = None
+    if config.stereo_topic:
+        stereo = _named(config.stereo_topic, types, IMAGE_TYPES, where, "--stereo-topic")
+    else:
+        if config.left_topic:
+            left = _named(config.left_topic, types, IMAGE_TYPES, where, "--left-topic")
+        else:
+            left = _choose_one("left image", _camera_candidates(images, types, "left"), where, "--left-topic")
+        if config.right_topic:
+            right = _named(config.right_topic, types, IMAGE_TYPES, where, "--right-topic")
+        else:
+            right = _choose_one("right image", _camera_candidates(images, types, "right"), where, "--right-topic")
+        if left is None and right is None and len(images) == 1:
+            stereo = images[0]  # one image topic, named for neither side: a side-by-side camera
+        elif left is None or right is None:
+            missing = "left" if left is None else "right"
+            raise InputError(where, f"no {missing} image topic found (image topics: {', '.join(images) or 'none'}): "
+                                    f"name it with --{missing}-topic, or --stereo-topic for a side-by-side one")
+        if left is not None and left == right:
+            raise InputError(where, f"{left} is given as both the left and the right images")
+    if stereo:
+        left_info = _info_for(stereo, [t for t in infos if "right" not in t.lower()], "left")
+        right_info = _info_for(stereo, [t for t in infos if "left" not in t.lower()], "right")
+        if left_info == right_info:
+            left_info = right_info = None  # one CameraInfo cannot describe a pair
+    else:
+        left_info, right_info = _info_for(left, infos, "left"), _info_for(right, infos, "right")
+    imus = sorted(t for t, kind in types.items() if kind == IMU)
+    imu = (_named(config.imu_topic, types, (IMU,), where, "--imu-topic") if config.imu_topic
+           else _choose_one("IMU", imus, where, "--imu-topic"))
+    joints = sorted(t for t, kind in types.items() if kind == JOINT_STATE)
+    legs = (_named(config.legs_topic, types, (JOINT_STATE,), where, "--legs-topic") if config.legs_topic
+            else _choose_one("JointState", joints, where, "--legs-topic"))
+    return TopicChoice(left=left, right=right, stereo=stereo, left_info=left_info, right_info=right_info,
+                       imu=imu, legs=legs)
+
+
+def pair_stamps(left_ns: np.ndarray, right_ns: np.ndarray, tolerance_ns: int) -> list[tuple[int | None, int | None]]:
+    """Pair left and right images by header stamp: each with the other side's nearest, when
+    that one's nearest is it too and they are at most ``tolerance_ns`` apart.
+
+    Args:
+        left_ns, right_ns: (N,) and (M,) int64 stamps, each increasing.
+
+    Returns:
+        (left index or None, right index or None) for every image, in time order (a pair at the
+        left's stamp); an image without a partner comes with None for the other side.
+    """
+    left_ns, right_ns = np.asarray(left_ns, np.int64), np.asarray(right_ns, np.int64)
+
+    def nearest(of: np.ndarray, among: np.ndarray) -> np.ndarray:
+        if among.size == 0:
+            return np.full(of.size, -1)
+        j = np.clip(np.searchsorted(among, of), 1, max(among.size - 1, 1))
+        before = np.clip(j - 1, 0, among.size - 1)
+        after = np.clip(j, 0, among.size - 1)
+        return np.where(np.abs(of - among[before]) <= np.abs(among[after] - of), before, after)
+
+    to_right, to_left = nearest(left_ns, right_ns), nearest(right_ns, left_ns)
+    paired_right: set[int] = set()
+    items: list[tuple[int, int | None, int | None]] = []
+    for i, j in enumerate(to_right):
+        if j >= 0 and to_left[j] == i and abs(int(left_ns[i]) - int(right_ns[j])) <= tolerance_ns:
+            items.append((int(left_ns[i]), i, int(j)))
+            paired_right.add(int(j))
+        else:
+            items.append((int(left_ns[i]), i, None))
+    items += [(int(right_ns[j]), None, j) for j in range(right_ns.size) if j not in paired_right]
+    items.sort(key=lambda item: (item[0], item[1] is None))
+    return [(i, j) for _, i, j in items]
+
+
+def _field(message: Any, name: str) -> Any:
+    """A message field by its ROS 2 name, or its ROS 1 one (CameraInfo's K, D, R, P)."""
+    return getattr(message, name) if hasattr(message, name) else getattr(message, name.upper())
+
+
+def stamp_ns(message: Any) -> int:
+    """A message's header stamp in nanoseconds."""
+    stamp = message.header.stamp
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def calibration_from_camera_info(left: Any, right: Any, mount: Mount, *, where: str) -> StereoCalibration:
+    """The stereo calibration that two CameraInfo messages describe.
+
+    ROS gives each camera its raw intrinsics K and distortion D, the rotation R from its raw
+    frame to the common rectified frame, and the rectified projection P, whose right
+    P[0, 3] = -f' B (Tx; the baseline B). OpenCV's stereo convention (calibration.yaml) maps
+    left camera points into the right camera, x_r = R x_l + T: with t = (Tx / f', Ty / f', 0)
+    the right rectified camera's offset, R = R_r^T R_l and T = R_r^T t.
+
+    Raises:
+        InputError: Naming ``where``: a distortion model other than plumb_bob (or
+            rational_polynomial without its k4-k6), sizes that differ, no baseline in the right
+            P, or values that make no calibration.
+    """
+    sides = []
+    for name, info in (("left", left), ("right", right)):
+        model = str(info.distortion_model)
+        d = np.asarray(_field(info, "d"), np.float64).ravel()
+        if d.size == 0:
+            d = np.zeros(5)
+        elif model in ("plumb_bob", "rational_polynomial", "") and (d.size == 5 or (d.size == 8 and not np.any(d[5:]))):
+            d = d[:5]
+        else:
+            raise InputError(where, f"{name} camera_info: distortion model {model!r} with {d.size} coefficients is "
+                                    "not supported (plumb_bob: k1 k2 p1 p2 k3); give --calibration calibration.yaml")
+        K = np.asarray(_field(info, "k"), np.float64).reshape(3, 3)
+        R = np.asarray(_field(info, "r"), np.float64).reshape(3, 3)
+        P = np.asarray(_field(info, "p"), np.float64).reshape(3, 4)
+        sides.append((int(info.width), int(info.height), K, d, R, P))
+    (wl, hl, K_l, d_l, R_l, P_l), (wr, hr, K_r, d_r, R_r, P_r) = sides
+    if (wl, hl) != (wr, hr):
+        raise InputError(where, f"the left camera_info is {wl}x{hl}, the right {wr}x{hr}")
+    if P_r[0, 0] <= 0 or P_r[0, 3] == 0:
+        raise InputError(where, "the right camera_info's P has no baseline (P[0,3] = -f' B is 0): the stereo "
+                                "extrinsics are not in the bag; give --calibration calibration.yaml")
+    offset = np.array([(P_r[0, 3] - P_l[0, 3]) / P_r[0, 0], (P_r[1, 3] - P_l[1, 3]) / P_r[1, 1], 0.0])
+    try:
+        return StereoCalibration(image_size=(wl, hl), K_left=K_l, dist_left=d_l, K_right=K_r, dist_right=d_r,
+                                 R=R_r.T @ R_l, T_m=R_r.T @ offset, mount=mount)
+    except ValueError as exc:
+        raise InputError(where, f"the camera_info messages make no calibration: {exc}") from None
+
+
+def image_from_message(message: Any, msgtype: str, where: str, size: tuple[int, int] | None) -> np.ndarray:
+    """Decode an Image or CompressedImage message to 8-bit gray or BGR, checked against ``size``
+    (w, h; None: any size).
+
+    Raises:
+        FrameError: Code 20, naming ``where``: an unsupported encoding, data too short for its
+            rows, an image that does not decode, or the wrong size.
+    """
+    if msgtype == COMPRESSED_IMAGE:
+        data = np.asarray(message.data, np.uint8)
+        if size is None:
+            probe = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+            if probe is None:
+                raise FrameError(where, f"compressed image ({message.format!r}) does not decode")
+            size = (probe.shape[1], probe.shape[0])
+        return decode_image(data, where, size)
+    encoding = str(message.encoding)
+    if encoding not in ENCODINGS:
+        raise FrameError(where, f"image encoding {encoding!r} is not supported (8-bit: {', '.join(ENCODINGS)})")
+    channels, conversion = ENCODINGS[encoding]
+    h, w, step = int(message.height), int(message.width), int(message.step)
+    data = np.asarray(message.data, np.uint8).ravel()
+    if step < w * channels or data.size < step * h:
+        raise FrameError(where, f"image data is {data.size} bytes; {h} rows of {w} {encoding} pixels "
+                                f"(step {step}) need {max(step, w * channels) * h}")
+    image = data[: step * h].reshape(h, step)[:, : w * channels].reshape((h, w, channels) if channels > 1 else (h, w))
+    image = np.ascontiguousarray(image)
+    if conversion is not None:
+        image = cv2.cvtColor(image, conversion)
+    return check_image(image, where, size or (w, h))
+
+
+@dataclass(frozen=True, slots=True)
+class _Ref:
+    """Where an image message is: its bag timestamp, its rank among the topic's messages at that
+    timestamp, and its header stamp."""
+
+    log_ns: int
+    rank: int
+    stamp_ns: int
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TopicSummary:
+    """One topic of the bag, for ``opal inspect``."""
+
+    name: str
+    msgtype: str
+    count: int
+    rate_hz: float | None  # messages a second over the bag's span
+    role: str  # what OPAL uses it as, "" when unused
+
+
+class BagClip:
+    """An opened bag with the interface of :class:`opal.clip.Clip`. Use :func:`open_bag`."""
+
+    def __init__(self, path: Path, options: BagOptions) -> None:
+        require_rosbags(path)
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+
+        self.path = path
+        self.options = options
+        self.notes: list[str] = []  # what a user should know about the reading (inspect prints it)
+        try:
+            self._reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+            self._reader.open()
+        except Exception as exc:  # rosbags raises many kinds on a broken bag; one line for any
+            raise InputError(path, f"cannot be read as a ROS bag ({type(exc).__name__}: {exc})") from None
+        try:
+            self._open()
+        except BaseException:
+            self.close()
+            raise
+
+    # -- opening -----------------------------------------------------------------------------
+
+    def _open(self) -> None:
+        reader, config = self._reader, self.options.config
+        self._connections: dict[str, list[Any]] = {}
+        for connection in reader.connections:
+            self._connections.setdefault(connection.topic, []).append(connection)
+        types = {topic: conns[0].msgtype for topic, conns in self._connections.items()}
+        self.choice = choose_topics(types, config, where=self.path)
+        roles = self.choice.roles()
+        sides = ("stereo",) if self.choice.stereo else ("left", "right")
+        refs = {side: self._scan(getattr(self.choice, side)) for side in sides}
+        self.topics = tuple(
+            TopicSummary(name=topic, msgtype=types[topic], count=sum(c.msgcount for c in conns),
+                         rate_hz=self._rate(topic) if topic in roles else None, role=roles.get(topic, ""))
+            for topic, conns in sorted(self._connections.items()))
+        first = {side: self._read_image(getattr(self.choice, side), refs[side][0], None) for side in sides if refs[side]}
+        if not first:
+            raise InputError(self.path, f"no image messages on {', '.join(getattr(self.choice, s) for s in sides)}")
+        if self.choice.stereo:
+            h, w2 = first["stereo"].shape[:2]
+            size = (w2 // 2, h)
+            if w2 % 2:
+                raise InputError(self.path, f"{self.choice.stereo}: side-by-side images are {w2} pixels wide, an odd number")
+        else:
+            shapes = {side: image.shape[:2] for side, image in first.items()}
+            if len(set(shapes.values())) > 1:
+                raise InputError(self.path, f"the left images are {shapes['left'][1]}x{shapes['left'][0]}, "
+                                            f"the right {shapes['right'][1]}x{shapes['right'][0]}")
+            h, w = next(iter(shapes.values()))
+            size = (w, h)
+        self._size = size
+        main = refs["stereo" if self.choice.stereo else "left"] or refs.get("right", [])
+        stamps = np.array([r.stamp_ns for r in main], np.int64)
+        interval_ns = int(np.median(np.diff(stamps))) if stamps.size >= 2 else 1_000_000_000
+        if interval_ns <= 0:
+            raise InputError(self.path, "the image stamps do not advance (median interval 0)")
+        self.interval_s = interval_ns / 1e9
+        self.tolerance_s = config.pair_tolerance * self.interval_s
+        if self.choice.stereo:
+            self._frames = [(r, None) for r in refs["stereo"]]
+        else:
+            pairs = pair_stamps(np.array([r.stamp_ns for r in refs["left"]], np.int64),
+                                np.array([r.stamp_ns for r in refs["right"]], np.int64),
+                                int(round(self.tolerance_s * 1e9)))
+            self._frames = [(None if i is None else refs["left"][i], None if j is None else refs["right"][j])
+                            for i, j in pairs]
+        self.unpaired = {"left": sum(1 for a, b in self._frames if b is None and a is not None and not self.choice.stereo),
+                         "right": sum(1 for a, _ in self._frames if a is None)}
+        t_ns = np.array([(a or b).stamp_ns for a, b in self._frames], np.int64)
+        self.times = FrameTimes(frame=np.arange(t_ns.size, dtype=np.int64), t_s=t_ns / 1e9)
+        self.calibration = self.options.calibration or self._calibration()
+        if self.calibration.image_size != size:
+            raise InputError(self.path, f"the images are {size[0]}x{size[1]}, the calibration "
+                                        f"{self.calibration.image_size[0]}x{self.calibration.image_size[1]}")
+        self.info = ClipInfo(name=self.path.stem if self.path.is_file() else self.path.name, fps=1.0 / self.interval_s,
+                             image_size=size,
+                             stereo=StereoLayout.SIDE_BY_SIDE if self.choice.stereo else StereoLayout.PAIRS)
+
+    def _messages(self, topic: str, start: int | None = None, stop: int | None = None) -> Iterator[tuple[int, Any]]:
+        for connection, log_ns, raw in self._reader.messages(connections=self._connections[topic], start=start, stop=stop):
+            try:
+                message = self._reader.deserialize(raw, connection.msgtype)
+            except Exception as exc:  # a torn message: rosbags raises its own kinds
+                raise FrameError(f"{self.path} {topic}", f"message at {log_ns / 1e9:.3f} s does not deserialize "
+                                                         f"({type(exc).__name__})") from None
+            yield log_ns, message
+
+    def _scan(self, topic: str) -> list[_Ref]:
+        """Every image message's place and header stamp, in stamp order (one pass, no decoding)."""
+        refs, previous_log, rank, torn = [], None, 0, 0
+        iterator = self._reader.messages(connections=self._connections[topic])
+        for connection, log_ns, raw in iterator:
+            rank = rank + 1 if log_ns == previous_log else 0
+            previous_log = log_ns
+            try:
+                stamp = stamp_ns(self._reader.deserialize(raw, connection.msgtype))
+            except Exception:  # counted and said below: the frame is missing from the bag
+                torn += 1
+                continue
+            refs.append(_Ref(log_ns=log_ns, rank=rank, stamp_ns=stamp))
+        if len(refs) > 1 and not any(r.stamp_ns for r in refs):  # a driver that does not stamp
+            refs = [_Ref(log_ns=r.log_ns, rank=r.rank, stamp_ns=r.log_ns) for r in refs]
+            self.notes.append(f"{topic}: the images have no header stamps: timed by the bag's receive times")
+        refs.sort(key=lambda r: r.stamp_ns)
+        unique = [r for k, r in enumerate(refs) if k == 0 or r.stamp_ns != refs[k - 1].stamp_ns]
+        if torn:
+            self.notes.append(f"{topic}: {torn} messages do not deserialize: left out")
+        if len(unique) < len(refs):
+            self.notes.append(f"{topic}: {len(refs) - len(unique)} images repeat an earlier stamp: left out")
+        for note in self.notes:
+            log.warning("%s: %s", self.path, note)
+        return unique
+
+    def _rate(self, topic: str) -> float | None:
+        """Messages a second over the topic's own span (the bag's timestamps; no decoding)."""
+        times = [log_ns for _, log_ns, _ in self._reader.messages(connections=self._connections[topic])]
+        span_ns = times[-1] - times[0] if len(times) >= 2 else 0
+        return (len(times) - 1) * 1e9 / span_ns if span_ns > 0 else None
+
+    def _read_image(self, topic: str, ref: _Ref, size: tuple[int, int] | None) -> np.ndarray:
+        where = f"{self.path} {topic} at {ref.stamp_ns / 1e9:.3f} s"
+        msgtype = self._connections[topic][0].msgtype
+        for rank, (_, message) in enumerate(self._messages(topic, ref.log_ns, ref.log_ns + 1)):
+            if rank == ref.rank:
+                return image_from_message(message, msgtype, where, size)
+        raise FrameError(where, "image message not found again in the bag")
+
+    def _first(self, topic: str) -> Any:
+        for _, message in self._messages(topic):
+            return message
+        raise InputError(self.path, f"{topic}: no messages")
+
+    def _calibration(self) -> StereoCalibration:
+        if not (self.choice.left_info and self.choice.right_info):
+            raise InputError(self.path, "no CameraInfo topics for the left and right cameras: give --calibration "
+                                        "calibration.yaml (or name them: --left-topic beside its camera_info)")
+        return calibration_from_camera_info(self._first(self.choice.left_info), self._first(self.choice.right_info),
+                                            self.options.mount,
+                                            where=f"{self.path} {self.choice.left_info} + {self.choice.right_info}")
+
+    # -- the Clip interface ------------------------------------------------------------------
+
+    def __len__(self) -> int:
+        return len(self._frames)
+
+    def __enter__(self) -> BagClip:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Close the bag's files."""
+        reader, self._reader = getattr(self, "_reader", None), None
+        if reader is not None and reader.stack is not None:
+            reader.close()
+
+    def has(self, name: str) -> bool:
+        """Whether the bag has what the clip file ``name`` would hold (odometry.csv: the legs'
+        JointState topic, imu.csv: an Imu topic; never truth.json)."""
+        return {"odometry.csv": self.choice.legs, "imu.csv": self.choice.imu}.get(name) is not None
+
+    def source_of(self, name: str) -> str:
+        """Where the bag keeps what the clip file ``name`` would hold, for messages."""
+        topic = {"odometry.csv": self.choice.legs, "imu.csv": self.choice.imu}.get(name)
+        return f"{self.path} {topic}" if topic else f"{self.path} (no {name})"
+
+    def read_imu(self) -> ImuLog:
+        """The IMU topic as a log (header stamps; rad/s and m/s2 in the rover frame).
+
+        Raises:
+            InputError: When the topic has fewer than two messages or values that are not finite.
+        """
+        topic = self.choice.imu
+        rows = [(stamp_ns(m), log_ns, m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z,
+                 m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z)
+                for log_ns, m in self._log_messages(topic)]
+        table = self._log_table(topic, rows)
+        return ImuLog(t_s=table[:, 0], gyro_rad_s=table[:, 1:4], accel_m_s2=table[:, 4:7])
+
+    def read_odometry(self) -> OdometryLog:
+        """The legs' JointState topic as cumulative revolutions of each tripod.
+
+        Raises:
+            InputError: When no message names both joints (``bag.left_joint``/``right_joint``).
+        """
+        topic, config = self.choice.legs, self.options.config
+        rows, seen = [], set()
+        for log_ns, m in self._log_messages(topic):
+            names = list(m.name)
+            seen.update(names)
+            if config.left_joint in names and config.right_joint in names:
+                position = np.asarray(m.position, np.float64)
+                rows.append((stamp_ns(m), log_ns, position[names.index(config.left_joint)],
+                             position[names.index(config.right_joint)]))
+        if not rows:
+            raise InputError(self.source_of("odometry.csv"),
+                             f"no JointState names both {config.left_joint!r} and {config.right_joint!r} "
+                             f"(names seen: {', '.join(sorted(seen)) or 'none'}); set bag.left_joint and bag.right_joint")
+        table = self._log_table(topic, rows)
+        angles = table[:, 1:3]
+        if np.all(np.abs(angles) <= math.pi + 1e-9) and np.any(np.abs(np.diff(angles, axis=0)) > math.pi):
+            angles = np.unwrap(angles, axis=0)  # published wrapped to +-pi: made cumulative
+            self.notes.append(f"{topic}: the shaft angles are wrapped to +-pi: unwrapped")
+        return OdometryLog(t_s=table[:, 0], left_rev=angles[:, 0] / (2 * math.pi), right_rev=angles[:, 1] / (2 * math.pi))
+
+    def _log_messages(self, topic: str | None) -> Iterator[tuple[int, Any]]:
+        if topic is None:
+            raise InputError(self.path, "the bag has no such log topic")
+        try:
+            yield from self._messages(topic)
+        except FrameError as exc:
+            raise InputError(exc.path, exc.problem) from None
+
+    def _log_table(self, topic: str, rows: list[tuple]) -> np.ndarray:
+        """(stamp ns, bag time ns, values...) rows as (t_s, values...), sorted by stamp (the bag's
+        time when no message is stamped), repeated stamps left out, checked finite."""
+        stamps = np.array([r[0] for r in rows], np.int64)
+        if stamps.size > 1 and not stamps.any():
+            stamps = np.array([r[1] for r in rows], np.int64)
+            self.notes.append(f"{topic}: the messages have no header stamps: timed by the bag's receive times")
+        table = np.array([(0.0, *r[2:]) for r in rows], np.float64).reshape(len(rows), -1)
+        order = np.argsort(stamps, kind="stable")
+        table, stamps = table[order], stamps[order]
+        keep = np.concatenate([[True], np.diff(stamps) > 0]) if stamps.size else np.zeros(0, bool)
+        if not keep.all():
+            self.notes.append(f"{topic}: {int((~keep).sum())} messages repeat an earlier stamp: left out")
+        table, stamps = table[keep], stamps[keep]
+        table[:, 0] = stamps / 1e9
+        if table.shape[0] < 2:
+            raise InputError(f"{self.path} {topic}", f"{table.shape[0]} usable messages; at least 2 are needed")
+        if not np.all(np.isfinite(table)):
+            bad = int(np.argmax(~np.all(np.isfinite(table), axis=1)))
+            raise InputError(f"{self.path} {topic}", f"the message at {table[bad, 0]:.3f} s has a value that is not finite")
+        return table
+
+    def read_truth(self) -> Truth:
+        """A bag carries no truth.
+
+        Raises:
+            InputError: Always.
+        """
+        raise InputError(self.path, "a ROS bag carries no truth.json")
+
+    def identity(self) -> str:
+        """A digest of what the bag gives OPAL: topics, frame stamps, pairing and calibration."""
+        digest = hashlib.sha256()
+        digest.update(json.dumps([sorted(self.choice.roles().items()), [(t.name, t.count) for t in self.topics],
+                                  calibration_to_dict(self.calibration)], sort_keys=True).encode())
+        for left, right in self._frames:
+            digest.update(f"{left and left.stamp_ns},{right and right.stamp_ns};".encode())
+        return digest.hexdigest()[:16]
+
+    def read_pair(self, index: int) -> StereoPair:
+        """Read the ``index``-th frame (in stamp order).
+
+        Raises:
+            FrameError: Code 20: an image without its partner, or one that does not decode.
+            IndexError: When ``index`` is outside the bag's frames.
+        """
+        if not 0 <= index < len(self):
+            raise IndexError(f"frame index {index} outside the bag's {len(self)} frames")
+        left, right = self._frames[index]
+        t_s = float(self.times.t_s[index])
+        if self.choice.stereo:
+            both = self._read_image(self.choice.stereo, left, (2 * self._size[0], self._size[1]))
+            w = self._size[0]
+            return StereoPair(frame=index, t_s=t_s, left=both[:, :w], right=both[:, w:])
+        tolerance = (f"within {1000 * self.tolerance_s:.1f} ms (bag.pair_tolerance {self.options.config.pair_tolerance:g} "
+                     f"of the {1000 * self.interval_s:.1f} ms frame interval)")
+        if right is None:
+            raise FrameError(f"{self.path} {self.choice.left}", f"the left image at {t_s:.3f} s has no right image {tolerance}")
+        if left is None:
+            raise FrameError(f"{self.path} {self.choice.right}", f"the right image at {t_s:.3f} s has no left image {tolerance}")
+        return StereoPair(frame=index, t_s=t_s, left=self._read_image(self.choice.left, left, self._size),
+                          right=self._read_image(self.choice.right, right, self._size))
+
+    def iter_pairs(self) -> Iterator[tuple[int, float, StereoPair | FrameError]]:
+        """Yield (frame, t_s, pair or the FrameError of that frame) for every frame, in order."""
+        for index in range(len(self)):
+            try:
+                yield index, float(self.times.t_s[index]), self.read_pair(index)
+            except FrameError as exc:
+                yield index, float(self.times.t_s[index]), exc
+
+
+def open_bag(path: str | Path, options: BagOptions | None = None) -> BagClip:
+    """Open a ROS bag as a clip (see the module's conventions).
+
+    Raises:
+        InputError: One line naming the bag (and topic) and the problem.
+    """
+    return BagClip(Path(path), options or BagOptions())
