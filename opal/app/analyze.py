@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import html
 import io
 import json
 from pathlib import Path
@@ -15,12 +16,14 @@ from opal.app.scoring import CountRule, match_frame
 from opal.app.track_metrics import FrameBoxes, tracking_metrics
 from opal.clip import Truth
 from opal.cluster import box_iou
+from opal.status import InputError
 
 BANDS = ((0.3, 0.7), (0.7, 1.2), (1.2, 2.0))
 ZONES = ("clear", "stop", "danger", "blind")
 SEVERITY = {z: i for i, z in enumerate(ZONES)}
 
 
+UNSCORED_COLOUR = "tab:purple"  # detections neither scored right nor wrong (CountRule leaves the rock out)
 CELL_M = 0.15  # NASA Lunar Autonomy Challenge map cells
 HEIGHT_OK_M = 0.05
 
@@ -78,24 +81,74 @@ def score_map(mapped: dict[str, Any], truth: Truth, *, obstacle_height_m: float)
             "rocks": rocks}
 
 
+def report_file(path: str | Path) -> Path:
+    """The report.jsonl of a run given as the file or as a reconstruct folder."""
+    path = Path(path)
+    return path / "report.jsonl" if path.is_dir() else path
+
+
 def read_run(path: str | Path) -> list[dict[str, Any]]:
     """A run: a report.jsonl, or a reconstruct folder holding one.
 
     Raises:
-        ValueError: Naming the file and the line that is no report.
+        InputError: Naming the file (once) and the line that is no report.
     """
-    path = Path(path)
-    if path.is_dir():
-        path = path / "report.jsonl"
+    path = report_file(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(path, "not found (a report.jsonl, or a folder of opal reconstruct)") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(path, f"cannot read ({exc})") from None
     lines = []
-    for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+    for number, line in enumerate(text.splitlines(), start=1):
         try:
             report = json.loads(line)
-            report["frame"], report["zone"], report["detections"]  # noqa: B018 - the fields it needs
+            report["frame"], report["t_s"], report["zone"], report["detections"]  # noqa: B018 - the fields it needs
         except (ValueError, KeyError, TypeError):
-            raise ValueError(f"{path}: line {number} is not a report line") from None
+            raise InputError(path, f"line {number} is not a report line") from None
         lines.append(report)
     return lines
+
+
+def run_clip_name(path: str | Path) -> str | None:
+    """The name of the clip a run was made of, as its checkpoint (or map.json) records it."""
+    report = report_file(path)
+    for source, get in ((report.with_name(report.name + ".state.json"), lambda d: d["extra"]["clip"]["name"]),
+                        (report.with_name("map.json"), lambda d: d["clip_name"])):
+        try:
+            return str(get(json.loads(source.read_text(encoding="utf-8"))))
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+    return None
+
+
+def truth_clip_name(truth_path: str | Path) -> str | None:
+    """The name of the clip a truth.json belongs to: the clip.yaml beside it, if any."""
+    import yaml
+
+    try:
+        return str(yaml.safe_load((Path(truth_path).parent / "clip.yaml").read_text(encoding="utf-8"))["name"])
+    except (OSError, ValueError, KeyError, TypeError, yaml.YAMLError):
+        return None
+
+
+def check_truth_of_run(reports: list[dict[str, Any]], truth: Truth, *, run_clip: str | None,
+                       truth_clip: str | None) -> str | None:
+    """Why the truth is not of this run, or None when it is: the clips' names (where both are
+    known), the number of frames, and each frame's time."""
+    if run_clip is not None and truth_clip is not None and run_clip != truth_clip:
+        return f"the run is of clip {run_clip!r}, the truth of clip {truth_clip!r}"
+    if len(reports) != len(truth.frames):
+        return f"the run has {len(reports)} frames, the truth {len(truth.frames)}"
+    times = {f.frame: f.t_s for f in truth.frames}
+    for report in reports:
+        t_s = times.get(report["frame"])
+        if t_s is None:
+            return f"the run's frame {report['frame']} is not in the truth"
+        if abs(t_s - float(report["t_s"])) > 1e-6:
+            return f"frame {report['frame']} is at {report['t_s']} s in the run, {t_s} s in the truth"
+    return None
 
 
 def analyze(reports: list[dict[str, Any]], truth: Truth, config: Config) -> dict[str, Any]:
@@ -209,20 +262,38 @@ def _error_band(errors: np.ndarray, lo: float, hi: float) -> dict[str, Any]:
     return {"n": int(sel.sum()), "rms_m": float(np.sqrt(np.mean(e[:, 1] ** 2))), "inside_2_sigma": float(e[:, 2].mean())}
 
 
+# (name, value of the metrics, what it means): the terminal summary and the HTML report's table
+METRICS = (
+    ("precision", lambda m: m["detection"]["precision"],
+     "share of the per-frame detections that lie on a counted rock (box IoU >= 0.5)"),
+    ("recall", lambda m: m["detection"]["recall"],
+     "share of the counted rocks (> 3 cm, 0.3-2 m ahead, at least half visible) detected in each frame"),
+    ("distance rms (m)", lambda m: m["distance"]["rms_error_m"],
+     "root mean square of the true positives' forward-distance errors"),
+    ("inside 2 sigma", lambda m: m["distance"]["inside_2_sigma"],
+     "share of those errors within twice the stereo error model's sigma at their distance"),
+    ("MOTA", lambda m: m["tracking"].get("MOTA"),
+     "multi-object tracking accuracy of the believed tracks: 1 - (misses + false tracks + id switches) / rocks"),
+    ("IDF1", lambda m: m["tracking"].get("IDF1"), "how long each rock keeps one track id (identity F1)"),
+    ("HOTA", lambda m: m["tracking"].get("HOTA"), "detection and association accuracy together (higher-order tracking)"),
+    ("ID switches", lambda m: m["tracking"].get("IDSW"), "times a rock's track id changed"),
+    ("unsafe frames", lambda m: m["safety"]["unsafe_frames"],
+     "frames whose reported zone is less severe than the true one (the rover would be bolder than it may)"),
+    ("false stops", lambda m: m["safety"]["false_stops"], "frames reported stop, danger or blind where the path was clear"),
+    ("glitch detections", lambda m: m["glitches"]["false_detections"],
+     "false detections in the frames with an injected sky glitch"),
+    ("glitches reported", lambda m: m["glitches"]["reached_the_report"],
+     "glitch frames whose reported closest obstacle is no rock: a glitch that reached the rover"),
+    ("map rock-cell F1", lambda m: (m.get("map") or {}).get("rock_cell_f1"),
+     "15 cm cells within 1.5 m of the path: agreement of mapped and true rock cells (reconstruct runs)"),
+    ("map height ok", lambda m: (m.get("map") or {}).get("height_ok_share"),
+     "share of those rock cells whose mapped height is within 5 cm of the truth"),
+)
+
+
 def summary_table(metrics: dict[str, Any], other: dict[str, Any] | None = None) -> str:
     """The terminal summary (a second column when comparing)."""
-    rows = [
-        ("precision", lambda m: m["detection"]["precision"]), ("recall", lambda m: m["detection"]["recall"]),
-        ("distance rms (m)", lambda m: m["distance"]["rms_error_m"]),
-        ("inside 2 sigma", lambda m: m["distance"]["inside_2_sigma"]),
-        ("MOTA", lambda m: m["tracking"].get("MOTA")), ("IDF1", lambda m: m["tracking"].get("IDF1")),
-        ("HOTA", lambda m: m["tracking"].get("HOTA")), ("ID switches", lambda m: m["tracking"].get("IDSW")),
-        ("unsafe frames", lambda m: m["safety"]["unsafe_frames"]), ("false stops", lambda m: m["safety"]["false_stops"]),
-        ("glitch detections", lambda m: m["glitches"]["false_detections"]),
-        ("glitches reported", lambda m: m["glitches"]["reached_the_report"]),
-        ("map rock-cell F1", lambda m: (m.get("map") or {}).get("rock_cell_f1")),
-        ("map height ok", lambda m: (m.get("map") or {}).get("height_ok_share")),
-    ]
+    rows = [(name, get) for name, get, _ in METRICS]
     lines = [f"{'metric':<20} {'run':>10}" + (f" {'compare':>10}" if other else "")]
     for name, get in rows:
         values = [get(metrics)] + ([get(other)] if other else [])
@@ -237,8 +308,14 @@ def _fmt(value) -> str:
 
 
 def write_html(path: Path, metrics: dict[str, Any], reports: list[dict[str, Any]], truth: Truth, config: Config,
-               other: dict[str, Any] | None = None) -> list[Path]:
-    """report.html with its pictures embedded; the pictures also as PNG beside it."""
+               other: dict[str, Any] | None = None, *, sources: dict[str, str | None] | None = None,
+               map_png: Path | None = None) -> list[Path]:
+    """report.html with its pictures embedded; the pictures also as PNG beside it.
+
+    Args:
+        sources: What was analysed, named at the top: ``run``, ``truth``, ``clip``, ``compare``.
+        map_png: The run's map.png (a reconstruct folder's), shown first when given.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -257,9 +334,10 @@ def write_html(path: Path, metrics: dict[str, Any], reports: list[dict[str, Any]
             continue
         boxes = np.array([d["box_px"] for d in report["detections"]], float).reshape(-1, 4)
         match = match_frame(boxes, frame, heights, CountRule())
-        tps = {i for i, _ in match.true_positives}
+        tps, fps = {i for i, _ in match.true_positives}, set(match.false_positives)
         for i, d in enumerate(report["detections"]):
-            ax.plot(report["frame"], d["distance_m"], "o", ms=3, color="tab:green" if i in tps else "tab:red")
+            colour = "tab:green" if i in tps else "tab:red" if i in fps else UNSCORED_COLOUR
+            ax.plot(report["frame"], d["distance_m"], "o", ms=3, color=colour)
         if report["closest"]:
             c = report["closest"]
             ax.errorbar(report["frame"], c["distance_m"], yerr=2 * c["distance_sigma_m"], fmt="_", color="tab:blue",
@@ -269,12 +347,19 @@ def write_html(path: Path, metrics: dict[str, Any], reports: list[dict[str, Any]
         ax.axhline(value, color=colour, lw=0.8, ls="--")
         ax.annotate(name, (0, value), fontsize=7, color=colour)
     d = metrics["detection"]
-    ax.set_title(f"per-frame detections (green TP, red FP), reported closest +-2 sigma (blue); "
-                 f"P {d['precision']:.2f} R {d['recall']:.2f}", fontsize=9)
+    rule = CountRule()
+    for label, colour in (("detection on a counted rock (true positive)", "tab:green"),
+                          ("detection on no rock (false positive)", "tab:red"),
+                          (f"not scored: on a rock outside {rule.min_distance_m:g}-{rule.max_distance_m:g} m "
+                           f"or under {rule.min_visible_fraction:.0%} visible", UNSCORED_COLOUR)):
+        ax.plot([], [], "o", ms=4, color=colour, label=label)
+    ax.plot([], [], "_", ms=8, color="tab:blue", label="reported closest +-2 sigma")
+    ax.set_title(f"per-frame detections and the reported closest rock; P {d['precision']:.2f} R {d['recall']:.2f}",
+                 fontsize=9)
     ax.set_xlabel("frame")
     ax.set_ylabel("forward distance (m)")
     ax.set_ylim(-0.4, 2.6)
-    ax.legend(fontsize=7, loc="upper right")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=3, frameon=False)  # off the data
     pictures.append(_save(fig, path.with_name("result_graph.png")))
     samples = np.array(metrics["distance"]["samples"]).reshape(-1, 3)
     fig, ax = plt.subplots(figsize=(5, 4), dpi=100)
@@ -319,14 +404,23 @@ def write_html(path: Path, metrics: dict[str, Any], reports: list[dict[str, Any]
     if rocks:
         ax.legend(fontsize=7, loc="upper left")
     pictures.append(_save(fig, path.with_name("track_timeline.png")))
+    shown = ([map_png] if map_png is not None else []) + pictures
     images = "".join(f'<figure><img alt="{p.stem}" src="data:image/png;base64,'
                      f'{base64.b64encode(p.read_bytes()).decode()}"><figcaption>{p.stem}</figcaption></figure>'
-                     for p in pictures)
-    table = summary_table(metrics, other).replace("&", "&amp;").replace("<", "&lt;")
+                     for p in shown)
+    named = "".join(f"<tr><th>{key}</th><td>{html.escape(str(value))}</td></tr>"
+                    for key, value in (sources or {}).items() if value)
+    rows = "".join(f"<tr><td>{name}</td><td class=n>{_fmt(get(metrics))}</td>"
+                   + (f"<td class=n>{_fmt(get(other))}</td>" if other else "") + f"<td>{html.escape(meaning)}</td></tr>"
+                   for name, get, meaning in METRICS)
+    head = "<tr><th>metric</th><th>run</th>" + ("<th>compare</th>" if other else "") + "<th>what it measures</th></tr>"
     path.write_text(f"""<!doctype html><html><head><meta charset="utf-8"><title>OPAL analysis</title>
 <style>body{{font-family:sans-serif;max-width:960px;margin:2em auto}}pre{{background:#f4f4f4;padding:1em}}
+table{{border-collapse:collapse;margin:1em 0}}td,th{{border-bottom:1px solid #ddd;padding:3px 8px;text-align:left;
+vertical-align:top}}td.n{{text-align:right;font-variant-numeric:tabular-nums}}
 figure{{display:inline-block;margin:0.5em}}img{{max-width:100%}}</style></head><body>
-<h1>OPAL run analysis</h1><p>{metrics['frames']} frames.</p><pre>{table}</pre>{images}
+<h1>OPAL run analysis</h1><table>{named}<tr><th>frames</th><td>{metrics['frames']}</td></tr></table>
+<table>{head}{rows}</table>{images}
 <h2>metrics.json</h2><pre>{json.dumps({k: v for k, v in metrics.items() if k not in ('distance', 'timeline')}, indent=1)}</pre>
 </body></html>""", encoding="utf-8")
     return pictures

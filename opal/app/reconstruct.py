@@ -279,8 +279,13 @@ def annotate(pair, report: dict[str, Any], size: tuple[int, int]) -> np.ndarray:
     return image
 
 
-def draw_map(path: Path, data: dict[str, Any], config: Config) -> None:
-    """Top-down map: trajectory, rocks as 2-sigma ellipses coloured by height, corridor, zone lines."""
+def draw_map(path: Path, data: dict[str, Any], config: Config) -> dict[str, Any]:
+    """Top-down map: trajectory, rocks as 2-sigma ellipses coloured by height, corridor, zone lines.
+
+    Returns:
+        Its layout: the world x and y limits (m), metres a pixel along each, and whether the
+        title lies inside the picture.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -340,4 +345,11 @@ def draw_map(path: Path, data: dict[str, Any], config: Config) -> None:
     ax.legend(loc="best", fontsize=7)
     fig.tight_layout()
     fig.savefig(path)
+    fig.canvas.draw()
+    box, title, canvas = ax.get_window_extent(), ax.title.get_window_extent(), fig.bbox
+    (y_left, y_right), (x_lo, x_hi) = ax.get_xlim(), ax.get_ylim()
+    layout = {"world_x_m": (x_lo, x_hi), "world_y_m": (min(y_left, y_right), max(y_left, y_right)),
+              "metres_per_px_x": (x_hi - x_lo) / box.height, "metres_per_px_y": abs(y_left - y_right) / box.width,
+              "title_inside": bool(title.x0 >= canvas.x0 and title.x1 <= canvas.x1 and title.y1 <= canvas.y1)}
     plt.close(fig)
+    return layout

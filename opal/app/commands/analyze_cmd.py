@@ -9,6 +9,9 @@ from pathlib import Path
 from opal.app.config import Config
 from opal.status import InputError
 
+# trackeval requires opencv-python, which would replace the contrib build's cv2: without its deps
+TRACKEVAL_INSTALL = "pip install 'opal-rover[analyze]' && pip install --no-deps trackeval==1.3.0"
+
 EXAMPLE = """\
 example:
   opal reconstruct clips/two_rocks --out out/two_rocks
@@ -36,15 +39,31 @@ def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentP
 
 def run(args: argparse.Namespace, config: Config) -> int:
     """Analyze, write, print the summary."""
-    from opal.app.analyze import analyze, read_map, read_run, score_map, summary_table, write_html
+    try:
+        import trackeval.metrics  # noqa: F401 - checked first: the tracking metrics need it
+    except ImportError:
+        raise InputError("opal analyze", f"needs TrackEval for MOTA/IDF1/HOTA: {TRACKEVAL_INSTALL}") from None
+    from opal.app.analyze import (
+        analyze,
+        check_truth_of_run,
+        read_map,
+        read_run,
+        run_clip_name,
+        score_map,
+        summary_table,
+        truth_clip_name,
+        write_html,
+    )
     from opal.clip import read_truth
 
     truth = read_truth(args.truth)
-    try:
-        reports = read_run(args.run_path)
-        other_reports = read_run(args.compare) if args.compare else None
-    except (OSError, ValueError) as exc:
-        raise InputError(args.run_path, str(exc)) from None
+    reports = read_run(args.run_path)
+    other_reports = read_run(args.compare) if args.compare else None
+    for path, lines in ((args.run_path, reports), (args.compare, other_reports)):
+        if lines is not None:
+            problem = check_truth_of_run(lines, truth, run_clip=run_clip_name(path), truth_clip=truth_clip_name(args.truth))
+            if problem:
+                raise InputError(args.truth, f"is not the truth of the run {path}: {problem}")
     metrics = analyze(reports, truth, config)
     other = analyze(other_reports, truth, config) if other_reports else None
     for result, path in ((metrics, args.run_path), (other, args.compare)):
@@ -53,7 +72,12 @@ def run(args: argparse.Namespace, config: Config) -> int:
             result["map"] = score_map(mapped, truth, obstacle_height_m=config.classify.obstacle_height_m)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "metrics.json").write_text(json.dumps({"run": metrics, "compare": other}, indent=1))
-    write_html(args.out / "report.html", metrics, reports, truth, config, other)
+    map_png = Path(args.run_path) / "map.png" if Path(args.run_path).is_dir() else Path(args.run_path).with_name("map.png")
+    write_html(args.out / "report.html", metrics, reports, truth, config, other,
+               sources={"run": str(args.run_path), "truth": str(args.truth),
+                        "clip": run_clip_name(args.run_path) or truth_clip_name(args.truth) or "not recorded",
+                        "compare": str(args.compare) if args.compare else None},
+               map_png=map_png if map_png.is_file() else None)
     print(summary_table(metrics, other))
     print(f"\n{args.out / 'metrics.json'}\n{args.out / 'report.html'}")
     return 0

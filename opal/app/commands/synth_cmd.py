@@ -8,9 +8,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from tqdm import tqdm
-
 from opal.app.config import Config
+from opal.app.progress import progress_bar
 from opal.clip import StereoLayout, open_clip
 from opal.status import InputError
 
@@ -48,6 +47,7 @@ def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentP
     parser.add_argument("--preview", action="store_true", help="write a contact sheet preview.png")
     parser.add_argument("--force", action="store_true", help="overwrite an existing output folder")
     parser.add_argument("--list", action="store_true", help="list scenarios and faults, then exit")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(run=run)
 
 
@@ -90,11 +90,8 @@ def run(args: argparse.Namespace, config: Config) -> int:
         if out.exists() and any(out.iterdir()) and not args.force:
             raise InputError(out, "exists and is not empty (use --force to overwrite)")
         start = time.perf_counter()
-        with tqdm(desc=name, unit="frame", leave=False) as bar:
-            def progress(done: int, total: int) -> None:
-                bar.total = total
-                bar.update(done - bar.n)
-
+        bar, progress = progress_bar(name, args.quiet)
+        with bar:
             try:
                 summary = synthesize_clip(
                     name, out, settings, camera=config.camera, synth=synth, zones=config.zones,

@@ -26,7 +26,7 @@ def test_main_no_command_prints_help(capsys):
     assert "usage: opal" in out and "inspect" in out and "config" in out
 
 
-@pytest.mark.parametrize("command", ["config", "inspect", "synth"])
+@pytest.mark.parametrize("command", ["config", "inspect", "synth", "export", "run", "reconstruct"])
 def test_every_command_help_has_an_example(capsys, command):
     with pytest.raises(SystemExit):
         main([command, "--help"])
@@ -91,6 +91,8 @@ def test_synth_writes_clip_and_preview(capsys, tmp_path: Path):
     small = ["--set", "camera.image_width_px=160", "--set", "camera.image_height_px=120"]
     out = tmp_path / "clip"
     assert main(["synth", "pass_rock", "--out", str(out), "--frames", "3", "--preview", *small]) == 0
+    bar = capsys.readouterr().err
+    assert "3/3" in bar and "0frame [" not in bar  # the bar knows its total from the start
     assert (out / "truth.json").is_file() and (out / "left" / "000002.png").is_file()
     sheet = cv2.imread(str(tmp_path / "clip" / "preview.png"))
     assert sheet is not None and sheet.shape[1] > 4 * 160
@@ -110,3 +112,29 @@ def test_synth_bad_arguments_one_line_exit_2(capsys, tmp_path: Path, argv, messa
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1
+
+
+def test_synth_quiet_shows_no_progress_bar(capsys, tmp_path: Path):
+    small = ["--set", "camera.image_width_px=160", "--set", "camera.image_height_px=120"]
+    assert main(["synth", "pass_rock", "--out", str(tmp_path / "clip"), "--frames", "1", "--quiet", *small]) == 0
+    captured = capsys.readouterr()
+    assert captured.err == "" and "pass_rock: 1 frames" in captured.out
+
+
+def test_progress_bar_starts_with_its_total(capsys):
+    from opal.app.progress import progress_bar
+
+    bar, progress = progress_bar("work")
+    with bar:
+        for done in range(4):
+            progress(done, 3)
+    err = capsys.readouterr().err
+    assert "0/3" in err and "3/3" in err and "?frame/s]" not in err.split("0/3")[0]
+
+
+def test_inspect_frames_csv_shorter_than_the_images(capsys, small_clip: Path):
+    lines = (small_clip / "frames.csv").read_text().splitlines()
+    (small_clip / "frames.csv").write_text("\n".join(lines[:3]) + "\n")  # frames 0 and 1 of 4
+    assert main(["inspect", str(small_clip)]) == 1
+    out = capsys.readouterr().out
+    assert "frames.csv lists 2 frames; 2 more image pairs are not in it (2, 3): they are never read" in out

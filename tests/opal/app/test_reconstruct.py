@@ -64,3 +64,52 @@ def test_demo_reuses_its_cached_clip_and_reports_the_glitches_rejected(rendered_
     assert "2 of 2 rejected; believed tracks that are no rock: 0" in printed
     assert printed.count("-> track #") == 2 and "not found" not in printed
     assert "danger" in printed and (tmp_path / "demo" / "map.png").is_file()
+
+
+VIDEO_PAGE = """<!doctype html><html><body><video id="v" src="annotated.mp4" muted playsinline></video>
+<pre id="out">pending</pre><script>
+const v = document.getElementById('v'), out = document.getElementById('out'), r = {};
+v.addEventListener('error', () => { r.error = v.error ? v.error.code : 'error'; out.textContent = JSON.stringify(r); });
+v.play().then(() => { r.start = v.currentTime; setTimeout(() => { r.ready = v.readyState; r.duration = v.duration;
+  r.now = v.currentTime; r.width = v.videoWidth; out.textContent = JSON.stringify(r); }, 1500); })
+ .catch(e => { r.error = String(e); out.textContent = JSON.stringify(r); });
+</script></body></html>"""
+
+
+@pytest.mark.slow
+def test_reconstruct_annotated_video_plays_in_a_browser(mapped):
+    """H.264 / yuv420p at 2 fps (the clip's 1 fps held to video.min_fps): headless Chromium
+    loads it, knows its length and plays it (an mp4v video fails here with error 4)."""
+    import subprocess
+
+    from tests.opal.app.test_analyze import chromium_or_skip
+
+    clip, out = mapped
+    page = out / "video.html"
+    page.write_text(VIDEO_PAGE)
+    dom = subprocess.run([chromium_or_skip(), "--headless", "--no-sandbox", "--disable-gpu",
+                          "--autoplay-policy=no-user-gesture-required", "--virtual-time-budget=5000", "--dump-dom",
+                          page.as_uri()], check=True, capture_output=True, text=True, timeout=120).stdout
+    state = json.loads(dom.split('<pre id="out">', 1)[1].split("</pre>", 1)[0])
+    frames = len(read_truth(clip / "truth.json").frames)
+    assert "error" not in state, state
+    assert state["ready"] >= 2 and state["width"] == 640  # HAVE_CURRENT_DATA or more: a frame is shown
+    assert state["duration"] == pytest.approx(frames / 2.0, abs=0.1)
+    assert state["now"] - state["start"] >= 0.5  # the time advances: it plays
+
+
+def test_draw_map_of_a_straight_walk_has_equal_axes_and_room_round_it(tmp_path: Path):
+    from opal.app.config import load_config
+    from opal.app.reconstruct import draw_map
+
+    walk = [[0.05 * i, 0.0, 0.0] for i in range(40)]  # 2 m straight ahead
+    rock = {"id": 1, "center_m": [2.4, 0.02, 0.1], "size_m": [0.2, 0.2, 0.2], "height_m": 0.2}
+    data = {"trajectory": walk, "rocks": [rock], "frames": 40,
+            "tracks": [{"id": 1, "state": "confirmed", "position_m": [2.3, 0.02, 0.1], "sigma_m": [0.02, 0.02, 0.02]}]}
+    layout = draw_map(tmp_path / "map.png", data, load_config())
+    (x_lo, x_hi), (y_lo, y_hi) = layout["world_x_m"], layout["world_y_m"]
+    assert x_lo < 0 and x_hi > 2.5  # the walk and the rock inside, with a margin
+    assert y_hi - y_lo >= 1.0  # not a strip: the short side grows to the figure (equal metres a pixel)
+    assert layout["metres_per_px_x"] == pytest.approx(layout["metres_per_px_y"], rel=0.02)
+    assert layout["title_inside"]
+    assert cv2.imread(str(tmp_path / "map.png")) is not None

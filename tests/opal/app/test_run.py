@@ -135,3 +135,32 @@ def test_run_without_tracking_is_the_memoryless_baseline(faulty, tmp_path: Path)
     assert len(lines) == 14 and all(r["tracks"] == [] for r in lines)
     assert all(d["track_id"] is None for r in lines for d in r["detections"])
     assert any(r["closest"] is not None and r["closest"]["track_id"] is None for r in lines)
+
+
+def test_run_resume_refuses_the_checkpoint_of_another_clip(small_clip: Path, tmp_path: Path, capsys):
+    from tests.helpers import write_clip
+
+    report = tmp_path / "r.jsonl"
+    assert main(["run", str(small_clip), "--report", str(report), "--quiet"]) == 0
+    assert main(["run", str(small_clip), "--report", str(report), "--resume", "--quiet"]) == 0  # its own: fine
+    assert "(resumed after frame 3)" in capsys.readouterr().out
+    other = write_clip(tmp_path / "other", n_frames=5)  # also named "small": its content differs
+    assert main(["run", str(other), "--report", str(report), "--resume", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{report}.state.json: is the checkpoint of clip 'small' (" in err
+    assert "not of 'small' (" in err and "run without --resume" in err
+
+
+def test_run_without_odometry_csv_says_so_in_every_report_line(faulty, tmp_path: Path, capsys):
+    import shutil
+
+    clip = tmp_path / "clip"
+    shutil.copytree(faulty, clip)
+    (clip / "odometry.csv").unlink()
+    (clip / "frames.csv").write_text("\n".join((clip / "frames.csv").read_text().splitlines()[:4]) + "\n")  # 3 frames
+    report = tmp_path / "r.jsonl"
+    assert main(["run", str(clip), "--report", str(report), "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    note = f"no odometry ({clip / 'odometry.csv'} absent): tracking in the rover frame, the pose held at the start"
+    assert f"{note}; every frame reports code 12" in printed
+    assert [(r["code"], r["message"]) for r in _lines(report)] == [(12, note)] * 3
