@@ -47,6 +47,7 @@ from opal.status import FrameError, InputError
 
 log = logging.getLogger(__name__)
 
+CLIP_NAME_KEY = "opal_clip"  # a rosbag2's metadata custom_data: the clip opal export wrote it from
 IMAGE = "sensor_msgs/msg/Image"
 COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
 IMAGE_TYPES = (IMAGE, COMPRESSED_IMAGE)
@@ -392,7 +393,7 @@ class BagClip:
         if self.calibration.image_size != size:
             raise InputError(self.path, f"the images are {size[0]}x{size[1]}, the calibration "
                                         f"{self.calibration.image_size[0]}x{self.calibration.image_size[1]}")
-        self.info = ClipInfo(name=self.path.stem if self.path.is_file() else self.path.name, fps=1.0 / self.interval_s,
+        self.info = ClipInfo(name=self._name(), fps=1.0 / self.interval_s,
                              image_size=size,
                              stereo=StereoLayout.SIDE_BY_SIDE if self.choice.stereo else StereoLayout.PAIRS)
 
@@ -430,6 +431,20 @@ class BagClip:
         for note in self.notes:
             log.warning("%s: %s", self.path, note)
         return unique
+
+    def _name(self) -> str:
+        """The clip's name that ``opal export`` kept in a rosbag2's metadata, else the bag's own."""
+        if self.path.is_dir():
+            import yaml
+
+            try:
+                info = yaml.safe_load((self.path / "metadata.yaml").read_text(encoding="utf-8"))
+                name = (info["rosbag2_bagfile_information"].get("custom_data") or {}).get(CLIP_NAME_KEY)
+                if isinstance(name, str) and name:
+                    return name
+            except (OSError, ValueError, KeyError, TypeError, AttributeError, yaml.YAMLError):
+                pass  # rosbags read it already: a metadata.yaml it takes is fine without the name
+        return self.path.stem if self.path.is_file() else self.path.name
 
     def _rate(self, topic: str) -> float | None:
         """Messages a second over the topic's own span (the bag's timestamps; no decoding)."""

@@ -12,7 +12,8 @@ Topics (stamps = the clip's t_s; the bag's own timestamps are the same):
 ```
 Both encodings are lossless: the images read back bit for bit. A frame the clip cannot read
 (dropped, corrupt) has no image messages. The mount (height, pitch) is not in the bag: a run
-of the bag takes it from the config's ``camera`` section.
+of the bag takes it from the config's ``camera`` section. A rosbag2's metadata keeps the clip's
+name (custom_data ``opal_clip``), so a run of the bag is named like the clip's.
 """
 
 from __future__ import annotations
@@ -170,6 +171,10 @@ def export_bag(clip, out: str | Path, *, config: BagConfig, storage: Storage = "
     image_topics = {side: TOPICS[side] + ("/compressed" if compressed else "") for side in ("left", "right")}
     skipped, imu_rows, legs_rows = [], 0, 0
     writer = _open_writer(out, storage)
+    if storage != "ros1":
+        from opal.bag.reader import CLIP_NAME_KEY
+
+        writer.set_custom_data(CLIP_NAME_KEY, clip.info.name)  # so a run of the bag names the clip
     try:
         writer.open()
         connection = {

@@ -33,6 +33,7 @@ def test_export_bag_images_logs_and_calibration_read_back(tmp_path: Path, storag
         assert is_bag(tmp_path / name)
         with open_bag(tmp_path / name, BagOptions(mount=MOUNT)) as bag:
             assert len(bag) == 4 and bag.info.image_size == SMALL_SIZE and bag.info.fps == pytest.approx(2.0)
+            assert bag.info.name == ("walk" if storage == "ros1" else "small")  # rosbag2 keeps the clip's name
             np.testing.assert_array_equal(bag.times.t_s, clip.times.t_s)
             for i in range(4):  # lossless: bit for bit
                 ours, theirs = clip.read_pair(i), bag.read_pair(i)
