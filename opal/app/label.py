@@ -292,8 +292,10 @@ def pose_prediction(poses: list[np.ndarray], camera: _Camera, boxes: dict[int, B
 
 def label_clip(clip_path: str | Path, seeds_path: Path, tape_path: Path | None, config: Config, *,
                progress=None) -> Truth:
-    """Make an ``opal-truth/1`` truth for a clip from hand seeds and tape points."""
-    with open_clip(clip_path) as clip:
+    """Make an ``opal-truth/1`` truth for a clip (or a ROS bag) from hand seeds and tape points."""
+    from opal.app.source import open_source
+
+    with open_source(clip_path, config) as clip:
         frames = [int(f) for f in clip.times.frame]
         times = [float(t) for t in clip.times.t_s]
         index_of = {frame: i for i, frame in enumerate(frames)}

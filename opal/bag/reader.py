@@ -43,6 +43,7 @@ from opal.clip import (
     check_image,
     decode_image,
 )
+from opal.config import CameraConfig
 from opal.status import FrameError, InputError
 
 log = logging.getLogger(__name__)
@@ -66,7 +67,7 @@ class BagOptions:
     that replaces the bag's CameraInfo (``--calibration``; its own mount then counts)."""
 
     config: BagConfig = field(default_factory=BagConfig)
-    mount: Mount = field(default_factory=lambda: Mount(height_m=0.10))
+    mount: Mount = field(default_factory=lambda: Mount(height_m=CameraConfig().height_m))  # the config's default
     calibration: StereoCalibration | None = None
 
 
@@ -498,7 +499,8 @@ class BagClip:
     def source_of(self, name: str) -> str:
         """Where the bag keeps what the clip file ``name`` would hold, for messages."""
         topic = {"odometry.csv": self.choice.legs, "imu.csv": self.choice.imu}.get(name)
-        return f"{self.path} {topic}" if topic else f"{self.path} (no {name})"
+        kind = {"odometry.csv": "JointState (legs)", "imu.csv": "Imu"}.get(name, name)
+        return f"{self.path} {topic}" if topic else f"{self.path}'s {kind} topic"
 
     def read_imu(self) -> ImuLog:
         """The IMU topic as a log (header stamps; rad/s and m/s2 in the rover frame).

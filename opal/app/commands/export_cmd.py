@@ -41,9 +41,9 @@ def run(args: argparse.Namespace, config: Config) -> int:
     """Export and say what was written."""
     from opal.app.progress import progress_bar
     from opal.bag.writer import TOPICS, export_bag
-    from opal.clip import open_clip
+    from opal.app.source import open_source
 
-    with open_clip(args.clip) as clip:
+    with open_source(args.clip, config) as clip:
         bar, progress = progress_bar("opal export", args.quiet)
         with bar:
             summary = export_bag(clip, args.bag, config=config.bag, storage=args.storage, compressed=args.compressed,

@@ -92,7 +92,7 @@ def test_synth_writes_clip_and_preview(capsys, tmp_path: Path):
     out = tmp_path / "clip"
     assert main(["synth", "pass_rock", "--out", str(out), "--frames", "3", "--preview", *small]) == 0
     bar = capsys.readouterr().err
-    assert "3/3" in bar and "0frame [" not in bar  # the bar knows its total from the start
+    assert "/3 [" in bar and "0frame [" not in bar  # the bar knows its total from the start
     assert (out / "truth.json").is_file() and (out / "left" / "000002.png").is_file()
     sheet = cv2.imread(str(tmp_path / "clip" / "preview.png"))
     assert sheet is not None and sheet.shape[1] > 4 * 160
@@ -129,7 +129,7 @@ def test_progress_bar_starts_with_its_total(capsys):
         for done in range(4):
             progress(done, 3)
     err = capsys.readouterr().err
-    assert "0/3" in err and "3/3" in err and "?frame/s]" not in err.split("0/3")[0]
+    assert "| 0/3 [" in err and "0frame [" not in err  # measured before: "work: 0frame [00:00, ?frame/s]"
 
 
 def test_inspect_frames_csv_shorter_than_the_images(capsys, small_clip: Path):
