@@ -56,8 +56,9 @@ class RerunLog:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.max_disparity_px = max_disparity_px
-        self.rec = rr.RecordingStream("opal", recording_id=name)
+        self.rec = rr.RecordingStream("opal")  # a new recording id each run: two runs never merge
         self.rec.save(self.path)
+        self.rec.send_recording_name(name)
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         self.trajectory: list[list[float]] = []
 
