@@ -183,3 +183,16 @@ def test_open_bag_that_is_no_bag_or_without_rosbags_is_one_line(tmp_path: Path, 
     monkeypatch.setitem(sys.modules, "rosbags", None)
     with pytest.raises(InputError, match=r"needs the rosbags library: pip install 'opal-rover\[ros\]'"):
         open_clip(broken)
+
+
+def test_export_bag_leaves_out_unreadable_frames_and_keeps_an_existing_bag(tmp_path: Path, capsys):
+    from opal.app.cli import main
+
+    clip_path = write_clip(tmp_path / "clip", n_frames=4)
+    (clip_path / "right" / "000002.png").unlink()  # a dropped frame
+    assert main(["export", str(clip_path), "--bag", str(tmp_path / "bag"), "--quiet"]) == 0
+    assert "frames 2 unreadable in the clip: not written" in capsys.readouterr().out
+    with open_bag(tmp_path / "bag") as bag:
+        assert len(bag) == 3 and bag.unpaired == {"left": 0, "right": 0}
+    assert main(["export", str(clip_path), "--bag", str(tmp_path / "bag"), "--quiet"]) == 2
+    assert "bag: exists (use --force to overwrite)" in capsys.readouterr().err
