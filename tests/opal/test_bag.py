@@ -108,7 +108,8 @@ def test_choose_topics_ambiguous_or_wrong_names_are_one_line_errors():
 
 
 def _write_bag(path: Path, frames: list[tuple[int | None, int | None]], *, side_by_side: bool = False,
-               joints: tuple[str, str] = ("left_tripod", "right_tripod")) -> np.ndarray:
+               joints: tuple[str, str] = ("left_tripod", "right_tripod"), rate_rad_s: float = 0.5,
+               wrapped: bool = False) -> np.ndarray:
     """A rosbag2 with left/right images at the given stamps (ns; None: no image), their camera
     infos, and legs; returns the (H, W) image every message carries."""
     from rosbags.rosbag2 import StoragePlugin, Writer
@@ -126,7 +127,8 @@ def _write_bag(path: Path, frames: list[tuple[int | None, int | None]], *, side_
         if not side_by_side:
             topics["right"] = add(TOPICS["right"], IMAGE)
         for t in range(0, 4_000_000_000, 100_000_000):
-            angle = 0.5 * t / 1e9
+            angle = rate_rad_s * t / 1e9
+            angle = math.remainder(angle, 2 * math.pi) if wrapped else angle  # as some drivers publish
             writer.write(topics["legs"], t, messages.serialize(messages.joint_state(t, joints, (angle, angle))))
         for k, (left, right) in enumerate(frames):
             for side, stamp, K, d, R, P in (("left", left, calibration.K_left, calibration.dist_left, rect.R_left, rect.P_left),
@@ -173,6 +175,11 @@ def test_read_odometry_wrapped_angles_unwrapped_and_missing_joints_named(tmp_pat
     with open_bag(tmp_path / "bag", BagOptions(config=BagConfig(left_joint="hip_l", right_joint="hip_r"),
                                                mount=MOUNT)) as bag:
         assert bag.read_odometry().t_s.size == 40
+    _write_bag(tmp_path / "wrapped", [(0, 0)], rate_rad_s=3.0, wrapped=True)  # 0.3 rad a message, 11.7 in all
+    with open_bag(tmp_path / "wrapped", BagOptions(mount=MOUNT)) as bag:
+        legs = bag.read_odometry()
+        np.testing.assert_allclose(legs.left_rev, 3.0 * legs.t_s / (2 * math.pi), atol=1e-12)
+        assert any("unwrapped" in note for note in bag.notes)
 
 
 def test_open_bag_that_is_no_bag_or_without_rosbags_is_one_line(tmp_path: Path, monkeypatch):
