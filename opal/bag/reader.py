@@ -351,9 +351,11 @@ class BagClip:
         roles = self.choice.roles()
         sides = ("stereo",) if self.choice.stereo else ("left", "right")
         refs = {side: self._scan(getattr(self.choice, side)) for side in sides}
+        scanned = {getattr(self.choice, side): [r.log_ns for r in refs[side]] for side in sides}
         self.topics = tuple(
             TopicSummary(name=topic, msgtype=types[topic], count=sum(c.msgcount for c in conns),
-                         rate_hz=self._rate(topic) if topic in roles else None, role=roles.get(topic, ""))
+                         rate_hz=self._rate(topic, scanned.get(topic)) if topic in roles else None,
+                         role=roles.get(topic, ""))
             for topic, conns in sorted(self._connections.items()))
         first = {side: self._read_image(getattr(self.choice, side), refs[side][0], None) for side in sides if refs[side]}
         if not first:
@@ -447,9 +449,12 @@ class BagClip:
                 pass  # rosbags read it already: a metadata.yaml it takes is fine without the name
         return self.path.stem if self.path.is_file() else self.path.name
 
-    def _rate(self, topic: str) -> float | None:
-        """Messages a second over the topic's own span (the bag's timestamps; no decoding)."""
-        times = [log_ns for _, log_ns, _ in self._reader.messages(connections=self._connections[topic])]
+    def _rate(self, topic: str, times: list[int] | None) -> float | None:
+        """Messages a second over the topic's own span (the bag's timestamps; no decoding; the
+        image topics' from their scan, so their data is read once)."""
+        if times is None:
+            times = [log_ns for _, log_ns, _ in self._reader.messages(connections=self._connections[topic])]
+        times = sorted(times)
         span_ns = times[-1] - times[0] if len(times) >= 2 else 0
         return (len(times) - 1) * 1e9 / span_ns if span_ns > 0 else None
 
