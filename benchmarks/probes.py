@@ -174,8 +174,8 @@ def next_valid(server: Server, number: int, t_s: float) -> str:
 def run_command(args: list[str], timeout_s: float = 180.0) -> dict:
     """Run an opal command in a child; its exit code, last stderr line, time and peak RSS."""
     start = time.perf_counter()
-    with tempfile.TemporaryFile("w+") as err:
-        process = subprocess.Popen([PYTHON, "-m", "opal.app.cli", *args], stdout=subprocess.DEVNULL,
+    with tempfile.TemporaryFile("w+") as err, tempfile.TemporaryFile("w+") as out:
+        process = subprocess.Popen([PYTHON, "-m", "opal.app.cli", *args], stdout=out,
                                    stderr=err, preexec_fn=_cap_memory)
         deadline = start + timeout_s
         status = usage = None
@@ -190,11 +190,14 @@ def run_command(args: list[str], timeout_s: float = 180.0) -> dict:
             process.returncode = None
         err.seek(0)
         text = err.read()
+        out.seek(0)
+        printed = [line for line in out.read().splitlines() if "UNUSABLE" in line or "error" in line]
     lines = [line for line in text.splitlines() if line.strip()]
     code = os.waitstatus_to_exitcode(status) if process.returncode is not None or status is not None else None
     return {"exit": code if time.perf_counter() < deadline else f"killed after {timeout_s:.0f} s (hung)",
             "time_s": round(time.perf_counter() - start, 1), "peak_mb": round(usage.ru_maxrss / 1024.0, 1),
-            "traceback": "Traceback" in text, "stderr": lines[-1][:200] if lines else ""}
+            "traceback": "Traceback" in text, "stderr": lines[-1][:200] if lines else "",
+            "stdout_problem": printed[-1][:200] if printed else ""}
 
 
 def small_clip(path: Path, frames: int = 12, legs=None) -> Path:

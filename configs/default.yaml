@@ -184,9 +184,30 @@ serve:                      # opal serve: the socket service for the master prog
   port: 7460
   max_message_bytes: 8388608  # header + payload (two raw 640x480 BGR images are 1.8 MB)
   max_header_bytes: 1048576 # the JSON header, odometry and IMU rows included
-  read_timeout_s: 5.0       # a message begun must arrive whole within this
+  read_timeout_s: 5.0       # a message must arrive whole within this of its first byte; a reply be sent
   idle_timeout_s: 600.0     # a silent client is disconnected after this (0: never)
+  checkpoint_every_frames: 1  # save before each reply: a frame answered survives a kill (8-25 ms a save)
 
 label:                      # opal label: CSRT carries hand-placed boxes through a clip
   psr_threshold: 0.035      # CSRT's own confidence test (OpenCV's default): below it the box is lost
   min_inside_fraction: 0.6  # less of the box inside the image: it left the view
+
+limits:                     # bounds on every input, checked before it is parsed or believed
+  max_yaml_bytes: 1048576   # clip.yaml, calibration.yaml, a config: the default config is 12 KB
+  max_yaml_nodes: 10000     # values once aliases are expanded: the default config has 371
+  max_nesting: 32           # JSON / YAML depth: our formats nest 6 deep at most (truth.json)
+  max_json_bytes: 67108864  # truth.json: a mission (4,000 frames, thesis 4.2.1) of synth scenes is 22-55 MB
+  max_json_elements: 4000000  # values in one JSON document: that truth has 1.1-2.7 M
+  max_checkpoint_bytes: 67108864  # 256 tracks are 1.1 MB; 100,000 pending odometry rows 15 MB
+  max_image_bytes: 16777216 # one encoded image: 640x480 BGR stored uncompressed is 0.92 MB
+  max_clip_frames: 1000000  # frames.csv rows: a 6-hour walking cycle filmed at 30 fps is 648,000
+  max_log_rows: 1200000     # odometry.csv / imu.csv rows: 6 hours of IMU at 50 Hz is 1.08 M (67 MB)
+  max_clock_s: 4294967296.0 # |t_s|: 2^32 s, a clock of seconds since 1970 runs until 2106
+  max_frame_step_s: 21600.0 # between two frames: a walking day pauses 5.25 h to charge (thesis 4.2.1)
+  max_log_lead_s: 80.0      # log rows after their frame: 6 s to take and send a pair + 73 s to process
+  max_camera_fps: 120.0     # frame numbers advance at most this fast: the camera's fastest mode
+  max_leg_rev_per_s: 5.0    # a leg's top speed: the Zebro walks at ~0.4 rev/s; 5 rev/s is 0.7 m/s
+  leg_rev_jitter: 0.05      # revolutions a row may differ beyond that speed: the hall sensor's jitter
+  max_leg_revolutions: 1000000.0  # |cumulative revolutions|: a mission's 200 m is 1,430
+  max_gyro_rad_s: 34.9      # per axis: 2000 deg/s, the widest full scale of a MEMS gyro
+  max_accel_m_s2: 235.4     # per axis: 24 g, the widest full scale of a MEMS accelerometer

@@ -17,12 +17,17 @@ import cv2
 import numpy as np
 import yaml
 
-from opal.config import CameraConfig
+from opal import safe_io
+from opal.config import CameraConfig, LimitsConfig
+from opal.safe_io import describe
 from opal.status import InputError
 
 
 def _frozen_array(value: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
-    array = np.array(value, dtype=np.float64)
+    try:
+        array = np.array(value, dtype=np.float64)
+    except (ValueError, TypeError):
+        raise ValueError(f"{name} must be numbers of shape {shape}, got {describe(value)}") from None
     if array.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got {array.shape}")
     if not np.all(np.isfinite(array)):
@@ -48,7 +53,7 @@ class Mount:
         for name in ("height_m", "pitch_rad", "roll_rad", "x_m", "y_m"):
             value = getattr(self, name)
             if not isinstance(value, int | float) or not math.isfinite(value):
-                raise ValueError(f"mount.{name} must be a finite number, got {value!r}")
+                raise ValueError(f"mount.{name} must be a finite number, got {describe(value)}")
         if not 0 < self.height_m <= 2.0:
             raise ValueError(f"mount.height_m must be in (0, 2], got {self.height_m}")
 
@@ -151,7 +156,7 @@ def calibration_from_dict(data: Any, *, source: str) -> StereoCalibration:
     try:
         size = data["image_size"]
         if not (isinstance(size, list) and len(size) == 2 and all(type(v) is int for v in size)):
-            raise ValueError(f"image_size must be [width, height] in pixels, got {size!r}")
+            raise ValueError(f"image_size must be [width, height] in pixels, got {describe(size)}")
         sides = {}
         for side in ("left", "right"):
             body = data[side]
@@ -164,7 +169,7 @@ def calibration_from_dict(data: Any, *, source: str) -> StereoCalibration:
         error = data.get("reprojection_error_px")
         if error is not None and (isinstance(error, bool) or not isinstance(error, int | float)
                                   or not math.isfinite(error) or error < 0):
-            raise ValueError(f"reprojection_error_px must be a number >= 0, got {error!r}")
+            raise ValueError(f"reprojection_error_px must be a number >= 0, got {describe(error)}")
         return StereoCalibration(
             image_size=(size[0], size[1]),
             K_left=sides["left"]["K"],
@@ -180,21 +185,16 @@ def calibration_from_dict(data: Any, *, source: str) -> StereoCalibration:
         raise InputError(source, str(exc)) from None
 
 
-def load_calibration(path: str | Path) -> StereoCalibration:
-    """Read calibration.yaml.
+def load_calibration(path: str | Path, *, limits: LimitsConfig | None = None) -> StereoCalibration:
+    """Read calibration.yaml: a regular file within ``limits`` (the defaults when None).
 
     Raises:
         InputError: One line naming the file and what is wrong with it.
     """
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(path, "calibration file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(path, f"cannot read the calibration ({exc})") from None
-    except yaml.YAMLError:
-        raise InputError(path, "not valid YAML") from None
+    limits = limits or LimitsConfig()
+    data = safe_io.read_yaml(path, max_bytes=limits.max_yaml_bytes, max_depth=limits.max_nesting,
+                             max_nodes=limits.max_yaml_nodes, missing="calibration file not found")
     return calibration_from_dict(data, source=str(path))
 
 

@@ -12,10 +12,12 @@ Frames are read lazily, one pair at a time. A frame that cannot be read raises
 
 from __future__ import annotations
 
+import array
 import csv
 import enum
 import json
 import math
+import os
 import shutil
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -26,12 +28,16 @@ import cv2
 import numpy as np
 import yaml
 
+from opal import safe_io
 from opal.calibration import StereoCalibration, load_calibration, save_calibration
+from opal.config import LimitsConfig
+from opal.safe_io import describe
 from opal.status import FrameError, InputError
 
 CLIP_FORMAT = "opal-clip/1"
 TRUTH_FORMAT = "opal-truth/1"
 ZONE_NAMES = ("clear", "stop", "danger", "blind", "unknown")
+DEFAULT_LIMITS = LimitsConfig()
 
 
 class StereoLayout(enum.Enum):
@@ -61,14 +67,16 @@ def check_image(image: np.ndarray | None, where: Path | str, size: tuple[int, in
     return image
 
 
-PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+PNG_SIGNATURE = safe_io.PNG_SIGNATURE
 PNG_END = b"IEND\xaeB`\x82"  # the IEND chunk's type and CRC: the last 8 bytes of every PNG
 
 
 def decode_image(data: bytes | np.ndarray, where: Path | str, size: tuple[int, int]) -> np.ndarray:
-    """Decode an encoded image (PNG or any format OpenCV reads) and check it (:func:`check_image`).
+    """Decode a PNG or JPEG and check it (:func:`check_image`).
 
-    A PNG cut short is refused before decoding (libpng would print an error on stderr).
+    Its header is read first: a width x height other than ``size`` (a decompression bomb of
+    30000 x 30000 is 1.75 MB on the wire and 900 MB decoded) or other than 8 bits is refused
+    before anything is decoded, and so is a PNG cut short (libpng would print on stderr).
 
     Raises:
         FrameError: Code 20, naming ``where``.
@@ -76,8 +84,18 @@ def decode_image(data: bytes | np.ndarray, where: Path | str, size: tuple[int, i
     raw = np.frombuffer(data, dtype=np.uint8) if isinstance(data, (bytes, bytearray)) else data
     if raw.size == 0:
         raise FrameError(where, "empty image file")
-    head, tail = raw[:8].tobytes(), raw[-8:].tobytes()
-    if head == PNG_SIGNATURE and tail != PNG_END:
+    tail = raw[-8:].tobytes()
+    try:
+        header = safe_io.read_image_header(memoryview(np.ascontiguousarray(raw)))
+    except ValueError as exc:
+        raise FrameError(where, str(exc)) from None
+    w, h = size
+    if (header.width_px, header.height_px) != (w, h):
+        raise FrameError(where, f"image is {header.width_px}x{header.height_px}, expected {w}x{h} "
+                                "(read from its header; not decoded)")
+    if header.bit_depth != 8:
+        raise FrameError(where, f"image must be 8-bit, its header says {header.bit_depth}-bit")
+    if header.format == "png" and tail != PNG_END:
         raise FrameError(where, "truncated PNG (no end chunk)")
     return check_image(cv2.imdecode(raw, cv2.IMREAD_UNCHANGED), where, size)
 
@@ -156,22 +174,30 @@ class ImuLog:
 # CSV logs
 
 
+CSV_FIELD_BYTES = 40  # a number in a CSV: a float's repr is at most 24 characters, an int64 20
+
+
 def _read_csv(
-    path: Path, columns: Sequence[str], *, increasing: Sequence[str], integer: Sequence[str] = ()
-) -> dict[str, np.ndarray]:
-    """Read a CSV with exactly ``columns``; the ``increasing`` ones must strictly increase.
+    path: Path, columns: Sequence[str], *, integer: Sequence[str] = (), max_rows: int, limit: str,
+) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Read a CSV of numbers with exactly ``columns`` (their order and plausibility: the caller's).
+
+    The file must be a regular file no bigger than ``max_rows`` rows of such numbers could be,
+    and have at most ``max_rows`` rows (``limit`` names that config key). Values are kept as
+    float64 (8 bytes each), not as Python lists.
+
+    Returns:
+        The columns, and each row's line number (for the caller's own checks' messages).
 
     Raises:
-        InputError: Naming the file and the line: a wrong header, a wrong number of fields,
-            a value that is no number or not finite, an ``increasing`` column out of order.
+        InputError: Naming the file and the line, never echoing its text: a wrong header, a
+            wrong number of fields, a value that is no number or not finite, too many rows, not
+            a regular file, too big.
     """
-    try:
-        handle = path.open(newline="", encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(path, "file not found") from None
-    except OSError as exc:
-        raise InputError(path, f"cannot read ({exc.strerror})") from None
-    rows: list[list[float]] = []
+    max_bytes = (max_rows + 1) * len(columns) * CSV_FIELD_BYTES
+    handle = safe_io.open_text(path, max_bytes=max_bytes, limit=f"{limit}: {max_rows} rows")
+    values = array.array("d")
+    lines = array.array("q")
     with handle:
         reader = csv.reader(handle)
         try:
@@ -179,44 +205,133 @@ def _read_csv(
             if header is None:
                 raise InputError(path, f"empty file; expected the header {','.join(columns)}")
             if [h.strip() for h in header] != list(columns):
-                raise InputError(
-                    path, f"line 1: header must be {','.join(columns)}, got {','.join(header)}"
-                )
-            previous = dict.fromkeys(increasing, -math.inf)
+                raise InputError(path, f"line 1: the header must be {','.join(columns)}")
             for row in reader:
                 line = reader.line_num
                 if not row or all(not v.strip() for v in row):
                     continue
+                if len(lines) >= max_rows:
+                    raise InputError(path, f"line {line}: more than {max_rows} rows ({limit})")
                 if len(row) != len(columns):
                     raise InputError(path, f"line {line}: expected {len(columns)} fields, got {len(row)}")
-                values = []
                 for name, text in zip(columns, row):
                     try:
                         value = int(text) if name in integer else float(text)
                     except ValueError:
                         kind = "an integer" if name in integer else "a number"
-                        raise InputError(path, f"line {line}: {name} must be {kind}, got {text.strip()!r}") from None
+                        raise InputError(path, f"line {line}: {name} is not {kind}") from None
                     if not math.isfinite(value):
-                        raise InputError(path, f"line {line}: {name} is {text.strip()}, must be finite")
+                        raise InputError(path, f"line {line}: {name} is not finite")
                     values.append(value)
-                for name, value in zip(columns, values):
-                    if name in previous:
-                        if value <= previous[name]:
-                            raise InputError(
-                                path,
-                                f"line {line}: {name} must increase, got {value} after {previous[name]}",
-                            )
-                        previous[name] = value
-                rows.append(values)
+                lines.append(line)
         except UnicodeDecodeError:
             raise InputError(path, "not a text file (UTF-8 CSV expected)") from None
         except csv.Error as exc:
             raise InputError(path, f"line {reader.line_num}: malformed CSV ({exc})") from None
-    table = np.array(rows, dtype=np.float64).reshape(len(rows), len(columns))
-    return {
-        name: (table[:, i].astype(np.int64) if name in integer else table[:, i].copy())
-        for i, name in enumerate(columns)
-    }
+        except OverflowError:  # an integer beyond int64
+            raise InputError(path, f"line {reader.line_num}: a value is out of range") from None
+    table = np.frombuffer(values, dtype=np.float64).reshape(len(lines), len(columns))
+    data = {name: (table[:, i].astype(np.int64) if name in integer else table[:, i].copy())
+            for i, name in enumerate(columns)}
+    return data, np.frombuffer(lines, dtype=np.int64)
+
+
+def log_rows_problem(kind: str, rows: np.ndarray, *, previous: np.ndarray | None,
+                     limits: LimitsConfig) -> tuple[int, str] | None:
+    """The first row of a log no sensor of the rover could give, and why (None: all plausible).
+
+    The bounds are physical (``limits``): times within the clock and strictly increasing, after
+    ``previous`` (the last row accepted before these) too; leg revolutions within a mission's and
+    changing no faster than a leg turns; gyro and accelerometer within their full scale.
+
+    Args:
+        kind: "odometry" (rows t_s, left_rev, right_rev) or "imu" (t_s, gx, gy, gz, ax, ay, az).
+        rows: (N, 3) or (N, 7) float64, finite.
+        previous: (3,) or (7,) the row before them, or None.
+    """
+    if rows.shape[0] == 0:
+        return None
+    every = rows if previous is None else np.vstack([previous, rows])
+    offset = 0 if previous is None else 1  # index into ``every`` of rows[0]
+    t = every[:, 0]
+    checks: list[tuple[np.ndarray, Any]] = [
+        (np.abs(rows[:, 0]) > limits.max_clock_s,
+         lambda i: f"t_s {rows[i, 0]:.6g} is beyond any clock's {limits.max_clock_s:.6g} s (limits.max_clock_s)"),
+        (np.diff(t, prepend=-np.inf)[offset:] <= 0,
+         lambda i: f"t_s {rows[i, 0]:.6g} does not follow the row before ({t[i + offset - 1]:.6g})"),
+    ]
+    if kind == "odometry":
+        revs = rows[:, 1:3]
+        step = np.abs(np.diff(every[:, 1:3], axis=0, prepend=every[:1, 1:3]))[offset:]
+        dt = np.diff(t, prepend=t[0])[offset:]
+        allowed = limits.max_leg_rev_per_s * np.maximum(dt, 0.0) + limits.leg_rev_jitter
+        if previous is None:
+            step[0] = 0.0
+        checks += [
+            (np.any(np.abs(revs) > limits.max_leg_revolutions, axis=1),
+             lambda i: f"{np.abs(revs[i]).max():.6g} leg revolutions are beyond a mission's "
+                       f"{limits.max_leg_revolutions:.6g} (limits.max_leg_revolutions)"),
+            (np.any(step > allowed[:, None], axis=1),
+             lambda i: f"the legs turned {step[i].max():.6g} revolutions in {dt[i]:.6g} s, faster than "
+                       f"{limits.max_leg_rev_per_s:g} rev/s (limits.max_leg_rev_per_s)"),
+        ]
+    elif kind == "imu":
+        checks += [
+            (np.any(np.abs(rows[:, 1:4]) > limits.max_gyro_rad_s, axis=1),
+             lambda i: f"a gyro rate of {np.abs(rows[i, 1:4]).max():.6g} rad/s is beyond its full scale "
+                       f"{limits.max_gyro_rad_s:g} (limits.max_gyro_rad_s)"),
+            (np.any(np.abs(rows[:, 4:7]) > limits.max_accel_m_s2, axis=1),
+             lambda i: f"an acceleration of {np.abs(rows[i, 4:7]).max():.6g} m/s2 is beyond its full scale "
+                       f"{limits.max_accel_m_s2:g} (limits.max_accel_m_s2)"),
+        ]
+    else:
+        raise ValueError(f"kind must be odometry or imu, got {kind!r}")
+    found = [(int(np.argmax(bad)), message) for bad, message in checks if np.any(bad)]
+    if not found:
+        return None
+    index, message = min(found, key=lambda item: item[0])
+    return index, message(index)
+
+
+def frame_rows_problem(frame: np.ndarray, t_s: np.ndarray, *, previous: tuple[int, float] | None,
+                       limits: LimitsConfig) -> tuple[int, str] | None:
+    """The first frame whose number or time no camera could give, and why (None: all plausible).
+
+    Numbers and times strictly increase (after ``previous``: the last frame's (frame, t_s)),
+    times stay within the clock, two frames are at most ``limits.max_frame_step_s`` apart and
+    numbers advance no faster than the camera's fastest frame rate (a number 10^15 ahead would
+    make every later frame "from the past").
+
+    Args:
+        frame: (N,) int64; t_s: (N,) float64, finite.
+    """
+    if frame.size == 0:
+        return None
+    all_frames = frame if previous is None else np.concatenate([[previous[0]], frame])
+    all_t = t_s if previous is None else np.concatenate([[previous[1]], t_s])
+    offset = 0 if previous is None else 1
+    d_frame = np.diff(all_frames, prepend=all_frames[0] - 1)[offset:]
+    d_t = np.diff(all_t, prepend=-np.inf)[offset:]
+    if previous is None:
+        d_t[0] = 1.0  # the first frame has no step
+    checks = [
+        (frame < 0, lambda i: f"frame {frame[i]} is negative"),
+        (np.abs(t_s) > limits.max_clock_s,
+         lambda i: f"t_s {t_s[i]:.6g} is beyond any clock's {limits.max_clock_s:.6g} s (limits.max_clock_s)"),
+        (d_frame <= 0, lambda i: f"frame {frame[i]} does not follow frame {all_frames[i + offset - 1]}"),
+        (d_t <= 0, lambda i: f"t_s {t_s[i]:.6g} does not follow the last frame's {all_t[i + offset - 1]:.6g}"),
+        (d_t > limits.max_frame_step_s,
+         lambda i: f"t_s {t_s[i]:.6g} is {d_t[i]:.6g} s after the last frame's, more than "
+                   f"{limits.max_frame_step_s:g} s (limits.max_frame_step_s)"),
+        ((d_t > 0) & (d_frame > limits.max_camera_fps * np.where(d_t > 0, d_t, 0.0) + 1),
+         lambda i: f"frame {frame[i]} is {d_frame[i]} frames after the last in {d_t[i]:.6g} s, faster than "
+                   f"{limits.max_camera_fps:g} fps (limits.max_camera_fps)"),
+    ]
+    found = [(int(np.argmax(bad)), message) for bad, message in checks if np.any(bad)]
+    if not found:
+        return None
+    index, message = min(found, key=lambda item: item[0])
+    return index, message(index)
 
 
 def _write_csv(path: Path, columns: Sequence[str], arrays: Sequence[np.ndarray]) -> None:
@@ -228,12 +343,14 @@ def _write_csv(path: Path, columns: Sequence[str], arrays: Sequence[np.ndarray])
             writer.writerow([repr(int(v)) if isinstance(v, np.integer) else repr(float(v)) for v in row])
 
 
-def read_frame_times(path: str | Path) -> FrameTimes:
-    """Read frames.csv (frame,t_s)."""
+def read_frame_times(path: str | Path, *, limits: LimitsConfig = DEFAULT_LIMITS) -> FrameTimes:
+    """Read frames.csv (frame,t_s): numbers and times strictly increasing and plausible."""
     path = Path(path)
-    data = _read_csv(path, ("frame", "t_s"), increasing=("frame", "t_s"), integer=("frame",))
-    if np.any(data["frame"] < 0):
-        raise InputError(path, "line 2: frame numbers must be >= 0")
+    data, lines = _read_csv(path, ("frame", "t_s"), integer=("frame",), max_rows=limits.max_clip_frames,
+                            limit="limits.max_clip_frames")
+    problem = frame_rows_problem(data["frame"], data["t_s"], previous=None, limits=limits)
+    if problem is not None:
+        raise InputError(path, f"line {lines[problem[0]]}: {problem[1]}")
     return FrameTimes(frame=data["frame"], t_s=data["t_s"])
 
 
@@ -242,23 +359,34 @@ def write_frame_times(times: FrameTimes, path: str | Path) -> None:
     _write_csv(Path(path), ("frame", "t_s"), (times.frame, times.t_s))
 
 
-def read_odometry(path: str | Path) -> OdometryLog:
-    """Read odometry.csv (t_s,left_rev,right_rev)."""
-    data = _read_csv(Path(path), ("t_s", "left_rev", "right_rev"), increasing=("t_s",))
+ODOMETRY_COLUMNS = ("t_s", "left_rev", "right_rev")
+
+
+def _read_log(path: Path, kind: str, columns: Sequence[str], limits: LimitsConfig) -> dict[str, np.ndarray]:
+    data, lines = _read_csv(path, columns, max_rows=limits.max_log_rows, limit="limits.max_log_rows")
+    problem = log_rows_problem(kind, np.column_stack([data[c] for c in columns]), previous=None, limits=limits)
+    if problem is not None:
+        raise InputError(path, f"line {lines[problem[0]]}: {problem[1]}")
+    return data
+
+
+def read_odometry(path: str | Path, *, limits: LimitsConfig = DEFAULT_LIMITS) -> OdometryLog:
+    """Read odometry.csv (t_s,left_rev,right_rev), each row checked against the legs' physics."""
+    data = _read_log(Path(path), "odometry", ODOMETRY_COLUMNS, limits)
     return OdometryLog(t_s=data["t_s"], left_rev=data["left_rev"], right_rev=data["right_rev"])
 
 
 def write_odometry(log: OdometryLog, path: str | Path) -> None:
     """Write odometry.csv."""
-    _write_csv(Path(path), ("t_s", "left_rev", "right_rev"), (log.t_s, log.left_rev, log.right_rev))
+    _write_csv(Path(path), ODOMETRY_COLUMNS, (log.t_s, log.left_rev, log.right_rev))
 
 
 IMU_COLUMNS = ("t_s", "gx", "gy", "gz", "ax", "ay", "az")
 
 
-def read_imu(path: str | Path) -> ImuLog:
-    """Read imu.csv (t_s,gx,gy,gz,ax,ay,az; rad/s and m/s², rover frame)."""
-    data = _read_csv(Path(path), IMU_COLUMNS, increasing=("t_s",))
+def read_imu(path: str | Path, *, limits: LimitsConfig = DEFAULT_LIMITS) -> ImuLog:
+    """Read imu.csv (t_s,gx,gy,gz,ax,ay,az; rad/s and m/s², rover frame), within the IMU's range."""
+    data = _read_log(Path(path), "imu", IMU_COLUMNS, limits)
     gyro = np.stack([data["gx"], data["gy"], data["gz"]], axis=1)
     accel = np.stack([data["ax"], data["ay"], data["az"]], axis=1)
     return ImuLog(t_s=data["t_s"], gyro_rad_s=gyro, accel_m_s2=accel)
@@ -321,7 +449,7 @@ class TruthFrame:
             raise ValueError(f"T_world_rover must be a finite 4x4 matrix, got shape {T.shape}")
         object.__setattr__(self, "T_world_rover", _readonly(T))
         if self.zone not in ZONE_NAMES:
-            raise ValueError(f"zone must be one of {list(ZONE_NAMES)}, got {self.zone!r}")
+            raise ValueError(f"zone must be one of {list(ZONE_NAMES)}, got {describe(self.zone)}")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -360,19 +488,19 @@ def truth_to_dict(truth: Truth) -> dict[str, Any]:
 
 def _number(value: Any, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ValueError(f"{where} must be a finite number, got {value!r}")
+        raise ValueError(f"{where} must be a finite number, got {describe(value)}")
     return float(value)
 
 
 def _numbers(value: Any, n: int, where: str) -> tuple[float, ...]:
     if not isinstance(value, list) or len(value) != n:
-        raise ValueError(f"{where} must be a list of {n} numbers, got {value!r}")
+        raise ValueError(f"{where} must be a list of {n} numbers, got {describe(value)}")
     return tuple(_number(v, f"{where}[{i}]") for i, v in enumerate(value))
 
 
 def _integer(value: Any, where: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
-        raise ValueError(f"{where} must be an integer, got {value!r}")
+        raise ValueError(f"{where} must be an integer, got {describe(value)}")
     return value
 
 
@@ -385,7 +513,7 @@ def truth_from_dict(data: Any, *, source: str) -> Truth:
     if not isinstance(data, dict):
         raise InputError(source, "truth must be a JSON object")
     if data.get("format") != TRUTH_FORMAT:
-        raise InputError(source, f"format must be {TRUTH_FORMAT!r}, got {data.get('format')!r}")
+        raise InputError(source, f"format must be {TRUTH_FORMAT!r}, got {describe(data.get('format'))}")
     try:
         rocks = []
         for i, r in enumerate(data.get("rocks", [])):
@@ -434,17 +562,11 @@ def truth_from_dict(data: Any, *, source: str) -> Truth:
                  extra=extra)
 
 
-def read_truth(path: str | Path) -> Truth:
-    """Read truth.json (opal-truth/1)."""
+def read_truth(path: str | Path, *, limits: LimitsConfig = DEFAULT_LIMITS) -> Truth:
+    """Read truth.json (opal-truth/1), bounded in size, depth and values (``limits``)."""
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(path, "file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(path, f"cannot read ({exc})") from None
-    except json.JSONDecodeError as exc:
-        raise InputError(path, f"not valid JSON (line {exc.lineno}: {exc.msg})") from None
+    data = safe_io.read_json(path, max_bytes=limits.max_json_bytes, max_depth=limits.max_nesting,
+                             max_elements=limits.max_json_elements, limit="limits.max_json_bytes")
     return truth_from_dict(data, source=str(path))
 
 
@@ -467,25 +589,28 @@ class StereoPair:
     right: np.ndarray
 
 
-def _load_clip_info(path: Path) -> ClipInfo:
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(path, "not found: is this folder an opal-clip/1 clip?") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(path, f"cannot read ({exc})") from None
-    except yaml.YAMLError:
-        raise InputError(path, "not valid YAML") from None
+MAX_NAME_CHARS = 200
+
+
+def _load_clip_info(path: Path, limits: LimitsConfig) -> ClipInfo:
+    data = safe_io.read_yaml(path, max_bytes=limits.max_yaml_bytes, max_depth=limits.max_nesting,
+                             max_nodes=limits.max_yaml_nodes, missing="not found: is this folder an opal-clip/1 clip?")
     if not isinstance(data, dict):
         raise InputError(path, "must be a mapping {format, name, fps, image_size, stereo}")
     if data.get("format") != CLIP_FORMAT:
-        raise InputError(path, f"format must be {CLIP_FORMAT!r}, got {data.get('format')!r}")
+        raise InputError(path, f"format must be {CLIP_FORMAT!r}, got {describe(data.get('format'))}")
     try:
         size = data["image_size"]
         if not (isinstance(size, list) and len(size) == 2 and all(type(v) is int for v in size)):
-            raise ValueError(f"image_size must be [width, height], got {size!r}")
-        return ClipInfo(name=str(data["name"]), fps=_number(data["fps"], "fps"),
-                        image_size=(size[0], size[1]), stereo=StereoLayout(data["stereo"]))
+            raise ValueError(f"image_size must be [width, height], got {describe(size)}")
+        name, stereo = data["name"], data["stereo"]
+        if not isinstance(name, str | int | float) or isinstance(name, bool) or len(str(name)) > MAX_NAME_CHARS:
+            raise ValueError(f"name must be a text of at most {MAX_NAME_CHARS} characters, got {describe(name)}")
+        layouts = [layout.value for layout in StereoLayout]
+        if stereo not in layouts:
+            raise ValueError(f"stereo must be one of {layouts}, got {describe(stereo)}")
+        return ClipInfo(name=str(name), fps=_number(data["fps"], "fps"), image_size=(size[0], size[1]),
+                        stereo=StereoLayout(stereo))
     except KeyError as exc:
         raise InputError(path, f"missing key {exc.args[0]!r}") from None
     except ValueError as exc:
@@ -499,24 +624,24 @@ class Clip:
     sequentially); random access works for both layouts.
     """
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, limits: LimitsConfig = DEFAULT_LIMITS) -> None:
         self.path = path
+        self.limits = limits
         if not path.is_dir():
             raise InputError(path, "clip folder not found")
-        self.info = _load_clip_info(path / "clip.yaml")
-        self.calibration: StereoCalibration = load_calibration(path / "calibration.yaml")
+        self.info = _load_clip_info(path / "clip.yaml", limits)
+        self.calibration: StereoCalibration = load_calibration(path / "calibration.yaml", limits=limits)
         if self.calibration.image_size != self.info.image_size:
             raise InputError(
                 path / "calibration.yaml",
                 f"image_size {list(self.calibration.image_size)} differs from clip.yaml's "
                 f"{list(self.info.image_size)}",
             )
-        self.times = read_frame_times(path / "frames.csv")
-        self._index = {int(f): i for i, f in enumerate(self.times.frame)}
+        self.times = read_frame_times(path / "frames.csv", limits=limits)
         self._video: cv2.VideoCapture | None = None
         self._video_next = 0
-        if self.info.stereo is StereoLayout.SIDE_BY_SIDE and not (path / "stereo.mp4").is_file():
-            raise InputError(path / "stereo.mp4", "not found (clip.yaml says stereo: side_by_side)")
+        if self.info.stereo is StereoLayout.SIDE_BY_SIDE:
+            safe_io.check_regular_file(path / "stereo.mp4", missing="not found (clip.yaml says stereo: side_by_side)")
 
     def __len__(self) -> int:
         return int(self.times.frame.size)
@@ -534,26 +659,32 @@ class Clip:
             self._video = None
 
     def has(self, name: str) -> bool:
-        """Whether the clip has the optional file ``name`` (odometry.csv, imu.csv, truth.json)."""
-        return (self.path / name).is_file()
+        """Whether the clip has the optional file ``name`` (odometry.csv, imu.csv, truth.json).
+
+        Anything of that name counts (a FIFO, a dangling link): reading it then says what it is.
+        """
+        return os.path.lexists(self.path / name)
 
     def read_odometry(self) -> OdometryLog:
         """Read odometry.csv."""
-        return read_odometry(self.path / "odometry.csv")
+        return read_odometry(self.path / "odometry.csv", limits=self.limits)
 
     def read_imu(self) -> ImuLog:
         """Read imu.csv."""
-        return read_imu(self.path / "imu.csv")
+        return read_imu(self.path / "imu.csv", limits=self.limits)
 
     def read_truth(self) -> Truth:
         """Read truth.json."""
-        return read_truth(self.path / "truth.json")
+        return read_truth(self.path / "truth.json", limits=self.limits)
 
     def _read_png(self, side: str, frame: int) -> np.ndarray:
         file = self.path / side / f"{frame:06d}.png"
-        if not file.is_file():
-            raise FrameError(file, "image file missing")
-        return decode_image(np.fromfile(file, dtype=np.uint8), file, self.info.image_size)
+        try:
+            data = safe_io.read_file(file, max_bytes=self.limits.max_image_bytes, limit="limits.max_image_bytes",
+                                     missing="image file missing")
+        except InputError as exc:
+            raise FrameError(file, exc.problem) from None
+        return decode_image(data, file, self.info.image_size)
 
     def _read_video_frame(self, index: int) -> np.ndarray:
         file = self.path / "stereo.mp4"
@@ -563,6 +694,12 @@ class Clip:
                 if not self._video.isOpened():
                     self._video = None
                     raise FrameError(file, "cannot open the video")
+                w, h = self.info.image_size
+                size = (int(self._video.get(cv2.CAP_PROP_FRAME_WIDTH)), int(self._video.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+                if size != (2 * w, h):  # from the container, before any frame is decoded
+                    self._video.release()
+                    self._video = None
+                    raise FrameError(file, f"video is {size[0]}x{size[1]}, expected {2 * w}x{h} (left|right)")
             self._video.set(cv2.CAP_PROP_POS_FRAMES, index)
         ok, image = self._video.read()
         self._video_next = index + 1
@@ -600,18 +737,22 @@ class Clip:
         for index in range(len(self)):
             frame, t_s = int(self.times.frame[index]), float(self.times.t_s[index])
             try:
-                yield frame, t_s, self.read_pair(index)
-            except FrameError as exc:
-                yield frame, t_s, exc
+                pair = self.read_pair(index)
+            except FrameError as exc:  # without its traceback, which holds the frame's arrays
+                pair = exc.with_traceback(None)
+            yield frame, t_s, pair
 
 
-def open_clip(path: str | Path) -> Clip:
+def open_clip(path: str | Path, *, limits: LimitsConfig = DEFAULT_LIMITS) -> Clip:
     """Open a clip folder, checking its metadata, calibration and frames.csv.
+
+    Args:
+        limits: The bounds every file of it is read within (the config's ``limits``).
 
     Raises:
         InputError: One line naming the file and the problem.
     """
-    return Clip(Path(path))
+    return Clip(Path(path), limits)
 
 
 class ClipWriter:
@@ -711,19 +852,19 @@ class ClipWriter:
 
 def clip_from_video(video: str | Path, calibration: str | Path, folder: str | Path, *,
                     odometry: str | Path | None = None, imu: str | Path | None = None,
-                    fps: float | None = None) -> Path:
+                    fps: float | None = None, limits: LimitsConfig = DEFAULT_LIMITS) -> Path:
     """Make a clip folder around a side-by-side stereo video (as a StereoPi records) and its files.
 
     The video is linked, not copied; frame times are i / fps (the video's own rate unless given);
-    the logs are copied when given (their times must be on the video's clock).
+    the logs are copied when given (their times must be on the video's clock), once they have
+    been read and found sound.
 
     Raises:
-        InputError: Naming the video or calibration that cannot be used.
+        InputError: Naming the video, calibration or log that cannot be used.
     """
 
     video, calibration, folder = Path(video), Path(calibration), Path(folder)
-    if not video.is_file():
-        raise InputError(video, "video not found")
+    safe_io.check_regular_file(video, missing="video not found")
     capture = cv2.VideoCapture(str(video))
     try:
         if not capture.isOpened():
@@ -736,7 +877,9 @@ def clip_from_video(video: str | Path, calibration: str | Path, folder: str | Pa
         capture.release()
     if count < 1 or not rate or rate <= 0:
         raise InputError(video, f"has {count} frames at {rate} fps; pass --fps when the container does not say")
-    cal = load_calibration(calibration)
+    if count > limits.max_clip_frames:
+        raise InputError(video, f"has {count} frames, more than {limits.max_clip_frames} (limits.max_clip_frames)")
+    cal = load_calibration(calibration, limits=limits)
     if (width // 2, height) != cal.image_size:
         raise InputError(calibration, f"image_size {list(cal.image_size)}, but the video's halves are "
                                       f"{width // 2}x{height}")
@@ -750,8 +893,9 @@ def clip_from_video(video: str | Path, calibration: str | Path, folder: str | Pa
     target.symlink_to(video.resolve())
     frames = np.arange(count, dtype=np.int64)
     write_frame_times(FrameTimes(frame=frames, t_s=frames / rate), folder / "frames.csv")
-    for source, name in ((odometry, "odometry.csv"), (imu, "imu.csv")):
+    for source, name, reader in ((odometry, "odometry.csv", read_odometry), (imu, "imu.csv", read_imu)):
         (folder / name).unlink(missing_ok=True)
         if source is not None:
+            reader(source, limits=limits)  # a regular file, within its bounds, every row plausible
             shutil.copyfile(source, folder / name)
     return folder

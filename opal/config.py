@@ -430,3 +430,45 @@ class ClassifyConfig:
         require(50 <= self.height_percentile <= 100, "height_percentile: must be in [50, 100]")
         require(0 < self.shaded_face_share <= 1, "shaded_face_share: must be in (0, 1]")
 
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LimitsConfig:
+    """Bounds on every input, checked before it is parsed or believed (issue 26).
+
+    Sizes keep a file or message from taking the rover's 400 MB; the physical bounds refuse a
+    value no sensor of the rover can give, so that one bad row cannot poison the memory (a time
+    1e150 ahead would make every later frame "from the past"). Each bound says why its value.
+    """
+
+    # -- sizes, checked from the file's size or the message's prefix, before reading --------
+    max_yaml_bytes: int = 1_048_576  # clip.yaml, calibration.yaml, a config: the default config is 12 KB
+    max_yaml_nodes: int = 10_000  # counted with aliases expanded: the default config has 371
+    max_nesting: int = 32  # JSON / YAML depth: our formats nest 6 deep at most (truth.json)
+    max_json_bytes: int = 67_108_864  # truth.json: a mission (4,000 frames, thesis 4.2.1) of synth scenes is 22-55 MB
+    max_json_elements: int = 4_000_000  # values in one JSON document: that truth has 1.1-2.7 M
+    max_checkpoint_bytes: int = 67_108_864  # 256 tracks are 1.1 MB; 100,000 pending odometry rows 15 MB
+    max_image_bytes: int = 16_777_216  # one encoded image: 640x480 BGR stored uncompressed is 0.92 MB
+    max_clip_frames: int = 1_000_000  # frames.csv rows: a 6-hour walking cycle filmed at 30 fps is 648,000
+    max_log_rows: int = 1_200_000  # odometry.csv / imu.csv rows: 6 hours of IMU at 50 Hz is 1.08 M (67 MB)
+    # -- time -----------------------------------------------------------------------------
+    max_clock_s: float = 4_294_967_296.0  # |t_s|: 2^32 s, a clock of seconds since 1970 runs until 2106
+    max_frame_step_s: float = 21_600.0  # between two frames: a walking day pauses 5.25 h to charge (thesis 4.2.1)
+    max_log_lead_s: float = 80.0  # log rows after their frame: 6 s to take and send a pair + 73 s to process it
+    max_camera_fps: float = 120.0  # frame numbers advance at most this fast: the camera's fastest mode
+    # -- the sensors' physical range ------------------------------------------------------
+    max_leg_rev_per_s: float = 5.0  # a leg's top speed: the Zebro walks at ~0.4 rev/s; 5 rev/s is 0.7 m/s
+    leg_rev_jitter: float = 0.05  # revolutions a row may differ beyond that speed: the hall sensor's jitter
+    max_leg_revolutions: float = 1_000_000.0  # |cumulative revolutions|: a mission's 200 m is 1,430
+    max_gyro_rad_s: float = 34.9  # per axis: 2000 deg/s, the widest full scale of a MEMS gyro
+    max_accel_m_s2: float = 235.4  # per axis: 24 g, the widest full scale of a MEMS accelerometer
+
+    def __post_init__(self) -> None:
+        for name in ("max_yaml_bytes", "max_yaml_nodes", "max_json_bytes", "max_json_elements",
+                     "max_checkpoint_bytes", "max_image_bytes", "max_clip_frames", "max_log_rows"):
+            require(getattr(self, name) >= 1, f"{name}: must be >= 1, got {getattr(self, name)}")
+        require(4 <= self.max_nesting <= 200, f"max_nesting: must be in [4, 200], got {self.max_nesting}")
+        for name in ("max_clock_s", "max_frame_step_s", "max_log_lead_s", "max_camera_fps",
+                     "max_leg_rev_per_s", "max_leg_revolutions", "max_gyro_rad_s", "max_accel_m_s2"):
+            require(getattr(self, name) > 0, f"{name}: must be > 0, got {getattr(self, name)}")
+        require(self.leg_rev_jitter >= 0, f"leg_rev_jitter: must be >= 0, got {self.leg_rev_jitter}")

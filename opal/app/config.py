@@ -1,6 +1,6 @@
 """The root configuration: every package's sections under one validated tree.
 
-``load_config(path, overrides)`` reads YAML with ``yaml.safe_load``, applies
+``load_config(path, overrides)`` reads YAML with safe types only, bounded (``opal.safe_io``), applies
 ``section.key=value`` overrides (the CLI's ``--set``), and builds frozen dataclasses; any
 unknown key or bad value raises :class:`~opal.config.ConfigError` naming the key and the file.
 """
@@ -13,8 +13,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from mapping.config import MapConfig, OdometryConfig, ZonesConfig
 from tracking.config import TrackerConfig
 from opal.synth.config import SynthConfig
@@ -24,6 +22,7 @@ from opal.config import (
     ClusterConfig,
     GroundConfig,
     ConfigError,
+    LimitsConfig,
     PreprocessConfig,
     RoiConfig,
     StereoConfig,
@@ -31,6 +30,8 @@ from opal.config import (
     build_section,
     dump_section,
 )
+from opal.safe_io import loads_yaml, read_file
+from opal.status import InputError
 
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parents[2] / "configs" / "default.yaml"
 
@@ -59,8 +60,12 @@ class ServeConfig:
     port: int = 7460
     max_message_bytes: int = 8 * 1024 * 1024  # header + payload; two raw 640x480 BGR images are 1.8 MB
     max_header_bytes: int = 1024 * 1024  # the JSON header (odometry and IMU rows included)
-    read_timeout_s: float = 5.0  # a message begun must be whole within this
+    read_timeout_s: float = 5.0  # a message must be whole within this of its first byte (and a reply sent)
     idle_timeout_s: float = 600.0  # a client silent this long is disconnected (0: never)
+    # the memory is saved after every this many frames, before the reply goes out: the master
+    # program cannot send a frame again, so every frame answered must survive a kill (a save is
+    # 8-25 ms here for 0-20 rocks, 160 ms for the map's 256: benchmarks/RESULTS.md)
+    checkpoint_every_frames: int = 1
 
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
@@ -71,6 +76,8 @@ class ServeConfig:
             raise ValueError(f"read_timeout_s: must be > 0, got {self.read_timeout_s}")
         if self.idle_timeout_s < 0:
             raise ValueError(f"idle_timeout_s: must be >= 0, got {self.idle_timeout_s}")
+        if self.checkpoint_every_frames < 1:
+            raise ValueError(f"checkpoint_every_frames: must be >= 1, got {self.checkpoint_every_frames}")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -92,6 +99,7 @@ class Config:
     synth: SynthConfig = field(default_factory=SynthConfig)
     serve: ServeConfig = field(default_factory=ServeConfig)
     label: LabelConfig = field(default_factory=LabelConfig)
+    limits: LimitsConfig = field(default_factory=LimitsConfig)
 
     def detector_settings(self):
         """The sections the per-frame detector uses, as its ``DetectorSettings``."""
@@ -112,9 +120,11 @@ def parse_override(text: str) -> tuple[str, str, Any]:
     section, dot, name = key.strip().partition(".")
     if not sep or not dot or not section or not name:
         raise ConfigError(f"--set {text!r}: expected section.key=value, e.g. stereo.block_size=7")
+    limits = LimitsConfig()
     try:
-        value = yaml.safe_load(raw) if raw.strip() else ""
-    except yaml.YAMLError:
+        value = (loads_yaml(raw, source="--set", max_depth=limits.max_nesting, max_nodes=limits.max_yaml_nodes)
+                 if raw.strip() else "")
+    except InputError:
         value = raw
     return section, name.strip(), value
 
@@ -176,16 +186,13 @@ def load_config(path: str | Path | None = None, overrides: Sequence[str] = ()) -
     if path is None and not DEFAULT_CONFIG_PATH.is_file():
         return build_config({}, overrides, source="built-in defaults")
     path = Path(path) if path is not None else DEFAULT_CONFIG_PATH
+    limits = LimitsConfig()  # the file's own limits cannot bound the reading of it: the defaults do
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read the config file ({exc.strerror})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"{path}: not valid YAML{where}") from None
+        text = read_file(path, max_bytes=limits.max_yaml_bytes, limit="limits.max_yaml_bytes",
+                         missing="cannot read the config file (no such file)")
+        data = loads_yaml(text, source=path, max_depth=limits.max_nesting, max_nodes=limits.max_yaml_nodes)
+    except InputError as exc:
+        raise ConfigError(str(exc)) from None
     if data is None:
         data = {}
     if not isinstance(data, dict):

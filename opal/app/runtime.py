@@ -125,18 +125,42 @@ class Runtime:
     def load(self, path) -> dict[str, Any]:
         """Restore from :meth:`save`'s checkpoint; return the caller's ``extra``.
 
-        Raises:
-            ValueError: Naming the file, when it is no whole checkpoint.
-        """
-        from mapping.store import load_checkpoint
+        The file is read within ``limits`` (a regular file, its size, depth and values bounded)
+        and every field is checked as strictly as a request's; nothing changes unless all is sound.
 
-        extra = load_checkpoint(path, self.tracker)
-        names = [f.name for f in dataclasses.fields(RuntimeState)]
+        Raises:
+            InputError: Naming the file, when it is no whole, sound checkpoint.
+        """
+        from mapping.store import restore_checkpoint
+        from opal.safe_io import read_json
+        from opal.status import InputError
+
+        limits = self.config.limits
+        data = read_json(path, max_bytes=limits.max_checkpoint_bytes, max_depth=limits.max_nesting,
+                         max_elements=limits.max_json_elements, limit="limits.max_checkpoint_bytes")
+        tracker = Tracker(self.tracker.config, self.tracker.sensor)
         try:
-            self.state = RuntimeState(**{name: extra.pop(name) for name in names})
+            extra = dict(restore_checkpoint(data, tracker))
+            state = RuntimeState(**{f.name: _state_field(f.name, extra.pop(f.name), f.default)
+                                    for f in dataclasses.fields(RuntimeState)})
         except KeyError as exc:
-            raise ValueError(f"{path}: the checkpoint lacks the loop's {exc.args[0]}") from None
+            raise InputError(path, f"not a whole checkpoint: it lacks the loop's {exc.args[0]}") from None
+        except ValueError as exc:
+            raise InputError(path, f"not a sound checkpoint: {exc}") from None
+        self.tracker, self.state = tracker, state
         return extra
+
+
+def _state_field(name: str, value: Any, default: Any) -> Any:
+    """A checkpointed RuntimeState field, checked: whole numbers not below the default (or -1)."""
+    if isinstance(default, str):
+        zones = [zone.value for zone in Zone]
+        if value not in zones:
+            raise ValueError(f"{name} must be one of {zones}")
+        return value
+    if isinstance(value, bool) or not isinstance(value, int) or value < min(default, 0):
+        raise ValueError(f"{name} must be a whole number >= {min(default, 0)}")
+    return value
 
 
 def _detections_as_rocks(detections, pose: Pose) -> tuple:
@@ -199,30 +223,28 @@ def run_clip(clip_path, config: Config, report_path, *, resume: bool = False, st
         tracking: False runs the memoryless per-frame detector alone (a baseline for analysis).
     """
     import json
+    import os
     from pathlib import Path
 
     from opal.clip import open_clip
+    from opal.status import InputError
 
     report_path = Path(report_path)
     state_path = Path(state_path) if state_path else report_path.with_name(report_path.name + ".state.json")
     codes: dict[int, int] = {}
     zones: list[str] = []
-    with open_clip(clip_path) as clip:
+    with open_clip(clip_path, limits=config.limits) as clip:
         odometry = open_odometry(clip, config)
         runtime = Runtime(clip.calibration, config, tracking=tracking)
         resumed_from = None
-        if resume and state_path.exists():
-            runtime.load(state_path)
+        if resume and os.path.lexists(state_path):
+            try:
+                runtime.load(state_path)
+            except InputError as exc:
+                raise InputError(state_path, f"cannot resume from this checkpoint ({exc.problem}); "
+                                             "move it away or run without --resume") from None
             resumed_from = runtime.state.last_frame
-            kept = []
-            if report_path.exists():
-                for line in report_path.read_text(encoding="utf-8").splitlines():
-                    try:
-                        if json.loads(line)["frame"] <= resumed_from:
-                            kept.append(line)
-                    except (ValueError, KeyError, TypeError):
-                        break  # a torn last line
-            report_path.write_text("".join(k + "\n" for k in kept), encoding="utf-8")
+            keep_report_until(report_path, resumed_from, clip.times.frame)
         report_path.parent.mkdir(parents=True, exist_ok=True)
         total = len(clip)
         every = config.map.checkpoint_every_frames
@@ -237,6 +259,7 @@ def run_clip(clip_path, config: Config, report_path, *, resume: bool = False, st
                 codes[report["code"]] = codes.get(report["code"], 0) + 1
                 zones.append(report["zone"])
                 if done % every == 0 or done == total:
+                    os.fsync(out.fileno())  # the report is on disk before a checkpoint says it is
                     runtime.save(state_path)
                 if on_frame is not None:
                     on_frame(report, pair, result, frame_pose)
@@ -244,3 +267,56 @@ def run_clip(clip_path, config: Config, report_path, *, resume: bool = False, st
                     progress(done, total)
     return RunSummary(frames=sum(codes.values()), resumed_from=resumed_from, codes=codes,
                       report_path=str(report_path), zones=tuple(zones))
+
+
+MAX_REPORT_LINE_BYTES = 16 * 1024 * 1024  # a report line of 256 tracks and their detections is ~60 KB
+
+
+def keep_report_until(report_path, last_frame: int, clip_frames: np.ndarray) -> None:
+    """Keep the report's lines up to ``last_frame`` (a checkpoint's), rewritten atomically.
+
+    The kept lines stream to a file beside the report, fsynced, then renamed over it, so a kill
+    at any moment leaves the old report or the new one, never an empty one. A report lacking
+    some of the lines the checkpoint counts (deleted, edited) is refused, and left as it was,
+    rather than resumed with a hole in it.
+
+    Raises:
+        InputError: Naming the report: not a regular file, or lines missing before the checkpoint.
+    """
+    import json
+    import os
+    from pathlib import Path
+
+    from mapping.store import write_atomic
+    from opal.safe_io import open_text
+    from opal.status import InputError
+
+    report_path = Path(report_path)
+    expected = {int(f) for f in clip_frames if f <= last_frame}
+
+    def kept_lines():
+        seen: set[int] = set()
+        if os.path.lexists(report_path):
+            with open_text(report_path, max_bytes=(len(clip_frames) + 1) * MAX_REPORT_LINE_BYTES,
+                           limit=f"{MAX_REPORT_LINE_BYTES} bytes a line") as handle:
+                while True:
+                    try:
+                        line = handle.readline(MAX_REPORT_LINE_BYTES)
+                    except UnicodeDecodeError:
+                        break  # not text from here on
+                    if not line.endswith("\n"):
+                        break  # a torn last line: its frame is done again
+                    try:
+                        frame = json.loads(line)["frame"]
+                    except (ValueError, KeyError, TypeError):
+                        break
+                    if isinstance(frame, int) and frame in expected and frame not in seen:
+                        seen.add(frame)
+                        yield line.encode("utf-8")
+        if seen != expected:
+            missing = sorted(expected - seen)
+            raise InputError(report_path, f"lacks {len(missing)} of the {len(expected)} lines up to the "
+                                          f"checkpoint's frame {last_frame} (the first: frame {missing[0]}); "
+                                          "run without --resume")
+
+    write_atomic(report_path, kept_lines())

@@ -15,7 +15,7 @@ import pytest
 
 from mapping.config import MapConfig, ZonesConfig
 from mapping.rockmap import RockMap
-from mapping.store import load_checkpoint, save_checkpoint, write_json_atomic
+from mapping.store import restore_checkpoint, save_checkpoint, write_json_atomic
 from mapping.zones import Zone, closest_in_corridor, zone_of
 from tracking.config import TrackerConfig
 from tracking.models import Measurement, Pose
@@ -81,21 +81,43 @@ def test_checkpoint_round_trip_restores_the_tracks(tmp_path: Path):
     tracker = _confirmed_tracker([np.array([1.0, 0.1, 0.05]), np.array([1.5, -0.2, 0.05])])
     save_checkpoint(tmp_path / "state.json", tracker, {"frame": 7})
     restored = Tracker(TrackerConfig(), SensorView())
-    extra = load_checkpoint(tmp_path / "state.json", restored)
+    extra = restore_checkpoint(json.loads((tmp_path / "state.json").read_text()), restored)
     assert extra == {"frame": 7}
     assert [(t.id, t.state) for t in restored.tracks] == [(t.id, t.state) for t in tracker.tracks]
     np.testing.assert_allclose(restored.tracks[0].covariance_m2, tracker.tracks[0].covariance_m2)
     assert restored._next_id == tracker._next_id
 
 
-def test_load_checkpoint_bad_file_names_it(tmp_path: Path):
-    bad = tmp_path / "state.json"
-    bad.write_text('{"format": "opal-checkpoint/1", "tracker": {"tracks": [{"id": 1}]}}')
-    with pytest.raises(ValueError, match="state.json"):
-        load_checkpoint(bad, Tracker(TrackerConfig(), SensorView()))
-    bad.write_text("{not json")
-    with pytest.raises(ValueError, match="state.json"):
-        load_checkpoint(bad, Tracker(TrackerConfig(), SensorView()))
+@pytest.mark.parametrize(("data", "match"), [
+    ({"format": "opal-checkpoint/1", "tracker": {"tracks": [{"id": 1}]}}, "malformed tracker state"),
+    ({"format": "opal-checkpoint/0", "tracker": {}}, "format must be"),
+    ({"format": "opal-checkpoint/1"}, "has no tracker"),
+])
+def test_restore_checkpoint_malformed_raises(data, match):
+    with pytest.raises(ValueError, match=match):
+        restore_checkpoint(data, Tracker(TrackerConfig(), SensorView()))
+
+
+def test_restore_checkpoint_a_nan_or_a_negative_size_is_refused_and_the_tracker_kept(tmp_path: Path):
+    tracker = _confirmed_tracker([np.array([1.0, 0.1, 0.05])])
+    save_checkpoint(tmp_path / "state.json", tracker, {})
+    data = json.loads((tmp_path / "state.json").read_text())
+    restored = _confirmed_tracker([np.array([2.0, 0.0, 0.05])])
+    for field, value in (("height_m", float("nan")), ("width_m", -0.1), ("pending_s", float("inf"))):
+        bad = json.loads(json.dumps(data))
+        bad["tracker"]["tracks"][0][field] = value
+        with pytest.raises(ValueError, match=f"track 0.{field} must be a finite number"):
+            restore_checkpoint(bad, restored)
+        assert restored.tracks[0].position_m[0] == pytest.approx(2.0, abs=0.01)  # untouched
+
+
+def test_save_checkpoint_refuses_nan_and_keeps_the_old_one(tmp_path: Path):
+    tracker = _confirmed_tracker([np.array([1.0, 0.1, 0.05])])
+    save_checkpoint(tmp_path / "state.json", tracker, {"frame": 1})
+    with pytest.raises(ValueError, match="Out of range float"):
+        save_checkpoint(tmp_path / "state.json", tracker, {"frame": float("nan")})
+    assert json.loads((tmp_path / "state.json").read_text())["extra"] == {"frame": 1}
+    assert [p.name for p in tmp_path.iterdir()] == ["state.json"]  # no temp file left beside it
 
 
 WRITER = """

@@ -125,14 +125,14 @@ def test_open_clip_missing_folder(tmp_path: Path):
         ("clip.yaml", None, r"clip\.yaml: not found"),
         ("clip.yaml", "format: opal-clip/0\n", r"clip\.yaml: format must be 'opal-clip/1'"),
         ("clip.yaml", "format: opal-clip/1\nname: x\nfps: 2\nimage_size: [64, 48]\nstereo: mono\n",
-         r"clip\.yaml: 'mono' is not a valid StereoLayout"),
+         r"clip\.yaml: stereo must be one of \['pairs', 'side_by_side'\], got a string of 4 characters"),
         ("calibration.yaml", None, r"calibration\.yaml: calibration file not found"),
         ("frames.csv", None, r"frames\.csv: file not found"),
-        ("frames.csv", "frame,t_s\n0,0.0\n1,0.5\n2,0.4\n", r"frames\.csv: line 4: t_s must increase, got 0\.4 after 0\.5"),
-        ("frames.csv", "frame,t_s\n0,0.0\n1,nan\n", r"frames\.csv: line 3: t_s is nan, must be finite"),
-        ("frames.csv", "frame,time\n0,0.0\n", r"frames\.csv: line 1: header must be frame,t_s"),
+        ("frames.csv", "frame,t_s\n0,0.0\n1,0.5\n2,0.4\n", r"frames\.csv: line 4: t_s 0\.4 does not follow the last frame's 0\.5"),
+        ("frames.csv", "frame,t_s\n0,0.0\n1,nan\n", r"frames\.csv: line 3: t_s is not finite"),
+        ("frames.csv", "frame,time\n0,0.0\n", r"frames\.csv: line 1: the header must be frame,t_s$"),
         ("frames.csv", "frame,t_s\n0,0.0,1\n", r"frames\.csv: line 2: expected 2 fields, got 3"),
-        ("frames.csv", "frame,t_s\n0.5,0.0\n", r"frames\.csv: line 2: frame must be an integer"),
+        ("frames.csv", "frame,t_s\n0.5,0.0\n", r"frames\.csv: line 2: frame is not an integer"),
     ],
 )
 def test_open_clip_bad_file_gives_one_clear_line(small_clip: Path, name: str, content: str | None, match: str):
@@ -156,11 +156,11 @@ def test_open_clip_calibration_size_mismatch(small_clip: Path):
 @pytest.mark.parametrize(
     ("reader", "text", "match"),
     [
-        (read_odometry, "t_s,left_rev,right_rev\n0,0,0\n0.1,0.1,nan\n", r"line 3: right_rev is nan"),
-        (read_odometry, "t_s,left_rev,right_rev\n0.2,0,0\n0.1,0.1,0.1\n", r"line 3: t_s must increase"),
-        (read_odometry, "t_s,left,right\n", r"line 1: header must be t_s,left_rev,right_rev"),
+        (read_odometry, "t_s,left_rev,right_rev\n0,0,0\n0.1,0.1,nan\n", r"line 3: right_rev is not finite"),
+        (read_odometry, "t_s,left_rev,right_rev\n0.2,0,0\n0.1,0.1,0.1\n", r"line 3: t_s 0\.1 does not follow"),
+        (read_odometry, "t_s,left,right\n", r"line 1: the header must be t_s,left_rev,right_rev$"),
         (read_odometry, "", r"empty file"),
-        (read_imu, "t_s,gx,gy,gz,ax,ay,az\n0,0,0,0,0,0,x\n", r"line 2: az must be a number, got 'x'"),
+        (read_imu, "t_s,gx,gy,gz,ax,ay,az\n0,0,0,0,0,0,x\n", r"line 2: az is not a number$"),
         (read_imu, "t_s,gx,gy,gz,ax,ay,az\n0,0,0,0,0,0\n", r"line 2: expected 7 fields, got 6"),
     ],
 )
@@ -189,7 +189,7 @@ def test_read_frame_times_header_only_gives_empty(tmp_path: Path):
 @pytest.mark.parametrize(
     ("data", "match"),
     [
-        ({"format": "opal-truth/2", "rocks": [], "frames": []}, r"format must be 'opal-truth/1', got 'opal-truth/2'"),
+        ({"format": "opal-truth/2", "rocks": [], "frames": []}, r"format must be 'opal-truth/1', got a string of 12 characters"),
         ({"rocks": []}, r"format must be 'opal-truth/1', got None"),
         ({"format": "opal-truth/1", "rocks": [{"id": 1}]}, r"missing key 'center_m'"),
         ({"format": "opal-truth/1", "rocks": [{"id": 1, "center_m": [0, 0], "size_m": [1, 1, 1], "yaw_rad": 0}]},

@@ -11,17 +11,16 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mapping.store import load_checkpoint
 from opal.app.config import load_config
 from opal.app.analyze import read_run
 from opal.calibration import load_calibration
 from opal.clip import open_clip, read_imu, read_odometry, read_truth
 from opal.config import ConfigError
 from opal.status import FrameError, InputError
-from tests.helpers import write_clip
-from tracking.config import TrackerConfig
-from tracking.tracker import SensorView, Tracker
+from opal.app.runtime import Runtime
+from tests.helpers import make_calibration, write_clip
 
+RUNTIME = Runtime(make_calibration(), load_config())
 FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 text = st.text(alphabet=st.characters(blacklist_categories=("Cs",)), max_size=400)
 json_values = st.recursive(st.none() | st.booleans() | st.floats(allow_nan=True) | st.integers() | st.text(max_size=20),
@@ -93,8 +92,8 @@ def test_config_yaml(tmp_path: Path, content):
 def test_checkpoint_json(tmp_path: Path, data):
     path = tmp_path / "state.json"
     path.write_text(json.dumps(data))
-    with pytest.raises(ValueError, match="state.json"):
-        load_checkpoint(path, Tracker(TrackerConfig(), SensorView()))
+    with pytest.raises(InputError, match="state.json"):
+        RUNTIME.load(path)
 
 
 @FUZZ

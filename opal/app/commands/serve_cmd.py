@@ -71,7 +71,11 @@ def run(args: argparse.Namespace, config: Config) -> int:
     resumed = f", resumed after {service.resumed_frames} frames" if service.resumed_frames else ""
     print(f"opal serve: listening on {bound[0]}:{bound[1]}{resumed}; memory -> {args.state}", flush=True)
     with listener:
-        serve(service, listener, stop=stop)
+        try:
+            serve(service, listener, stop=stop)
+        except (OSError, ValueError) as exc:  # the last save failed; the checkpoint before it is whole
+            raise InputError(args.state, f"memory not saved at shutdown ({str(exc)[:200]}); "
+                                         "the previous checkpoint is kept") from None
     print(f"opal serve: stopped after {service.frames} frames; memory saved to {args.state}")
     return 0
 

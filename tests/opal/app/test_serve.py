@@ -158,7 +158,7 @@ def test_bad_odometry_rows_leave_the_odometry_as_it_was(tmp_path: Path):
     header, payload = _split(frame_message(1, 2.0, left, right, legs_rows=[[1.5, 0, 0]],
                                            imu_rows=[[0.9, 0, 0, 0, 0, 0, 1.62]]))  # imu goes back
     reply, keep_open = service.handle(header, payload)
-    assert reply["type"] == "error" and not keep_open and "imu rows" in reply["message"]
+    assert reply["type"] == "error" and not keep_open and "imu row 0: t_s 0.9 does not follow" in reply["message"]
     assert service.odometry.state.legs_rows.shape == (0, 3)  # the legs row of the bad request is gone too
 
 
