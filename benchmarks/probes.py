@@ -25,11 +25,19 @@ import sys
 import tempfile
 import threading
 import time
-import zlib
 from pathlib import Path
 
 import cv2
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the hostile inputs live with the tests
+from tests.robustness.attacks import (  # noqa: E402
+    BILLION_LAUGHS,
+    KILL_AT_FIRST_WRITE,
+    billion_laughs_value,
+    cached_png_bomb,
+    deep_json,
+)
 
 from opal.app.config import load_config
 from opal.app.protocol import REPLIES, encode, frame_message, read_message
@@ -149,24 +157,6 @@ def frame(number: int, t_s: float, **rows) -> bytes:
     return frame_message(number, t_s, valid_png(), valid_png(), **rows)
 
 
-def png_bomb(path: Path, width: int, height: int, colour: bool) -> bytes:
-    """A PNG of width x height zeros, compressed row by row (never held whole in memory)."""
-    if path.exists():
-        return path.read_bytes()
-
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return struct.pack("!I", len(data)) + kind + data + struct.pack("!I", zlib.crc32(kind + data) & 0xFFFFFFFF)
-
-    channels = 3 if colour else 1
-    ihdr = struct.pack("!IIBBBBB", width, height, 8, 2 if colour else 0, 0, 0, 0)
-    compressor = zlib.compressobj(9)
-    row = b"\x00" * (1 + width * channels)
-    idat = b"".join(compressor.compress(row) for _ in range(height)) + compressor.flush()
-    data = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
-    path.write_bytes(data)
-    return data
-
-
 def next_valid(server: Server, number: int, t_s: float) -> str:
     return short(ask(server.port, frame(number, t_s)))
 
@@ -226,7 +216,7 @@ def small_clip(path: Path, frames: int = 12, legs=None) -> Path:
 
 def probe_deep_json(tmp: Path) -> dict:
     server = Server(tmp)
-    body = b'{"type":"status","x":' + b"[" * 100_000 + b"]" * 100_000 + b"}"
+    body = deep_json(100_000)
     reply = ask(server.port, struct.pack("!II", len(body), 0) + body)
     alive = server.alive()
     result = {"reply": short(reply), "alive": alive, "peak_mb": server.peak_mb(),
@@ -263,7 +253,7 @@ def probe_nan_checkpoint(tmp: Path) -> dict:
 
 
 def probe_png_bomb(tmp: Path, colour: bool, repeats: int) -> dict:
-    bomb = png_bomb(tmp / f"bomb-{'bgr' if colour else 'gray'}.png", 30000, 30000, colour)
+    bomb = cached_png_bomb(tmp / f"bomb-{'bgr' if colour else 'gray'}.png", 30000, 30000, colour=colour)
     server = Server(tmp)
     start_mb = server.rss_mb()
     replies, kept = [], []
@@ -362,29 +352,6 @@ def probe_frames_backwards(tmp: Path) -> dict:
     return result
 
 
-KILL_AT_FIRST_WRITE = r"""
-import os, signal, sys
-folder = os.path.realpath(sys.argv[1])
-def target(file):
-    name = getattr(file, "name", None)
-    if isinstance(name, int):
-        try:
-            name = os.readlink(f"/proc/self/fd/{name}")
-        except OSError:
-            return None
-    return os.path.realpath(name) if isinstance(name, str) else None
-def hook(frame, event, arg):
-    if event == "c_call" and getattr(arg, "__name__", "") == "write":
-        owner = getattr(arg, "__self__", None)
-        path = target(owner) if owner is not None else None
-        if path and os.path.dirname(path) == folder:
-            os.kill(os.getpid(), signal.SIGKILL)
-sys.setprofile(hook)
-from opal.app.cli import main
-sys.exit(main(sys.argv[2:]))
-"""
-
-
 def probe_resume_kill(tmp: Path) -> dict:
     clip = small_clip(tmp / "clip")
     out = tmp / "out"
@@ -426,19 +393,6 @@ def probe_serve_sigkill(tmp: Path) -> dict:
     return result
 
 
-BILLION_LAUGHS = """\
-a: &a ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]
-b: &b [*a, *a, *a, *a, *a, *a, *a, *a, *a]
-c: &c [*b, *b, *b, *b, *b, *b, *b, *b, *b]
-d: &d [*c, *c, *c, *c, *c, *c, *c, *c, *c]
-e: &e [*d, *d, *d, *d, *d, *d, *d, *d, *d]
-f: &f [*e, *e, *e, *e, *e, *e, *e, *e, *e]
-g: &g [*f, *f, *f, *f, *f, *f, *f, *f, *f]
-h: &h [*g, *g, *g, *g, *g, *g, *g, *g, *g]
-i: &i [*h, *h, *h, *h, *h, *h, *h, *h, *h]
-"""
-
-
 def probe_yaml_bomb_clip(tmp: Path) -> dict:
     clip = small_clip(tmp / "clip")
     (clip / "clip.yaml").write_text(BILLION_LAUGHS + "format: opal-clip/1\nname: *i\nfps: 2.0\n"
@@ -448,10 +402,8 @@ def probe_yaml_bomb_clip(tmp: Path) -> dict:
 
 def probe_yaml_bomb_calibration(tmp: Path) -> dict:
     clip = small_clip(tmp / "clip")
-    levels = ['&a ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
-    levels += [f"&{b} [{', '.join([f'*{a}'] * 9)}]" for a, b in zip("abcdefgh", "bcdefghi")]
     with open(clip / "calibration.yaml", "a") as handle:  # the laughs where a number belongs
-        handle.write(f"reprojection_error_px: [{', '.join(levels)}]\n")
+        handle.write(f"reprojection_error_px: {billion_laughs_value()}\n")
     return run_command(["inspect", str(clip)])
 
 

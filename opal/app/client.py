@@ -75,10 +75,18 @@ class Client:
 def stream_clip(client: Client, clip_path: str | Path, *, start: int = 0) -> Iterator[dict[str, Any]]:
     """Send a recorded clip's frames and logs as the rover would; yield each reply.
 
+    ``start``: the first frame index to send (after a server restart: the rows go on from the
+    previous frame's time). The requests are :func:`clip_requests`'.
+    """
+    for _, message in clip_requests(clip_path, start=start):
+        yield client.send_raw(message)
+
+
+def clip_requests(clip_path: str | Path, *, start: int = 0) -> Iterator[tuple[int, bytes]]:
+    """A recorded clip's frame requests as the rover's master program would send them: (frame, bytes).
+
     PNG pairs go as their files' bytes (a missing file as 0 bytes); a side-by-side video's
     frames go raw. Each request carries the log rows since the last one, up to its frame's time.
-    ``start``: the first frame index to send (after a server restart: the rows go on from the
-    previous frame's time).
     """
     with open_clip(clip_path) as clip:
         legs = clip.read_odometry() if clip.has("odometry.csv") else None
@@ -98,14 +106,14 @@ def stream_clip(client: Client, clip_path: str | Path, *, start: int = 0) -> Ite
             sent_legs, sent_imu = upto_legs, upto_imu
             if clip.info.stereo is StereoLayout.PAIRS:
                 left, right = (_file_bytes(clip.path / side / f"{frame:06d}.png") for side in ("left", "right"))
-                yield client.frame(frame, t_s, left, right, **rows)
+                yield frame, frame_message(frame, t_s, left, right, **rows)
                 continue
             try:
                 pair = clip.read_pair(index)
                 left, right, shape = pair.left.tobytes(), pair.right.tobytes(), pair.left.shape
             except FrameError:
                 left, right, shape = b"", b"", (clip.info.image_size[1], clip.info.image_size[0])
-            yield client.frame(frame, t_s, left, right, encoding="raw", shape=shape, **rows)
+            yield frame, frame_message(frame, t_s, left, right, encoding="raw", shape=shape, **rows)
 
 
 def _file_bytes(path: Path) -> bytes:

@@ -185,6 +185,7 @@ class Service:
         self._check_order(request)  # nothing has changed yet: a refused request leaves no trace
         pair = decode_pair(request, self.calibration.image_size)
         memory = self._remember()
+        saving = False
         try:
             odometry = self.odometry
             legs, imu = request.legs_rows, request.imu_rows
@@ -203,9 +204,15 @@ class Service:
             reply = {"type": "report", "report": report}
             encode(reply)  # a report that cannot be sent is not kept either
             if self.frames % self.config.serve.checkpoint_every_frames == 0:
+                saving = True
                 self.save()  # before the reply: a frame answered is a frame remembered
         except BaseException:
             self._restore(memory)
+            if saving:  # the save may have renamed the new file in before it failed: put the old one back
+                try:
+                    self.save()
+                except Exception:  # noqa: BLE001 - the reply says internal error either way
+                    log.exception("the checkpoint could not be put back as it was")
             raise
         return reply
 

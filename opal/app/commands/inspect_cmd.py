@@ -32,7 +32,7 @@ def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentP
 def run(args: argparse.Namespace, config: Config) -> int:
     """Inspect the clip; return 1 when something in it is unusable."""
     problems = 0
-    with open_clip(args.clip) as clip:
+    with open_clip(args.clip, limits=config.limits) as clip:
         info = clip.info
         w, h = info.image_size
         print(f"clip      {info.name}: {len(clip)} frames at {info.fps:g} fps, {w}x{h}, "
