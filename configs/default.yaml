@@ -200,6 +200,7 @@ limits:                     # bounds on every input, checked before it is parsed
   max_json_elements: 4000000  # values in one JSON document: that truth has 1.1-2.7 M
   max_checkpoint_bytes: 67108864  # 256 tracks are 1.1 MB; 100,000 pending odometry rows 15 MB
   max_image_bytes: 16777216 # one encoded image: 640x480 BGR stored uncompressed is 0.92 MB
+  max_image_pixels: 8388608 # a clip's or calibration's image size: the StereoPi's IMX219 is 3280x2464
   max_clip_frames: 1000000  # frames.csv rows: a 6-hour walking cycle filmed at 30 fps is 648,000
   max_log_rows: 1200000     # odometry.csv / imu.csv rows: 6 hours of IMU at 50 Hz is 1.08 M (67 MB)
   max_clock_s: 4294967296.0 # |t_s|: 2^32 s, a clock of seconds since 1970 runs until 2106

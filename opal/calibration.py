@@ -195,7 +195,12 @@ def load_calibration(path: str | Path, *, limits: LimitsConfig | None = None) ->
     limits = limits or LimitsConfig()
     data = safe_io.read_yaml(path, max_bytes=limits.max_yaml_bytes, max_depth=limits.max_nesting,
                              max_nodes=limits.max_yaml_nodes, missing="calibration file not found")
-    return calibration_from_dict(data, source=str(path))
+    calibration = calibration_from_dict(data, source=str(path))
+    w, h = calibration.image_size
+    if w * h > limits.max_image_pixels:
+        raise InputError(path, f"image_size {w}x{h} is more than {limits.max_image_pixels} pixels "
+                               "(limits.max_image_pixels)")
+    return calibration
 
 
 def save_calibration(calibration: StereoCalibration, path: str | Path) -> None:

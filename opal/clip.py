@@ -603,14 +603,19 @@ def _load_clip_info(path: Path, limits: LimitsConfig) -> ClipInfo:
         size = data["image_size"]
         if not (isinstance(size, list) and len(size) == 2 and all(type(v) is int for v in size)):
             raise ValueError(f"image_size must be [width, height], got {describe(size)}")
+        if size[0] * size[1] > limits.max_image_pixels:
+            raise ValueError(f"image_size {size[0]}x{size[1]} is more than {limits.max_image_pixels} pixels "
+                             "(limits.max_image_pixels)")
+        fps = _number(data["fps"], "fps")
+        if fps > limits.max_camera_fps:
+            raise ValueError(f"fps {fps:g} is more than the camera's {limits.max_camera_fps:g} (limits.max_camera_fps)")
         name, stereo = data["name"], data["stereo"]
         if not isinstance(name, str | int | float) or isinstance(name, bool) or len(str(name)) > MAX_NAME_CHARS:
             raise ValueError(f"name must be a text of at most {MAX_NAME_CHARS} characters, got {describe(name)}")
         layouts = [layout.value for layout in StereoLayout]
         if stereo not in layouts:
             raise ValueError(f"stereo must be one of {layouts}, got {describe(stereo)}")
-        return ClipInfo(name=str(name), fps=_number(data["fps"], "fps"), image_size=(size[0], size[1]),
-                        stereo=StereoLayout(stereo))
+        return ClipInfo(name=str(name), fps=fps, image_size=(size[0], size[1]), stereo=StereoLayout(stereo))
     except KeyError as exc:
         raise InputError(path, f"missing key {exc.args[0]!r}") from None
     except ValueError as exc:

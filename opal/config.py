@@ -449,6 +449,7 @@ class LimitsConfig:
     max_json_elements: int = 4_000_000  # values in one JSON document: that truth has 1.1-2.7 M
     max_checkpoint_bytes: int = 67_108_864  # 256 tracks are 1.1 MB; 100,000 pending odometry rows 15 MB
     max_image_bytes: int = 16_777_216  # one encoded image: 640x480 BGR stored uncompressed is 0.92 MB
+    max_image_pixels: int = 8_388_608  # a clip's or calibration's image size: the StereoPi's IMX219 is 3280x2464
     max_clip_frames: int = 1_000_000  # frames.csv rows: a 6-hour walking cycle filmed at 30 fps is 648,000
     max_log_rows: int = 1_200_000  # odometry.csv / imu.csv rows: 6 hours of IMU at 50 Hz is 1.08 M (67 MB)
     # -- time -----------------------------------------------------------------------------
@@ -465,7 +466,8 @@ class LimitsConfig:
 
     def __post_init__(self) -> None:
         for name in ("max_yaml_bytes", "max_yaml_nodes", "max_json_bytes", "max_json_elements",
-                     "max_checkpoint_bytes", "max_image_bytes", "max_clip_frames", "max_log_rows"):
+                     "max_checkpoint_bytes", "max_image_bytes", "max_image_pixels", "max_clip_frames",
+                     "max_log_rows"):
             require(getattr(self, name) >= 1, f"{name}: must be >= 1, got {getattr(self, name)}")
         require(4 <= self.max_nesting <= 200, f"max_nesting: must be in [4, 200], got {self.max_nesting}")
         for name in ("max_clock_s", "max_frame_step_s", "max_log_lead_s", "max_camera_fps",

@@ -61,11 +61,11 @@ def random_images(n: int, size: tuple[int, int] = SMALL_SIZE, seed: int = 0) -> 
 
 
 def write_clip(path: Path, *, n_frames: int = 4, layout: StereoLayout = StereoLayout.PAIRS,
-               with_logs: bool = True) -> Path:
+               with_logs: bool = True, size: tuple[int, int] = SMALL_SIZE) -> Path:
     """Write a small clip of random-texture frames, with logs and truth."""
-    info = ClipInfo(name="small", fps=2.0, image_size=SMALL_SIZE, stereo=layout)
-    images = random_images(2 * n_frames)
-    with ClipWriter(path, info, make_calibration()) as writer:
+    info = ClipInfo(name="small", fps=2.0, image_size=size, stereo=layout)
+    images = random_images(2 * n_frames, size)
+    with ClipWriter(path, info, make_calibration(size)) as writer:
         for i in range(n_frames):
             writer.write_pair(i, 0.5 * i, images[2 * i], images[2 * i + 1])
         if with_logs:

@@ -268,3 +268,15 @@ def test_load_config_that_is_a_fifo_is_one_clear_error(tmp_path: Path):
     os.mkfifo(path)
     with deadline(10), pytest.raises(ConfigError, match=r"site\.yaml: not a regular file \(a FIFO\)"):
         load_config(path)
+
+
+@pytest.mark.parametrize(("old", "new", "match"), [
+    ("- 64\n- 48", "- 30000\n- 30000", r"clip\.yaml: image_size 30000x30000 is more than 8388608 pixels"),
+    ("fps: 2.0", "fps: 1000000.0", r"clip\.yaml: fps 1e\+06 is more than the camera's 120"),
+])
+def test_open_clip_metadata_no_camera_has_names_the_limit(small_clip: Path, old: str, new: str, match: str):
+    path = small_clip / "clip.yaml"
+    assert old in path.read_text()
+    path.write_text(path.read_text().replace(old, new))
+    with pytest.raises(InputError, match=match):
+        open_clip(small_clip)

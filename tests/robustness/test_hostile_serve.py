@@ -36,6 +36,7 @@ CONFIG = load_config()
 MESSAGE_TIMEOUT_S = 0.5  # serve.read_timeout_s for these tests (5 s by default)
 BOMB_FRAME, JPEG_FRAME, UNWRITABLE_FRAME, KILLED_AFTER = 5, 8, 6, 7
 RSS_MARGIN_MB = 50.0
+WALK_SIZE = (160, 120)  # the smallest the detector matches at (96 disparities): frames get code 10, not 30
 
 
 def _mb(pid: int, key: str) -> float:
@@ -97,7 +98,7 @@ def walk(tmp_path_factory) -> dict:
     """A 12-frame walk with a PNG bomb (8000 x 8000, 64 MB decoded) and a JPEG claiming
     30000 x 30000 as two of its frames' left images, and ``opal run``'s reports of it."""
     root = tmp_path_factory.mktemp("hostile-serve")
-    clip = write_clip(root / "clip", n_frames=12)
+    clip = write_clip(root / "clip", n_frames=12, size=WALK_SIZE)
     (clip / "left" / f"{BOMB_FRAME:06d}.png").write_bytes(png_bomb(8000, 8000, level=1))
     (clip / "left" / f"{JPEG_FRAME:06d}.png").write_bytes(jpeg_header(30000, 30000))
     run_clip(clip, CONFIG, root / "run.jsonl")

@@ -38,7 +38,7 @@ ERRORS = (OverflowError, MemoryError, RuntimeError, KeyError, ZeroDivisionError,
 
 @pytest.fixture(scope="module")
 def requests(tmp_path_factory) -> list[tuple[dict, bytes]]:
-    clip = write_clip(tmp_path_factory.mktemp("transactions") / "clip", n_frames=5)
+    clip = write_clip(tmp_path_factory.mktemp("transactions") / "clip", n_frames=5, size=(160, 120))
     split = []
     for _, message in clip_requests(clip):
         header_bytes, _ = struct.unpack("!II", message[:8])
@@ -50,7 +50,7 @@ def _service(tmp_path: Path, requests, frames: int) -> Service:
     """A service that has answered ``frames`` frames, remembering three rocks ahead."""
     state = tmp_path / "serve.state.json"
     state.unlink(missing_ok=True)
-    service = Service(make_calibration(), CONFIG, state_path=state, resume=False)
+    service = Service(make_calibration((160, 120)), CONFIG, state_path=state, resume=False)
     tracks = [{"id": i + 1, "state": "confirmed", "x": [0.6 + 0.3 * i, 0.05 * i, 0.05],
                "P": (np.eye(3) * 1e-3).tolist(), "born_frame": 0, "window": [True, True], "misses": 0,
                "height_m": 0.06, "width_m": 0.1, "box_px": [10, 10, 20, 20], "in_view": True, "pending_s": 0.0,
