@@ -186,7 +186,7 @@ serve:                      # opal serve: the socket service for the master prog
   max_header_bytes: 1048576 # the JSON header, odometry and IMU rows included
   read_timeout_s: 5.0       # a message must arrive whole within this of its first byte; a reply be sent
   idle_timeout_s: 600.0     # a silent client is disconnected after this (0: never)
-  checkpoint_every_frames: 1  # save before each reply: a frame answered survives a kill (8-25 ms a save)
+  checkpoint_every_frames: 1  # save before each reply: a frame answered survives a kill (6-28 ms a save, 0-20 rocks)
 
 label:                      # opal label: CSRT carries hand-placed boxes through a clip
   psr_threshold: 0.035      # CSRT's own confidence test (OpenCV's default): below it the box is lost

@@ -64,7 +64,7 @@ class ServeConfig:
     idle_timeout_s: float = 600.0  # a client silent this long is disconnected (0: never)
     # the memory is saved after every this many frames, before the reply goes out: the master
     # program cannot send a frame again, so every frame answered must survive a kill (a save is
-    # 8-25 ms here for 0-20 rocks, 160 ms for the map's 256: benchmarks/RESULTS.md)
+    # 6-28 ms here for 0-20 rocks, 63-113 ms for the map's 256: benchmarks/RESULTS.md)
     checkpoint_every_frames: int = 1
 
     def __post_init__(self) -> None:
