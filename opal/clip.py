@@ -222,6 +222,8 @@ def _read_csv(
                         raise InputError(path, f"line {line}: {name} is not {kind}") from None
                     if not math.isfinite(value):
                         raise InputError(path, f"line {line}: {name} is not finite")
+                    if name in integer and abs(value) >= 2**53:  # kept as float64: exact below 2^53
+                        raise InputError(path, f"line {line}: {name} is beyond 2^53")
                     values.append(value)
                 lines.append(line)
         except UnicodeDecodeError:
@@ -265,8 +267,6 @@ def log_rows_problem(kind: str, rows: np.ndarray, *, previous: np.ndarray | None
         step = np.abs(np.diff(every[:, 1:3], axis=0, prepend=every[:1, 1:3]))[offset:]
         dt = np.diff(t, prepend=t[0])[offset:]
         allowed = limits.max_leg_rev_per_s * np.maximum(dt, 0.0) + limits.leg_rev_jitter
-        if previous is None:
-            step[0] = 0.0
         checks += [
             (np.any(np.abs(revs) > limits.max_leg_revolutions, axis=1),
              lambda i: f"{np.abs(revs[i]).max():.6g} leg revolutions are beyond a mission's "

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from opal.clip import StereoPair, check_image, decode_image
+from opal.clip import DEFAULT_LIMITS, StereoPair, check_image, decode_image
 from opal.safe_io import describe, loads_json
 from opal.status import FrameError, InputError, StatusCode
 
@@ -43,7 +43,6 @@ REQUESTS = ("frame", "status", "reset", "save")
 REPLIES = ("report", "status", "reset", "saved", "error", "refused")
 ENCODINGS = ("png", "raw")
 MAX_FRAME_NUMBER = 2**53 - 1  # the largest integer every JSON reader keeps exactly
-MAX_HEADER_DEPTH = 32  # a frame request nests 3 deep (its rows)
 
 
 class ProtocolError(Exception):
@@ -71,14 +70,15 @@ def send_message(sock: socket.socket, header: dict[str, Any], payload: bytes = b
 
 
 def read_message(sock: socket.socket, *, max_header_bytes: int, max_message_bytes: int,
-                 timeout_s: float | None = None, types: tuple[str, ...] = REQUESTS
-                 ) -> tuple[dict[str, Any], bytes]:
+                 timeout_s: float | None = None, max_depth: int = DEFAULT_LIMITS.max_nesting,
+                 types: tuple[str, ...] = REQUESTS) -> tuple[dict[str, Any], bytes]:
     """Read one whole message from ``sock``.
 
     Args:
         timeout_s: The whole message must arrive within this of its first byte (a sender
             dripping a byte a second is cut off then, not served for ever); None: the socket's
             own timeout bounds each wait instead. The wait for the first byte is the socket's.
+        max_depth: The header's deepest nesting (``limits.max_nesting``; a frame request's is 3).
 
     Raises:
         ConnectionClosed: The peer closed before a message began.
@@ -96,13 +96,14 @@ def read_message(sock: socket.socket, *, max_header_bytes: int, max_message_byte
         if PREFIX.size + header_bytes + payload_bytes > max_message_bytes:
             raise ProtocolError(f"message of {PREFIX.size + header_bytes + payload_bytes} bytes: "
                                 f"the limit is {max_message_bytes}")
-        header = parse_header(receiver.exact(header_bytes), types)
+        header = parse_header(receiver.exact(header_bytes), types, max_depth=max_depth)
         return header, receiver.exact(payload_bytes)
     finally:
         receiver.restore()
 
 
-def parse_header(data: bytes, types: tuple[str, ...] = REQUESTS) -> dict[str, Any]:
+def parse_header(data: bytes, types: tuple[str, ...] = REQUESTS, *,
+                 max_depth: int = DEFAULT_LIMITS.max_nesting) -> dict[str, Any]:
     """A header's JSON object, whose "type" is one of ``types``.
 
     Its depth is checked before it is parsed (a header nested 100,000 deep is 200 KB), and
@@ -112,7 +113,7 @@ def parse_header(data: bytes, types: tuple[str, ...] = REQUESTS) -> dict[str, An
         ProtocolError: Not UTF-8 JSON, nested too deep, not an object, or no known "type".
     """
     try:
-        header = loads_json(bytes(data), source="header", max_depth=MAX_HEADER_DEPTH, max_elements=len(data) + 1)
+        header = loads_json(bytes(data), source="header", max_depth=max_depth, max_elements=len(data) + 1)
     except InputError as exc:
         raise ProtocolError(f"header: {exc.problem}") from None
     if not isinstance(header, dict):

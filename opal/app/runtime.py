@@ -269,7 +269,7 @@ def run_clip(clip_path, config: Config, report_path, *, resume: bool = False, st
                       report_path=str(report_path), zones=tuple(zones))
 
 
-MAX_REPORT_LINE_BYTES = 16 * 1024 * 1024  # a report line of 256 tracks and their detections is ~60 KB
+MAX_REPORT_LINE_BYTES = 16 * 1024 * 1024  # a report line: 256 tracks at ~130 bytes each are ~35 KB
 
 
 def keep_report_until(report_path, last_frame: int, clip_frames: np.ndarray) -> None:

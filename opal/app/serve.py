@@ -112,7 +112,10 @@ class Service:
             for name in LOGS:
                 row = extra.get("last_rows", {}).get(name)
                 if row is not None:
-                    row = np.array(row, dtype=np.float64)
+                    try:
+                        row = np.array(row, dtype=np.float64)
+                    except (ValueError, TypeError, OverflowError):
+                        row = np.full(0, np.nan)
                     if row.shape != (LOG_WIDTH[name],) or not np.all(np.isfinite(row)):
                         raise ValueError(f"last_rows.{name} must be {LOG_WIDTH[name]} finite numbers")
                     problem = log_rows_problem(name, row[None], previous=None, limits=limits)
@@ -326,7 +329,8 @@ def serve(service: Service, listener: socket.socket, *, stop: threading.Event | 
                 try:
                     header, payload = read_message(conn, max_header_bytes=config.max_header_bytes,
                                                    max_message_bytes=config.max_message_bytes,
-                                                   timeout_s=config.read_timeout_s)
+                                                   timeout_s=config.read_timeout_s,
+                                                   max_depth=service.config.limits.max_nesting)
                     reply, keep_open = service.handle(header, payload)
                 except ConnectionClosed:
                     drop(conn)
