@@ -63,4 +63,4 @@ def open_source(path: str | Path, config: Config, *, calibration: Path | None = 
 
     if calibration is not None and not is_bag(path):
         raise InputError(path, "--calibration is for a ROS bag or a video; a clip folder has its own calibration.yaml")
-    return open_clip(path, bag=bag_options(config, calibration) if is_bag(path) else None)
+    return open_clip(path, bag=bag_options(config, calibration) if is_bag(path) else None, limits=config.limits)
