@@ -49,6 +49,9 @@ from tracking.models import Pose
 
 NO_ODOMETRY = "no odometry: tracking in the rover frame, the pose held at the start"
 MAX_PENDING_ROWS = 100_000  # rows added but not yet integrated (about half an hour of IMU at 50 Hz)
+# a window's end on a reading's time: a log's times round differently through a bag or an offset
+# (1e-15 s), and a window of 70 readings of 0.02 s ending on one must end there either way
+TIME_TOLERANCE_S = 1e-6
 
 # error-state indices
 TH, POS, BIAS, K = slice(0, 3), slice(3, 6), slice(6, 9), 9
@@ -341,7 +344,7 @@ class Odometry:
             s.gravity_count += 1
         if s.gravity_t is None:
             s.gravity_t = s.imu_t - dt
-        if s.imu_t - s.gravity_t >= c.gravity_correlation_s:
+        if s.imu_t - s.gravity_t >= c.gravity_correlation_s - TIME_TOLERANCE_S:
             if s.gravity_count:
                 R = np.eye(2) * c.gravity_tilt_sigma_rad**2
                 self._update(s.gravity_sum / s.gravity_count, _E_Z_CROSS[:2], TH, R, self._gate2)

@@ -188,9 +188,9 @@ def test_odometry_log_offset_puts_the_logs_on_the_camera_clock():
                type(imu)(t_s=imu.t_s - late, gyro_rad_s=imu.gyro_rad_s, accel_m_s2=imu.accel_m_s2))
     a = Odometry.from_logs(legs, imu, OdometryConfig(), t_world_s=0.0)
     b = Odometry.from_logs(*shifted, OdometryConfig(), t_world_s=0.0, log_offset_s=late)
-    for t in trajectory.frame_t_s[1:]:  # (t - 100) + 100 rounds: a gravity window may end a reading apart
+    for t in trajectory.frame_t_s[1:]:
         np.testing.assert_allclose(b.pose_at(float(t)).pose.T_world_rover, a.pose_at(float(t)).pose.T_world_rover,
-                                   atol=1e-3)
+                                   atol=1e-9)
 
 
 def test_pose_at_before_the_logs_is_held_and_stale():
