@@ -6,15 +6,15 @@ pixels, and the strips left over become wide, low false obstacles. A ground plan
 is *linear* in disparity space, d = alpha (u - cx) + beta (v - cy) + gamma, so it is fitted
 there: a Hough line in the V-disparity of each vertical strip of the image (the thesis' step,
 where roll only shifts the line between strips), one plane through the strips' lines, then
-RANSAC (scikit-learn) on the points near it with every hypothesis checked for plausibility.
+RANSAC (a few lines of numpy) on the points near it with every hypothesis checked for plausibility.
 A per-distance height profile on top of the plane follows slopes and crater rims, limited to
 slopes a ground can have, so a rock face is never absorbed into the ground.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from functools import cache
 
 import cv2
 import numpy as np
@@ -25,6 +25,10 @@ from opal.roi import Roi
 from opal.stereo import Disparity
 
 STRIPS = 6  # vertical strips for the per-strip V-disparity Hough
+# RANSAC stops once an all-inlier minimal sample has been drawn with this probability, given the
+# best inlier share so far (scikit-learn's default, which the fit used until it was replaced)
+RANSAC_STOP_PROBABILITY = 0.99
+RANSAC_BATCH = 16  # hypotheses drawn and scored together; the stop rule still runs in draw order
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -97,23 +101,34 @@ class GroundFit:
     reason: str = ""
 
 
-def _plane_from_disparity(alpha: float, beta: float, gamma: float, geometry: StereoGeometry
-                          ) -> tuple[np.ndarray, float]:
-    """Normal (toward the ground) and camera height of the disparity-space plane."""
+def _plane_from_disparity(alpha: float | np.ndarray, beta: float | np.ndarray, gamma: float | np.ndarray,
+                          geometry: StereoGeometry) -> tuple[np.ndarray, float | np.ndarray]:
+    """Normal (toward the ground) and camera height of disparity-space planes.
+
+    Args:
+        alpha, beta, gamma: One plane's coefficients, or (N,) arrays of them.
+        geometry: The rectified camera.
+
+    Returns:
+        (3,) or (N, 3) unit normals, and the camera height(s) in metres (inf for no plane).
+    """
     b, f = geometry.baseline_m, geometry.focal_px
-    w = np.array([alpha, beta, gamma / f])  # = (b / h) n
-    norm = float(np.linalg.norm(w))
-    if not np.isfinite(norm) or norm <= 0:
-        return np.array([0.0, 1.0, 0.0]), np.inf
-    return w / norm, b / norm
+    w = np.stack(np.broadcast_arrays(np.asarray(alpha, np.float64), np.asarray(beta, np.float64),
+                                     np.asarray(gamma, np.float64) / f), axis=-1)  # = (b / h) n
+    norm = np.linalg.norm(w, axis=-1)
+    good = np.isfinite(norm) & (norm > 0)
+    safe = np.where(good, norm, 1.0)
+    normal = np.where(good[..., None], w / safe[..., None], np.array([0.0, 1.0, 0.0]))
+    height = np.where(good, b / safe, np.inf)
+    return normal, height[()]
 
 
-def _attitude_of(normal_camera: np.ndarray, geometry: StereoGeometry) -> tuple[float, float]:
-    """Rover pitch and roll relative to a ground with this (downward) camera-frame normal."""
-    up_rover = -(geometry.T_rover_camera[:3, :3] @ normal_camera)
-    pitch = float(np.arctan2(-up_rover[0], up_rover[2]))
-    roll = float(np.arctan2(up_rover[1], up_rover[2]))
-    return pitch, roll
+def _attitude_of(normal_camera: np.ndarray, geometry: StereoGeometry) -> tuple[float | np.ndarray, float | np.ndarray]:
+    """Rover pitch and roll relative to grounds with these (3,) or (N, 3) downward camera-frame normals."""
+    up_rover = -(normal_camera @ geometry.T_rover_camera[:3, :3].T)
+    pitch = np.arctan2(-up_rover[..., 0], up_rover[..., 2])
+    roll = np.arctan2(up_rover[..., 1], up_rover[..., 2])
+    return pitch[()], roll[()]
 
 
 def expected_plane(prior: AttitudePrior, geometry: StereoGeometry) -> tuple[float, float, float, float]:
@@ -130,15 +145,32 @@ def expected_plane(prior: AttitudePrior, geometry: StereoGeometry) -> tuple[floa
     return b * n[0] / h, b * n[1] / h, b * n[2] * f / h, h
 
 
+def _implausible(alpha: float | np.ndarray, beta: float | np.ndarray, gamma: float | np.ndarray,
+                 geometry: StereoGeometry, prior: AttitudePrior, nominal_height_m: float, config: GroundConfig
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Whether planes are no ground the rover can stand on: (wrong height, wrong attitude), each () or (N,) bool.
+
+    The camera must be within ``height_tolerance`` of its nominal height above the plane, and
+    the rover's pitch and roll on it within the IMU's tolerance (or the mount's range without one).
+    """
+    normal, height = _plane_from_disparity(alpha, beta, gamma, geometry)
+    wrong_height = ~(np.abs(height - nominal_height_m) <= config.height_tolerance * nominal_height_m)
+    pitch, roll = _attitude_of(normal, geometry)
+    tolerance = config.attitude_tolerance_rad if prior.measured else config.attitude_range_rad
+    wrong_attitude = (np.abs(pitch - prior.pitch_rad) > tolerance) | (np.abs(roll - prior.roll_rad) > tolerance)
+    return wrong_height, wrong_attitude
+
+
 def _plausible(alpha: float, beta: float, gamma: float, geometry: StereoGeometry, prior: AttitudePrior,
                nominal_height_m: float, config: GroundConfig) -> str:
     """'' when the plane is a ground the rover can stand on, else why not."""
+    wrong_height, wrong_attitude = _implausible(alpha, beta, gamma, geometry, prior, nominal_height_m, config)
     normal, height = _plane_from_disparity(alpha, beta, gamma, geometry)
-    if not abs(height - nominal_height_m) <= config.height_tolerance * nominal_height_m:
+    if wrong_height:
         return f"camera {height:.3f} m above the fitted ground, expected {nominal_height_m:.3f} m"
-    pitch, roll = _attitude_of(normal, geometry)
-    tolerance = config.attitude_tolerance_rad if prior.measured else config.attitude_range_rad
-    if abs(pitch - prior.pitch_rad) > tolerance or abs(roll - prior.roll_rad) > tolerance:
+    if wrong_attitude:
+        pitch, roll = _attitude_of(normal, geometry)
+        tolerance = config.attitude_tolerance_rad if prior.measured else config.attitude_range_rad
         return (f"fitted ground pitch {np.degrees(pitch):.1f} deg, roll {np.degrees(roll):.1f} deg; "
                 f"expected {np.degrees(prior.pitch_rad):.1f}, {np.degrees(prior.roll_rad):.1f} "
                 f"within {np.degrees(tolerance):.0f} deg")
@@ -202,32 +234,112 @@ def _initial_plane(u: np.ndarray, v: np.ndarray, d: np.ndarray, roi: Roi, geomet
     return float(alpha), float(np.median(slopes)), float(gamma)
 
 
-@cache
-def _plane_estimator() -> type:
-    """A least-squares plane d = coef . (u, v) + intercept, as a scikit-learn regressor.
+def fit_plane_least_squares(X: np.ndarray, d: np.ndarray) -> tuple[float, float, float]:
+    """The least-squares plane d = alpha x + beta y + gamma through points.
 
-    LinearRegression's fit, predict and score without its per-call validation and centring:
-    RANSAC calls them on 3 points once a trial, where that overhead was most of the ground fit's
-    time; the fallback's best plane uses it too. Made on first use, so importing this module does not import scikit-learn.
+    Args:
+        X: (N, 2) float x, y of the points (here pixels from the principal point), N >= 3.
+        d: (N,) float their values (here disparities, px).
+
+    Returns:
+        (alpha, beta, gamma).
     """
-    from sklearn.base import BaseEstimator, RegressorMixin
+    if X.ndim != 2 or X.shape[1] != 2 or d.shape != (X.shape[0],):
+        raise ValueError(f"X must be (N, 2) and d (N,), got {X.shape} and {d.shape}")
+    design = np.column_stack([X, np.ones(len(X))])
+    alpha, beta, gamma = np.linalg.lstsq(design, d, rcond=None)[0]
+    return float(alpha), float(beta), float(gamma)
 
-    class PlaneRegressor(RegressorMixin, BaseEstimator):
-        def fit(self, X: np.ndarray, y: np.ndarray) -> PlaneRegressor:
-            design = np.column_stack([X, np.ones(len(X))])
-            solution = np.linalg.lstsq(design, y, rcond=None)[0]
-            self.coef_, self.intercept_ = solution[:-1], float(solution[-1])
-            return self
 
-        def predict(self, X: np.ndarray) -> np.ndarray:
-            return X @ self.coef_ + self.intercept_
+def _sample_planes(points: np.ndarray, rng: np.random.Generator, count: int
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(count,) alpha, beta, gamma of planes through three distinct random (N, 3) points (x, y, d) each.
 
-        def score(self, X: np.ndarray, y: np.ndarray) -> float:  # R^2, as LinearRegression's
-            total = float(np.sum((y - y.mean()) ** 2))
-            residual = float(np.sum((y - self.predict(X)) ** 2))
-            return 1.0 - residual / total if total > 0 else 0.0
+    NaN for three points whose (x, y) lie on one line (no plane d(x, y) passes through them).
+    """
+    n = len(points)
+    i = rng.integers(0, n, count)
+    j = rng.integers(0, n - 1, count)
+    j += j >= i
+    k = rng.integers(0, n - 2, count)  # skip over i and j, the lower first: three distinct indices
+    k += k >= np.minimum(i, j)
+    k += k >= np.maximum(i, j)
+    normal = np.cross(points[j] - points[i], points[k] - points[i])
+    spans = np.abs(normal[:, 2]) > 1e-9  # the three (x, y) not on one line: a plane d(x, y) exists
+    nz = np.where(spans, normal[:, 2], np.nan)
+    alpha, beta = -normal[:, 0] / nz, -normal[:, 1] / nz
+    gamma = points[i, 2] - alpha * points[i, 0] - beta * points[i, 1]
+    return alpha, beta, gamma
 
-    return PlaneRegressor
+
+def _r_squared(X: np.ndarray, d: np.ndarray, alpha: float, beta: float, gamma: float) -> float:
+    """Coefficient of determination of a plane on points (0 when the values do not vary)."""
+    total = float(np.sum((d - d.mean()) ** 2))
+    residual = float(np.sum((d - (alpha * X[:, 0] + beta * X[:, 1] + gamma)) ** 2))
+    return 1.0 - residual / total if total > 0 else 0.0
+
+
+def _trials_needed(inliers: int, points: int) -> float:
+    """Trials after which an all-inlier sample of 3 has been drawn with RANSAC_STOP_PROBABILITY."""
+    eps = np.spacing(1.0)
+    miss = max(eps, 1.0 - (inliers / points) ** 3)
+    if miss == 1.0:
+        return np.inf
+    return float(np.ceil(np.log(max(eps, 1.0 - RANSAC_STOP_PROBABILITY)) / np.log(miss)))
+
+
+def fit_plane_ransac(X: np.ndarray, d: np.ndarray, plausible: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray],
+                     *, residual_px: float, max_trials: int, seed: int = 0) -> tuple[float, float, float] | None:
+    """RANSAC of a plane d = alpha x + beta y + gamma, each hypothesis checked for plausibility.
+
+    Each trial draws three distinct points; their plane is dropped (the trial spent) when
+    collinear or when ``plausible`` rejects it. The plausible hypothesis with the most points
+    within ``residual_px`` wins, a tie going to the better R^2 on its inliers; the trials stop
+    at ``max_trials``, or earlier once an all-inlier sample has been drawn with probability
+    RANSAC_STOP_PROBABILITY at the best inlier share; the winner is refitted by least squares
+    on its inliers. (scikit-learn's RANSACRegressor with an is_model_valid hook, as used before.)
+
+    Args:
+        X: (N, 2) float x, y of the points, N >= 3.
+        d: (N,) float their values.
+        plausible: (K,) alpha, beta, gamma -> (K,) bool, True for a plane that may be the answer.
+        residual_px: Largest |d - plane| of an inlier.
+        max_trials: Most hypotheses drawn.
+        seed: Of the random samples: the same inputs give the same plane.
+
+    Returns:
+        (alpha, beta, gamma), or None when no hypothesis was plausible.
+    """
+    if X.ndim != 2 or X.shape[1] != 2 or d.shape != (X.shape[0],) or d.size < 3:
+        raise ValueError(f"X must be (N, 2) and d (N,) with N >= 3, got {X.shape} and {d.shape}")
+    rng = np.random.default_rng(seed)
+    points = np.column_stack([X, d])
+    best_count, best_score, best_inliers = 1, -np.inf, None
+    trials, limit = 0, max_trials
+    while trials < limit:
+        alpha, beta, gamma = _sample_planes(points, rng, RANSAC_BATCH)
+        keep = np.flatnonzero(np.isfinite(alpha) & np.isfinite(beta) & np.isfinite(gamma))
+        keep = keep[plausible(alpha[keep], beta[keep], gamma[keep])]
+        inliers = np.abs(d[:, None] - (X @ np.stack([alpha[keep], beta[keep]]) + gamma[keep])) <= residual_px
+        counts = np.zeros(RANSAC_BATCH, dtype=np.int64)
+        counts[keep] = inliers.sum(axis=0)
+        column = np.full(RANSAC_BATCH, -1)
+        column[keep] = np.arange(keep.size)
+        for h in range(RANSAC_BATCH):  # in draw order, so the stop rule sees what a serial loop would
+            if trials >= limit:
+                break
+            trials += 1
+            if column[h] < 0 or counts[h] < best_count:
+                continue
+            mask = inliers[:, column[h]]
+            score = _r_squared(X[mask], d[mask], alpha[h], beta[h], gamma[h])
+            if counts[h] == best_count and score < best_score:
+                continue
+            best_count, best_score, best_inliers = int(counts[h]), score, mask
+            limit = min(limit, _trials_needed(best_count, d.size))
+    if best_inliers is None:
+        return None
+    return fit_plane_least_squares(X[best_inliers], d[best_inliers])
 
 
 def fit_ground(disparity: Disparity, roi: Roi, geometry: StereoGeometry, *, prior: AttitudePrior,
@@ -245,9 +357,6 @@ def fit_ground(disparity: Disparity, roi: Roi, geometry: StereoGeometry, *, prio
     Returns:
         The model, or no model with the reason (the caller reports status 10).
     """
-    import sklearn
-    from sklearn.linear_model import RANSACRegressor
-
     stride = config.sample_stride_px
     sub = disparity.disparity_px[roi.horizon_row:roi.bottom:stride, roi.left:roi.right:stride]
     conf = disparity.confidence[roi.horizon_row:roi.bottom:stride, roi.left:roi.right:stride]
@@ -268,24 +377,16 @@ def fit_ground(disparity: Disparity, roi: Roi, geometry: StereoGeometry, *, prio
         if near.sum() < 50:
             near[:] = True
 
-    def valid_model(model, X_sample, y_sample) -> bool:
-        alpha, beta = model.coef_
-        return not _plausible(alpha, beta, model.intercept_, geometry, prior, nominal_height_m, config)
+    def plausible(alpha: np.ndarray, beta: np.ndarray, gamma: np.ndarray) -> np.ndarray:
+        wrong_height, wrong_attitude = _implausible(alpha, beta, gamma, geometry, prior, nominal_height_m, config)
+        return ~(wrong_height | wrong_attitude)
 
-    ransac = RANSACRegressor(
-        _plane_estimator()(), min_samples=3, residual_threshold=config.ransac_residual_px,
-        max_trials=config.ransac_max_trials, is_model_valid=valid_model, random_state=0,
-    )
-    try:
-        # the arrays are checked here already: skip scikit-learn's per-trial validation (a fifth of the fit)
-        with sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
-            ransac.fit(X[near], d[near])
-    except ValueError:  # every hypothesis implausible: say what the data's best plane was
-        best = _plane_estimator()().fit(X[near], d[near])
-        reason = _plausible(*best.coef_, best.intercept_, geometry, prior, nominal_height_m, config)
+    plane = fit_plane_ransac(X[near], d[near], plausible, residual_px=config.ransac_residual_px,
+                             max_trials=config.ransac_max_trials, seed=0)
+    if plane is None:  # every hypothesis implausible: say what the data's best plane was
+        reason = _plausible(*fit_plane_least_squares(X[near], d[near]), geometry, prior, nominal_height_m, config)
         return GroundFit(model=None, reason=f"no plausible ground plane: {reason or 'no consensus'}")
-    alpha, beta = (float(c) for c in ransac.estimator_.coef_)
-    gamma = float(ransac.estimator_.intercept_)
+    alpha, beta, gamma = plane
     reason = _plausible(alpha, beta, gamma, geometry, prior, nominal_height_m, config)
     plane_d = alpha * X[:, 0] + beta * X[:, 1] + gamma
     inliers = np.abs(d - plane_d) <= config.ransac_residual_px

@@ -63,7 +63,7 @@ def test_run_imports_none_of_the_offline_libraries(faulty, tmp_path: Path):
     code = ("import sys; from opal.app.cli import main; "
             f"main(['run', {str(faulty)!r}, '--report', {str(tmp_path / 'r.jsonl')!r}, '--quiet']); "
             "print(sorted(m for m in sys.modules if m.split('.')[0] in "
-            "('open3d', 'matplotlib', 'av', 'rosbags', 'rerun')))")
+            "('open3d', 'matplotlib', 'av', 'rosbags', 'rerun', 'sklearn')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip().splitlines()[-1] == "[]"
 
