@@ -100,7 +100,8 @@ def main() -> None:
             print(f"opal run, {n:5d} frames: peak RSS {peak:.0f} MB, {1000 * elapsed / n:.0f} ms a frame", flush=True)
             if args.serve:
                 peak, per_frame = serve_peak_rss_mb(clip, Path(tmp) / f"serve{n}.state.json")
-                print(f"opal serve, {n:3d} frames: peak RSS {peak:.0f} MB, {1000 * per_frame:.0f} ms a frame", flush=True)
+                print(f"opal serve, {n:3d} frames: peak RSS {peak:.0f} MB, {1000 * per_frame:.0f} ms a frame",
+                      flush=True)
             shutil.rmtree(clip)
 
 

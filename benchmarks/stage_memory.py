@@ -1,6 +1,7 @@
 """Where `opal run`'s memory goes: the imports one by one, then every stage of every frame (issue 27).
 
 Usage: .venv/bin/python benchmarks/stage_memory.py SOURCE_CLIP [--frames 300] [--tracemalloc]
+       .venv/bin/python benchmarks/stage_memory.py SOURCE_CLIP --imports numpy cv2 scipy.optimize
 
 Part 1, in a fresh process each: the per-frame path's modules imported one after the other in
 the order given (the RSS each adds to what came before), then what `opal run` itself imports,
@@ -177,7 +178,12 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=300)
     parser.add_argument("--tracemalloc", action="store_true")
     parser.add_argument("--skip-imports", action="store_true")
+    parser.add_argument("--imports", nargs="+", metavar="MODULE",
+                        help="only the import table of these modules, in this order (e.g. numpy cv2 scipy.optimize)")
     args = parser.parse_args()
+    if args.imports:
+        import_table(tuple(args.imports))
+        return
     if not args.skip_imports:
         import_table(CHAIN)
         print()

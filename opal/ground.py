@@ -288,8 +288,11 @@ def _trials_needed(inliers: int, points: int) -> float:
     return float(np.ceil(np.log(max(eps, 1.0 - RANSAC_STOP_PROBABILITY)) / np.log(miss)))
 
 
-def fit_plane_ransac(X: np.ndarray, d: np.ndarray, plausible: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray],
-                     *, residual_px: float, max_trials: int, seed: int = 0) -> tuple[float, float, float] | None:
+PlaneCheck = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]  # (K,) alpha, beta, gamma -> (K,) bool
+
+
+def fit_plane_ransac(X: np.ndarray, d: np.ndarray, plausible: PlaneCheck, *, residual_px: float, max_trials: int,
+                     seed: int = 0) -> tuple[float, float, float] | None:
     """RANSAC of a plane d = alpha x + beta y + gamma, each hypothesis checked for plausibility.
 
     Each trial draws three distinct points; their plane is dropped (the trial spent) when

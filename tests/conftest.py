@@ -2,11 +2,20 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import pytest
 
-from tests.helpers import write_clip
+from tests.helpers import (
+    cached_render,
+    clip_cache_root,
+    content_key,
+    library_versions,
+    prune_clip_cache,
+    source_files,
+    write_clip,
+)
 
 
 @pytest.fixture
@@ -15,26 +24,30 @@ def small_clip(tmp_path: Path) -> Path:
 
 
 @pytest.fixture(scope="session")
-def rendered_clip(tmp_path_factory):
-    """Render (once per session) a default-size synth clip:
-    rendered_clip(name, faults=(), frames=None, video_rate=False, depth=False)."""
+def rendered_clip():
+    """A default-size synth clip, rendered once and cached on disk by content:
+    rendered_clip(name, faults=(), frames=None, video_rate=False, depth=False).
+
+    The cache (tests/helpers.py: clip_cache_root, $OPAL_TEST_CLIPS to move it) is keyed on the
+    renderer's source files, the configuration it renders with, the library versions and the
+    arguments: a change to any renders again; otherwise every test run, every xdist worker
+    and every worktree on the machine reuses the same clip. Tests must not write into it."""
     from opal.app.config import load_config
     from opal.synth.generate import SynthSettings, synthesize_clip
 
     config = load_config()
-    cache: dict[tuple, Path] = {}
-    root = tmp_path_factory.mktemp("rendered")
+    root = clip_cache_root()
+    prune_clip_cache(root)
+    sources = source_files(["opal.synth.generate"])
+    rendering = (config.camera, config.synth, config.zones, config.classify.obstacle_height_m, sys.version,
+                 library_versions("numpy", "scipy", "opencv-contrib-python-headless", "open3d-cpu", "open3d"))
 
     def render(name: str, faults: tuple[str, ...] = (), frames: int | None = None, video_rate: bool = False,
                depth: bool = False) -> Path:
-        key = (name, tuple(faults), frames, video_rate, depth)
-        if key not in cache:
-            out = root / f"{name}-{len(cache)}"
-            synthesize_clip(name, out, SynthSettings(faults=tuple(faults), frames=frames, video_rate=video_rate,
-                                                       depth=depth), camera=config.camera,
-                            synth=config.synth, zones=config.zones,
-                            obstacle_height_m=config.classify.obstacle_height_m)
-            cache[key] = out
-        return cache[key]
+        settings = SynthSettings(faults=tuple(faults), frames=frames, video_rate=video_rate, depth=depth)
+        key = content_key(sources=sources, settings=(name, settings, rendering))
+        return cached_render(root, name, key, lambda out: synthesize_clip(
+            name, out, settings, camera=config.camera, synth=config.synth, zones=config.zones,
+            obstacle_height_m=config.classify.obstacle_height_m))
 
     return render

@@ -1,7 +1,16 @@
-"""Test helpers: small calibrations and clips written by the project's own writer."""
+"""Test helpers: small calibrations and clips written by the project's own writer, and the disk
+cache of rendered clips that the ``rendered_clip`` fixture (tests/conftest.py) draws on."""
 
 from __future__ import annotations
 
+import ast
+import fcntl
+import hashlib
+import json
+import os
+import shutil
+import time
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import numpy as np
@@ -76,3 +85,115 @@ def write_clip(path: Path, *, n_frames: int = 4, layout: StereoLayout = StereoLa
                                     accel_m_s2=rng.normal([0, 0, 9.81], 0.05, (t.size, 3))))
             writer.write_truth(make_truth(n_frames))
     return path
+
+
+# --- rendered clips, cached on disk by content -------------------------------------------------
+
+ROOT = Path(__file__).resolve().parent.parent
+PROJECT_PACKAGES = ("opal", "mapping", "tracking")
+CACHE_KEPT_DAYS = 14  # an entry no run has used for this long is deleted (old synth code's clips)
+
+
+def clip_cache_root() -> Path:
+    """Where rendered test clips are kept: $OPAL_TEST_CLIPS, else $XDG_CACHE_HOME/opal/test-clips (~/.cache)."""
+    configured = os.environ.get("OPAL_TEST_CLIPS")
+    if configured:
+        return Path(configured)
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "opal" / "test-clips"
+
+
+def _module_file(name: str) -> Path | None:
+    if name.split(".")[0] not in PROJECT_PACKAGES:
+        return None
+    path = ROOT.joinpath(*name.split("."))
+    if (path / "__init__.py").is_file():
+        return path / "__init__.py"
+    return path.with_suffix(".py") if path.with_suffix(".py").is_file() else None
+
+
+def source_files(modules: Iterable[str]) -> list[Path]:
+    """The project's source files these modules can run: them and what they import of the project,
+    transitively, read from the import statements (a lazy import inside a function counts too)."""
+    todo, seen = list(modules), set()
+    while todo:
+        name = todo.pop()
+        path = _module_file(name)
+        if path is None or path in seen:
+            continue
+        seen.add(path)
+        parts = name.split(".")
+        todo += [".".join(parts[:i]) for i in range(1, len(parts))]  # importing a.b.c runs a and a.b
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Import):
+                todo += [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+                todo += [node.module, *(f"{node.module}.{alias.name}" for alias in node.names)]
+    return sorted(seen)
+
+
+def library_versions(*distributions: str) -> tuple[tuple[str, str], ...]:
+    """(name, version) of the installed distributions among these (a missing one is left out)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    found = []
+    for name in distributions:
+        try:
+            found.append((name, version(name)))
+        except PackageNotFoundError:
+            continue
+    return tuple(found)
+
+
+def content_key(*, sources: Iterable[Path], settings: object) -> str:
+    """A hash of the sources' bytes and of ``settings`` (anything with a stable repr)."""
+    digest = hashlib.sha256(repr(settings).encode())
+    for path in sources:
+        digest.update(str(path.relative_to(ROOT)).encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:20]
+
+
+def _manifest(folder: Path) -> dict[str, str]:
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file() and p.name != "manifest.opal-cache.json"}
+
+
+def cached_render(root: Path, name: str, key: str, render: Callable[[Path], None]) -> Path:
+    """The folder ``render`` writes for ``key``, rendered once and then reused from ``root``.
+
+    Safe when several processes (pytest-xdist workers, two test runs) ask at once: the first
+    takes the key's lock file and renders into a temporary folder renamed into place when
+    complete; the others wait on the lock and reuse it. An entry whose files no longer match
+    the manifest written with it (a test or a person changed it) is rendered again.
+    """
+    root.mkdir(parents=True, exist_ok=True)
+    final = root / f"{name}-{key}"
+    with open(root / f"{name}-{key}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        manifest = final / "manifest.opal-cache.json"
+        if final.is_dir():
+            if manifest.is_file() and json.loads(manifest.read_text()) == _manifest(final):
+                os.utime(final)  # used: kept another CACHE_KEPT_DAYS
+                return final
+            shutil.rmtree(final)
+        partial = root / f".{name}-{key}.{os.getpid()}.partial"
+        shutil.rmtree(partial, ignore_errors=True)
+        render(partial)
+        (partial / "manifest.opal-cache.json").write_text(json.dumps(_manifest(partial)))
+        os.rename(partial, final)
+    return final
+
+
+def prune_clip_cache(root: Path, *, now_s: float | None = None) -> list[Path]:
+    """Delete the entries no run has used for CACHE_KEPT_DAYS, and partial renders a day old."""
+    if not root.is_dir():
+        return []
+    now_s = time.time() if now_s is None else now_s
+    removed = []
+    for entry in root.iterdir():
+        age_days = (now_s - entry.stat().st_mtime) / 86400
+        partial = entry.name.endswith(".partial")
+        if entry.is_dir() and (age_days > CACHE_KEPT_DAYS or (partial and age_days > 1)):
+            shutil.rmtree(entry, ignore_errors=True)
+            removed.append(entry)
+    return removed

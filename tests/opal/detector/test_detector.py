@@ -20,19 +20,15 @@ from opal.ground import AttitudePrior, expected_plane, fit_ground
 from opal.roi import Roi
 from opal.status import InputError, StatusCode
 from opal.stereo import Disparity
-from opal.synth.generate import SynthSettings, synthesize_clip
 
 CONFIG = load_config()
 SETTINGS = CONFIG.detector_settings()
 
 
 @pytest.fixture(scope="module")
-def approach(tmp_path_factory) -> Path:
-    """Three frames walking toward two rocks in line, default (distorted, mis-aligned) optics."""
-    out = tmp_path_factory.mktemp("detector") / "two_rocks"
-    synthesize_clip("two_rocks_in_line", out, SynthSettings(frames=14), camera=CONFIG.camera,
-                    synth=CONFIG.synth, zones=CONFIG.zones, obstacle_height_m=CONFIG.classify.obstacle_height_m)
-    return out
+def approach(rendered_clip) -> Path:
+    """Fourteen frames walking toward two rocks in line, default (distorted, mis-aligned) optics."""
+    return rendered_clip("two_rocks_in_line", frames=14)
 
 
 @pytest.fixture(scope="module")
