@@ -185,7 +185,7 @@ def cached_render(root: Path, name: str, key: str, render: Callable[[Path], None
 
 
 def prune_clip_cache(root: Path, *, now_s: float | None = None) -> list[Path]:
-    """Delete the entries no run has used for CACHE_KEPT_DAYS, and partial renders a day old."""
+    """Delete the entries (and lock files) no run has used for CACHE_KEPT_DAYS, and partial renders a day old."""
     if not root.is_dir():
         return []
     now_s = time.time() if now_s is None else now_s
@@ -195,5 +195,8 @@ def prune_clip_cache(root: Path, *, now_s: float | None = None) -> list[Path]:
         partial = entry.name.endswith(".partial")
         if entry.is_dir() and (age_days > CACHE_KEPT_DAYS or (partial and age_days > 1)):
             shutil.rmtree(entry, ignore_errors=True)
+            removed.append(entry)
+        elif entry.suffix == ".lock" and age_days > CACHE_KEPT_DAYS:  # opened (and so touched) at every use
+            entry.unlink(missing_ok=True)
             removed.append(entry)
     return removed

@@ -69,10 +69,12 @@ def test_source_files_of_the_renderer_follow_its_imports_and_only_them():
 
 
 def test_prune_clip_cache_removes_entries_unused_for_weeks_only(tmp_path: Path):
-    old, fresh = tmp_path / "clip-old", tmp_path / "clip-new"
+    old, fresh, old_lock = tmp_path / "clip-old", tmp_path / "clip-new", tmp_path / "clip-old.lock"
     old.mkdir()
     fresh.mkdir()
+    old_lock.write_text("")
     month_ago = time.time() - 30 * 86400
-    os.utime(old, (month_ago, month_ago))
-    assert prune_clip_cache(tmp_path) == [old]
-    assert fresh.is_dir() and not old.exists()
+    for path in (old, old_lock):
+        os.utime(path, (month_ago, month_ago))
+    assert sorted(prune_clip_cache(tmp_path)) == [old, old_lock]
+    assert fresh.is_dir() and not old.exists() and not old_lock.exists()

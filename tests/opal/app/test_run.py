@@ -108,14 +108,8 @@ def test_deviating_path_rock_out_of_view_keeps_the_zone(rendered_clip, tmp_path:
             assert r["zone"] != "clear" and SEVERITY[r["zone"]] >= SEVERITY["danger"], (frame.frame, r["zone"])
 
 
-def test_run_a_side_by_side_video_with_its_calibration_and_logs(tmp_path: Path, capsys):
-    from opal.clip import StereoLayout
-    from opal.synth.generate import SynthSettings, synthesize_clip
-
-    clip = tmp_path / "recorded"
-    synthesize_clip("two_rocks_in_line", clip, SynthSettings(frames=4, layout=StereoLayout.SIDE_BY_SIDE),
-                    camera=CONFIG.camera, synth=CONFIG.synth, zones=CONFIG.zones,
-                    obstacle_height_m=CONFIG.classify.obstacle_height_m)
+def test_run_a_side_by_side_video_with_its_calibration_and_logs(rendered_clip, tmp_path: Path, capsys):
+    clip = rendered_clip("two_rocks_in_line", frames=4, side_by_side=True)
     video, calibration = clip / "stereo.mp4", clip / "calibration.yaml"
     report = tmp_path / "video.jsonl"
     assert main(["run", str(video), "--calibration", str(calibration), "--odometry", str(clip / "odometry.csv"),

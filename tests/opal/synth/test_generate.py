@@ -100,9 +100,9 @@ def test_synthesize_clip_unknown_fault_raises(tmp_path: Path):
 
 
 @pytest.fixture(scope="module")
-def approach_clip(tmp_path_factory) -> Path:
+def approach_clip(rendered_clip) -> Path:
     """two_rocks_in_line at full size: the walk up to the rocks and the turn away."""
-    return _synth("two_rocks_in_line", tmp_path_factory.mktemp("approach") / "clip", depth=True)
+    return rendered_clip("two_rocks_in_line", depth=True)
 
 
 def _rover_points(clip_path: Path, index: int, truth_frame) -> tuple[np.ndarray, np.ndarray]:
