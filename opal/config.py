@@ -273,8 +273,12 @@ class StereoConfig:
     # OpenCV worker threads (cv2.setNumThreads, process-wide), set when a detector is built;
     # 0: one per core. SGBM and the WLS filter split their rows over them
     threads: int = 0
-    min_gradient: float = 1.5  # RMS grey levels a pixel along the rows (raw image): texture to match
-    obstacle_min_gradient: float = 3.0  # texture an obstacle's points need (they are few; the ground many)
+    # texture against the frame's own sensor noise (opal.noise.texture_snr), not in grey levels:
+    # a disparity counts where the window's gradient energy stands out of pure noise's (1% of
+    # pure-noise windows pass)
+    min_texture_snr: float = 1.0
+    # an obstacle's points need the texture for a quarter-pixel disparity (see configs/default.yaml)
+    obstacle_texture_snr: float = 2.6
     texture_window_px: int = 7
 
     def __post_init__(self) -> None:
@@ -299,9 +303,9 @@ class StereoConfig:
         require(self.wls_sigma_color > 0, "wls_sigma_color: must be > 0")
         require(self.wls_discontinuity_radius_px is None or self.wls_discontinuity_radius_px >= 0,
                 f"wls_discontinuity_radius_px: must be >= 0, got {self.wls_discontinuity_radius_px}")
-        require(self.min_gradient >= 0, f"min_gradient: must be >= 0, got {self.min_gradient}")
-        require(self.obstacle_min_gradient >= self.min_gradient,
-                f"obstacle_min_gradient: must be >= min_gradient, got {self.obstacle_min_gradient}")
+        require(self.min_texture_snr >= 0, f"min_texture_snr: must be >= 0, got {self.min_texture_snr}")
+        require(self.obstacle_texture_snr >= self.min_texture_snr,
+                f"obstacle_texture_snr: must be >= min_texture_snr, got {self.obstacle_texture_snr}")
         require(self.texture_window_px >= 3, "texture_window_px: must be >= 3")
         require(
             0 <= self.wls_min_confidence <= 1,
@@ -416,6 +420,9 @@ class ClassifyConfig:
     histogram_min_fraction: float = 0.1  # far rocks have few points: the bin needs this share
     height_percentile: float = 98.0  # a cluster's height, robust to single wild points
     shaded_face_share: float = 0.8  # a column beside a rock unmatched in this share of its rows is its shaded face
+    # the corridor is seen clear only where no smallest obstacle's face could hide: half of it
+    # unobserved (unmatched, untrusted, or tall without being a detection) could be a rock
+    corridor_hide_share: float = 0.5
 
     def __post_init__(self) -> None:
         require(self.obstacle_height_m > 0, "obstacle_height_m: must be > 0")
@@ -429,4 +436,5 @@ class ClassifyConfig:
         require(0 < self.histogram_min_fraction <= 1, "histogram_min_fraction: must be in (0, 1]")
         require(50 <= self.height_percentile <= 100, "height_percentile: must be in [50, 100]")
         require(0 < self.shaded_face_share <= 1, "shaded_face_share: must be in (0, 1]")
+        require(0 < self.corridor_hide_share <= 1, "corridor_hide_share: must be in (0, 1]")
 
