@@ -27,6 +27,7 @@ from opal.calibration import (
 from opal.classify import ClusterPoints, Detection, Measurement, make_detection, measure_cluster
 from opal.cloud import StereoGeometry, reproject_points
 from opal.cluster import cluster_top_view, depth_gaps, image_silhouette, merge_split_clusters, suppress_boxes
+from opal.corridor import CorridorView, verify_corridor
 from opal.config import (
     ClassifyConfig,
     ClusterConfig,
@@ -43,6 +44,7 @@ from opal.ground import (
     local_ground_offset,
     recover_obstacles,
 )
+from opal.noise import estimate_noise, texture_snr
 from opal.preprocess import preprocess_image, to_gray
 from opal.roi import Roi, select_roi
 from opal.status import StatusCode
@@ -50,6 +52,9 @@ from opal.stereo import (Disparity, StereoMatcher, discontinuity_radius_px, rest
                          textured_mask)
 
 log = logging.getLogger(__name__)
+
+# an image whose standard deviation is within twice its noise holds nothing but noise
+UNIFORM_NOISE_FACTOR = 2.0
 
 STAGES = ("preprocess", "rectify", "roi", "stereo", "ground", "cloud", "cluster", "classify")
 
@@ -65,6 +70,9 @@ class DetectorSettings:
     cluster: ClusterConfig = field(default_factory=ClusterConfig)
     classify: ClassifyConfig = field(default_factory=ClassifyConfig)
     stereo_error: StereoErrorConfig = field(default_factory=StereoErrorConfig)
+    # the walking corridor's half width: the zones' (mapping.config.ZonesConfig), which
+    # opal.app.config hands over; the per-frame modules do not import mapping
+    corridor_half_width_m: float = 0.15
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -91,6 +99,8 @@ class DetectionResult:
     """One frame's outcome: the obstacles seen, and why the frame is what it is.
 
     rejected: clusters measured but judged no obstacle (walkable, floating), for analysis.
+    corridor: how far ahead the walking corridor's ground was observed (nothing, in a frame
+        that did not reach the obstacle stage).
     disparity, ground, roi: the intermediate results, for pictures; None when not reached.
     """
 
@@ -99,6 +109,7 @@ class DetectionResult:
     message: str
     timings_ms: StageTimings
     rejected: tuple[Measurement, ...] = ()
+    corridor: CorridorView = CorridorView(near_m=0.0, verified_m=0.0)
     disparity: Disparity | None = None
     ground: GroundModel | None = None
     roi: Roi | None = None
@@ -202,12 +213,20 @@ class Detector:
         gray_right = preprocess_image(right, config=s.preprocess)
         clock.lap("preprocess")
         rect_left, rect_right = rectify_pair(gray_left, gray_right, self.rectification)
-        # texture is judged on the camera's own image: CLAHE makes sensor noise look like texture
-        raw_left = cv2.remap(to_gray(left), *self.rectification.map_left, cv2.INTER_LINEAR)
+        # texture is judged on the camera's own pixels against its own noise, then carried into
+        # the rectified view: CLAHE makes noise look like texture, and rectification's
+        # interpolation smooths the noise (not the texture) by up to half
+        raw_left, raw_right = to_gray(left), to_gray(right)
+        noise = estimate_noise(raw_left)
+        window = s.stereo.texture_window_px
+        snr_raw = texture_snr(texture_strength(raw_left, window_px=window), cv2.blur(raw_left, (window, window)),
+                              noise)
+        snr = cv2.remap(snr_raw, *self.rectification.map_left, cv2.INTER_LINEAR)
         clock.lap("rectify")
-        if _std(rect_left) < 2.0 or _std(rect_right) < 2.0:
+        if any(_std(image) <= UNIFORM_NOISE_FACTOR * float(noise.sigma(np.mean(image))) for image in (raw_left, raw_right)):
             return DetectionResult(detections=(), status=StatusCode.LOW_TEXTURE,
-                                   message="image is uniform: nothing to match", timings_ms=clock.timings())
+                                   message=f"image is uniform: nothing but noise ({noise.sigma_mid:.1f} grey levels) to match",
+                                   timings_ms=clock.timings())
         roi = select_roi(rect_left, config=s.roi)
         clock.lap("roi")
         if s.roi.crop_before_matching:
@@ -220,12 +239,15 @@ class Detector:
         disparity_px = np.full((h, w), np.nan, np.float32)
         confidence = np.zeros((h, w), np.float32)
         disparity_px[roi.top:roi.bottom, roi.left:roi.right] = crop.disparity_px[:, roi.left:roi.right]
-        strength = np.zeros((h, w), np.float32)
-        strength[roi.top:roi.bottom] = texture_strength(raw_left[roi.top:roi.bottom],
-                                                        window_px=s.stereo.texture_window_px)
         margin = s.stereo.block_size // 2 + 1
-        disparity_px[~textured_mask(strength, min_gradient=s.stereo.min_gradient, margin_px=margin)] = np.nan
-        obstacle_textured = textured_mask(strength, min_gradient=s.stereo.obstacle_min_gradient, margin_px=margin)
+        # the ground is seen wherever the texture stands out of the noise; the halo of the
+        # matching block round a textureless region (the margin) matters to obstacles only
+        seen_px = np.where(snr >= s.stereo.min_texture_snr, disparity_px, np.float32(np.nan))
+        textured = textured_mask(snr, min_snr=s.stereo.min_texture_snr, margin_px=margin)
+        disparity_px[~textured] = np.nan
+        # the margin is the block's reach into a textureless region (a halo against the sky);
+        # inside a textured face, a pixel's own window decides
+        obstacle_textured = textured_mask(snr, min_snr=s.stereo.obstacle_texture_snr, margin_px=margin)
         confidence[roi.top:roi.bottom, roi.left:roi.right] = crop.confidence[:, roi.left:roi.right]
         disparity = Disparity(disparity_px=disparity_px, confidence=confidence)
         clock.lap("stereo")
@@ -252,9 +274,9 @@ class Detector:
         if fit.model is None:
             return DetectionResult(detections=(), status=StatusCode.NO_GROUND, message=f"no ground: {fit.reason}",
                                    timings_ms=clock.timings(), disparity=disparity, roi=roi)
-        detections, rejected = self._obstacles(disparity, obstacle_textured, fit.model, roi, clock)
+        detections, rejected, corridor = self._obstacles(disparity, seen_px, obstacle_textured, fit.model, roi, clock)
         return DetectionResult(detections=detections, status=StatusCode.OK, message="", timings_ms=clock.timings(),
-                               rejected=rejected, disparity=disparity, ground=fit.model, roi=roi)
+                               rejected=rejected, corridor=corridor, disparity=disparity, ground=fit.model, roi=roi)
 
     def _points(self, disparity: Disparity, usable: np.ndarray, ground: GroundModel) -> tuple[np.ndarray, ...]:
         """The usable pixels' u, v, disparity, camera and rover points, height above the local ground,
@@ -272,13 +294,21 @@ class Detector:
         candidate = (heights >= classify.base_height_m) & (heights <= classify.max_height_m)
         return u, v, d, points_camera, points_rover, heights, candidate
 
-    def _obstacles(self, disparity: Disparity, textured: np.ndarray, ground: GroundModel, roi: Roi,
-                   clock: _Clock) -> tuple[tuple[Detection, ...], tuple[Measurement, ...]]:
+    def _obstacles(self, disparity: Disparity, seen_px: np.ndarray, textured: np.ndarray, ground: GroundModel,
+                   roi: Roi,
+                   clock: _Clock) -> tuple[tuple[Detection, ...], tuple[Measurement, ...], CorridorView]:
         s, geometry = self.settings, self.geometry
-        matched = np.isfinite(disparity.disparity_px) & (disparity.disparity_px > 0) & textured
         # beyond max_range_m (a minimum disparity) the stereo error is larger than any rock
-        matched &= disparity.disparity_px >= geometry.focal_baseline / s.classify.max_range_m
-        usable = matched & (disparity.confidence >= s.stereo.wls_min_confidence)
+        min_d = geometry.focal_baseline / s.classify.max_range_m
+        confident = disparity.confidence >= s.stereo.wls_min_confidence
+        # what the frame saw of the ground: every trusted point under the obstacle line
+        seen = Disparity(disparity_px=seen_px, confidence=disparity.confidence)
+        u, v, _, _, _, heights, _ = self._points(seen, (seen_px >= min_d) & confident, ground)
+        free = heights < s.classify.obstacle_height_m
+        observed = np.zeros(confident.shape, dtype=bool)
+        observed[v[free], u[free]] = True
+        matched = (disparity.disparity_px >= min_d) & textured  # NaN: False
+        usable = matched & confident
         u, v, d, points_camera, points_rover, heights, candidate = self._points(disparity, usable, ground)
         if s.stereo.restore_rock_tops:
             seed = np.zeros(usable.shape, dtype=bool)
@@ -371,8 +401,18 @@ class Detector:
                            points=cluster_points[i])
             for i in sorted(accepted, key=lambda i: measurements[i].distance_m)
         )
+        nearest = np.inf
+        for i in accepted:
+            points = cluster_points[i]
+            observed[points.v_px, points.u_px] = True
+            m = measurements[i]
+            if abs(m.lateral_m) - m.width_m / 2 <= s.corridor_half_width_m:
+                nearest = min(nearest, m.distance_m)
+        corridor = verify_corridor(observed, ground, geometry, roi, half_width_m=s.corridor_half_width_m,
+                                   min_obstacle_m=s.classify.obstacle_height_m, max_range_m=s.classify.max_range_m,
+                                   hide_share=s.classify.corridor_hide_share, obstacle_m=nearest)
         clock.lap("classify")
-        return detections, rejected
+        return detections, rejected, corridor
 
     def _raw_box(self, box: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
         """The rectified box's outline mapped into the raw left image, clipped to it."""

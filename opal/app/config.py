@@ -99,7 +99,8 @@ class Config:
 
         return DetectorSettings(preprocess=self.preprocess, roi=self.roi, stereo=self.stereo,
                                 ground=self.ground, cluster=self.cluster, classify=self.classify,
-                                stereo_error=self.stereo_error)
+                                stereo_error=self.stereo_error,
+                                corridor_half_width_m=self.zones.corridor_half_width_m)
 
 
 def parse_override(text: str) -> tuple[str, str, Any]:
