@@ -112,6 +112,8 @@ classify:                   # thesis 6.8 and 6.9
                             # (below the horizon): the rock's shaded face. 0.7-0.95 measured (README)
   corridor_hide_share: 0.5  # the corridor is seen clear only where no 3 cm face could hide: half of
                             # one unobserved (unmatched, untrusted, tall but no detection) could be a rock
+  height_margin_sigma: 2.0  # a point is an obstacle's when over the line by 2 sigma of its height
+                            # (stereo_error.k_px through dh/dd = (H - h) / d): 2 mm at 0.5 m, 1 cm at 2 m
 
 tracking:                   # tracking/: static rocks, gated GNN, a cautious lifecycle
   gate_probability: 0.99    # chi-square gate, 3 dof: 11.34

@@ -423,6 +423,10 @@ class ClassifyConfig:
     # the corridor is seen clear only where no smallest obstacle's face could hide: half of it
     # unobserved (unmatched, untrusted, or tall without being a detection) could be a rock
     corridor_hide_share: float = 0.5
+    # a point counts for an obstacle when it stands over the obstacle line by this many sigmas of
+    # its height (the stereo error model's through dh/dd): 2 mm at 0.5 m, 1 cm at 2 m, as the
+    # zones judge a distance on its near edge
+    height_margin_sigma: float = 2.0
 
     def __post_init__(self) -> None:
         require(self.obstacle_height_m > 0, "obstacle_height_m: must be > 0")
@@ -437,4 +441,5 @@ class ClassifyConfig:
         require(50 <= self.height_percentile <= 100, "height_percentile: must be in [50, 100]")
         require(0 < self.shaded_face_share <= 1, "shaded_face_share: must be in (0, 1]")
         require(0 < self.corridor_hide_share <= 1, "corridor_hide_share: must be in (0, 1]")
+        require(self.height_margin_sigma >= 0, "height_margin_sigma: must be >= 0")
 

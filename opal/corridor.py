@@ -52,6 +52,39 @@ class CorridorView:
     verified_m: float
 
 
+def occluded_ground(disparity_px: np.ndarray, ground_disparity_px: np.ndarray, *, tolerance_px: float = 1.0
+                    ) -> np.ndarray:
+    """The unmatched left-view pixels whose ground the right camera cannot see past a nearer surface.
+
+    A left pixel u seeing the ground at disparity g shows in the right view at u - g; a matched
+    pixel u' > u with u' - d(u') below that stands in front of it on the right camera's ray (the
+    right camera's shadow of a rock or pebble, to the left of it in the left view). Such a pixel
+    is not matched because it cannot be, not because of what stands there: what the shadow can
+    hide is behind the surface that casts it and lower than its top.
+
+    Args:
+        disparity_px: (H, W) float disparity of the left view, NaN where unmatched.
+        ground_disparity_px: (H, W) the ground's disparity at each pixel (NaN or <= 0 above it).
+        tolerance_px: The matching noise allowed on the occluder's disparity.
+
+    Returns:
+        (H, W) bool, unmatched pixels in the right camera's shadow.
+    """
+    if disparity_px.shape != ground_disparity_px.shape or disparity_px.ndim != 2:
+        raise ValueError(f"disparity_px and ground_disparity_px must be (H, W) alike, got {disparity_px.shape} and "
+                         f"{ground_disparity_px.shape}")
+    h, w = disparity_px.shape
+    columns = np.arange(w, dtype=np.float32)[None, :]
+    right_column = np.where(np.isfinite(disparity_px), columns - disparity_px, np.inf).astype(np.float32)
+    # the leftmost right-view column reached by any matched pixel to the right of each pixel
+    reached = np.minimum.accumulate(right_column[:, ::-1], axis=1)[:, ::-1]
+    nearest_right = np.full((h, w), np.inf, np.float32)
+    nearest_right[:, :-1] = reached[:, 1:]
+    with np.errstate(invalid="ignore"):
+        shadowed = nearest_right < columns - ground_disparity_px - tolerance_px
+    return shadowed & ~np.isfinite(disparity_px) & (ground_disparity_px > 0)
+
+
 def verify_corridor(observed: np.ndarray, ground: GroundModel, geometry: StereoGeometry, roi: Roi, *,
                     half_width_m: float, min_obstacle_m: float, max_range_m: float, hide_share: float,
                     obstacle_m: float = np.inf) -> CorridorView:

@@ -27,7 +27,7 @@ from opal.calibration import (
 from opal.classify import ClusterPoints, Detection, Measurement, make_detection, measure_cluster
 from opal.cloud import StereoGeometry, reproject_points
 from opal.cluster import cluster_top_view, depth_gaps, image_silhouette, merge_split_clusters, suppress_boxes
-from opal.corridor import CorridorView, verify_corridor
+from opal.corridor import CorridorView, occluded_ground, verify_corridor
 from opal.config import (
     ClassifyConfig,
     ClusterConfig,
@@ -324,7 +324,10 @@ class Detector:
                                  config=s.ground)[v, u] & candidate
         u, v, d, heights = u[kept], v[kept], d[kept], heights[kept]
         points_camera, points_rover = points_camera[kept], points_rover[kept]
-        obstacle = heights >= s.classify.obstacle_height_m
+        # an obstacle's point stands over the obstacle line by more than its height's doubt: the
+        # stereo error model's disparity sigma through dh/dd = (camera height - h) / d
+        height_sigma = s.stereo_error.k_px * np.maximum(ground.height_m - heights, 0.0) / d
+        obstacle = heights >= s.classify.obstacle_height_m + s.classify.height_margin_sigma * height_sigma
         clock.lap("cloud")
         labels_grid = cluster_top_view(points_rover[obstacle, 1], d[obstacle], config=s.cluster)
         labels = labels_grid.label_of(points_rover[:, 1], d, grow_cells=1)
@@ -401,6 +404,13 @@ class Detector:
                            points=cluster_points[i])
             for i in sorted(accepted, key=lambda i: measurements[i].distance_m)
         )
+        # the right camera's shadows of what was measured hide nothing taller than what casts them
+        v_all, u_all = np.mgrid[0:observed.shape[0], 0:observed.shape[1]]
+        observed |= occluded_ground(seen_px, ground.plane_disparity(u_all.astype(np.float64), v_all.astype(np.float64)))
+        # a gap narrower than the WLS filter's band of zero confidence round a depth edge is that
+        # band (a pebble's outline), not unseen ground: no rock's face is that thin where it matters
+        band = 2 * discontinuity_radius_px(s.stereo) + 1
+        observed = cv2.morphologyEx(observed.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((band, band), np.uint8)) > 0
         nearest = np.inf
         for i in accepted:
             points = cluster_points[i]
