@@ -51,11 +51,10 @@ stereo:                     # thesis table 6.2 (StereoSGBM) and its WLS post-fil
   threads: 0                # OpenCV threads, set when the detector is built; 0: one per core
   # texture is judged against the frame's own sensor noise (opal/noise.py), never in grey
   # levels: snr = the window's horizontal-gradient energy above pure noise's, over noise's
-  min_texture_snr: 1.0      # a window of pure noise passes in 1% of cases: its gradient energy is
-                            # chi-square of about 19 degrees of freedom in 7 x 7 (tests/opal/test_noise.py)
-  obstacle_texture_snr: 2.6 # a 5 x 5 block's disparity then has a Cramer-Rao error of 0.65 / snr
-                            # = 0.25 px: obstacle points are few, a wrong one costs a rock
-  texture_window_px: 7
+  min_texture_snr: 0.7      # a window of pure noise passes in 1% of cases: its gradient energy is
+                            # chi-square of about 80 degrees of freedom in 15 x 15 (tests/opal/test_noise.py)
+  texture_window_px: 15     # SGBM's paths carry a 5 x 5 block's evidence over about this much: weak
+                            # texture it matches right (SNR 0.3-1) is told from none at this size
 
 ground:                     # thesis 6.6 + 7.3: Hough per strip, RANSAC plane, profile, plausibility
   sample_stride_px: 3
@@ -112,8 +111,8 @@ classify:                   # thesis 6.8 and 6.9
                             # (below the horizon): the rock's shaded face. 0.7-0.95 measured (README)
   corridor_hide_share: 0.5  # the corridor is seen clear only where no 3 cm face could hide: half of
                             # one unobserved (unmatched, untrusted, tall but no detection) could be a rock
-  height_margin_sigma: 2.0  # a point is an obstacle's when over the line by 2 sigma of its height
-                            # (stereo_error.k_px through dh/dd = (H - h) / d): 2 mm at 0.5 m, 1 cm at 2 m
+  height_sigma: 3.0         # obstacles are measured out to where the 3 cm line is 3 sigma of a ground
+                            # point's height error (k_px H z / (f b)): 2.0 m from 10 cm up, 1.7 m from 12
 
 tracking:                   # tracking/: static rocks, gated GNN, a cautious lifecycle
   gate_probability: 0.99    # chi-square gate, 3 dof: 11.34

@@ -273,13 +273,11 @@ class StereoConfig:
     # OpenCV worker threads (cv2.setNumThreads, process-wide), set when a detector is built;
     # 0: one per core. SGBM and the WLS filter split their rows over them
     threads: int = 0
-    # texture against the frame's own sensor noise (opal.noise.texture_snr), not in grey levels:
-    # a disparity counts where the window's gradient energy stands out of pure noise's (1% of
-    # pure-noise windows pass)
-    min_texture_snr: float = 1.0
-    # an obstacle's points need the texture for a quarter-pixel disparity (see configs/default.yaml)
-    obstacle_texture_snr: float = 2.6
-    texture_window_px: int = 7
+    # texture against the frame's own sensor noise (opal.noise.texture_snr), not in grey levels,
+    # in a window of about SGBM's reach (configs/default.yaml): a disparity counts where the
+    # window's gradient energy stands out of pure noise's (1% of pure-noise windows pass)
+    min_texture_snr: float = 0.7
+    texture_window_px: int = 15
 
     def __post_init__(self) -> None:
         require(
@@ -304,8 +302,6 @@ class StereoConfig:
         require(self.wls_discontinuity_radius_px is None or self.wls_discontinuity_radius_px >= 0,
                 f"wls_discontinuity_radius_px: must be >= 0, got {self.wls_discontinuity_radius_px}")
         require(self.min_texture_snr >= 0, f"min_texture_snr: must be >= 0, got {self.min_texture_snr}")
-        require(self.obstacle_texture_snr >= self.min_texture_snr,
-                f"obstacle_texture_snr: must be >= min_texture_snr, got {self.obstacle_texture_snr}")
         require(self.texture_window_px >= 3, "texture_window_px: must be >= 3")
         require(
             0 <= self.wls_min_confidence <= 1,
@@ -423,10 +419,9 @@ class ClassifyConfig:
     # the corridor is seen clear only where no smallest obstacle's face could hide: half of it
     # unobserved (unmatched, untrusted, or tall without being a detection) could be a rock
     corridor_hide_share: float = 0.5
-    # a point counts for an obstacle when it stands over the obstacle line by this many sigmas of
-    # its height (the stereo error model's through dh/dd): 2 mm at 0.5 m, 1 cm at 2 m, as the
-    # zones judge a distance on its near edge
-    height_margin_sigma: float = 2.0
+    # obstacles are measured out to where the obstacle line is this many sigmas of a ground point's
+    # height error (stereo_error.k_px through dh/dd = H / d): the 3 cm line out to 2.0 m
+    height_sigma: float = 3.0
 
     def __post_init__(self) -> None:
         require(self.obstacle_height_m > 0, "obstacle_height_m: must be > 0")
@@ -441,5 +436,5 @@ class ClassifyConfig:
         require(50 <= self.height_percentile <= 100, "height_percentile: must be in [50, 100]")
         require(0 < self.shaded_face_share <= 1, "shaded_face_share: must be in (0, 1]")
         require(0 < self.corridor_hide_share <= 1, "corridor_hide_share: must be in (0, 1]")
-        require(self.height_margin_sigma >= 0, "height_margin_sigma: must be >= 0")
+        require(self.height_sigma >= 0, "height_sigma: must be >= 0")
 

@@ -247,7 +247,6 @@ class Detector:
         disparity_px[~textured] = np.nan
         # the margin is the block's reach into a textureless region (a halo against the sky);
         # inside a textured face, a pixel's own window decides
-        obstacle_textured = textured_mask(snr, min_snr=s.stereo.obstacle_texture_snr, margin_px=margin)
         confidence[roi.top:roi.bottom, roi.left:roi.right] = crop.confidence[:, roi.left:roi.right]
         disparity = Disparity(disparity_px=disparity_px, confidence=confidence)
         clock.lap("stereo")
@@ -274,7 +273,7 @@ class Detector:
         if fit.model is None:
             return DetectionResult(detections=(), status=StatusCode.NO_GROUND, message=f"no ground: {fit.reason}",
                                    timings_ms=clock.timings(), disparity=disparity, roi=roi)
-        detections, rejected, corridor = self._obstacles(disparity, seen_px, obstacle_textured, fit.model, roi, clock)
+        detections, rejected, corridor = self._obstacles(disparity, seen_px, fit.model, roi, clock)
         return DetectionResult(detections=detections, status=StatusCode.OK, message="", timings_ms=clock.timings(),
                                rejected=rejected, corridor=corridor, disparity=disparity, ground=fit.model, roi=roi)
 
@@ -294,12 +293,11 @@ class Detector:
         candidate = (heights >= classify.base_height_m) & (heights <= classify.max_height_m)
         return u, v, d, points_camera, points_rover, heights, candidate
 
-    def _obstacles(self, disparity: Disparity, seen_px: np.ndarray, textured: np.ndarray, ground: GroundModel,
-                   roi: Roi,
+    def _obstacles(self, disparity: Disparity, seen_px: np.ndarray, ground: GroundModel, roi: Roi,
                    clock: _Clock) -> tuple[tuple[Detection, ...], tuple[Measurement, ...], CorridorView]:
         s, geometry = self.settings, self.geometry
-        # beyond max_range_m (a minimum disparity) the stereo error is larger than any rock
-        min_d = geometry.focal_baseline / s.classify.max_range_m
+        min_d = geometry.focal_baseline / obstacle_range_m(ground.height_m, geometry, classify=s.classify,
+                                                          stereo_error=s.stereo_error)
         confident = disparity.confidence >= s.stereo.wls_min_confidence
         # what the frame saw of the ground: every trusted point under the obstacle line
         seen = Disparity(disparity_px=seen_px, confidence=disparity.confidence)
@@ -307,7 +305,7 @@ class Detector:
         free = heights < s.classify.obstacle_height_m
         observed = np.zeros(confident.shape, dtype=bool)
         observed[v[free], u[free]] = True
-        matched = (disparity.disparity_px >= min_d) & textured  # NaN: False
+        matched = disparity.disparity_px >= min_d  # NaN: False
         usable = matched & confident
         u, v, d, points_camera, points_rover, heights, candidate = self._points(disparity, usable, ground)
         if s.stereo.restore_rock_tops:
@@ -324,10 +322,7 @@ class Detector:
                                  config=s.ground)[v, u] & candidate
         u, v, d, heights = u[kept], v[kept], d[kept], heights[kept]
         points_camera, points_rover = points_camera[kept], points_rover[kept]
-        # an obstacle's point stands over the obstacle line by more than its height's doubt: the
-        # stereo error model's disparity sigma through dh/dd = (camera height - h) / d
-        height_sigma = s.stereo_error.k_px * np.maximum(ground.height_m - heights, 0.0) / d
-        obstacle = heights >= s.classify.obstacle_height_m + s.classify.height_margin_sigma * height_sigma
+        obstacle = heights >= s.classify.obstacle_height_m
         clock.lap("cloud")
         labels_grid = cluster_top_view(points_rover[obstacle, 1], d[obstacle], config=s.cluster)
         labels = labels_grid.label_of(points_rover[:, 1], d, grow_cells=1)
@@ -358,8 +353,9 @@ class Detector:
             if not above_line.any():
                 continue
             pixels_per_m2 = (float(np.median(d[above_line])) / geometry.baseline_m) ** 2
+            # and the cap is at least one matching block: fewer pixels are one measurement, not a face
             if (kept.sum() < s.cluster.min_area_m2 * pixels_per_m2
-                    or above_line.sum() < s.cluster.min_obstacle_area_m2 * pixels_per_m2):
+                    or above_line.sum() < max(s.cluster.min_obstacle_area_m2 * pixels_per_m2, s.stereo.block_size ** 2)):
                 continue
             clusters.append((members, kept))
         if clusters:
@@ -447,6 +443,21 @@ class Detector:
         forward = _consistent_share(small_left, small_right)
         backward = _consistent_share(cv2.flip(small_left, 1), cv2.flip(small_right, 1))
         return backward > 1.3 * forward and backward > 0.2
+
+
+def obstacle_range_m(camera_height_m: float, geometry: StereoGeometry, *, classify: ClassifyConfig,
+                     stereo_error: StereoErrorConfig) -> float:
+    """How far the obstacle line can be told from the ground: where it is ``classify.height_sigma``
+    sigmas of a ground point's height error, or ``classify.max_range_m`` if nearer.
+
+    A disparity error of k px moves a point near the ground by k H / d in height (dh/dd = H / d),
+    which grows as the distance z = f b / d: h_line / (n k H / (f b)), 2.0 m for the 3 cm line
+    seen from 10 cm with k = 1 px and n = 3. Farther, the stereo error is larger than a rock's
+    height over the line, and nothing there is claimed.
+    """
+    told = classify.obstacle_height_m * geometry.focal_baseline / (
+        classify.height_sigma * stereo_error.k_px * max(camera_height_m, 1e-3))
+    return min(classify.max_range_m, told)
 
 
 def _consistent_share(left: np.ndarray, right: np.ndarray) -> float:

@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
+from opal.config import StereoConfig
 from opal.noise import NoiseModel, estimate_noise, texture_snr
 from opal.stereo import texture_strength, textured_mask
 
@@ -70,11 +71,14 @@ def test_noise_model_rejects_non_physical_values():
 
 def test_texture_snr_pure_noise_rarely_passes_the_texture_gate():
     image = _expose(np.full((H, W), 120.0), 4.0, 0.0, seed=4)
-    snr = texture_snr(texture_strength(image, window_px=7), cv2.blur(image, (7, 7)), estimate_noise(image))
+    config = StereoConfig()
+    window = config.texture_window_px
+    snr = texture_snr(texture_strength(image, window_px=window), cv2.blur(image, (window, window)),
+                      estimate_noise(image))
     assert snr.dtype == np.float32 and snr.shape == (H, W)
-    # min_texture_snr 1.0: the window's gradient energy is chi-square of about 19 degrees of
-    # freedom, above 1.9 times its mean (snr 0.95) in 1% of the windows
-    assert float((snr[10:-10, 10:-10] >= 1.0).mean()) < 0.02
+    # min_texture_snr 0.7 in 15 x 15: the window's gradient energy is chi-square of about 80
+    # degrees of freedom, above 1.4 times its mean (snr 0.65) in 1% of the windows
+    assert float((snr[10:-10, 10:-10] >= config.min_texture_snr).mean()) < 0.02
 
 
 def test_texture_snr_dark_textured_face_passes_where_grey_levels_would_not():
@@ -86,10 +90,12 @@ def test_texture_snr_dark_textured_face_passes_where_grey_levels_would_not():
     scene[H // 2:] = 30.0 + cv2.GaussianBlur(rng.normal(0.0, 8.0, (H - H // 2, W)), (0, 0), 1.0)
     image = _expose(scene, 1.0, 0.0, seed=6)
     face = (slice(H // 2 + 20, H - 20), slice(20, W - 20))
-    strength = texture_strength(image, window_px=7)
+    config = StereoConfig()
+    window = config.texture_window_px
+    strength = texture_strength(image, window_px=window)
     assert float(np.median(strength[face])) < 1.5
-    snr = texture_snr(strength, cv2.blur(image, (7, 7)), estimate_noise(image))
-    assert float(textured_mask(snr, min_snr=1.0, margin_px=3)[face].mean()) > 0.9
+    snr = texture_snr(strength, cv2.blur(image, (window, window)), estimate_noise(image))
+    assert float(textured_mask(snr, min_snr=config.min_texture_snr, margin_px=3)[face].mean()) > 0.9
 
 
 def test_texture_snr_rejects_mismatched_shapes():
