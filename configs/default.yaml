@@ -190,9 +190,47 @@ serve:                      # opal serve: the socket service for the master prog
   port: 7460
   max_message_bytes: 8388608  # header + payload (two raw 640x480 BGR images are 1.8 MB)
   max_header_bytes: 1048576 # the JSON header, odometry and IMU rows included
-  read_timeout_s: 5.0       # a message begun must arrive whole within this
+  read_timeout_s: 5.0       # a message must arrive whole within this of its first byte; a reply be sent
   idle_timeout_s: 600.0     # a silent client is disconnected after this (0: never)
+  checkpoint_every_frames: 1  # save before each reply: a frame answered survives a kill (6-28 ms a save, 0-20 rocks)
 
 label:                      # opal label: CSRT carries hand-placed boxes through a clip
   psr_threshold: 0.035      # CSRT's own confidence test (OpenCV's default): below it the box is lost
   min_inside_fraction: 0.6  # less of the box inside the image: it left the view
+
+bag:                        # ROS bags read as clips (opal run/reconstruct/inspect BAG); "" = found in the bag
+  left_topic: ""            # sensor_msgs/msg/Image or CompressedImage; found by "left" in its name
+  right_topic: ""
+  stereo_topic: ""          # one side-by-side (left|right) image topic instead of the two
+  imu_topic: ""             # sensor_msgs/msg/Imu in the rover frame (x forward, y left, z up)
+  legs_topic: ""            # sensor_msgs/msg/JointState with the tripods' shaft angles
+  left_joint: left_tripod   # joint names in it; angle in radians, revolutions = angle / 2 pi
+  right_joint: right_tripod
+  pair_tolerance: 0.25      # left/right stamps this fraction of the frame interval apart are a pair:
+                            # synchronised cameras are ms apart; a quarter refuses the neighbour frame
+
+video:                      # annotated.mp4: H.264 (yuv420p) that browsers play
+  min_fps: 2.0              # played at the clip's rate held in [min, max]: half a second a frame
+  max_fps: 10.0             # reads the banner; a 1 fps rover clip plays at 2, a 30 fps video at 10
+  crf: 20                   # x264 quality (23 its default): keeps 1-px boxes and small text sharp
+
+limits:                     # bounds on every input, checked before it is parsed or believed
+  max_yaml_bytes: 1048576   # clip.yaml, calibration.yaml, a config: the default config is 12 KB
+  max_yaml_nodes: 10000     # values once aliases are expanded: the default config has 371
+  max_nesting: 32           # JSON / YAML depth: our formats nest 6 deep at most (truth.json)
+  max_json_bytes: 67108864  # truth.json: a mission (4,000 frames, thesis 4.2.1) of synth scenes is 22-55 MB
+  max_json_elements: 4000000  # values in one JSON document: that truth has 1.1-2.7 M
+  max_checkpoint_bytes: 67108864  # 256 tracks are 1.1 MB; 100,000 pending odometry rows 15 MB
+  max_image_bytes: 16777216 # one encoded image: 640x480 BGR stored uncompressed is 0.92 MB
+  max_image_pixels: 8388608 # a clip's or calibration's image size: the StereoPi's IMX219 is 3280x2464
+  max_clip_frames: 1000000  # frames.csv rows: a 6-hour walking cycle filmed at 30 fps is 648,000
+  max_log_rows: 1200000     # odometry.csv / imu.csv rows: 6 hours of IMU at 50 Hz is 1.08 M (67 MB)
+  max_clock_s: 4294967296.0 # |t_s|: 2^32 s, a clock of seconds since 1970 runs until 2106
+  max_frame_step_s: 21600.0 # between two frames: a walking day pauses 5.25 h to charge (thesis 4.2.1)
+  max_log_lead_s: 80.0      # log rows after their frame: 6 s to take and send a pair + 73 s to process
+  max_camera_fps: 120.0     # frame numbers advance at most this fast: the camera's fastest mode
+  max_leg_rev_per_s: 5.0    # a leg's top speed: the Zebro walks at ~0.4 rev/s; 5 rev/s is 0.7 m/s
+  leg_rev_jitter: 0.05      # revolutions a row may differ beyond that speed: the hall sensor's jitter
+  max_leg_revolutions: 1000000.0  # |cumulative revolutions|: a mission's 200 m is 1,430
+  max_gyro_rad_s: 34.9      # per axis: 2000 deg/s, the widest full scale of a MEMS gyro
+  max_accel_m_s2: 235.4     # per axis: 24 g, the widest full scale of a MEMS accelerometer
