@@ -178,6 +178,13 @@ synth:                      # opal synth: the synthetic clip generator
   sun_azimuth_rad: 2.356194490192345    # 135 degrees: behind-left of the start heading
   ambient: 0.03             # shadows are nearly black on the Moon
   sky: black                # black | cloudy (a bright analogue sky like the thesis' test yard)
+  regolith_albedo: 0.12     # the ground's mean albedo (lunar maria 0.07-0.12, highlands to 0.2)
+  regolith_contrast: 0.3    # relative amplitude of the ground's albedo texture
+  rock_contrast: 0.45       # relative amplitude of a rock's surface texture
+  vignetting: 0.0           # lens light falloff: the corners get 1 - this of the centre's light
+  jpeg_quality: 0           # 0: images as the sensor gives them; 1-100: through a JPEG camera
+  auto_exposure_target: 0.3 # randomized scenes' automatic exposure: the lower half's mean at 30% of
+                            # full scale (linear, ~108 grey); the named scenes' fixed gain gives ~0.45
 
 serve:                      # opal serve: the socket service for the master program
   host: 127.0.0.1           # loopback: the master program runs on the same computer

@@ -21,6 +21,16 @@ ZONES = ("clear", "stop", "danger", "blind")
 SEVERITY = {z: i for i, z in enumerate(ZONES)}
 
 
+def is_unsafe(true_zone: str, reported_zone: str) -> bool:
+    """Whether a frame's report was less severe than its truth (``unknown`` is not: the rover waits)."""
+    return reported_zone in SEVERITY and SEVERITY[reported_zone] < SEVERITY[true_zone]
+
+
+def is_false_stop(true_zone: str, reported_zone: str) -> bool:
+    """Whether a frame's report stopped the rover (stop, danger or blind) on a truly clear path."""
+    return true_zone == "clear" and reported_zone in SEVERITY and SEVERITY[reported_zone] > 0
+
+
 CELL_M = 0.15  # NASA Lunar Autonomy Challenge map cells
 HEIGHT_OK_M = 0.05
 
@@ -155,8 +165,11 @@ def analyze(reports: list[dict[str, Any]], truth: Truth, config: Config) -> dict
             closest_errors.append(report["closest"]["distance_m"] - frame.closest.distance_m)
     tp, fp, fn = (sum(c[i] for c in counts.values()) for i in range(3))
     errors_arr = np.array(errors).reshape(-1, 3)
-    unsafe = int(sum(confusion[t, r] for t in range(len(ZONES)) for r in range(len(ZONES)) if r < t))
-    false_stops = int(confusion[0, 1:len(ZONES)].sum())
+    labels = [*ZONES, "unknown"]
+    unsafe = int(sum(confusion[t, r] for t in range(len(ZONES)) for r in range(len(labels))
+                     if is_unsafe(ZONES[t], labels[r])))
+    false_stops = int(sum(confusion[t, r] for t in range(len(ZONES)) for r in range(len(labels))
+                          if is_false_stop(ZONES[t], labels[r])))
     return {
         "frames": len(reports),
         "detection": {

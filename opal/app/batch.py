@@ -77,13 +77,14 @@ def parse_synth(texts: list[str]) -> list[tuple[str, int]]:
     Raises:
         InputError: On an unknown scenario or malformed seeds.
     """
-    from opal.synth.scenarios import SCENARIOS
+    from opal.synth.scenarios import scenario_builders
 
+    known = scenario_builders()
     out = []
     for text in texts:
         scenario, _, seeds = text.partition(":")
-        if scenario not in SCENARIOS:
-            raise InputError("--synth", f"{scenario!r} is no scenario (known: {', '.join(SCENARIOS)})")
+        if scenario not in known:
+            raise InputError("--synth", f"{scenario!r} is no scenario (known: {', '.join(known)})")
         try:
             values = []
             for part in (seeds or "0").split(","):

@@ -13,9 +13,16 @@ from opal.cluster import box_iou
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class CountRule:
-    """Which true rocks count: obstacles in a distance band, at least partly visible."""
+    """Which true rocks count: obstacles in a distance band, at least partly visible.
 
+    A rock counts when taller than ``obstacle_height_m`` and its height is in
+    [``min_height_m``, ``max_height_m``); a detection on any other visible obstacle (too far,
+    too hidden, in another height class) is neither a hit nor a false positive.
+    """
+
+    obstacle_height_m: float = 0.03
     min_height_m: float = 0.03
+    max_height_m: float = float("inf")
     min_distance_m: float = 0.3
     max_distance_m: float = 2.0
     min_visible_fraction: float = 0.5
@@ -39,9 +46,10 @@ def match_frame(boxes_px: np.ndarray, frame: TruthFrame, heights_m: dict[int, fl
     false positive. Counted rocks left unmatched are missed.
     """
     boxes_px = np.asarray(boxes_px, dtype=np.float64).reshape(-1, 4)
-    visible = [r for r in frame.rocks if r.box_px is not None and heights_m.get(r.id, 0.0) > rule.min_height_m]
+    visible = [r for r in frame.rocks if r.box_px is not None and heights_m.get(r.id, 0.0) > rule.obstacle_height_m]
     counted = [r for r in visible if r.distance_m is not None and rule.min_distance_m <= r.distance_m <= rule.max_distance_m
-               and r.visible_fraction >= rule.min_visible_fraction]
+               and r.visible_fraction >= rule.min_visible_fraction
+               and rule.min_height_m <= heights_m[r.id] < rule.max_height_m]
     if boxes_px.shape[0] == 0 or not visible:
         return FrameMatch(true_positives=(), false_positives=tuple(range(boxes_px.shape[0])),
                           missed=tuple(r.id for r in counted))

@@ -45,6 +45,16 @@ class SynthConfig:
     sun_azimuth_rad: float = math.radians(135.0)  # behind-left of the start heading
     ambient: float = 0.03
     sky: str = "black"
+    regolith_albedo: float = 0.12  # the ground's mean albedo (lunar maria 0.07-0.12, highlands to 0.2)
+    regolith_contrast: float = 0.3  # relative amplitude of the ground's albedo texture
+    rock_contrast: float = 0.45  # relative amplitude of a rock's surface texture
+    vignetting: float = 0.0  # the lens' light falloff: the corners get 1 - this of the centre's
+    jpeg_quality: int = 0  # 0: images as the sensor gives them; 1-100: through a JPEG camera
+    # automatic exposure (the randomized scenes; the named ones keep exposure_gain): the image's
+    # lower half, the ground's, at this share of full scale (linear), about 108 grey levels after
+    # the gamma: the named scenes' fixed gain puts it near 0.45, so that +1 stop still leaves
+    # most of the lit ground under saturation
+    auto_exposure_target: float = 0.3
 
     def __post_init__(self) -> None:
         for name in ("step_m", "video_fps", "speed_m_s", "turn_step_rad", "stride_m",
@@ -52,7 +62,8 @@ class SynthConfig:
             require(getattr(self, name) > 0, f"{name}: must be > 0, got {getattr(self, name)}")
         for name in ("stand_s", "slip_std", "bob_roll_rad", "bob_pitch_rad", "bob_height_m",
                      "heading_drift_rad_per_m", "gyro_noise_rad_s", "gyro_bias_rad_s",
-                     "accel_noise_m_s2", "image_noise", "lens_blur_px", "ambient", "gravity_m_s2"):
+                     "accel_noise_m_s2", "image_noise", "lens_blur_px", "ambient", "gravity_m_s2",
+                     "regolith_contrast", "rock_contrast"):
             require(getattr(self, name) >= 0, f"{name}: must be >= 0, got {getattr(self, name)}")
         require(0 <= self.slip_mean < 0.5, f"slip_mean: must be in [0, 0.5), got {self.slip_mean}")
         require(abs(self.distortion_k1) < 0.5, "distortion_k1: must be within +-0.5")
@@ -60,3 +71,8 @@ class SynthConfig:
         require(0 < self.sun_elevation_rad < math.pi / 2,
                 f"sun_elevation_rad: must be in (0, pi/2), got {self.sun_elevation_rad}")
         require(self.sky in ("black", "cloudy"), f"sky: must be black or cloudy, got {self.sky!r}")
+        require(0 < self.regolith_albedo <= 1, f"regolith_albedo: must be in (0, 1], got {self.regolith_albedo}")
+        require(0 <= self.vignetting < 1, f"vignetting: must be in [0, 1), got {self.vignetting}")
+        require(0 <= self.jpeg_quality <= 100, f"jpeg_quality: must be in [0, 100], got {self.jpeg_quality}")
+        require(0 < self.auto_exposure_target < 1,
+                f"auto_exposure_target: must be in (0, 1), got {self.auto_exposure_target}")

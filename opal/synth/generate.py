@@ -18,9 +18,10 @@ from opal.config import CameraConfig
 from opal.synth import faults as fault_lib
 from opal.synth.config import SynthConfig
 from opal.synth.motion import frame_interval_s, make_imu, make_odometry, make_trajectory, plan_length_frames
-from opal.synth.render import CameraModel, Lighting, Scene, Sky, area_mean, expose_image
+from opal.synth.render import (CameraModel, Lighting, Scene, Sky, Surfaces, area_mean, auto_exposure_gain,
+                               compress_jpeg, expose_image, vignetting_falloff)
 from opal.synth.rocks import place_rock
-from opal.synth.scenarios import Scenario, build_scenario
+from opal.synth.scenarios import Scenario, SceneLook, build_scenario
 from opal.synth.terrain import make_terrain
 from opal.synth.truth import compute_frame_truth
 
@@ -62,15 +63,40 @@ def stereo_calibration(camera: CameraConfig, synth: SynthConfig) -> StereoCalibr
     )
 
 
-def build_scene(scenario: Scenario, synth: SynthConfig, rng: np.random.Generator) -> Scene:
-    """Terrain, rocks (ids from 1) and lighting of a scenario."""
-    terrain = make_terrain(scenario.terrain, rng)
-    rocks = [place_rock(i + 1, spec, terrain, rng) for i, spec in enumerate(scenario.rocks)]
+# an automatic exposure sets its gain within 4 stops of the fixed one, either way (the camera's
+# range of exposure time and analogue gain)
+AUTO_EXPOSURE_RANGE = (1.0 / 16.0, 16.0)
+
+
+def scene_look(scenario: Scenario, synth: SynthConfig, camera: CameraConfig) -> SceneLook:
+    """The scenario's own look, or (the named scenarios) the one the config gives."""
+    if scenario.look is not None:
+        return scenario.look
     azimuth = synth.sun_azimuth_rad if scenario.sun_azimuth_rad is None else scenario.sun_azimuth_rad
     sky = Sky(synth.sky)
     lighting = Lighting(sun_elevation_rad=synth.sun_elevation_rad, sun_azimuth_rad=azimuth,
                         ambient=synth.ambient if sky is Sky.BLACK else max(synth.ambient, 0.25), sky=sky)
-    return Scene(terrain, rocks, lighting, rng)
+    surfaces = Surfaces(regolith_albedo=synth.regolith_albedo, regolith_contrast=synth.regolith_contrast,
+                        rock_contrast=synth.rock_contrast)
+    return SceneLook(lighting=lighting, surfaces=surfaces, exposure_stops=None, read_noise_dn=synth.image_noise,
+                     lens_blur_px=synth.lens_blur_px, vignetting=synth.vignetting, jpeg_quality=synth.jpeg_quality,
+                     camera_height_m=camera.height_m, camera_pitch_rad=camera.pitch_rad)
+
+
+def build_scene(scenario: Scenario, look: SceneLook, rng: np.random.Generator) -> Scene:
+    """Terrain, rocks (ids from 1), lighting and surfaces of a scenario."""
+    terrain = make_terrain(scenario.terrain, rng)
+    rocks = [place_rock(i + 1, spec, terrain, rng) for i, spec in enumerate(scenario.rocks)]
+    return Scene(terrain, rocks, look.lighting, rng, surfaces=look.surfaces)
+
+
+def scenario_for_seed(name: str, seed: int) -> Scenario:
+    """The scenario ``synthesize_clip`` renders for a seed: its layout and factors, without rendering.
+
+    Raises:
+        ValueError: For an unknown scenario.
+    """
+    return build_scenario(name, np.random.default_rng(np.random.default_rng(seed).integers(2**63)))
 
 
 @dataclass(frozen=True, slots=True)
@@ -104,10 +130,13 @@ def synthesize_clip(
         ValueError: For an unknown scenario or fault, or a fault frame outside the clip.
     """
     rng = np.random.default_rng(settings.seed)
-    scenario = build_scenario(name, np.random.default_rng(rng.integers(2**63)))
+    rng.integers(2**63)  # the scenario's own generator, drawn alike by scenario_for_seed
+    scenario = scenario_for_seed(name, settings.seed)
+    look = scene_look(scenario, synth, camera)
+    camera = replace(camera, height_m=look.camera_height_m, pitch_rad=look.camera_pitch_rad)
     n_frames = settings.frames or plan_length_frames(list(scenario.plan), synth, video_rate=settings.video_rate)
     plan = fault_lib.parse_faults(list(settings.faults), n_frames, np.random.default_rng(rng.integers(2**63)))
-    scene = build_scene(scenario, synth, np.random.default_rng(rng.integers(2**63)))
+    scene = build_scene(scenario, look, np.random.default_rng(rng.integers(2**63)))
     trajectory = make_trajectory(list(scenario.plan), n_frames, scene.terrain, synth,
                                  np.random.default_rng(rng.integers(2**63)), video_rate=settings.video_rate)
     calibration = stereo_calibration(camera, synth)
@@ -129,6 +158,7 @@ def synthesize_clip(
     dust = (fault_rng.uniform(0.2, 0.8) * size[0], fault_rng.uniform(0.5, 0.9) * size[1],
             fault_rng.uniform(25, 45), fault_rng.integers(0, 2))  # x, y, radius, which lens
 
+    falloff = vignetting_falloff(size, look.vignetting) if look.vignetting > 0 else None
     interval = frame_interval_s(synth, video_rate=settings.video_rate)
     info = ClipInfo(name=name, fps=1.0 / interval, image_size=size, stereo=settings.layout)
     out = Path(out)
@@ -148,9 +178,15 @@ def synthesize_clip(
             radiance_left = (view_left.radiance if fine == 1 else
                              area_mean(scene.render(T_scene_left, left_fine).radiance, fine))
             radiance_right = area_mean(right_job.result().radiance, fine)
-            gain = synth.exposure_gain * (fault_lib.exposure_factor(fault_rng) if "exposure_jump" in active else 1.0)
-            left, right = (expose_image(radiance, gain=gain, noise_sigma=synth.image_noise,
-                                        blur_sigma_px=synth.lens_blur_px, rng=image_rng)
+            if falloff is not None:
+                radiance_left, radiance_right = radiance_left * falloff, radiance_right * falloff
+            gain = synth.exposure_gain
+            if look.exposure_stops is not None:  # metered on the left view, set for both
+                gain = auto_exposure_gain(radiance_left, target=synth.auto_exposure_target, stops=look.exposure_stops,
+                                          limits=(gain * AUTO_EXPOSURE_RANGE[0], gain * AUTO_EXPOSURE_RANGE[1]))
+            gain = gain * (fault_lib.exposure_factor(fault_rng) if "exposure_jump" in active else 1.0)
+            left, right = (expose_image(radiance, gain=gain, noise_sigma=look.read_noise_dn,
+                                        blur_sigma_px=look.lens_blur_px, rng=image_rng)
                            for radiance in (radiance_left, radiance_right))
             if "sky_glitch" in active:
                 left, right = fault_lib.add_sky_glitch(left, right, view_left.rock_index == -2, fault_rng)
@@ -161,6 +197,8 @@ def synthesize_clip(
                     left = fault_lib.add_dust(left, dust[:2], dust[2])
                 else:
                     right = fault_lib.add_dust(right, dust[:2], dust[2])
+            if look.jpeg_quality:  # in the camera, before the images travel
+                left, right = compress_jpeg(left, look.jpeg_quality), compress_jpeg(right, look.jpeg_quality)
             images = True
             if settings.layout is StereoLayout.PAIRS:
                 images = "drop" not in active
@@ -201,6 +239,8 @@ def synthesize_clip(
         )
         extra = {"scenario": name, "description": scenario.description, "seed": settings.seed,
                  "faults_injected": [{"fault": f, "frame": i} for f, i in plan.onsets]}
+        if scenario.factors is not None:
+            extra["factors"] = scenario.factors
         writer.write_truth(Truth(rocks=rocks, frames=tuple(frames), source="synthetic", extra=extra))
     obstacles = sum(1 for r in scene.rocks if r.size_m[2] > obstacle_height_m)
     return SynthSummary(path=out, frames=n_frames, rocks=len(scene.rocks), obstacles=obstacles,

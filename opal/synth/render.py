@@ -97,12 +97,18 @@ class Rendering:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Lighting:
-    """Sun and sky. Azimuth in the scene frame, from +x toward +y."""
+    """Sun and sky. Azimuth in the scene frame, from +x toward +y.
+
+    ambient: the light every surface receives besides the sun (sky, earthshine, the regolith's
+    own glow), in units of the sun's at normal incidence. sky_brightness scales the cloudy
+    sky's radiance (1: its zenith about 0.9 of a sunlit white surface).
+    """
 
     sun_elevation_rad: float
     sun_azimuth_rad: float
     ambient: float
     sky: Sky
+    sky_brightness: float = 1.0
 
     @property
     def sun_direction(self) -> np.ndarray:
@@ -112,17 +118,43 @@ class Lighting:
                          np.sin(self.sun_elevation_rad)])
 
 
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Surfaces:
+    """How the ground and the rocks reflect (the defaults are the named scenarios' look).
+
+    regolith_albedo: the ground's mean albedo; regolith_contrast: its texture's relative
+    amplitude. grain_scale / rock_texture_scale: the textures' texel sizes, times ``texel_m``
+    (2: grains and patches twice as large). rock_contrast: the relative amplitude of a rock's
+    texture when the rock has none of its own. smooth_ground: see below.
+    """
+
+    regolith_albedo: float = 0.12
+    regolith_contrast: float = 0.3
+    grain_scale: float = 1.0
+    rock_contrast: float = 0.45
+    rock_texture_scale: float = 1.0
+    # shade the ground by the heightfield's interpolated normal instead of each 2 cm triangle's
+    # own: under a low sun the triangles' facets otherwise show as a tiled floor (the named
+    # scenes, lit from 20 degrees, keep the facets their figures were measured on)
+    smooth_ground: bool = False
+
+
 class Scene:
-    """A static scene: terrain, rocks, lighting and textures, ready to ray-cast."""
+    """A static scene: terrain, rocks, lighting and textures, ready to ray-cast.
+
+    A rock's albedo is its own (``PlacedRock.albedo``) or drawn between 0.16 and 0.24; its
+    texture's contrast is its own or ``surfaces.rock_contrast``.
+    """
 
     def __init__(self, terrain: Terrain, rocks: list[PlacedRock], lighting: Lighting,
-                 rng: np.random.Generator, *, texel_m: float = 0.002) -> None:
+                 rng: np.random.Generator, *, texel_m: float = 0.002, surfaces: Surfaces = Surfaces()) -> None:
         import open3d as o3d  # heavy: only the generator needs it
 
         self._o3d = o3d
         self.terrain = terrain
         self.rocks = rocks
         self.lighting = lighting
+        self.surfaces = surfaces
         self.scene = o3d.t.geometry.RaycastingScene()
         vertices, triangles = terrain.mesh()
         self._terrain_id = self.scene.add_triangles(o3d.core.Tensor(vertices), o3d.core.Tensor(triangles))
@@ -138,15 +170,23 @@ class Scene:
             self._lookup[gid] = index
         self._rock_scenes: dict[int, object] = {}
         # regolith: fine grain plus broad albedo patches; rock: coarser, more contrast
+        grain_m = texel_m * surfaces.grain_scale
         self.ground_texture = MipTexture.from_image(
             0.55 * make_fractal_noise(2048, beta=1.6, rng=rng)
-            + 0.45 * make_fractal_noise(2048, beta=2.6, rng=rng), texel_m)
+            + 0.45 * make_fractal_noise(2048, beta=2.6, rng=rng), grain_m)
         # grains below the broad texture's texel, seen only near the camera (the mip fades them)
         self.grain_texture = MipTexture.from_image(make_fractal_noise(1024, beta=1.0, rng=rng),
-                                                   texel_m / 4)
-        self.rock_texture = MipTexture.from_image(make_fractal_noise(1024, beta=1.5, rng=rng), texel_m)
+                                                   grain_m / 4)
+        self.rock_texture = MipTexture.from_image(make_fractal_noise(1024, beta=1.5, rng=rng),
+                                                  texel_m * surfaces.rock_texture_scale)
         self.sky_texture = MipTexture.from_image(make_fractal_noise(512, beta=3.0, rng=rng), 1.0 / 256)
         self.rock_albedo = rng.uniform(0.16, 0.24, size=max(len(rocks), 1))
+        self.rock_contrast = np.full(max(len(rocks), 1), surfaces.rock_contrast, dtype=np.float32)
+        for index, rock in enumerate(rocks):
+            if rock.albedo is not None:
+                self.rock_albedo[index] = rock.albedo
+            if rock.texture_contrast is not None:
+                self.rock_contrast[index] = rock.texture_contrast
 
     def rock_scene(self, index: int):
         """Return (and cache) a ray-casting scene holding rock ``index`` alone."""
@@ -186,6 +226,9 @@ class Scene:
         idx = np.flatnonzero(is_hit)
         points = origin + directions[idx] * t_hit[idx, None]
         normals = hit["normals"][idx]
+        if self.surfaces.smooth_ground:
+            ground = rock_index[idx] == -1
+            normals[ground] = self.terrain.normal_at(points[ground, 0], points[ground, 1]).astype(np.float32)
         view = directions[idx]
         flip = np.sum(normals * view, axis=1) > 0  # face the camera whatever the winding
         normals[flip] *= -1.0
@@ -202,7 +245,7 @@ class Scene:
         on_rock = rock_index[idx] >= 0
         g = np.flatnonzero(~on_rock)
         texture = self._ground_texture(points[g], view[g], footprint[g], cos_e[g])
-        albedo[g] = 0.12 * np.clip(1.0 + 0.3 * texture, 0.2, None)
+        albedo[g] = self.surfaces.regolith_albedo * np.clip(1.0 + self.surfaces.regolith_contrast * texture, 0.2, None)
         r = np.flatnonzero(on_rock)
         if r.size:
             weights = np.abs(normals[r]) ** 4
@@ -213,7 +256,8 @@ class Scene:
                 + weights[:, 2] * self.rock_texture.sample(points[r, 0], points[r, 1], footprint[r])
             )
             base = self.rock_albedo[rock_index[idx][r]]
-            albedo[r] = base * np.clip(1.0 + 0.45 * planar, 0.2, None)
+            contrast = self.rock_contrast[rock_index[idx][r]]
+            albedo[r] = base * np.clip(1.0 + contrast * planar, 0.2, None)
         # Lommel-Seeliger for the porous regolith (flat limb, bright at grazing view); Lambert for rock
         direct = np.where(on_rock, cos_i, 2.0 * cos_i / (cos_i + cos_e))
         radiance[idx] = albedo * (self.lighting.ambient + np.where(lit, direct, 0.0))
@@ -224,7 +268,7 @@ class Scene:
             azimuth = np.arctan2(d[:, 1], d[:, 0])
             elevation = np.arcsin(np.clip(d[:, 2], -1, 1))
             clouds = self.sky_texture.sample(azimuth, 2.5 * elevation, np.full(sky.size, 1.0 / camera.focal_px))
-            radiance[sky] = np.clip(0.55 + 0.25 * elevation + 0.12 * clouds, 0.2, 1.0)
+            radiance[sky] = self.lighting.sky_brightness * np.clip(0.55 + 0.25 * elevation + 0.12 * clouds, 0.2, 1.0)
 
         depth = np.full(t_hit.shape, np.nan, dtype=np.float32)
         depth[idx] = t_hit[idx] * camera.rays_camera[idx, 2]
@@ -301,3 +345,59 @@ def expose_image(radiance: np.ndarray, *, gain: float, noise_sigma: float, blur_
     signal = np.clip(image * gain / 255.0, 0.0, None) ** (1 / 1.4) * 255.0  # mild gamma
     noisy = signal + rng.normal(0.0, 1.0, signal.shape) * np.sqrt(noise_sigma**2 + 0.05 * signal)
     return np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+
+
+def vignetting_falloff(size: tuple[int, int], strength: float) -> np.ndarray:
+    """The lens' relative illumination: 1 at the centre, 1 - strength in the corners.
+
+    Falls with the square of the distance from the image centre (the leading term of the
+    cos^4 law and of mechanical vignetting). size: (W, H).
+
+    Returns:
+        (H, W) float32, to multiply the linear radiance by.
+    """
+    if not 0.0 <= strength < 1.0:
+        raise ValueError(f"vignetting strength must be in [0, 1), got {strength}")
+    w, h = size
+    u, v = np.meshgrid((np.arange(w) - (w - 1) / 2.0) / ((w - 1) / 2.0),
+                       (np.arange(h) - (h - 1) / 2.0) / ((h - 1) / 2.0))
+    corner = np.hypot(1.0, 1.0)
+    return (1.0 - strength * (np.hypot(u, v) / corner) ** 2).astype(np.float32)
+
+
+def auto_exposure_gain(radiance: np.ndarray, *, target: float, stops: float, limits: tuple[float, float]) -> float:
+    """The gain an automatic exposure sets: the mean of the image's lower half at ``target``.
+
+    The lower half is where the ground is for a camera looking ahead (a rover's metering
+    region: the sky is black or blown out and tells nothing about the ground). Then ``stops``
+    more (the exposure's error, or the camera's bias), within the camera's ``limits``.
+
+    Args:
+        radiance: (H, W) float32 linear radiance of the metering camera.
+        target: The lower half's mean as a share of full scale, linear (before the gamma).
+
+    Returns:
+        The gain for ``expose_image``: grey value (0-255 linear) of radiance 1.0.
+    """
+    mean = float(radiance[radiance.shape[0] // 2:].mean())
+    if mean <= 0.0:
+        return limits[1]  # nothing lit: the camera opens all the way
+    return float(np.clip(target * 255.0 / mean * 2.0**stops, *limits))
+
+
+def compress_jpeg(image: np.ndarray, quality: int) -> np.ndarray:
+    """Encode and decode an 8-bit image as a JPEG camera would send it (block and ringing artefacts).
+
+    Args:
+        image: (H, W) uint8.
+        quality: JPEG quality, 1-100.
+
+    Returns:
+        (H, W) uint8, the decoded image.
+    """
+    if not 1 <= quality <= 100:
+        raise ValueError(f"JPEG quality must be in [1, 100], got {quality}")
+    ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise ValueError("JPEG encoding failed")
+    return cv2.imdecode(data, cv2.IMREAD_UNCHANGED)

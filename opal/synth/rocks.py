@@ -1,7 +1,8 @@
-"""Irregular rock meshes: deformed, faceted, partly buried domes (not spheres)."""
+"""Irregular rock meshes: deformed, faceted, partly buried domes (not spheres), of a few shape classes."""
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass
 
 import numpy as np
@@ -10,13 +11,29 @@ from mapping.frames import rotation_z
 from opal.synth.terrain import Terrain
 
 
+class RockShape(enum.Enum):
+    """How a rock's above-ground part is shaped (its extent is the spec's size either way)."""
+
+    ROUNDED = "rounded"  # a lumpy dome cut at its equator, with a few facets (the named scenarios')
+    SLAB = "slab"  # fractured: many facets and a flat top; its size makes it wide and flat
+    TALL = "tall"  # an angular block, its widest part a quarter of its height up (undercut)
+    HALF_BURIED = "half_buried"  # the cap of a boulder sunk in the regolith: sides that flare out into it
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class RockSpec:
-    """A rock to place: above-ground size [width (lateral at yaw 0), length, height], metres."""
+    """A rock to place: above-ground size [width (lateral at yaw 0), length, height], metres.
+
+    albedo and texture_contrast: the rock's mean albedo and the relative amplitude of its
+    surface texture; None leaves them to the scene (``Scene``'s defaults).
+    """
 
     center_xy_m: tuple[float, float]
     size_m: tuple[float, float, float]
     yaw_rad: float = 0.0
+    shape: RockShape = RockShape.ROUNDED
+    albedo: float | None = None
+    texture_contrast: float | None = None
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -37,6 +54,8 @@ class PlacedRock:
     yaw_rad: float
     ground_z_m: float
     above_ground: np.ndarray
+    albedo: float | None = None
+    texture_contrast: float | None = None
 
 
 def _icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
@@ -70,13 +89,25 @@ def _icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
 _SPHERES = {k: _icosphere(k) for k in (1, 2, 3)}
 
 
-def make_rock_shape(size_m: tuple[float, float, float], rng: np.random.Generator
-                    ) -> tuple[np.ndarray, np.ndarray]:
+# per shape class: (facet cuts [min, max), facet plane offsets, the unit sphere's level that
+# becomes the ground, a flat top's level or None); ROUNDED is the named scenarios' rock as it was
+_SHAPES = {
+    RockShape.ROUNDED: ((5, 10), (0.55, 0.85), 0.0, None),
+    RockShape.SLAB: ((8, 14), (0.45, 0.8), 0.0, 0.55),
+    RockShape.TALL: ((8, 14), (0.5, 0.8), -0.35, None),
+    RockShape.HALF_BURIED: ((3, 7), (0.6, 0.9), 0.35, None),
+}
+
+
+def make_rock_shape(size_m: tuple[float, float, float], rng: np.random.Generator,
+                    shape: RockShape = RockShape.ROUNDED) -> tuple[np.ndarray, np.ndarray]:
     """Return an irregular rock in its own frame: (vertices (V, 3), triangles (F, 3)).
 
     Own frame: origin on the ground at the rock's middle, x along its length, y along its
     width, z up. Above z = 0 it spans exactly [-l/2, l/2] x [-w/2, w/2] x [0, h]; below, it
-    is buried down to -0.3 h.
+    is buried down to -0.3 h. The shape class sets how it is cut from a lumpy sphere: where
+    the ground meets it (at the equator; below it for a block whose widest part is above the
+    ground; above it for a sunk boulder's cap) and how many flat fracture facets it has.
     """
     width, length, height = size_m
     if min(size_m) <= 0:
@@ -90,13 +121,21 @@ def make_rock_shape(size_m: tuple[float, float, float], rng: np.random.Generator
     sharpness = rng.uniform(2.0, 6.0, size=7)
     radius = 1.0 + (amplitudes * np.exp(sharpness * (unit @ directions.T - 1.0))).sum(axis=1)
     points = unit * radius[:, None]
+    cuts, offsets, ground_level, flat_top = _SHAPES[shape]
     # flat facets: cut by a few random planes, as fractured rock is
-    for _ in range(rng.integers(5, 10)):
+    for _ in range(rng.integers(*cuts)):
         normal = rng.normal(size=3)
         normal /= np.linalg.norm(normal)
-        offset = rng.uniform(0.55, 0.85)
+        offset = rng.uniform(*offsets)
         depth = points @ normal - offset
         points -= np.clip(depth, 0.0, None)[:, None] * normal
+    if flat_top is not None:  # a slab's top: one gently tilted cleavage plane
+        normal = np.array([*rng.normal(0.0, 0.12, size=2), 1.0])
+        normal /= np.linalg.norm(normal)
+        depth = points @ normal - flat_top
+        points -= np.clip(depth, 0.0, None)[:, None] * normal
+    if ground_level != 0.0:
+        points[:, 2] -= ground_level
     above = points[:, 2] >= 0.0
     lo = points[above].min(axis=0)
     hi = points[above].max(axis=0)
@@ -109,7 +148,7 @@ def make_rock_shape(size_m: tuple[float, float, float], rng: np.random.Generator
 
 def place_rock(rock_id: int, spec: RockSpec, terrain: Terrain, rng: np.random.Generator) -> PlacedRock:
     """Shape a rock and set it on the terrain at ``spec.center_xy_m`` with ``spec.yaw_rad``."""
-    local, triangles = make_rock_shape(spec.size_m, rng)
+    local, triangles = make_rock_shape(spec.size_m, rng, spec.shape)
     width, length, height = spec.size_m
     cx, cy = spec.center_xy_m
     # sit on the lowest ground under the footprint, so no side floats above a dip
@@ -127,4 +166,5 @@ def place_rock(rock_id: int, spec: RockSpec, terrain: Terrain, rng: np.random.Ge
     for array in (vertices, triangles, center, size, above):
         array.setflags(write=False)
     return PlacedRock(id=rock_id, vertices_m=vertices, triangles=triangles, center_m=center,
-                      size_m=size, yaw_rad=spec.yaw_rad, ground_z_m=centre_ground, above_ground=above)
+                      size_m=size, yaw_rad=spec.yaw_rad, ground_z_m=centre_ground, above_ground=above,
+                      albedo=spec.albedo, texture_contrast=spec.texture_contrast)

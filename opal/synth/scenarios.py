@@ -9,10 +9,12 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from opal.synth.motion import Segment
+from opal.synth.render import Lighting, Surfaces
 from opal.synth.rocks import RockSpec
 from opal.synth.terrain import Crater, TerrainSpec
 
@@ -20,8 +22,35 @@ PEBBLE_MAX_HEIGHT_M = 0.025  # below the 3 cm obstacle line with a margin
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class SceneLook:
+    """A scene's light, surfaces and camera (the named scenarios take theirs from the config).
+
+    exposure_stops: None for the config's fixed exposure gain; else an automatic exposure
+    (``render.auto_exposure_gain``) set this many stops brighter. read_noise_dn: the sensor's
+    read noise, grey levels (shot noise on top). vignetting: the corners' light falloff
+    (``render.vignetting_falloff``). jpeg_quality: 0 for none. camera_height_m and
+    camera_pitch_rad: the left camera's mount (positive pitch looks down), as calibration.yaml
+    states it.
+    """
+
+    lighting: Lighting
+    surfaces: Surfaces
+    exposure_stops: float | None
+    read_noise_dn: float
+    lens_blur_px: float
+    vignetting: float
+    jpeg_quality: int
+    camera_height_m: float
+    camera_pitch_rad: float
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Scenario:
-    """A scene and a walk through it."""
+    """A scene and a walk through it.
+
+    look: None takes the light, surfaces and camera from the config. factors: what a
+    randomized scene drew (JSON-ready, written to truth.json's ``extra["factors"]``).
+    """
 
     name: str
     description: str
@@ -29,13 +58,15 @@ class Scenario:
     rocks: tuple[RockSpec, ...]
     plan: tuple[Segment, ...]
     sun_azimuth_rad: float | None = None  # None: the config's
+    look: SceneLook | None = None
+    factors: dict[str, Any] | None = None
 
 
 def _jitter(rng: np.random.Generator, xy: tuple[float, float], scale: float = 0.03) -> tuple[float, float]:
     return (xy[0] + float(rng.uniform(-scale, scale)), xy[1] + float(rng.uniform(-scale, scale)))
 
 
-def _pebbles(rng: np.random.Generator, count: int, keep_out: list[RockSpec],
+def scatter_pebbles(rng: np.random.Generator, count: int, keep_out: list[RockSpec],
              x_range: tuple[float, float] = (0.25, 4.0), y_range: tuple[float, float] = (-1.6, 1.6),
              max_height_m: float = PEBBLE_MAX_HEIGHT_M) -> list[RockSpec]:
     """Scatter walkable pebbles (0.8 cm to ``max_height_m`` tall), away from the given rocks."""
@@ -67,7 +98,7 @@ def single_flat_rock(rng: np.random.Generator) -> Scenario:
     crater = Crater(center_m=(4.6, 0.2), radius_m=1.1, rim_height_m=0.10, rim_width_m=0.25, depth_m=0.15)
     return Scenario(
         name="single_flat_rock", description="case 1: a 50x25x20 cm rock ahead, a crater ridge behind",
-        terrain=TerrainSpec(craters=(crater,)), rocks=(rock, *_pebbles(rng, 35, [rock])),
+        terrain=TerrainSpec(craters=(crater,)), rocks=(rock, *scatter_pebbles(rng, 35, [rock])),
         plan=_approach_then_turn(1.70),
     )
 
@@ -79,7 +110,7 @@ def deviating_path(rng: np.random.Generator) -> Scenario:
         name="deviating_path",
         description="case 2: a 28x35x31 cm rock; the path bends right and brushes past it, "
                     "which leaves the view while still in the corridor",
-        terrain=TerrainSpec(slope=(0.0, 0.02)), rocks=(rock, *_pebbles(rng, 35, [rock])),
+        terrain=TerrainSpec(slope=(0.0, 0.02)), rocks=(rock, *scatter_pebbles(rng, 35, [rock])),
         # then on, brushing past: the rock slides out of the view while still in the corridor
         plan=(Segment(kind="walk", amount=1.85, curvature_per_m=-0.115),
               Segment(kind="walk", amount=0.45)),
@@ -93,7 +124,7 @@ def two_rocks_in_line(rng: np.random.Generator) -> Scenario:
     return Scenario(
         name="two_rocks_in_line",
         description="case 3: 16x23x13 cm and 28x35x31 cm rocks 64 cm apart, in line",
-        terrain=TerrainSpec(), rocks=(small, big, *_pebbles(rng, 35, [small, big])),
+        terrain=TerrainSpec(), rocks=(small, big, *scatter_pebbles(rng, 35, [small, big])),
         plan=_approach_then_turn(1.45),
     )
 
@@ -104,7 +135,7 @@ def pass_rock(rng: np.random.Generator) -> Scenario:
     right = _rock(rng, (2.6, -0.50), (0.30, 0.30, 0.18))
     return Scenario(
         name="pass_rock", description="two rocks beside the path, outside the corridor, walked past",
-        terrain=TerrainSpec(), rocks=(left, right, *_pebbles(rng, 35, [left, right])),
+        terrain=TerrainSpec(), rocks=(left, right, *scatter_pebbles(rng, 35, [left, right])),
         plan=(Segment(kind="walk", amount=3.0),),
     )
 
@@ -116,7 +147,7 @@ def between_rocks(rng: np.random.Generator) -> Scenario:
     far = _rock(rng, (3.9, 0.05), (0.30, 0.30, 0.25))
     return Scenario(
         name="between_rocks", description="walk between two rocks; a third rock far ahead",
-        terrain=TerrainSpec(), rocks=(left, right, far, *_pebbles(rng, 35, [left, right, far])),
+        terrain=TerrainSpec(), rocks=(left, right, far, *scatter_pebbles(rng, 35, [left, right, far])),
         plan=(Segment(kind="walk", amount=2.4),),
     )
 
@@ -125,7 +156,7 @@ def walkable_only(rng: np.random.Generator) -> Scenario:
     """Rough ground and pebbles, nothing taller than 2.5 cm: nothing may be reported."""
     return Scenario(
         name="walkable_only", description="rough ground and pebbles only (< 2.5 cm): no obstacle",
-        terrain=TerrainSpec(roughness_m=0.018), rocks=tuple(_pebbles(rng, 90, [])),
+        terrain=TerrainSpec(roughness_m=0.018), rocks=tuple(scatter_pebbles(rng, 90, [])),
         plan=(Segment(kind="walk", amount=2.5),),
     )
 
@@ -138,7 +169,7 @@ def turn_on_spot(rng: np.random.Generator) -> Scenario:
              for r, b in placements]
     return Scenario(
         name="turn_on_spot", description="five rocks around; a full turn on the spot, then a short walk",
-        terrain=TerrainSpec(), rocks=(*rocks, *_pebbles(rng, 40, rocks, x_range=(-1.6, 1.6))),
+        terrain=TerrainSpec(), rocks=(*rocks, *scatter_pebbles(rng, 40, rocks, x_range=(-1.6, 1.6))),
         plan=(Segment(kind="turn", amount=2 * math.pi), Segment(kind="walk", amount=0.5)),
     )
 
@@ -166,7 +197,7 @@ def rock_field(rng: np.random.Generator) -> Scenario:
     return Scenario(
         name="rock_field",
         description="24 random rocks of 4-30 cm on a 3% slope, a clear lane closed by a rock",
-        terrain=TerrainSpec(slope=(0.03, 0.0)), rocks=(*rocks, *_pebbles(rng, 40, rocks)),
+        terrain=TerrainSpec(slope=(0.03, 0.0)), rocks=(*rocks, *scatter_pebbles(rng, 40, rocks)),
         plan=(Segment(kind="walk", amount=walk),),
     )
 
@@ -177,12 +208,21 @@ SCENARIOS: dict[str, Callable[[np.random.Generator], Scenario]] = {
 }
 
 
+def scenario_builders() -> dict[str, Callable[[np.random.Generator], Scenario]]:
+    """Every scenario by name: the 8 named ones (SCENARIOS, what ``opal synth all`` renders),
+    then the randomized family."""
+    from opal.synth.randomized import randomized  # it builds on this module's helpers
+
+    return {**SCENARIOS, "randomized": randomized}
+
+
 def build_scenario(name: str, rng: np.random.Generator) -> Scenario:
     """Return the named scenario, its details drawn from ``rng``.
 
     Raises:
         ValueError: For an unknown name, listing the known ones.
     """
-    if name not in SCENARIOS:
-        raise ValueError(f"unknown scenario {name!r} (known: {', '.join(SCENARIOS)})")
-    return SCENARIOS[name](rng)
+    builders = scenario_builders()
+    if name not in builders:
+        raise ValueError(f"unknown scenario {name!r} (known: {', '.join(builders)})")
+    return builders[name](rng)

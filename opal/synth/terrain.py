@@ -6,12 +6,14 @@ under the left camera at the first frame (before the gait moves it).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.ndimage import map_coordinates
 
 from opal.synth.texture import make_fractal_noise
+
+RAMP_BEND_M = 0.3  # a slope that begins ahead bends in over about this length (a softplus of it)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -31,10 +33,13 @@ class TerrainSpec:
 
     roughness_m: std of the long-wavelength undulation (metres of height).
     slope: (dz/dx, dz/dy) of an overall tilt of the ground.
+    slope_start_m: None: the tilt is everywhere; else its x part begins at this x (the ground
+    is level before it, bending into the slope over about RAMP_BEND_M), a rise or a fall ahead.
     """
 
     roughness_m: float = 0.012
     slope: tuple[float, float] = (0.0, 0.0)
+    slope_start_m: float | None = None
     craters: tuple[Crater, ...] = ()
     x_range_m: tuple[float, float] = (-4.0, 10.0)
     y_range_m: tuple[float, float] = (-7.0, 7.0)
@@ -43,12 +48,21 @@ class TerrainSpec:
 
 @dataclass(frozen=True, slots=True, eq=False)
 class Terrain:
-    """A heightfield on a regular grid. heights_m: (NY, NX) float64, z of each grid node."""
+    """A heightfield on a regular grid. heights_m: (NY, NX) float64, z of each grid node.
+
+    slopes: (2, NY, NX) float64 [dz/dy, dz/dx] at each node (central differences), computed.
+    """
 
     heights_m: np.ndarray
     x0_m: float
     y0_m: float
     spacing_m: float
+    slopes: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        slopes = np.stack(np.gradient(self.heights_m, self.spacing_m))
+        slopes.setflags(write=False)
+        object.__setattr__(self, "slopes", slopes)
 
     def height_at(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
         """Return the ground height (bilinear) at scene coordinates; same shape as x_m."""
@@ -58,6 +72,17 @@ class Terrain:
         rows = (y_m - self.y0_m) / self.spacing_m
         coords = np.stack([rows.ravel(), cols.ravel()])
         return map_coordinates(self.heights_m, coords, order=1, mode="nearest").reshape(x_m.shape)
+
+    def normal_at(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+        """Return the unit up normals (N, 3) of the heightfield at (N,) scene points, its slopes interpolated."""
+        x_m = np.asarray(x_m, dtype=np.float64).ravel()
+        y_m = np.asarray(y_m, dtype=np.float64).ravel()
+        dz_dy, dz_dx = self.slopes
+        coords = np.stack([(y_m - self.y0_m) / self.spacing_m, (x_m - self.x0_m) / self.spacing_m])
+        gx = map_coordinates(dz_dx, coords, order=1, mode="nearest")
+        gy = map_coordinates(dz_dy, coords, order=1, mode="nearest")
+        normals = np.stack([-gx, -gy, np.ones_like(gx)], axis=1)
+        return normals / np.linalg.norm(normals, axis=1, keepdims=True)
 
     def mesh(self) -> tuple[np.ndarray, np.ndarray]:
         """Return (vertices (V, 3) float32, triangles (F, 3) uint32) of the heightfield."""
@@ -88,7 +113,11 @@ def make_terrain(spec: TerrainSpec, rng: np.random.Generator) -> Terrain:
     xs = x0 + spec.spacing_m * np.arange(nx)
     ys = y0 + spec.spacing_m * np.arange(ny)
     gx, gy = np.meshgrid(xs, ys)
-    heights += spec.slope[0] * gx + spec.slope[1] * gy
+    if spec.slope_start_m is None:
+        heights += spec.slope[0] * gx + spec.slope[1] * gy
+    else:
+        along = RAMP_BEND_M * np.logaddexp(0.0, (gx - spec.slope_start_m) / RAMP_BEND_M)
+        heights += spec.slope[0] * along + spec.slope[1] * gy
     for crater in spec.craters:
         r = np.hypot(gx - crater.center_m[0], gy - crater.center_m[1])
         rim = crater.rim_height_m * np.exp(-(((r - crater.radius_m) / crater.rim_width_m) ** 2))

@@ -21,6 +21,7 @@ more:
   opal synth all --out clips --seed 3          # every scenario, one folder each
   opal synth --preview --out clips             # every scenario and a contact sheet of them
   opal synth --list                            # the scenarios and faults
+  opal synth randomized --seed 17 --out clips/r17   # one scene of the randomized family
   opal synth chessboard --out boards           # calibration views of a 9x6 board (opal calibrate)
 """
 
@@ -34,7 +35,8 @@ def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentP
         epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("scenario", nargs="?",
-                        help="scenario name, 'all', or 'chessboard' (calibration views for opal calibrate)")
+                        help="scenario name, 'randomized' (a scene drawn from --seed), 'all' (the 8 named "
+                             "scenarios), or 'chessboard' (calibration views for opal calibrate)")
     parser.add_argument("--out", type=Path, help="output folder (for 'all': one sub-folder a scenario)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--frames", type=int, help="number of frames (default: the scenario's walk)")
@@ -55,11 +57,14 @@ def run(args: argparse.Namespace, config: Config) -> int:
     """Synthesize the requested clips."""
     from opal.synth.faults import FAULTS
     from opal.synth.generate import SynthSettings, synthesize_clip
-    from opal.synth.scenarios import SCENARIOS, build_scenario
+    from opal.synth.randomized import DESCRIPTION
+    from opal.synth.scenarios import SCENARIOS, build_scenario, scenario_builders
 
+    known = scenario_builders()
     if args.list:
         for name in SCENARIOS:
             print(f"{name:<18} {build_scenario(name, np.random.default_rng(0)).description}")
+        print(f"{'randomized':<18} {DESCRIPTION}")
         print("faults:", ", ".join(FAULTS))
         return 0
     scenario = args.scenario or ("all" if args.preview else None)
@@ -67,8 +72,8 @@ def run(args: argparse.Namespace, config: Config) -> int:
         raise InputError("opal synth", "name a scenario (or 'all'); see opal synth --list")
     if scenario == "chessboard":
         return _chessboard(args, config)
-    if scenario != "all" and scenario not in SCENARIOS:
-        raise InputError(scenario, f"unknown scenario (known: {', '.join(SCENARIOS)}, all)")
+    if scenario != "all" and scenario not in known:
+        raise InputError(scenario, f"unknown scenario (known: {', '.join(known)}, all)")
     if args.out is None:
         raise InputError("opal synth", "--out DIR is required")
     if args.frames is not None and args.frames < 1:

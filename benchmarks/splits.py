@@ -1,0 +1,149 @@
+"""The development and the frozen test split of the randomized scene family, and their rendering.
+
+DEV_SEEDS are the scenes to develop and tune on. TEST_SEEDS are run only to report, never to
+tune: no threshold, constant or choice of method is picked by looking at their figures (not even
+"just this once"); their figures are the headline ones. Both are fixed forever. A change of the
+family (opal/synth/randomized.py, FAMILY_VERSION) or of the renderer makes new scenes of the same
+seeds: figures before and after such a change are not comparable, and the change is said with them.
+
+usage: .venv/bin/python benchmarks/splits.py render --out ~/.cache/opal/splits [--split dev|test|all] [--jobs 2]
+       .venv/bin/python benchmarks/splits.py list
+
+Layout: OUT/dev/seed-1000/, OUT/test/seed-5000/, ... each an opal clip of `opal synth randomized
+--seed N`, holding render.json (the seed, the family version and a hash of the rendering code and
+of the config it was rendered with). A clip whose render.json matches is skipped; any other is
+rendered again.
+
+example: .venv/bin/python benchmarks/splits.py render --out ~/.cache/opal/splits --jobs 2
+         .venv/bin/python benchmarks/generalization.py --splits ~/.cache/opal/splits --split both
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import shutil
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict
+from pathlib import Path
+
+DEV_SEEDS = tuple(range(1000, 1024))  # 24 scenes: develop and tune here
+TEST_SEEDS = tuple(range(5000, 5048))  # 48 scenes: report only, never tune
+SPLITS = {"dev": DEV_SEEDS, "test": TEST_SEEDS}
+ROOT = Path(__file__).resolve().parents[1]
+# what a rendered clip depends on: the generator and the modules it takes its geometry and truth from
+RENDER_SOURCES = ("opal/synth", "opal/clip.py", "opal/calibration.py", "mapping/frames.py", "mapping/zones.py",
+                  "mapping/config.py")
+
+
+def render_code_hash() -> str:
+    """A hash of the rendering code and of the default config's camera, synth and zones sections."""
+    from opal.app.config import load_config
+
+    digest = hashlib.sha256()
+    for source in RENDER_SOURCES:
+        path = ROOT / source
+        for file in sorted(path.rglob("*.py")) if path.is_dir() else [path]:
+            digest.update(str(file.relative_to(ROOT)).encode())
+            digest.update(file.read_bytes())
+    config = load_config()
+    settings = {"camera": asdict(config.camera), "synth": asdict(config.synth), "zones": asdict(config.zones),
+                "obstacle_height_m": config.classify.obstacle_height_m}
+    digest.update(json.dumps(settings, sort_keys=True).encode())
+    return digest.hexdigest()[:16]
+
+
+def render_key(seed: int, code: str) -> dict:
+    """What a clip of ``seed`` is rendered from: the seed, the family's version, ``render_code_hash()``."""
+    from opal.synth.randomized import FAMILY_VERSION
+
+    return {"scenario": "randomized", "seed": seed, "family_version": FAMILY_VERSION, "code": code}
+
+
+def clip_path(out: Path, split: str, seed: int) -> Path:
+    """Where a split's clip of ``seed`` lives."""
+    return out / split / f"seed-{seed}"
+
+
+def is_current(path: Path, key: dict) -> bool:
+    """Whether the clip at ``path`` was rendered, to the end, from ``key``."""
+    stamp = path / "render.json"
+    try:
+        return json.loads(stamp.read_text(encoding="utf-8")) == key
+    except (OSError, ValueError):
+        return False
+
+
+def _render(path: str, seed: int, key: dict) -> tuple[str, int, float]:
+    """Render one clip (a worker process); render.json last, so a killed render is redone."""
+    from opal.app.config import load_config
+    from opal.synth.generate import SynthSettings, synthesize_clip
+
+    start = time.perf_counter()
+    out = Path(path)
+    if out.exists():
+        shutil.rmtree(out)
+    config = load_config()
+    summary = synthesize_clip("randomized", out, SynthSettings(seed=seed), camera=config.camera, synth=config.synth,
+                              zones=config.zones, obstacle_height_m=config.classify.obstacle_height_m)
+    (out / "render.json").write_text(json.dumps(key) + "\n", encoding="utf-8")
+    return path, summary.frames, time.perf_counter() - start
+
+
+def render(out: Path, splits: list[str], jobs: int) -> int:
+    """Render the clips of ``splits`` that are missing or stale; print what was done."""
+    from tqdm import tqdm
+
+    todo, current = [], 0
+    code = render_code_hash()
+    for split in splits:
+        for seed in SPLITS[split]:
+            key = render_key(seed, code)
+            path = clip_path(out, split, seed)
+            if is_current(path, key):
+                current += 1
+            else:
+                todo.append((str(path), seed, key))
+    print(f"splits {', '.join(splits)}: {current} clips current, {len(todo)} to render -> {out}", flush=True)
+    if not todo:
+        return 0
+    frames, seconds = 0, []
+    with ProcessPoolExecutor(max_workers=jobs) as pool, tqdm(total=len(todo), unit="clip", desc="render") as bar:
+        futures = [pool.submit(_render, *job) for job in todo]
+        for future in as_completed(futures):
+            path, count, elapsed = future.result()
+            frames += count
+            seconds.append(elapsed)
+            bar.set_postfix_str(f"{Path(path).name} {count} frames {elapsed:.0f} s")
+            bar.update()
+    print(f"rendered {len(todo)} clips, {frames} frames; {sum(seconds) / len(seconds):.0f} s a clip, "
+          f"{sum(seconds) / frames:.2f} s a frame (per worker, {jobs} workers)")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog=__doc__.split("\n\n", 1)[1])
+    sub = parser.add_subparsers(dest="command", required=True)
+    draw = sub.add_parser("render", help="render the splits' clips (skips the current ones)")
+    draw.add_argument("--out", type=Path, required=True, help="folder of the splits, e.g. ~/.cache/opal/splits")
+    draw.add_argument("--split", choices=["dev", "test", "all"], default="all")
+    draw.add_argument("--jobs", type=int, default=2, help="clips rendered at once (default 2)")
+    sub.add_parser("list", help="print the seeds of each split")
+    args = parser.parse_args(argv)
+    if args.command == "list":
+        for split, seeds in SPLITS.items():
+            print(f"{split}: {len(seeds)} seeds, {seeds[0]}-{seeds[-1]}")
+        return 0
+    if args.jobs < 1:
+        print(f"splits.py: --jobs must be >= 1, got {args.jobs}", file=sys.stderr)
+        return 2
+    return render(args.out.expanduser(), list(SPLITS) if args.split == "all" else [args.split], args.jobs)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
