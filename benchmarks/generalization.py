@@ -146,6 +146,15 @@ class Tally:
     unknown: int = 0
     clips: int = 0
 
+    def count_rock(self, height_cm: float, found: bool) -> None:
+        """Tally one counted rock-frame in its height class."""
+        if height_cm < 100 * SMALL_M:
+            self.tp_small += found
+            self.fn_small += not found
+        else:
+            self.tp += found
+            self.fn += not found
+
     def as_dict(self) -> dict[str, Any]:
         precision = None if self.fp is None else (self.tp / (self.tp + self.fp) if self.tp + self.fp else None)
         recall = self.tp / (self.tp + self.fn) if self.tp + self.fn else None
@@ -163,13 +172,7 @@ def _add_clip(tally: Tally, clip: dict[str, Any]) -> None:
     """Add a whole clip's counts."""
     tally.clips += 1
     for _frame, rock_id, _distance, found in clip["rock_frames"]:
-        small = clip["rocks"][str(rock_id)]["height_cm"] < 100 * SMALL_M
-        if small:
-            tally.tp_small += found
-            tally.fn_small += not found
-        else:
-            tally.tp += found
-            tally.fn += not found
+        tally.count_rock(clip["rocks"][str(rock_id)]["height_cm"], found)
     tally.fp += len(clip["false_positives"])
     for frame in clip["frames"]:
         tally.frames += 1
@@ -201,16 +204,8 @@ def summarize(clips: list[dict[str, Any]]) -> dict[str, Any]:
                 if values["height_cm"] < 100 * SMALL_M and factor != "height_cm":
                     continue  # the rock factors' recall is of the rocks of 5 cm and more
                 label = bin_of(values[factor], edges)
-                if label is None:
-                    continue
-                small = values["height_cm"] < 100 * SMALL_M
-                tally = tallies[label]
-                if small:
-                    tally.tp_small += found
-                    tally.fn_small += not found
-                else:
-                    tally.tp += found
-                    tally.fn += not found
+                if label is not None:
+                    tallies[label].count_rock(values["height_cm"], found)
             if factor in MEASURED:
                 for _frame, distance, height in clip["false_positives"]:
                     label = bin_of(distance if factor == "distance_m" else height, edges)

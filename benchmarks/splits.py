@@ -10,9 +10,9 @@ usage: .venv/bin/python benchmarks/splits.py render --out ~/.cache/opal/splits [
        .venv/bin/python benchmarks/splits.py list
 
 Layout: OUT/dev/seed-1000/, OUT/test/seed-5000/, ... each an opal clip of `opal synth randomized
---seed N`, holding render.json (the seed, the family version and a hash of the rendering code and
-of the config it was rendered with). A clip whose render.json matches is skipped; any other is
-rendered again.
+--seed N`, holding render.json (the seed, the family version and a hash of the rendering code, its
+syntax without comments and docstrings, and of the config it was rendered with). A clip whose
+render.json matches is skipped; any other is rendered again.
 
 example: .venv/bin/python benchmarks/splits.py render --out ~/.cache/opal/splits --jobs 2
          .venv/bin/python benchmarks/generalization.py --splits ~/.cache/opal/splits --split both
@@ -21,6 +21,7 @@ example: .venv/bin/python benchmarks/splits.py render --out ~/.cache/opal/splits
 from __future__ import annotations
 
 import argparse
+import ast
 import hashlib
 import json
 import shutil
@@ -39,6 +40,18 @@ RENDER_SOURCES = ("opal/synth", "opal/clip.py", "opal/calibration.py", "mapping/
                   "mapping/config.py")
 
 
+def code_of(source: str) -> str:
+    """A module's syntax tree without its docstrings: comments, docstrings and layout do not count."""
+    tree = ast.parse(source)
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if (isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and body
+                and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant)
+                and isinstance(body[0].value.value, str)):
+            node.body = body[1:] or [ast.Pass()]
+    return ast.dump(tree)
+
+
 def render_code_hash() -> str:
     """A hash of the rendering code and of the default config's camera, synth and zones sections."""
     from opal.app.config import load_config
@@ -48,7 +61,7 @@ def render_code_hash() -> str:
         path = ROOT / source
         for file in sorted(path.rglob("*.py")) if path.is_dir() else [path]:
             digest.update(str(file.relative_to(ROOT)).encode())
-            digest.update(file.read_bytes())
+            digest.update(code_of(file.read_text(encoding="utf-8")).encode())
     config = load_config()
     settings = {"camera": asdict(config.camera), "synth": asdict(config.synth), "zones": asdict(config.zones),
                 "obstacle_height_m": config.classify.obstacle_height_m}

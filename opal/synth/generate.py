@@ -182,8 +182,9 @@ def synthesize_clip(
                 radiance_left, radiance_right = radiance_left * falloff, radiance_right * falloff
             gain = synth.exposure_gain
             if look.exposure_stops is not None:  # metered on the left view, set for both
-                gain = auto_exposure_gain(radiance_left, target=synth.auto_exposure_target, stops=look.exposure_stops,
-                                          limits=(gain * AUTO_EXPOSURE_RANGE[0], gain * AUTO_EXPOSURE_RANGE[1]))
+                limits = (gain * AUTO_EXPOSURE_RANGE[0], gain * AUTO_EXPOSURE_RANGE[1])
+                gain = auto_exposure_gain(radiance_left, target=synth.auto_exposure_target,
+                                          stops=look.exposure_stops, limits=limits)
             gain = gain * (fault_lib.exposure_factor(fault_rng) if "exposure_jump" in active else 1.0)
             left, right = (expose_image(radiance, gain=gain, noise_sigma=look.read_noise_dn,
                                         blur_sigma_px=look.lens_blur_px, rng=image_rng)

@@ -69,8 +69,10 @@ SLOPE_ALONG_DEG = (-12.0, 12.0)  # along the walk's start heading; negative fall
 SLOPE_SIDE_DEG = (-8.0, 8.0)
 SLOPE_AHEAD_SHARE = 0.5  # of the seeds, the slope begins ahead (a rise or a fall), else under the rover
 SLOPE_START_M = (0.4, 1.5)
-CRATER_SHARE = 0.3  # of the seeds, a crater beside the walk or past its end (never under the feet:
-CRATER_RIM_REACH = 2.5  # its rim, this many rim widths out, would roll the rover 20 degrees on 16 cm of track)
+# of the seeds, a crater beside the walk or past its end, never under the feet: its rim (out to
+# this many rim widths) would roll the rover by 20 degrees over its 16 cm track
+CRATER_SHARE = 0.3
+CRATER_RIM_REACH = 2.5
 WALK_M = (1.5, 2.2)  # 31-45 frames at 5 cm a frame
 CURVED_SHARE = 0.5
 CURVATURE_PER_M = (-0.2, 0.2)  # radius 5 m or more: a gentle bend
@@ -105,10 +107,12 @@ def randomized(rng: np.random.Generator) -> Scenario:
     all_rocks = (*rocks, *pebbles)
     factors = {
         "family_version": FAMILY_VERSION,
-        "scene": {**scene_factors, **terrain_factors, "walk_m": round(walk, 4), "curvature_per_m": round(curvature, 4),
+        "scene": {**scene_factors, **terrain_factors, "walk_m": round(walk, 4),
+                  "curvature_per_m": round(curvature, 4),
                   "corridor_obstacle": not clear, "end_distance_m": round(end_distance, 4),
                   "obstacles": len(rocks), "pebbles": len(pebbles)},
-        "rocks": {str(i + 1): {"placement": placements[i] if i < len(rocks) else "pebble", "shape": r.shape.value,
+        "rocks": {str(i + 1): {"placement": placements[i] if i < len(rocks) else "pebble",
+                               "shape": r.shape.value,
                                "albedo": round(r.albedo, 4), "texture_contrast": round(r.texture_contrast, 4)}
                   for i, r in enumerate(all_rocks)},
     }
@@ -154,7 +158,8 @@ def _draw_look(rng: np.random.Generator) -> tuple[SceneLook, dict[str, Any]]:
         "sun_elevation_deg": round(math.degrees(elevation), 3), "sun_azimuth_deg": round(relative, 3),
         "lighting": lighting, "sky": sky.value, "ambient": round(ambient, 4),
         "sky_brightness": round(sky_brightness, 4),
-        "regolith_albedo": round(surfaces.regolith_albedo, 4), "regolith_contrast": round(surfaces.regolith_contrast, 4),
+        "regolith_albedo": round(surfaces.regolith_albedo, 4),
+        "regolith_contrast": round(surfaces.regolith_contrast, 4),
         "grain_scale": round(surfaces.grain_scale, 4), "rock_texture_scale": round(surfaces.rock_texture_scale, 4),
         "exposure_stops": round(look.exposure_stops, 4), "read_noise_dn": round(look.read_noise_dn, 4),
         "lens_blur_px": round(look.lens_blur_px, 4), "vignetting": round(look.vignetting, 4),
@@ -237,7 +242,8 @@ def _place_obstacles(rng: np.random.Generator, walk_m: float, curvature: float, 
     """Obstacles and where each is: ``path`` / ``edge`` (the blocker), ``line`` or ``beside``."""
     count = int(rng.integers(OBSTACLES[0], OBSTACLES[1] + 1))
     end = path_poses(np.array([walk_m]), curvature)[0]
-    forward, normal = np.array([math.cos(end[2]), math.sin(end[2])]), np.array([-math.sin(end[2]), math.cos(end[2])])
+    forward = np.array([math.cos(end[2]), math.sin(end[2])])
+    normal = np.array([-math.sin(end[2]), math.cos(end[2])])
     walked = path_poses(np.arange(0.0, walk_m + 1e-9, 0.02), curvature)
     rocks: list[RockSpec] = []
     placements: list[str] = []
@@ -270,7 +276,8 @@ def _place_obstacles(rng: np.random.Generator, walk_m: float, curvature: float, 
             trial = dataclasses.replace(trial, center_xy_m=(float(centre[0]), float(centre[1])))
             if _overlaps(trial, rocks):
                 continue
-            if kind == "beside" and np.min(corridor_distances(trial, walked, margin_m=DRIFT_MARGIN_M)) <= BESIDE_CLEAR_M:
+            nearest = np.min(corridor_distances(trial, walked, margin_m=DRIFT_MARGIN_M))
+            if kind == "beside" and nearest <= BESIDE_CLEAR_M:
                 continue  # it would come into the corridor ahead (the walk bends toward it)
             break
         else:
@@ -307,7 +314,8 @@ def _overlaps(rock: RockSpec, others: list[RockSpec]) -> bool:
                < radius + math.hypot(o.size_m[0], o.size_m[1]) / 2.0 + 0.05 for o in others)
 
 
-def _draw_terrain(rng: np.random.Generator, walk_m: float, curvature: float) -> tuple[TerrainSpec, dict[str, Any]]:
+def _draw_terrain(rng: np.random.Generator, walk_m: float, curvature: float
+                  ) -> tuple[TerrainSpec, dict[str, Any]]:
     """Undulation, slopes (along the walk and across it), maybe a crater; and their record."""
     roughness = float(rng.uniform(*ROUGHNESS_M))
     along = math.radians(rng.uniform(*SLOPE_ALONG_DEG))

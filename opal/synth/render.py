@@ -245,7 +245,8 @@ class Scene:
         on_rock = rock_index[idx] >= 0
         g = np.flatnonzero(~on_rock)
         texture = self._ground_texture(points[g], view[g], footprint[g], cos_e[g])
-        albedo[g] = self.surfaces.regolith_albedo * np.clip(1.0 + self.surfaces.regolith_contrast * texture, 0.2, None)
+        surfaces = self.surfaces
+        albedo[g] = surfaces.regolith_albedo * np.clip(1.0 + surfaces.regolith_contrast * texture, 0.2, None)
         r = np.flatnonzero(on_rock)
         if r.size:
             weights = np.abs(normals[r]) ** 4
@@ -268,7 +269,8 @@ class Scene:
             azimuth = np.arctan2(d[:, 1], d[:, 0])
             elevation = np.arcsin(np.clip(d[:, 2], -1, 1))
             clouds = self.sky_texture.sample(azimuth, 2.5 * elevation, np.full(sky.size, 1.0 / camera.focal_px))
-            radiance[sky] = self.lighting.sky_brightness * np.clip(0.55 + 0.25 * elevation + 0.12 * clouds, 0.2, 1.0)
+            pattern = np.clip(0.55 + 0.25 * elevation + 0.12 * clouds, 0.2, 1.0)
+            radiance[sky] = self.lighting.sky_brightness * pattern
 
         depth = np.full(t_hit.shape, np.nan, dtype=np.float32)
         depth[idx] = t_hit[idx] * camera.rays_camera[idx, 2]
@@ -365,7 +367,8 @@ def vignetting_falloff(size: tuple[int, int], strength: float) -> np.ndarray:
     return (1.0 - strength * (np.hypot(u, v) / corner) ** 2).astype(np.float32)
 
 
-def auto_exposure_gain(radiance: np.ndarray, *, target: float, stops: float, limits: tuple[float, float]) -> float:
+def auto_exposure_gain(radiance: np.ndarray, *, target: float, stops: float,
+                       limits: tuple[float, float]) -> float:
     """The gain an automatic exposure sets: the mean of the image's lower half at ``target``.
 
     The lower half is where the ground is for a camera looking ahead (a rover's metering
