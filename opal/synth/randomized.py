@@ -37,6 +37,7 @@ ROCK_TEXTURE_CONTRAST = (0.02, 0.8)  # log: from strong to almost none (relative
 REGOLITH_ALBEDO = (0.08, 0.40)  # lunar maria to highlands, and a bright sand test bed
 REGOLITH_CONTRAST = (0.12, 0.45)
 GRAIN_SCALE = (0.5, 3.0)  # log: the ground texture's texel size, times the named scenes'
+GROUND_RELIEF_DEG = (3.0, 15.0)  # rms slope of the regolith's fine relief (clods, grains), at its texel
 ROCK_TEXTURE_SCALE = (0.5, 3.0)  # log
 SUN_ELEVATION_DEG = (3.0, 70.0)  # any azimuth
 CLOUDY_SHARE = 0.35  # a bright terrestrial sky (the thesis' yard), else the Moon's black one
@@ -141,7 +142,8 @@ def _draw_look(rng: np.random.Generator) -> tuple[SceneLook, dict[str, Any]]:
     surfaces = Surfaces(regolith_albedo=float(rng.uniform(*REGOLITH_ALBEDO)),
                         regolith_contrast=float(rng.uniform(*REGOLITH_CONTRAST)),
                         grain_scale=_log_uniform(rng, GRAIN_SCALE),
-                        rock_texture_scale=_log_uniform(rng, ROCK_TEXTURE_SCALE), smooth_ground=True)
+                        rock_texture_scale=_log_uniform(rng, ROCK_TEXTURE_SCALE),
+                        ground_relief_rad=math.radians(rng.uniform(*GROUND_RELIEF_DEG)))
     jpeg = int(rng.integers(JPEG_QUALITY[0], JPEG_QUALITY[1] + 1)) if rng.uniform() < JPEG_SHARE else 0
     look = SceneLook(
         lighting=Lighting(sun_elevation_rad=elevation, sun_azimuth_rad=azimuth, ambient=ambient, sky=sky,
@@ -161,6 +163,7 @@ def _draw_look(rng: np.random.Generator) -> tuple[SceneLook, dict[str, Any]]:
         "regolith_albedo": round(surfaces.regolith_albedo, 4),
         "regolith_contrast": round(surfaces.regolith_contrast, 4),
         "grain_scale": round(surfaces.grain_scale, 4), "rock_texture_scale": round(surfaces.rock_texture_scale, 4),
+        "ground_relief_deg": round(math.degrees(surfaces.ground_relief_rad), 3),
         "exposure_stops": round(look.exposure_stops, 4), "read_noise_dn": round(look.read_noise_dn, 4),
         "lens_blur_px": round(look.lens_blur_px, 4), "vignetting": round(look.vignetting, 4),
         "jpeg_quality": jpeg, "camera_height_m": round(look.camera_height_m, 4),

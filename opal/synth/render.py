@@ -125,7 +125,7 @@ class Surfaces:
     regolith_albedo: the ground's mean albedo; regolith_contrast: its texture's relative
     amplitude. grain_scale / rock_texture_scale: the textures' texel sizes, times ``texel_m``
     (2: grains and patches twice as large). rock_contrast: the relative amplitude of a rock's
-    texture when the rock has none of its own. smooth_ground: see below.
+    texture when the rock has none of its own. ground_relief_rad: see below.
     """
 
     regolith_albedo: float = 0.12
@@ -133,10 +133,11 @@ class Surfaces:
     grain_scale: float = 1.0
     rock_contrast: float = 0.45
     rock_texture_scale: float = 1.0
-    # shade the ground by the heightfield's interpolated normal instead of each 2 cm triangle's
-    # own: under a low sun the triangles' facets otherwise show as a tiled floor (the named
-    # scenes, lit from 20 degrees, keep the facets their figures were measured on)
-    smooth_ground: bool = False
+    # None: the ground is shaded by each 2 cm triangle's own normal (the named scenes, lit from
+    # 20 degrees, keep the facets their figures were measured on; under a low sun they show as a
+    # tiled floor). Else by the heightfield's interpolated normal tilted by a fine fractal relief
+    # (clods, footprints, grains) whose slopes have this rms, radians, at the texture's texel
+    ground_relief_rad: float | None = None
 
 
 class Scene:
@@ -181,6 +182,17 @@ class Scene:
                                                   texel_m * surfaces.rock_texture_scale)
         self.sky_texture = MipTexture.from_image(make_fractal_noise(512, beta=3.0, rng=rng), 1.0 / 256)
         self.rock_albedo = rng.uniform(0.16, 0.24, size=max(len(rocks), 1))
+        self._relief: tuple[MipTexture, MipTexture] | None = None
+        if surfaces.ground_relief_rad is not None:
+            # slopes of a fractal relief, scaled to the asked rms (x along the texture's columns);
+            # its slopes fall slowly with scale (beta 3.6: half the rms 5 octaves, 6 cm, up), so
+            # relief shades the ground near and far, as clods and ripples do
+            height = make_fractal_noise(2048, beta=3.6, rng=rng)
+            slope_x = (np.roll(height, -1, axis=1) - np.roll(height, 1, axis=1)) / 2.0
+            slope_y = (np.roll(height, -1, axis=0) - np.roll(height, 1, axis=0)) / 2.0
+            scale = np.tan(surfaces.ground_relief_rad) / np.sqrt(np.mean(slope_x**2 + slope_y**2))
+            self._relief = (MipTexture.from_image(scale * slope_x, grain_m),
+                            MipTexture.from_image(scale * slope_y, grain_m))
         self.rock_contrast = np.full(max(len(rocks), 1), surfaces.rock_contrast, dtype=np.float32)
         for index, rock in enumerate(rocks):
             if rock.albedo is not None:
@@ -226,8 +238,9 @@ class Scene:
         idx = np.flatnonzero(is_hit)
         points = origin + directions[idx] * t_hit[idx, None]
         normals = hit["normals"][idx]
-        if self.surfaces.smooth_ground:
-            ground = rock_index[idx] == -1
+        relief = self._relief is not None
+        if relief:  # the heightfield's own smooth normal, not its 2 cm triangles'
+            ground = np.flatnonzero(rock_index[idx] == -1)
             normals[ground] = self.terrain.normal_at(points[ground, 0], points[ground, 1]).astype(np.float32)
         view = directions[idx]
         flip = np.sum(normals * view, axis=1) > 0  # face the camera whatever the winding
@@ -235,6 +248,9 @@ class Scene:
         sun = self.lighting.sun_direction.astype(np.float32)
         cos_i = np.clip(normals @ sun, 0.0, None)
         cos_e = np.clip(-np.sum(normals * view, axis=1), 1e-3, None)
+        if relief:  # the sun sees the fine relief; the view's geometry stays the surface's
+            bumped = self._relief_normals(points[ground], t_hit[idx][ground] / camera.focal_px, cos_e[ground])
+            cos_i[ground] = np.clip(bumped @ sun, 0.0, None)
         lit = self._lit(points, normals, sun) & (cos_i > 0)
 
         # filter at the pixel's footprint across the view (t / f); along the view it is longer
@@ -310,6 +326,19 @@ class Scene:
                 accumulated += sample(x, y, footprint[group]) / taps
             texture[group] = accumulated
         return texture
+
+    def _relief_normals(self, points: np.ndarray, footprint: np.ndarray, cos_e: np.ndarray) -> np.ndarray:
+        """Unit normals (N, 3) of the ground with its fine relief, at (N, 3) scene points.
+
+        The relief's slopes are filtered at the pixel's footprint along the view (the longer
+        side at grazing angles), so far relief averages out rather than aliasing differently in
+        the two views.
+        """
+        slopes = self.terrain.slope_at(points[:, 0], points[:, 1])
+        size = footprint * np.clip(1.0 / cos_e, 1.0, 16.0)
+        relief_x, relief_y = (texture.sample(points[:, 0], points[:, 1], size) for texture in self._relief)
+        bumped = np.stack([-(slopes[:, 0] + relief_x), -(slopes[:, 1] + relief_y), np.ones(points.shape[0])], axis=1)
+        return (bumped / np.linalg.norm(bumped, axis=1, keepdims=True)).astype(np.float32)
 
     def _lit(self, points: np.ndarray, normals: np.ndarray, sun: np.ndarray) -> np.ndarray:
         """Whether each surface point sees the sun (a shadow ray toward it hits nothing)."""

@@ -73,15 +73,19 @@ class Terrain:
         coords = np.stack([rows.ravel(), cols.ravel()])
         return map_coordinates(self.heights_m, coords, order=1, mode="nearest").reshape(x_m.shape)
 
-    def normal_at(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
-        """Return the unit up normals (N, 3) of the heightfield at (N,) scene points, its slopes interpolated."""
+    def slope_at(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+        """Return the ground's slopes (N, 2) [dz/dx, dz/dy] at (N,) scene points (bilinear)."""
         x_m = np.asarray(x_m, dtype=np.float64).ravel()
         y_m = np.asarray(y_m, dtype=np.float64).ravel()
-        dz_dy, dz_dx = self.slopes
         coords = np.stack([(y_m - self.y0_m) / self.spacing_m, (x_m - self.x0_m) / self.spacing_m])
-        gx = map_coordinates(dz_dx, coords, order=1, mode="nearest")
-        gy = map_coordinates(dz_dy, coords, order=1, mode="nearest")
-        normals = np.stack([-gx, -gy, np.ones_like(gx)], axis=1)
+        dz_dy, dz_dx = self.slopes
+        return np.stack([map_coordinates(dz_dx, coords, order=1, mode="nearest"),
+                         map_coordinates(dz_dy, coords, order=1, mode="nearest")], axis=1)
+
+    def normal_at(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+        """Return the unit up normals (N, 3) of the heightfield at (N,) scene points, its slopes interpolated."""
+        slopes = self.slope_at(x_m, y_m)
+        normals = np.stack([-slopes[:, 0], -slopes[:, 1], np.ones(slopes.shape[0])], axis=1)
         return normals / np.linalg.norm(normals, axis=1, keepdims=True)
 
     def mesh(self) -> tuple[np.ndarray, np.ndarray]:

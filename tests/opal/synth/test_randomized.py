@@ -47,6 +47,7 @@ def test_randomized_factors_are_drawn_inside_their_ranges():
         assert _inside(f["ambient"], family.AMBIENT_CLOUDY if f["sky"] == "cloudy" else family.AMBIENT_BLACK)
         assert _inside(f["regolith_albedo"], family.REGOLITH_ALBEDO)
         assert _inside(f["grain_scale"], family.GRAIN_SCALE)
+        assert _inside(f["ground_relief_deg"], family.GROUND_RELIEF_DEG)
         assert _inside(f["exposure_stops"], family.EXPOSURE_STOPS)
         assert _inside(f["read_noise_dn"], family.READ_NOISE_DN)
         assert _inside(f["vignetting"], family.VIGNETTING)
@@ -136,10 +137,11 @@ def test_compress_jpeg_leaves_block_artefacts_and_rejects_bad_quality():
         compress_jpeg(image, 0)
 
 
-@pytest.mark.parametrize(("seed", "darker"), [(212, True), (274, False)])
+@pytest.mark.parametrize(("seed", "darker"), [(196, True), (83, False)])
 def test_synthesize_clip_randomized_images_show_the_drawn_rock_and_exposure(tmp_path: Path, seed: int,
                                                                             darker: bool):
-    # seed 212: a dark, almost textureless rock (albedo 0.20) on brighter regolith (0.29) across the walk; 274: a bright one (0.66 on 0.17)
+    # seed 196: a dark rock of little texture (albedo 0.19, contrast 0.07) on bright regolith (0.36)
+    # across the walk, through a JPEG camera; seed 83: a bright one (0.71 on 0.17)
     path = _synth("randomized", tmp_path / "r", size=(320, 240), seed=seed, frames=1)
     scenario = scenario_for_seed("randomized", seed)
     rock = scenario.factors["rocks"]["1"]
