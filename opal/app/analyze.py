@@ -25,6 +25,7 @@ SEVERITY = {z: i for i, z in enumerate(ZONES)}
 
 UNSCORED_COLOUR = "tab:purple"  # detections neither scored right nor wrong (CountRule leaves the rock out)
 
+
 def is_unsafe(true_zone: str, reported_zone: str) -> bool:
     """Whether a frame's report was less severe than its truth (``unknown`` is not: the rover waits)."""
     return reported_zone in SEVERITY and SEVERITY[reported_zone] < SEVERITY[true_zone]

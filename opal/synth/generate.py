@@ -143,9 +143,9 @@ def synthesize_clip(
     size = calibration.image_size
     left_camera = CameraModel.build(calibration.K_left, calibration.dist_left, size)
     right_camera = CameraModel.build(calibration.K_right, calibration.dist_right, size)
-    # the images may integrate each pixel's area (synth.supersample); truth and depth are of the
-    # pixel's centre, from the left camera itself
-    fine = synth.supersample
+    # the images may integrate each pixel's area (synth.supersample, or the scene's own); truth
+    # and depth are of the pixel's centre, from the left camera itself
+    fine = look.supersample or synth.supersample
     left_fine, right_fine = ((left_camera.supersampled(fine), right_camera.supersampled(fine)) if fine > 1
                              else (left_camera, right_camera))
     T_rover_camera = rover_camera_transform(height_m=camera.height_m, pitch_rad=camera.pitch_rad,

@@ -27,9 +27,15 @@ from opal.synth.rocks import RockShape, RockSpec
 from opal.synth.scenarios import PEBBLE_MAX_HEIGHT_M, Scenario, SceneLook, scatter_pebbles
 from opal.synth.terrain import Crater, TerrainSpec
 
-FAMILY_VERSION = 1
+FAMILY_VERSION = 2  # 2: every pixel's area integrated (PIXEL_AREA_RAYS)
 DESCRIPTION = ("randomized family: light, sky, exposure, camera mount, surfaces, terrain and 1-6 rocks "
                "of 3-40 cm drawn per seed (truth extra: factors)")
+
+# a sensor integrates its pixel's area: 2 x 2 rays a pixel, averaged. One ray through the centre
+# aliases far shading and outlines differently in the two views (the right camera is rolled and
+# yawed), and SGBM builds fronto-parallel walls of it on far ground that no real camera shows
+# (docs/measurements.md); 2 costs about 4.5x the rendering
+PIXEL_AREA_RAYS = 2
 
 # -- the ranges (uniform unless said; "log": uniform in the logarithm) -----------------------------
 ROCK_ALBEDO = (0.15, 0.9)  # dark basalt to bright anorthosite or a white test-bed stone
@@ -152,7 +158,7 @@ def _draw_look(rng: np.random.Generator) -> tuple[SceneLook, dict[str, Any]]:
         read_noise_dn=float(rng.uniform(*READ_NOISE_DN)), lens_blur_px=float(rng.uniform(*LENS_BLUR_PX)),
         vignetting=float(rng.uniform(*VIGNETTING)), jpeg_quality=jpeg,
         camera_height_m=float(rng.uniform(*CAMERA_HEIGHT_M)),
-        camera_pitch_rad=math.radians(rng.uniform(*MOUNT_PITCH_DEG)),
+        camera_pitch_rad=math.radians(rng.uniform(*MOUNT_PITCH_DEG)), supersample=PIXEL_AREA_RAYS,
     )
     relative = math.degrees(azimuth)  # the sun's bearing from the walk's start heading
     lighting = "backlit" if abs(relative) < 45 else ("front-lit" if abs(relative) > 135 else "side-lit")

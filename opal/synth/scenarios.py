@@ -30,7 +30,7 @@ class SceneLook:
     read noise, grey levels (shot noise on top). vignetting: the corners' light falloff
     (``render.vignetting_falloff``). jpeg_quality: 0 for none. camera_height_m and
     camera_pitch_rad: the left camera's mount (positive pitch looks down), as calibration.yaml
-    states it.
+    states it. supersample: rays a pixel per side (as ``synth.supersample``); None: the config's.
     """
 
     lighting: Lighting
@@ -42,6 +42,7 @@ class SceneLook:
     jpeg_quality: int
     camera_height_m: float
     camera_pitch_rad: float
+    supersample: int | None = None
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
