@@ -18,8 +18,8 @@ from opal.app.runtime import run_clip
 from opal.clip import read_truth
 
 CONFIG = load_config()
-REPORT_KEYS = {"frame", "t_s", "status", "code", "message", "closest", "zone", "detections", "tracks",
-               "pose", "timing_ms"}
+REPORT_KEYS = {"frame", "t_s", "status", "code", "message", "closest", "zone", "corridor_verified_m", "detections",
+               "tracks", "pose", "timing_ms"}
 SEVERITY = {"clear": 0, "stop": 1, "danger": 2, "blind": 3}
 
 
