@@ -102,8 +102,8 @@ class Runtime:
         verified_m = result.corridor.verified_m if result is not None else 0.0
         if zone is Zone.CLEAR and verified_m < self.clear_needs_m:
             zone = Zone.UNKNOWN
-            message = message or (f"the corridor was seen free to {verified_m:.2f} m only "
-                                  f"({self.clear_needs_m:.2f} m needed for clear)")
+            unseen = f"the corridor was seen free to {verified_m:.2f} m only ({self.clear_needs_m:.2f} m needed for clear)"
+            message = f"{message}; {unseen}" if message else unseen
         state.zone = zone.value
         timings = {name: round(getattr(result.timings_ms, name), 2) for name in STAGES} if result else {}
         timings["total"] = round(1000.0 * (time.perf_counter() - start), 2)
