@@ -6,10 +6,11 @@ usage: .venv/bin/python benchmarks/generalization.py --splits ~/.cache/opal/spli
 Each clip of the split (rendered by benchmarks/splits.py) runs through opal.app.runtime.run_clip,
 as `opal run CLIP` does, and its report lines are scored against its truth:
 - per-frame detections (the report's `detections`) matched one to one at IoU 0.5
-  (opal.app.scoring.match_frame), counting rocks within 0.3-2 m, at least half visible; precision
-  and recall for rocks of 5 cm and more, and apart for rocks of 3-5 cm (a detection on a rock of
-  the other class is neither a hit nor a false positive; the false positives, detections on no
-  obstacle, are the same for both classes);
+  (opal.app.scoring.match_frame), counting rocks within 0.3-2 m, at least half visible, and the
+  false positives (detections on no obstacle) reported within 0.3-2 m, as opal analyze does;
+  precision and recall for rocks of 5 cm and more, and apart for rocks of 3-5 cm (a detection on
+  a rock of the other class is neither a hit nor a false positive; the false positives are the
+  same for both classes);
 - unsafe frames (the report less severe than the truth's zone) and false stops (stop, danger or
   blind reported while the truth is clear), as opal analyze counts them (opal.app.analyze), the
   false stops also as a share of the truly clear frames; and the frames reported `unknown`;
@@ -93,7 +94,7 @@ def score_clip(reports: list[dict[str, Any]], truth) -> dict[str, Any]:
 
     JSON-ready: the workers send it back and ``--json`` keeps it.
     """
-    from opal.app.analyze import is_false_stop, is_unsafe
+    from opal.app.analyze import distance_band, is_false_stop, is_unsafe
     from opal.app.scoring import CountRule, match_frame
 
     factors = truth.extra.get("factors")
@@ -119,8 +120,9 @@ def score_clip(reports: list[dict[str, Any]], truth) -> dict[str, Any]:
         found = {rock_id for _, rock_id in match.true_positives}
         for rock_id in (*found, *match.missed):
             rock_frames.append([frame.frame, rock_id, distances[rock_id], rock_id in found])
-        for i in match.false_positives:
-            false_positives.append([frame.frame, detections[i]["distance_m"], 100 * detections[i]["height_m"]])
+        for i in match.false_positives:  # scored where opal analyze scores them: reported 0.3-2 m
+            if distance_band(detections[i]["distance_m"]) is not None:
+                false_positives.append([frame.frame, detections[i]["distance_m"], 100 * detections[i]["height_m"]])
         closest = report["closest"]
         frames.append({"frame": frame.frame, "true_zone": frame.zone, "zone": report["zone"], "code": report["code"],
                        "unsafe": is_unsafe(frame.zone, report["zone"]),

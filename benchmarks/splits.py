@@ -7,6 +7,7 @@ family (opal/synth/randomized.py, FAMILY_VERSION) or of the renderer makes new s
 seeds: figures before and after such a change are not comparable, and the change is said with them.
 
 usage: .venv/bin/python benchmarks/splits.py render --out ~/.cache/opal/splits [--split dev|test|all] [--jobs 2]
+       .venv/bin/python benchmarks/splits.py sheet --out ~/.cache/opal/splits --split test [--frame 0|last]
        .venv/bin/python benchmarks/splits.py list
 
 Layout: OUT/dev/seed-1000/, OUT/test/seed-5000/, ... each an opal clip of `opal synth randomized
@@ -137,6 +138,30 @@ def render(out: Path, splits: list[str], jobs: int) -> int:
     return 0
 
 
+def contact_sheet(out: Path, split: str, which: str) -> Path:
+    """A contact sheet of one frame (the first or the last) of every clip of a split, truth drawn."""
+    import cv2
+
+    from opal.clip import open_clip
+    from opal.synth.preview import Tile, draw_truth, make_contact_sheet, truth_heights
+
+    tiles = []
+    for seed in SPLITS[split]:
+        with open_clip(clip_path(out, split, seed)) as clip:
+            truth = clip.read_truth()
+            index = 0 if which == "0" else len(clip) - 1
+            scene = truth.extra["factors"]["scene"]
+            image = draw_truth(clip.read_pair(index).left, truth.frames[index], truth_heights(truth),
+                               obstacle_height_m=0.03)
+        title = (f"{seed} #{index} sun {scene['sun_elevation_deg']:.0f} {scene['lighting']} {scene['sky']} "
+                 f"ev {scene['exposure_stops']:+.1f} q{scene['jpeg_quality']}")
+        tiles.append(Tile(title, image))
+    path = out / f"{split}-frame-{which}.png"
+    cv2.imwrite(str(path), make_contact_sheet(tiles, columns=8, tile_width_px=240,
+                                              title=f"{split} split, frame {which} of each clip (truth boxes)"))
+    return path
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -146,11 +171,18 @@ def main(argv: list[str] | None = None) -> int:
     draw.add_argument("--out", type=Path, required=True, help="folder of the splits, e.g. ~/.cache/opal/splits")
     draw.add_argument("--split", choices=["dev", "test", "all"], default="all")
     draw.add_argument("--jobs", type=int, default=2, help="clips rendered at once (default 2)")
+    sheet = sub.add_parser("sheet", help="a contact sheet of the first or last frame of each clip of a split")
+    sheet.add_argument("--out", type=Path, required=True, help="folder of the rendered splits")
+    sheet.add_argument("--split", choices=["dev", "test"], default="test")
+    sheet.add_argument("--frame", choices=["0", "last"], default="0")
     sub.add_parser("list", help="print the seeds of each split")
     args = parser.parse_args(argv)
     if args.command == "list":
         for split, seeds in SPLITS.items():
             print(f"{split}: {len(seeds)} seeds, {seeds[0]}-{seeds[-1]}")
+        return 0
+    if args.command == "sheet":
+        print(f"contact sheet: {contact_sheet(args.out.expanduser(), args.split, args.frame)}")
         return 0
     if args.jobs < 1:
         print(f"splits.py: --jobs must be >= 1, got {args.jobs}", file=sys.stderr)

@@ -128,18 +128,18 @@ def analyze(reports: list[dict[str, Any]], truth: Truth, config: Config) -> dict
         distances = {r.id: r.distance_m for r in frame.rocks}
         for i, rock_id in match.true_positives:
             d = report["detections"][i]
-            band = _band(distances[rock_id])
+            band = distance_band(distances[rock_id])
             if band:
                 counts[band][0] += 1
             error = d["distance_m"] - distances[rock_id]
             sigma = float(np.hypot(k * distances[rock_id] ** 2 / fb, floor))
             errors.append((distances[rock_id], error, abs(error) <= 2 * sigma))
         for i in match.false_positives:
-            band = _band(report["detections"][i]["distance_m"])
+            band = distance_band(report["detections"][i]["distance_m"])
             if band:
                 counts[band][1] += 1
         for rock_id in match.missed:
-            band = _band(distances[rock_id])
+            band = distance_band(distances[rock_id])
             if band:
                 counts[band][2] += 1
         if "sky_glitch" in frame.faults:
@@ -210,7 +210,8 @@ def _closest_is_no_rock(report: dict[str, Any], frame, heights: dict[int, float]
                    and r.lateral_m is not None)
 
 
-def _band(distance: float):
+def distance_band(distance: float) -> tuple[float, float] | None:
+    """The band of BANDS holding a distance, None outside them (where detection is not scored)."""
     return next(((lo, hi) for lo, hi in BANDS if lo <= distance < hi), None)
 
 
