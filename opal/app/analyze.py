@@ -24,6 +24,18 @@ SEVERITY = {z: i for i, z in enumerate(ZONES)}
 
 
 UNSCORED_COLOUR = "tab:purple"  # detections neither scored right nor wrong (CountRule leaves the rock out)
+
+
+def is_unsafe(true_zone: str, reported_zone: str) -> bool:
+    """Whether a frame's report was less severe than its truth (``unknown`` is not: the rover waits)."""
+    return reported_zone in SEVERITY and SEVERITY[reported_zone] < SEVERITY[true_zone]
+
+
+def is_false_stop(true_zone: str, reported_zone: str) -> bool:
+    """Whether a frame's report stopped the rover (stop, danger or blind) on a truly clear path."""
+    return true_zone == "clear" and reported_zone in SEVERITY and SEVERITY[reported_zone] > 0
+
+
 CELL_M = 0.15  # NASA Lunar Autonomy Challenge map cells
 HEIGHT_OK_M = 0.05
 
@@ -171,18 +183,18 @@ def analyze(reports: list[dict[str, Any]], truth: Truth, config: Config) -> dict
         distances = {r.id: r.distance_m for r in frame.rocks}
         for i, rock_id in match.true_positives:
             d = report["detections"][i]
-            band = _band(distances[rock_id])
+            band = distance_band(distances[rock_id])
             if band:
                 counts[band][0] += 1
             error = d["distance_m"] - distances[rock_id]
             sigma = float(np.hypot(k * distances[rock_id] ** 2 / fb, floor))
             errors.append((distances[rock_id], error, abs(error) <= 2 * sigma))
         for i in match.false_positives:
-            band = _band(report["detections"][i]["distance_m"])
+            band = distance_band(report["detections"][i]["distance_m"])
             if band:
                 counts[band][1] += 1
         for rock_id in match.missed:
-            band = _band(distances[rock_id])
+            band = distance_band(distances[rock_id])
             if band:
                 counts[band][2] += 1
         if "sky_glitch" in frame.faults:
@@ -208,8 +220,11 @@ def analyze(reports: list[dict[str, Any]], truth: Truth, config: Config) -> dict
             closest_errors.append(report["closest"]["distance_m"] - frame.closest.distance_m)
     tp, fp, fn = (sum(c[i] for c in counts.values()) for i in range(3))
     errors_arr = np.array(errors).reshape(-1, 3)
-    unsafe = int(sum(confusion[t, r] for t in range(len(ZONES)) for r in range(len(ZONES)) if r < t))
-    false_stops = int(confusion[0, 1:len(ZONES)].sum())
+    labels = [*ZONES, "unknown"]
+    unsafe = int(sum(confusion[t, r] for t in range(len(ZONES)) for r in range(len(labels))
+                     if is_unsafe(ZONES[t], labels[r])))
+    false_stops = int(sum(confusion[t, r] for t in range(len(ZONES)) for r in range(len(labels))
+                          if is_false_stop(ZONES[t], labels[r])))
     return {
         "frames": len(reports),
         "detection": {
@@ -250,7 +265,8 @@ def _closest_is_no_rock(report: dict[str, Any], frame, heights: dict[int, float]
                    and r.lateral_m is not None)
 
 
-def _band(distance: float):
+def distance_band(distance: float) -> tuple[float, float] | None:
+    """The band of BANDS holding a distance, None outside them (where detection is not scored)."""
     return next(((lo, hi) for lo, hi in BANDS if lo <= distance < hi), None)
 
 
