@@ -55,6 +55,8 @@ stereo:                     # thesis table 6.2 (StereoSGBM) and its WLS post-fil
                             # chi-square of about 80 degrees of freedom in 15 x 15 (tests/opal/test_noise.py)
   texture_window_px: 15     # SGBM's paths carry a 5 x 5 block's evidence over about this much: weak
                             # texture it matches right (SNR 0.3-1) is told from none at this size
+  max_clipped_share: 0.25   # windows with more pixels at grey 0 or 255 have no texture: the noise is cut
+                            # there (a quarter at the clip when the mean is 0.67 sigma from it)
 
 ground:                     # thesis 6.6 + 7.3: Hough per strip, RANSAC plane, profile, plausibility
   sample_stride_px: 3

@@ -278,6 +278,10 @@ class StereoConfig:
     # window's gradient energy stands out of pure noise's (1% of pure-noise windows pass)
     min_texture_snr: float = 0.7
     texture_window_px: int = 15
+    # a window with more of its pixels at the sensor's floor or ceiling has no measurable texture
+    # (opal.noise.clipped_share): a Gaussian noise cut there puts a quarter of the pixels at the
+    # clip level when its mean is 0.67 sigma from it, where the noise model no longer holds
+    max_clipped_share: float = 0.25
 
     def __post_init__(self) -> None:
         require(
@@ -302,6 +306,7 @@ class StereoConfig:
         require(self.wls_discontinuity_radius_px is None or self.wls_discontinuity_radius_px >= 0,
                 f"wls_discontinuity_radius_px: must be >= 0, got {self.wls_discontinuity_radius_px}")
         require(self.min_texture_snr >= 0, f"min_texture_snr: must be >= 0, got {self.min_texture_snr}")
+        require(0 < self.max_clipped_share <= 1, f"max_clipped_share: must be in (0, 1], got {self.max_clipped_share}")
         require(self.texture_window_px >= 3, "texture_window_px: must be >= 3")
         require(
             0 <= self.wls_min_confidence <= 1,

@@ -44,7 +44,7 @@ from opal.ground import (
     local_ground_offset,
     recover_obstacles,
 )
-from opal.noise import estimate_noise, texture_snr
+from opal.noise import clipped_share, estimate_noise, texture_snr
 from opal.preprocess import preprocess_image, to_gray
 from opal.roi import Roi, select_roi
 from opal.status import StatusCode
@@ -221,6 +221,7 @@ class Detector:
         window = s.stereo.texture_window_px
         snr_raw = texture_snr(texture_strength(raw_left, window_px=window), cv2.blur(raw_left, (window, window)),
                               noise)
+        snr_raw[clipped_share(raw_left, window_px=window) > s.stereo.max_clipped_share] = 0.0
         snr = cv2.remap(snr_raw, *self.rectification.map_left, cv2.INTER_LINEAR)
         clock.lap("rectify")
         if any(_std(image) <= UNIFORM_NOISE_FACTOR * float(noise.sigma(np.mean(image))) for image in (raw_left, raw_right)):

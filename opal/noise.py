@@ -151,3 +151,21 @@ def texture_snr(strength: np.ndarray, brightness: np.ndarray, noise: NoiseModel)
     noise_gradient = SOBEL_NOISE_GAIN * noise.sigma(brightness)
     excess = np.maximum(strength * strength - noise_gradient * noise_gradient, 0.0)
     return (np.sqrt(excess) / noise_gradient).astype(np.float32)
+
+
+def clipped_share(image: np.ndarray, *, window_px: int) -> np.ndarray:
+    """The share of a window's pixels at the sensor's floor (0) or ceiling (255), per pixel.
+
+    Where the signal sits at a clip level, the noise's distribution is cut (a black sky rounds
+    to 0-3 grey levels) and the noise model of the unclipped sensor no longer describes it:
+    what gradient is left there is the clip's noise, not the scene's texture.
+
+    Args:
+        image: (H, W) uint8, the camera's own pixels.
+        window_px: The window's side, pixels (the texture window's).
+
+    Returns:
+        (H, W) float32 in [0, 1].
+    """
+    at_clip = ((image == 0) | (image == 255)).astype(np.float32)
+    return cv2.blur(at_clip, (window_px, window_px))
