@@ -15,13 +15,12 @@ checkpoint after every frame and after every 10th, alternately, twice: the media
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
+import struct
 import tempfile
 import time
 from pathlib import Path
-
-import json
-import struct
 
 import numpy as np
 
@@ -70,7 +69,7 @@ def main() -> None:
             save = median_ms(service.save, args.repeats)
             snapshot = snapshot_tracker(tracker)
             take = median_ms(service._remember, args.repeats)  # tracker, map, loop state, odometry
-            put = median_ms(lambda: restore_tracker(tracker, snapshot), args.repeats)
+            put = median_ms(lambda t=tracker, s=snapshot: restore_tracker(t, s), args.repeats)
             print(f"| {n} | {save:.1f} | {state.stat().st_size / 1024:.0f} KB | {take:.2f} | {put:.2f} |")
 
 

@@ -31,6 +31,10 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the hostile inputs live with the tests
+from opal.app.config import load_config
+from opal.app.protocol import REPLIES, encode, frame_message, read_message
+from opal.calibration import ideal_calibration, save_calibration
+from opal.clip import ClipInfo, ClipWriter, ImuLog, OdometryLog, StereoLayout
 from tests.robustness.attacks import (  # noqa: E402
     BILLION_LAUGHS,
     KILL_AT_FIRST_WRITE,
@@ -38,11 +42,6 @@ from tests.robustness.attacks import (  # noqa: E402
     cached_png_bomb,
     deep_json,
 )
-
-from opal.app.config import load_config
-from opal.app.protocol import REPLIES, encode, frame_message, read_message
-from opal.calibration import ideal_calibration, save_calibration
-from opal.clip import ClipInfo, ClipWriter, ImuLog, OdometryLog, StereoLayout
 
 PYTHON = sys.executable
 AS_CAP = 10 * 1024**3  # address-space cap of every child: a runaway probe fails instead of swapping

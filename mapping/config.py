@@ -40,7 +40,8 @@ class ZonesConfig:
 @dataclass(frozen=True, slots=True, kw_only=True)
 class OdometryConfig:
     """Leg and IMU odometry: the error-state Kalman filter's model (SHRIMP-class rover; the synth's
-    defaults measured alike). Physical meaning and the reason for each value: configs/default.yaml."""
+    defaults measured alike). Physical meaning and the reason for each value: configs/default.yaml.
+    """
 
     stride_m: float = 0.14  # ground per leg revolution at full grip
     track_width_m: float = 0.16  # between the two sides' feet: the legs' differential turns into yaw by it

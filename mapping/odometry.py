@@ -74,13 +74,15 @@ class FramePose:
 
     @property
     def heading_sigma_rad(self) -> float:
+        """The heading's standard deviation, radians."""
         return math.sqrt(self.pose.yaw_variance_rad2)
 
 
 @dataclass(slots=True)
 class OdometryState:
     """Everything the filter remembers: the same size whatever the length of the walk, plus the
-    rows added but not integrated yet (newer than the last pose asked for)."""
+    rows added but not integrated yet (newer than the last pose asked for).
+    """
 
     imu_t: float | None = None  # the last IMU reading integrated
     R: np.ndarray = field(default_factory=lambda: np.eye(3))  # rover -> odometry frame

@@ -896,7 +896,6 @@ def clip_from_video(video: str | Path, calibration: str | Path, folder: str | Pa
     Raises:
         InputError: Naming the video, calibration or log that cannot be used.
     """
-
     video, calibration, folder = Path(video), Path(calibration), Path(folder)
     safe_io.check_regular_file(video, missing="video not found")
     capture = cv2.VideoCapture(str(video))

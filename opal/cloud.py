@@ -33,7 +33,7 @@ class StereoGeometry:
 
     @property
     def focal_baseline(self) -> float:
-        """f * b, pixel-metres: depth z = f b / d."""
+        """F * b, pixel-metres: depth z = f b / d."""
         return self.focal_px * self.baseline_m
 
 

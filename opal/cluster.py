@@ -41,7 +41,8 @@ class TopViewLabels:
 
     def label_of(self, lateral_m: np.ndarray, disparity_px: np.ndarray, *, grow_cells: int = 0) -> np.ndarray:
         """(N,) label of each point's cell (0: none, and outside the grid); ``grow_cells`` widens
-        every cluster first."""
+        every cluster first.
+        """
         grid = self.grid
         if grow_cells > 0:
             grid = ndimage.grey_dilation(grid, size=(2 * grow_cells + 1, 2 * grow_cells + 1))

@@ -26,8 +26,13 @@ from opal.calibration import (
 )
 from opal.classify import ClusterPoints, Detection, Measurement, make_detection, measure_cluster
 from opal.cloud import StereoGeometry, reproject_points
-from opal.cluster import cluster_top_view, depth_gaps, image_silhouette, merge_split_clusters, suppress_boxes
-from opal.corridor import CorridorView, occluded_ground, verify_corridor
+from opal.cluster import (
+    cluster_top_view,
+    depth_gaps,
+    image_silhouette,
+    merge_split_clusters,
+    suppress_boxes,
+)
 from opal.config import (
     ClassifyConfig,
     ClusterConfig,
@@ -37,6 +42,7 @@ from opal.config import (
     StereoConfig,
     StereoErrorConfig,
 )
+from opal.corridor import CorridorView, occluded_ground, verify_corridor
 from opal.ground import (
     AttitudePrior,
     GroundModel,
@@ -48,8 +54,14 @@ from opal.noise import clipped_share, estimate_noise, texture_snr
 from opal.preprocess import preprocess_image, to_gray
 from opal.roi import Roi, select_roi
 from opal.status import StatusCode
-from opal.stereo import (Disparity, StereoMatcher, discontinuity_radius_px, restore_rock_tops, texture_strength,
-                         textured_mask)
+from opal.stereo import (
+    Disparity,
+    StereoMatcher,
+    discontinuity_radius_px,
+    restore_rock_tops,
+    texture_strength,
+    textured_mask,
+)
 
 log = logging.getLogger(__name__)
 
@@ -118,7 +130,9 @@ class DetectionResult:
 class Matcher(Protocol):
     """What the detector matches with: a rectified, pre-processed pair in, a disparity out."""
 
-    def compute(self, left: np.ndarray, right: np.ndarray) -> Disparity: ...
+    def compute(self, left: np.ndarray, right: np.ndarray) -> Disparity:
+        """Match a rectified pair: (H, W) uint8 each in, the left image's disparity out."""
+        ...
 
 
 class _Clock:
@@ -280,7 +294,8 @@ class Detector:
 
     def _points(self, disparity: Disparity, usable: np.ndarray, ground: GroundModel) -> tuple[np.ndarray, ...]:
         """The usable pixels' u, v, disparity, camera and rover points, height above the local ground,
-        and whether each is an obstacle candidate (between the base line and the highest rock)."""
+        and whether each is an obstacle candidate (between the base line and the highest rock).
+        """
         v, u = np.nonzero(usable)
         d = disparity.disparity_px[v, u].astype(np.float64)
         points_camera = reproject_points(u.astype(np.float64), v.astype(np.float64), d, self.geometry)

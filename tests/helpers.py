@@ -15,6 +15,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import numpy as np
+
 from opal.calibration import Mount, StereoCalibration
 from opal.clip import (
     ClipInfo,

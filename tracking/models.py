@@ -83,6 +83,7 @@ class PoseDoubt:
 
     @staticmethod
     def of(pose: Pose) -> PoseDoubt:
+        """The doubt of ``pose``: its position covariance and heading variance."""
         return PoseDoubt(position_covariance_m2=pose.position_covariance_m2, yaw_variance_rad2=pose.yaw_variance_rad2)
 
 

@@ -19,6 +19,7 @@ class TrackStats:
     nis: list[float] = field(default_factory=list)
 
     def age_s(self, now_s: float) -> float:
+        """Seconds since the track was born."""
         return now_s - self.born_t_s
 
 

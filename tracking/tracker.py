@@ -32,6 +32,8 @@ from tracking.quality import TrackStats
 
 
 class TrackState(enum.Enum):
+    """A track's lifecycle: tentative until confirmed, lost when missed where it should be seen."""
+
     TENTATIVE = "tentative"
     CONFIRMED = "confirmed"
     LOST = "lost"
@@ -72,12 +74,14 @@ class Track:
 
     @property
     def position_m(self) -> np.ndarray:
+        """(3,) world position, metres (a copy)."""
         return self.kf.x[:, 0].copy()
 
     @property
     def covariance_m2(self) -> np.ndarray:
         """The position covariance now (the pending random walk included; the pose's doubt grown
-        since the last measurement is added where it is judged: :func:`tracking.models.doubt_grown`)."""
+        since the last measurement is added where it is judged: :func:`tracking.models.doubt_grown`).
+        """
         return self.kf.P + random_walk_noise(self.pending_s, self.process_noise)
 
     @property
@@ -89,7 +93,8 @@ class Track:
 @dataclass(frozen=True, slots=True)
 class StepResult:
     """A frame's outcome: the track id each measurement went to (None: rejected or new-tentative
-    ids included), why rejected measurements were, and the tracks deleted this frame."""
+    ids included), why rejected measurements were, and the tracks deleted this frame.
+    """
 
     track_ids: tuple[int | None, ...]
     rejected: tuple[tuple[int, str], ...]

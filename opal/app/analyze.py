@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import base64
 import html
-import io
 import json
 from pathlib import Path
 from typing import Any
@@ -148,7 +147,8 @@ def truth_clip_name(truth_path: str | Path) -> str | None:
 def check_truth_of_run(reports: list[dict[str, Any]], truth: Truth, *, run_clip: str | None,
                        truth_clip: str | None) -> str | None:
     """Why the truth is not of this run, or None when it is: the clips' names (where both are
-    known), the number of frames, and each frame's time."""
+    known), the number of frames, and each frame's time.
+    """
     if run_clip is not None and truth_clip is not None and run_clip != truth_clip:
         return f"the run is of clip {run_clip!r}, the truth of clip {truth_clip!r}"
     if len(reports) != len(truth.frames):

@@ -13,16 +13,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from opal.bag.config import BagConfig
 from mapping.config import MapConfig, OdometryConfig, ZonesConfig
-from tracking.config import TrackerConfig
-from opal.synth.config import SynthConfig
+from opal.bag.config import BagConfig
 from opal.config import (
     CameraConfig,
     ClassifyConfig,
     ClusterConfig,
-    GroundConfig,
     ConfigError,
+    GroundConfig,
     LimitsConfig,
     PreprocessConfig,
     RoiConfig,
@@ -33,6 +31,8 @@ from opal.config import (
 )
 from opal.safe_io import loads_yaml, read_file
 from opal.status import InputError
+from opal.synth.config import SynthConfig
+from tracking.config import TrackerConfig
 
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parents[2] / "configs" / "default.yaml"
 

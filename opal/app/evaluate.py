@@ -58,11 +58,13 @@ class DetectorScore:
 
     @property
     def precision(self) -> float:
+        """Share of the detections that are rocks counted (1 with none)."""
         found = self.true_positives + self.false_positives
         return self.true_positives / found if found else 1.0
 
     @property
     def recall(self) -> float:
+        """Share of the counted rocks detected (1 with none)."""
         counted = self.true_positives + self.missed
         return self.true_positives / counted if counted else 1.0
 
@@ -105,6 +107,7 @@ class DetectorScore:
         return f"recall by height: {line(self.by_height, HEIGHT_BANDS)}; by distance: {line(self.by_distance, DISTANCE_BANDS)}"
 
     def summary(self) -> str:
+        """One line: precision, recall, counts, distances within 2 sigma, frames with detections."""
         return (f"P {self.precision:.3f} R {self.recall:.3f} (TP {self.true_positives} FP {self.false_positives} "
                 f"FN {self.missed}) within 2 sigma {self.within_2_sigma:.3f} "
                 f"frames with detections {self.frames_with_detections}/{self.frames}")

@@ -277,7 +277,8 @@ class _Camera:
 def pose_prediction(poses: list[np.ndarray], camera: _Camera, boxes: dict[int, Box]):
     """``predict(a, d_a, i)`` by the odometry: the rock measured at index a (its box gives the
     bearing) stays put in the world; its forward distance at i follows the rover's motion,
-    turns included."""
+    turns included.
+    """
     def predict(anchor: int, distance: float, index: int) -> float:
         box = boxes.get(anchor)
         lateral = camera.at_distance(box, distance)[0] if box is not None else 0.0

@@ -7,13 +7,15 @@ from tqdm import tqdm
 
 class LazyBar:
     """A tqdm bar made at the first progress call, when the total is known, so it never shows
-    an empty ``0frame [00:00, ?frame/s]``. A context manager (closes the bar)."""
+    an empty ``0frame [00:00, ?frame/s]``. A context manager (closes the bar).
+    """
 
     def __init__(self, desc: str, quiet: bool, unit: str) -> None:
         self.desc, self.quiet, self.unit = desc, quiet, unit
         self.bar: tqdm | None = None
 
     def __call__(self, done: int, total: int) -> None:
+        """Show ``done`` of ``total``."""
         if self.bar is None:
             self.bar = tqdm(desc=self.desc, unit=self.unit, total=total, disable=self.quiet, leave=False)
         self.bar.total = total

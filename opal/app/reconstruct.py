@@ -52,6 +52,7 @@ class MappedRock:
     nearest_seen_m: float
 
     def to_dict(self) -> dict[str, Any]:
+        """The rock as map.json writes it."""
         return {"id": self.id, "center_m": list(self.center_m), "size_m": list(self.size_m),
                 "height_m": self.height_m, "obb": self.obb, "points": self.points,
                 "nearest_seen_m": self.nearest_seen_m}

@@ -21,7 +21,7 @@ from opal.app.pipeline import measurement_of, sensor_view
 from opal.calibration import StereoCalibration
 from opal.clip import StereoPair
 from opal.cloud import distance_sigma_m
-from opal.detector import STAGES, Detector, DetectionResult
+from opal.detector import STAGES, DetectionResult, Detector
 from opal.status import FrameError, StatusCode
 from tracking.models import Pose, PoseDoubt
 from tracking.tracker import Tracker
@@ -112,7 +112,6 @@ class Runtime:
         state.zone = zone.value
         timings = {name: round(getattr(result.timings_ms, name), 2) for name in STAGES} if result else {}
         timings["total"] = round(1000.0 * (time.perf_counter() - start), 2)
-        T = pose.T_world_rover
         report = {
             "frame": frame, "t_s": t_s, "status": status_word(code), "code": int(code), "message": message,
             "closest": None if closest is None else {

@@ -262,7 +262,8 @@ class Service:
 
     def status(self) -> dict[str, Any]:
         """The service's state, for a ``status`` request. After a restart ``last_frame`` is the
-        last frame the memory holds: the master program sends from the one after it."""
+        last frame the memory holds: the master program sends from the one after it.
+        """
         tracks = self.runtime.tracker.tracks
         return {"type": "status", "version": __version__, "frames": self.frames,
                 "resumed_frames": self.resumed_frames, "last_frame": self.runtime.state.last_frame,
@@ -386,7 +387,8 @@ IGNORED = ("timing_ms",)  # differs run to run
 
 def compare_reports(served: list[dict[str, Any]], run: list[dict[str, Any]]) -> list[str]:
     """Where the served reports differ from ``opal run``'s (timings aside; for a bad frame the
-    message names a file in one and the request in the other, so only its code is compared)."""
+    message names a file in one and the request in the other, so only its code is compared).
+    """
     problems = []
     if len(served) != len(run):
         problems.append(f"{len(served)} replies for {len(run)} frames")

@@ -64,7 +64,8 @@ ENCODINGS = {"mono8": (1, None), "8UC1": (1, None), "bgr8": (3, None), "8UC3": (
 @dataclass(frozen=True, slots=True, kw_only=True)
 class BagOptions:
     """How to read a bag: the config's ``bag`` section, the camera mount, and a calibration
-    that replaces the bag's CameraInfo (``--calibration``; its own mount then counts)."""
+    that replaces the bag's CameraInfo (``--calibration``; its own mount then counts).
+    """
 
     config: BagConfig = field(default_factory=BagConfig)
     mount: Mount = field(default_factory=lambda: Mount(height_m=CameraConfig().height_m))  # the config's default
@@ -107,7 +108,8 @@ def _named(topic: str, types: Mapping[str, str], allowed: Sequence[str], where: 
 
 def _camera_candidates(images: Sequence[str], types: Mapping[str, str], side: str) -> list[str]:
     """Image topics of one side: named ``side``; a compressed copy (X/compressed beside X) and
-    processed images (when some are ``raw``: OPAL rectifies itself) left out."""
+    processed images (when some are ``raw``: OPAL rectifies itself) left out.
+    """
     found = [t for t in images if side in t.lower()]
     found = [t for t in found if not (types[t] == COMPRESSED_IMAGE and t.rsplit("/", 1)[0] in found)]
     raw = [t for t in found if "raw" in t.lower()]
@@ -116,7 +118,8 @@ def _camera_candidates(images: Sequence[str], types: Mapping[str, str], side: st
 
 def _info_for(image_topic: str, infos: Sequence[str], side: str) -> str | None:
     """The CameraInfo beside an image topic: the one of the longest namespace the image's
-    topic is in (``/stereo/left/camera_info`` for ``/stereo/left/image_raw``)."""
+    topic is in (``/stereo/left/camera_info`` for ``/stereo/left/image_raw``).
+    """
     inside = [t for t in infos if image_topic.startswith(t.rsplit("/", 1)[0] + "/")]
     if inside:
         return max(inside, key=len)
@@ -299,7 +302,8 @@ def image_from_message(message: Any, msgtype: str, where: str, size: tuple[int, 
 @dataclass(frozen=True, slots=True)
 class _Ref:
     """Where an image message is: its bag timestamp, its rank among the topic's messages at that
-    timestamp, and its header stamp."""
+    timestamp, and its header stamp.
+    """
 
     log_ns: int
     rank: int
@@ -451,7 +455,8 @@ class BagClip:
 
     def _rate(self, topic: str, times: list[int] | None) -> float | None:
         """Messages a second over the topic's own span (the bag's timestamps; no decoding; the
-        image topics' from their scan, so their data is read once)."""
+        image topics' from their scan, so their data is read once).
+        """
         if times is None:
             times = [log_ns for _, log_ns, _ in self._reader.messages(connections=self._connections[topic])]
         times = sorted(times)
@@ -498,7 +503,8 @@ class BagClip:
 
     def has(self, name: str) -> bool:
         """Whether the bag has what the clip file ``name`` would hold (odometry.csv: the legs'
-        JointState topic, imu.csv: an Imu topic; never truth.json)."""
+        JointState topic, imu.csv: an Imu topic; never truth.json).
+        """
         return {"odometry.csv": self.choice.legs, "imu.csv": self.choice.imu}.get(name) is not None
 
     def source_of(self, name: str) -> str:
@@ -556,7 +562,8 @@ class BagClip:
 
     def _log_table(self, topic: str, rows: list[tuple]) -> np.ndarray:
         """(stamp ns, bag time ns, values...) rows as (t_s, values...), sorted by stamp (the bag's
-        time when no message is stamped), repeated stamps left out, checked finite."""
+        time when no message is stamped), repeated stamps left out, checked finite.
+        """
         stamps = np.array([r[0] for r in rows], np.int64)
         if stamps.size > 1 and not stamps.any():
             stamps = np.array([r[1] for r in rows], np.int64)

@@ -15,7 +15,7 @@ import pytest
 
 from mapping.config import MapConfig, ZonesConfig
 from mapping.rockmap import RockMap
-from mapping.store import restore_checkpoint, save_checkpoint, write_json_atomic
+from mapping.store import restore_checkpoint, save_checkpoint
 from mapping.zones import Zone, closest_in_corridor, zone_of
 from tracking.config import TrackerConfig
 from tracking.models import Measurement, Pose

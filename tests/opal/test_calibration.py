@@ -84,8 +84,9 @@ def test_rectify_pair_wrong_size_raises():
     ],
 )
 def test_load_calibration_bad_content_names_file_and_key(tmp_path: Path, edit, match: str):
-    from opal.calibration import calibration_to_dict
     import yaml
+
+    from opal.calibration import calibration_to_dict
 
     data = calibration_to_dict(make_calibration())
     edit(data)

@@ -6,7 +6,6 @@ import struct
 import zlib
 from pathlib import Path
 
-
 PNG_COLOUR_TYPES = {1: 0, 2: 4, 3: 2}  # channels -> PNG colour type: gray, gray + alpha, RGB
 
 

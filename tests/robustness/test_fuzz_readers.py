@@ -11,13 +11,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from opal.app.config import load_config
 from opal.app.analyze import read_run
+from opal.app.config import load_config
+from opal.app.runtime import Runtime
 from opal.calibration import load_calibration
 from opal.clip import open_clip, read_imu, read_odometry, read_truth
 from opal.config import ConfigError
 from opal.status import FrameError, InputError
-from opal.app.runtime import Runtime
 from tests.helpers import make_calibration, write_clip
 
 RUNTIME = Runtime(make_calibration(), load_config())

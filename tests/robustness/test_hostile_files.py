@@ -13,7 +13,6 @@ import sys
 from contextlib import contextmanager
 from pathlib import Path
 
-import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -26,7 +25,12 @@ from opal.config import ConfigError
 from opal.safe_io import json_shape, loads_json, loads_yaml
 from opal.status import FrameError, InputError
 from tests.helpers import SMALL_SIZE, write_clip
-from tests.robustness.attacks import BILLION_LAUGHS, KILL_AT_FIRST_WRITE, billion_laughs_value, png_bomb
+from tests.robustness.attacks import (
+    BILLION_LAUGHS,
+    KILL_AT_FIRST_WRITE,
+    billion_laughs_value,
+    png_bomb,
+)
 
 CONFIG = load_config()
 SECRET = "root:x:0:0:THE-SECRET-LINE:/root:/bin/bash"

@@ -7,7 +7,14 @@ import pytest
 
 from tracking.association import assign, chi2_bound, implausible, mahalanobis_sq
 from tracking.config import TrackerConfig
-from tracking.models import Measurement, Pose, PoseDoubt, doubt_grown, landmark_filter, world_measurements
+from tracking.models import (
+    Measurement,
+    Pose,
+    PoseDoubt,
+    doubt_grown,
+    landmark_filter,
+    world_measurements,
+)
 from tracking.quality import average_nis, nis_band
 from tracking.tracker import SensorView, Tracker, TrackState
 

@@ -43,7 +43,16 @@ def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentP
 
 def run(args: argparse.Namespace, config: Config) -> int:
     """Plan, run, tabulate, plot. Exit 1 when a task failed."""
-    from opal.app.batch import parse_sweeps, parse_synth, plan_tasks, plot_results, run_batch, summary, sweep_points, write_results
+    from opal.app.batch import (
+        parse_sweeps,
+        parse_synth,
+        plan_tasks,
+        plot_results,
+        run_batch,
+        summary,
+        sweep_points,
+        write_results,
+    )
     from opal.app.config import load_config
     from opal.app.progress import progress_bar
     from opal.status import InputError

@@ -37,6 +37,7 @@ def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentP
 
 
 def cache_dir() -> Path:
+    """Where the demo's clip is cached: $XDG_CACHE_HOME/opal, or ~/.cache/opal."""
     return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "opal"
 
 

@@ -40,8 +40,8 @@ def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentP
 def run(args: argparse.Namespace, config: Config) -> int:
     """Export and say what was written."""
     from opal.app.progress import progress_bar
-    from opal.bag.writer import TOPICS, export_bag
     from opal.app.source import open_source
+    from opal.bag.writer import TOPICS, export_bag
 
     with open_source(args.clip, config) as clip:
         bar, progress = progress_bar("opal export", args.quiet)

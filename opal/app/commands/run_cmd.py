@@ -58,7 +58,6 @@ def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentP
 def run(args: argparse.Namespace, config: Config) -> int:
     """Run the clip; print a one-line summary."""
     from opal.app.runtime import run_clip
-
     from opal.status import InputError
 
     if not math.isfinite(args.log_offset_s):

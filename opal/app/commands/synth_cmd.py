@@ -8,6 +8,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+
 from opal.app.config import Config
 from opal.app.progress import progress_bar
 from opal.clip import StereoLayout, open_clip

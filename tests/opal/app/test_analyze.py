@@ -50,7 +50,6 @@ def _renders_in_chromium(html: Path, screenshot: Path) -> None:
     import subprocess
 
     import cv2
-    import numpy as np
 
     subprocess.run([chromium_or_skip(), "--headless", "--no-sandbox", "--disable-gpu", "--window-size=1000,3200",
                     f"--screenshot={screenshot}", html.resolve().as_uri()],
@@ -65,8 +64,8 @@ def test_analyze_a_file_that_is_no_report_is_a_clear_error(tmp_path: Path, capsy
     bad = tmp_path / "report.jsonl"
     bad.write_text('{"frame": 0}\nnot json\n')
     truth = tmp_path / "truth.json"
-    from tests.helpers import make_truth
     from opal.clip import write_truth
+    from tests.helpers import make_truth
 
     write_truth(make_truth(2), truth)
     assert main(["analyze", str(bad), "--truth", str(truth), "--out", str(tmp_path / "a")]) == 2

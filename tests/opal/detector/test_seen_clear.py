@@ -65,7 +65,7 @@ def test_a_dark_low_texture_rock_in_shade_in_the_path_is_detected(dark_rock_clip
         heights = {r.id: r.size_m[2] for r in truth.rocks}
         detector = Detector(clip.calibration, CONFIG.detector_settings())
         found = 0
-        for (frame, _t, pair), frame_truth in zip(clip.iter_pairs(), truth.frames):
+        for (_frame, _t, pair), frame_truth in zip(clip.iter_pairs(), truth.frames):
             result = detector.detect(pair.left, pair.right)
             match = match_frame(np.array([d.box_px for d in result.detections], float), frame_truth, heights,
                                 CountRule())

@@ -10,7 +10,14 @@ import pytest
 from mapping.frames import rover_camera_transform
 from opal.classify import ClusterPoints, first_dense_bin, measure_cluster
 from opal.cloud import StereoGeometry, distance_sigma_m, reproject_points, stereo_covariance
-from opal.cluster import box_iou, cluster_top_view, depth_gaps, image_silhouette, merge_split_clusters, suppress_boxes
+from opal.cluster import (
+    box_iou,
+    cluster_top_view,
+    depth_gaps,
+    image_silhouette,
+    merge_split_clusters,
+    suppress_boxes,
+)
 from opal.config import (
     ClassifyConfig,
     ClusterConfig,
@@ -19,6 +26,7 @@ from opal.config import (
     RoiConfig,
     StereoConfig,
 )
+from opal.detector import _base_visibility, _box_over_shaded_face, _box_to_view_edges
 from opal.ground import (
     AttitudePrior,
     expected_plane,
@@ -26,12 +34,17 @@ from opal.ground import (
     local_ground_offset,
     recover_obstacles,
 )
-from opal.detector import _base_visibility, _box_over_shaded_face, _box_to_view_edges
 from opal.noise import estimate_noise, texture_snr
 from opal.preprocess import preprocess_image, to_gray
 from opal.roi import Roi, find_horizon_row, select_roi
-from opal.stereo import (Disparity, StereoMatcher, discontinuity_radius_px, restore_rock_tops, texture_strength,
-                         textured_mask)
+from opal.stereo import (
+    Disparity,
+    StereoMatcher,
+    discontinuity_radius_px,
+    restore_rock_tops,
+    texture_strength,
+    textured_mask,
+)
 
 H, W = 480, 640
 GEOMETRY = StereoGeometry(focal_px=502.0, cx_px=319.5, cy_px=239.5, baseline_m=0.04,

@@ -9,7 +9,6 @@ import pytest
 
 from opal.synth.config import SynthConfig
 from opal.synth.faults import FAULTS, add_dust, add_sky_glitch, parse_faults
-from opal.synth.render import CameraModel, area_mean
 from opal.synth.motion import (
     DT_S,
     Segment,
@@ -20,6 +19,7 @@ from opal.synth.motion import (
     on_log_clock,
     plan_length_frames,
 )
+from opal.synth.render import CameraModel, area_mean
 from opal.synth.rocks import RockSpec, make_rock_shape, place_rock
 from opal.synth.scenarios import PEBBLE_MAX_HEIGHT_M, SCENARIOS, build_scenario
 from opal.synth.terrain import Crater, TerrainSpec, make_terrain

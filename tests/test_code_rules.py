@@ -1,0 +1,36 @@
+"""The project's code rules, run with the tests (bin/test, .ci/run): lint and DESIGN.md's import rules."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import tomllib
+
+ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+
+
+def _run(tool: str, *args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([str(BIN / tool), *args], cwd=ROOT, capture_output=True, text=True, check=False)
+
+
+def test_ruff_check_finds_nothing():
+    result = _run("ruff", "check", "--no-cache", ".")
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_import_contracts_are_kept():
+    result = _run("lint-imports", "--no-cache")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "0 broken" in result.stdout
+
+
+def test_per_frame_contract_lists_every_per_frame_module():
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
+    per_frame = next(c for c in config["contracts"] if "per-frame" in c["name"])
+    offline = {"app", "synth", "__init__"}
+    modules = {f"opal.{p.stem}" for p in (ROOT / "opal").iterdir()
+               if (p.suffix == ".py" or (p.is_dir() and (p / "__init__.py").exists())) and p.stem not in offline}
+    assert set(per_frame["source_modules"]) == modules
