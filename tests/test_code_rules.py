@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import subprocess
 import sys
 from pathlib import Path
@@ -34,3 +35,14 @@ def test_per_frame_contract_lists_every_per_frame_module():
     modules = {f"opal.{p.stem}" for p in (ROOT / "opal").iterdir()
                if (p.suffix == ".py" or (p.is_dir() and (p / "__init__.py").exists())) and p.stem not in offline}
     assert set(per_frame["source_modules"]) == modules
+
+
+def test_every_pytest_raises_matches_its_message():
+    missing = []
+    for path in sorted((ROOT / "tests").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "raises"
+                    and isinstance(node.func.value, ast.Name) and node.func.value.id == "pytest"
+                    and not any(k.arg == "match" for k in node.keywords)):
+                missing.append(f"{path.relative_to(ROOT)}:{node.lineno}")
+    assert not missing, missing

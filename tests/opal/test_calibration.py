@@ -117,6 +117,6 @@ def test_mount_rejects_nan():
 
 def test_stereo_calibration_arrays_are_read_only():
     calibration = make_calibration()
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="read-only"):
         calibration.K_left[0, 0] = 1.0
     assert isinstance(calibration, StereoCalibration)

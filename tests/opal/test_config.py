@@ -130,6 +130,12 @@ def test_load_config_fuzzed_sections_only_raise_config_error(tmp_path_factory, d
     path = tmp_path_factory.mktemp("cfg") / "fuzz.yaml"
     path.write_text(yaml.safe_dump(data), encoding="utf-8")
     try:
-        load_config(path)
+        config = load_config(path)
     except ConfigError as exc:
         assert str(exc).split(":")[0].split(".")[0] in data
+        return
+    # loaded: every key given was a known one, and the config holds the value given for it
+    for section, values in data.items():
+        assert "bogus" not in values
+        for key, value in values.items():
+            assert getattr(getattr(config, section), key) == value, (section, key)

@@ -14,9 +14,8 @@ from opal.app.cli import main
 
 
 def test_main_version(capsys):
-    with pytest.raises(SystemExit) as info:
+    with pytest.raises(SystemExit, match="^0$"):
         main(["--version"])
-    assert info.value.code == 0
     assert capsys.readouterr().out.strip() == f"opal {__version__}"
 
 
@@ -28,7 +27,7 @@ def test_main_no_command_prints_help(capsys):
 
 @pytest.mark.parametrize("command", ["config", "inspect", "synth", "export", "run", "reconstruct"])
 def test_every_command_help_has_an_example(capsys, command):
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit, match="^0$"):
         main([command, "--help"])
     assert "example:" in capsys.readouterr().out
 

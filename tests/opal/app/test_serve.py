@@ -16,13 +16,15 @@ from pathlib import Path
 
 import cv2
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from opal.app.client import Client, stream_clip
 from opal.app.config import load_config
 from opal.app.protocol import (
+    PREFIX,
     REPLIES,
+    REQUESTS,
     ConnectionClosed,
     ProtocolError,
     encode,
@@ -200,6 +202,7 @@ frame_headers = st.fixed_dictionaries({"type": st.just("frame")}, optional={
 
 
 @FUZZ
+@example(data=encode({"type": "status"}, b"xy"))
 @given(data=st.binary(max_size=300))
 def test_fuzzed_bytes_on_the_wire_give_only_protocol_errors(data):
     a, b = socket.socketpair()
@@ -208,9 +211,15 @@ def test_fuzzed_bytes_on_the_wire_give_only_protocol_errors(data):
         a.sendall(data)
         a.shutdown(socket.SHUT_WR)
         try:
-            read_message(b, max_header_bytes=200, max_message_bytes=250)
+            header, payload = read_message(b, max_header_bytes=200, max_message_bytes=250)
         except (ProtocolError, ConnectionClosed):
-            pass
+            return  # refused: the only outcome for bytes that are not one whole message
+    # accepted: the bytes began with one whole message within the caps, read exactly
+    header_bytes, payload_bytes = PREFIX.unpack(data[:PREFIX.size])
+    assert 0 < header_bytes <= 200 and PREFIX.size + header_bytes + payload_bytes <= 250
+    assert header["type"] in REQUESTS
+    start = PREFIX.size + header_bytes
+    assert payload == data[start:start + payload_bytes]
 
 
 @FUZZ

@@ -78,7 +78,7 @@ def test_preprocess_image_gray_uint8_and_stretches_low_contrast():
 
 
 def test_to_gray_rejects_other_shapes():
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"image must be \(H, W\) or \(H, W, 3\), got shape \(4, 4, 2\)"):
         to_gray(np.zeros((4, 4, 2), np.uint8))
 
 
@@ -141,7 +141,7 @@ def test_stereo_matcher_keeps_untextured_pixels_invalid_not_zero():
 
 
 def test_stereo_matcher_rejects_mismatched_pair():
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"right must match left \(10, 10\) uint8, got \(10, 12\) uint8"):
         StereoMatcher(StereoConfig()).compute(np.zeros((10, 10), np.uint8), np.zeros((10, 12), np.uint8))
 
 
@@ -304,7 +304,7 @@ def test_recover_obstacles_keeps_a_face_and_drops_scattered_pixels():
     kept = recover_obstacles(d, candidates, GEOMETRY, min_area_m2=0.0015, config=GroundConfig())
     assert kept[250:350, 300:360].all()  # the whole near face: not cut in half
     assert not kept[rows, cols].any()
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="disparity_px .* and candidates .* differ"):
         recover_obstacles(d[:10], candidates, GEOMETRY, min_area_m2=0.0015, config=GroundConfig())
 
 
@@ -336,7 +336,7 @@ def test_points_outside_the_top_view_grid_belong_to_no_cluster():
 
 
 def test_cluster_top_view_rejects_unequal_inputs():
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"lateral_m and disparity_px must be \(N,\) alike"):
         cluster_top_view(np.zeros(3), np.zeros(4), config=ClusterConfig())
 
 
@@ -432,7 +432,7 @@ def test_first_dense_bin_skips_sparse_outliers():
     values = np.concatenate([[0.2, 0.25], np.full(150, 1.0) + np.linspace(0, 0.02, 150)])
     assert first_dense_bin(values, bin_m=0.02, min_points=100) == pytest.approx(1.0, abs=0.021)
     assert first_dense_bin(np.array([1.0, 2.0]), bin_m=0.02, min_points=100) == pytest.approx(1.05)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="values_m must not be empty"):
         first_dense_bin(np.zeros(0), bin_m=0.02, min_points=1)
 
 
