@@ -24,11 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from mapping.store import restore_tracker, snapshot_tracker, tracker_from_dict
 from opal.app.client import clip_requests
 from opal.app.config import load_config
 from opal.app.serve import Service
 from opal.calibration import ideal_calibration
+from tracking.state import restore_tracker, snapshot_tracker, tracker_from_dict
 
 
 def tracks(n: int) -> list[dict]:

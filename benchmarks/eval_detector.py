@@ -17,7 +17,7 @@ import sys
 import time
 
 from opal.app.config import load_config
-from opal.app.evaluate import DetectorScore, score_detector
+from opal.app.scoring.detection import DetectorScore, score_detector
 from opal.status import InputError
 
 

@@ -12,7 +12,7 @@ as `opal run CLIP` does, and its report lines are scored against its truth:
   a rock of the other class is neither a hit nor a false positive; the false positives are the
   same for both classes);
 - unsafe frames (the report less severe than the truth's zone) and false stops (stop, danger or
-  blind reported while the truth is clear), as opal analyze counts them (opal.app.analyze), the
+  blind reported while the truth is clear), as opal analyze counts them (opal.app.scoring.analysis), the
   false stops also as a share of the truly clear frames; and the frames reported `unknown`;
 - the same per bin of each factor the scenes drew (truth.json's extra.factors): scene factors
   (sun, sky, exposure, ...) bin whole clips; rock factors (albedo, texture, shape, distance,
@@ -38,7 +38,10 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from opal.app.report import FrameReport
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -89,13 +92,14 @@ def _labels(bins: list) -> list[str]:
     return [b[0] if isinstance(b, tuple) else str(b) for b in bins]
 
 
-def score_clip(reports: list[dict[str, Any]], truth) -> dict[str, Any]:
+def score_clip(reports: list[FrameReport], truth) -> dict[str, Any]:
     """One clip's records: its factors, each counted rock-frame, each false positive, each frame's zones.
 
     JSON-ready: the workers send it back and ``--json`` keeps it.
     """
-    from opal.app.analyze import distance_band, is_false_stop, is_unsafe
-    from opal.app.scoring import CountRule, match_frame
+    from opal.app.scoring.analysis import is_false_stop, is_unsafe
+    from opal.app.scoring.bands import distance_band
+    from opal.app.scoring.matching import CountRule, match_frame
 
     factors = truth.extra.get("factors")
     if factors is None:
@@ -111,24 +115,24 @@ def score_clip(reports: list[dict[str, Any]], truth) -> dict[str, Any]:
     rule = CountRule()
     rock_frames, false_positives, frames = [], [], []
     for report in reports:
-        frame = by_frame.get(report["frame"])
+        frame = by_frame.get(report.frame)
         if frame is None:
             continue
-        detections = report["detections"]
-        match = match_frame([d["box_px"] for d in detections], frame, heights, rule)
+        detections = report.detections
+        match = match_frame([d.box_px for d in detections], frame, heights, rule)
         distances = {r.id: r.distance_m for r in frame.rocks}
         found = {rock_id for _, rock_id in match.true_positives}
         for rock_id in (*found, *match.missed):
             rock_frames.append([frame.frame, rock_id, distances[rock_id], rock_id in found])
         for i in match.false_positives:  # scored where opal analyze scores them: reported 0.3-2 m
-            if distance_band(detections[i]["distance_m"]) is not None:
-                false_positives.append([frame.frame, detections[i]["distance_m"], 100 * detections[i]["height_m"]])
-        closest = report["closest"]
-        frames.append({"frame": frame.frame, "true_zone": frame.zone, "zone": report["zone"], "code": report["code"],
-                       "unsafe": is_unsafe(frame.zone, report["zone"]),
-                       "false_stop": is_false_stop(frame.zone, report["zone"]),
+            if distance_band(detections[i].distance_m) is not None:
+                false_positives.append([frame.frame, detections[i].distance_m, 100 * detections[i].height_m])
+        closest = report.closest
+        frames.append({"frame": frame.frame, "true_zone": frame.zone, "zone": report.zone, "code": report.code,
+                       "unsafe": is_unsafe(frame.zone, report.zone),
+                       "false_stop": is_false_stop(frame.zone, report.zone),
                        "true_closest": None if frame.closest is None else [frame.closest.id, frame.closest.distance_m],
-                       "reported_distance_m": None if closest is None else closest["distance_m"]})
+                       "reported_distance_m": None if closest is None else closest.distance_m})
     return {"scene": scene, "rocks": {str(k): v for k, v in rocks.items()}, "rock_frames": rock_frames,
             "false_positives": false_positives, "frames": frames}
 
@@ -231,8 +235,8 @@ def summarize(clips: list[dict[str, Any]]) -> dict[str, Any]:
 
 def _run(clip: str, overrides: list[str], report: str) -> tuple[str, dict[str, Any], float]:
     """Run one clip through the on-rover loop and score it (a worker process)."""
-    from opal.app.analyze import read_run
     from opal.app.config import load_config
+    from opal.app.report import read_reports
     from opal.app.runtime import run_clip
     from opal.clip import open_clip
 
@@ -241,7 +245,7 @@ def _run(clip: str, overrides: list[str], report: str) -> tuple[str, dict[str, A
     run_clip(clip, config, report, tracking=True)
     with open_clip(clip) as opened:
         truth = opened.read_truth()
-    return clip, score_clip(read_run(report), truth), time.perf_counter() - start
+    return clip, score_clip(read_reports(report), truth), time.perf_counter() - start
 
 
 def dev_test_gap(results: dict[str, dict[str, Any]]) -> dict[str, float | None] | None:

@@ -17,7 +17,7 @@ import sys
 import numpy as np
 
 from opal.app.config import load_config
-from opal.app.evaluate import DetectorScore, score_detector
+from opal.app.scoring.detection import DetectorScore, score_detector
 
 OPTIONS = {  # name: overrides of the default configuration
     "default (SGBM_3WAY, WLS, crop, grid)": [],

@@ -76,6 +76,16 @@ def stereo_covariance(point_camera_m: np.ndarray, geometry: StereoGeometry, *, k
     return J @ S @ J.T + point_sigma_m**2 * np.eye(3)
 
 
+def stereo_sigma_m(distance_m, focal_baseline: float, *, k_px: float, point_sigma_m: float = 0.0):
+    """The stereo error curve: sqrt((k z^2 / (f b))^2 + point_sigma^2) (thesis eq. 7.3 plus a floor).
+
+    Args:
+        distance_m: Depth z, metres: a float or an array of any shape (the result has its shape).
+        focal_baseline: f b, pixels x metres.
+    """
+    return np.hypot(k_px * distance_m**2 / focal_baseline, point_sigma_m)
+
+
 def distance_sigma_m(distance_m: float, geometry: StereoGeometry, *, k_px: float, point_sigma_m: float = 0.0) -> float:
-    """The stereo error curve: sqrt((k z^2 / (f b))^2 + point_sigma^2) (thesis eq. 7.3 plus a floor)."""
-    return float(np.hypot(k_px * distance_m**2 / geometry.focal_baseline, point_sigma_m))
+    """The stereo error curve (:func:`stereo_sigma_m`) of a distance seen through ``geometry``."""
+    return float(stereo_sigma_m(distance_m, geometry.focal_baseline, k_px=k_px, point_sigma_m=point_sigma_m))

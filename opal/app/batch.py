@@ -170,9 +170,10 @@ def run_task(task: Task) -> dict[str, Any]:
         return {**json.loads(done.read_text(encoding="utf-8")), "skipped": True}
     row: dict[str, Any] = {"clip": task.clip, "overrides": list(task.overrides), "key": task.key}
     try:
-        from opal.app.analyze import analyze, read_run, score_map
         from opal.app.config import load_config
         from opal.app.reconstruct import reconstruct
+        from opal.app.report import read_reports
+        from opal.app.scoring.analysis import analyze, score_map
         from opal.clip import read_truth
 
         config = load_config(task.config_path, task.overrides)
@@ -183,7 +184,7 @@ def run_task(task: Task) -> dict[str, Any]:
             _synthesize(task.synth, clip, config)
         data = reconstruct(clip, out, config)
         truth = read_truth(clip / "truth.json")
-        metrics = analyze(read_run(out / "report.jsonl"), truth, config)
+        metrics = analyze(read_reports(out / "report.jsonl"), truth, config)
         metrics["map"] = score_map(data, truth, obstacle_height_m=config.classify.obstacle_height_m)
         (out / "metrics.json").write_text(json.dumps(metrics), encoding="utf-8")
         row.update(status="ok", **{name: _get(metrics, path) for name, (path, _) in METRICS.items()})

@@ -15,7 +15,9 @@ from typing import Any
 import cv2
 import numpy as np
 
+from mapping.zones import Zone
 from opal.app.config import Config
+from opal.app.report import FrameReport, read_reports
 from opal.app.runtime import run_clip
 from tracking.models import rock_footprint
 
@@ -24,8 +26,8 @@ MAP_MIN_SPAN_M = 1.0  # and at least this much on each axis
 VOXEL_M = 0.005
 OUTLIER_NEIGHBOURS = 20
 OUTLIER_STD_RATIO = 2.0
-BANNER = {"clear": (60, 160, 60), "stop": (0, 190, 255), "danger": (0, 90, 255), "blind": (40, 40, 220),
-          "unknown": (128, 128, 128)}  # BGR
+BANNER = {Zone.CLEAR.value: (60, 160, 60), Zone.STOP.value: (0, 190, 255), Zone.DANGER.value: (0, 90, 255),
+          Zone.BLIND.value: (40, 40, 220), Zone.UNKNOWN.value: (128, 128, 128)}  # BGR
 
 
 @dataclass(slots=True)
@@ -189,8 +191,8 @@ def _reconstruct(clip, out: Path, config: Config, *, progress, rerun: Path | Non
         T = frame_pose.pose.T_world_rover
         trajectory.append([float(T[0, 3]), float(T[1, 3]), float(math.atan2(T[1, 0], T[0, 0]))])
         if result is not None:
-            for detection, entry in zip(result.detections, report["detections"]):
-                track_id = entry["track_id"]
+            for detection, entry in zip(result.detections, report.detections):
+                track_id = entry.track_id
                 if track_id is None or detection.points_rover_m.shape[0] == 0:
                     continue
                 rock = evidence.setdefault(track_id, RockPoints())
@@ -205,13 +207,13 @@ def _reconstruct(clip, out: Path, config: Config, *, progress, rerun: Path | Non
         summary = run_clip(clip, config, out / "report.jsonl", progress=progress, on_frame=on_frame)
     finally:
         video.close()
-    final = json.loads((out / "report.jsonl").read_text().splitlines()[-1])
-    believed = {t["id"]: t for t in final["tracks"] if t["state"] != "tentative"}
+    final = read_reports(out / "report.jsonl")[-1]
+    believed = {t.id: t for t in final.tracks if t.state != "tentative"}
     rocks, clouds = [], []
     for rock_id, track in believed.items():
         if rock_id not in evidence:
             continue
-        fused = fuse_rock(rock_id, evidence[rock_id], front_m=np.array(track["position_m"]),
+        fused = fuse_rock(rock_id, evidence[rock_id], front_m=np.array(track.position_m),
                           width_m=evidence[rock_id].width_m)
         if fused is not None:
             rocks.append(fused[0])
@@ -222,7 +224,7 @@ def _reconstruct(clip, out: Path, config: Config, *, progress, rerun: Path | Non
         log.close()
     data = {"format": "opal-map/1", "clip": str(clip.path), "clip_name": clip.info.name, "frames": summary.frames,
             "rocks": [r.to_dict() for r in rocks], "trajectory": trajectory,
-            "tracks": final["tracks"], "zones": list(summary.zones), "codes": summary.codes}
+            "tracks": final.to_dict()["tracks"], "zones": list(summary.zones), "codes": summary.codes}
     (out / "map.json").write_text(json.dumps(data, indent=1))
     draw_map(out / "map.png", data, config)
     return data
@@ -246,36 +248,36 @@ def write_ply(path: Path, clouds: list[tuple[int, np.ndarray]]) -> None:
     o3d.io.write_point_cloud(str(path), cloud)
 
 
-def annotate(pair, report: dict[str, Any], size: tuple[int, int]) -> np.ndarray:
+def annotate(pair, report: FrameReport, size: tuple[int, int]) -> np.ndarray:
     """The left image with the frame's boxes, track ids and distances, and a zone banner."""
     from opal.status import FrameError
 
     w, h = size
     if isinstance(pair, FrameError) or pair is None:
         image = np.zeros((h, w, 3), np.uint8)
-        cv2.putText(image, f"frame {report['frame']}: {report['message'][:60]}", (10, h // 2),
+        cv2.putText(image, f"frame {report.frame}: {report.message[:60]}", (10, h // 2),
                     cv2.FONT_HERSHEY_SIMPLEX, 0.45, (200, 200, 200), 1, cv2.LINE_AA)
     else:
         image = pair.left if pair.left.ndim == 3 else cv2.cvtColor(pair.left, cv2.COLOR_GRAY2BGR)
         image = image.copy()
-    states = {t["id"]: t["state"] for t in report["tracks"]}
-    for d in report["detections"]:
-        x0, y0, x1, y1 = d["box_px"]
-        state = states.get(d["track_id"], "")
+    states = {t.id: t.state for t in report.tracks}
+    for d in report.detections:
+        x0, y0, x1, y1 = d.box_px
+        state = states.get(d.track_id, "")
         colour = (0, 220, 255) if state == "confirmed" else (160, 160, 160)
         cv2.rectangle(image, (x0, y0), (x1, y1), colour, 1)
-        label = f"#{d['track_id']} {d['distance_m']:.2f} m" if d["track_id"] else f"{d['distance_m']:.2f} m"
+        label = f"#{d.track_id} {d.distance_m:.2f} m" if d.track_id else f"{d.distance_m:.2f} m"
         cv2.putText(image, label, (x0, max(y0 - 4, 10)), cv2.FONT_HERSHEY_SIMPLEX, 0.4, colour, 1, cv2.LINE_AA)
-    zone = report["zone"]
+    zone = report.zone
     cv2.rectangle(image, (0, 0), (w, 22), BANNER.get(zone, (128, 128, 128)), -1)
-    closest = report["closest"]
-    text = f"frame {report['frame']}  {zone.upper()}"
+    closest = report.closest
+    text = f"frame {report.frame}  {zone.upper()}"
     if closest:
-        seen = "in view" if closest["in_view"] else "from memory"
-        text += (f"  closest #{closest['track_id']} {closest['distance_m']:.2f} +- "
-                 f"{closest['distance_sigma_m']:.2f} m ({seen})")
-    if report["code"]:
-        text += f"  code {report['code']}"
+        seen = "in view" if closest.in_view else "from memory"
+        text += (f"  closest #{closest.track_id} {closest.distance_m:.2f} +- "
+                 f"{closest.distance_sigma_m:.2f} m ({seen})")
+    if report.code:
+        text += f"  code {report.code}"
     cv2.putText(image, text, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
     return image
 

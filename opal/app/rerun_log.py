@@ -29,9 +29,11 @@ from typing import Any
 import cv2
 import numpy as np
 
+from mapping.zones import Zone
+from opal.app.report import FrameReport
 from opal.status import FrameError, InputError
 
-ZONE_LEVELS = {"clear": 0, "stop": 1, "danger": 2, "blind": 3, "unknown": 4}
+ZONE_LEVELS = {zone.value: level for level, zone in enumerate(Zone)}  # clear 0 .. blind 3, unknown 4
 STATE_COLOURS = {"confirmed": (255, 170, 0), "lost": (220, 60, 60), "tentative": (160, 160, 160)}  # RGB
 ENTITIES = ("camera/left", "camera/left/detections", "camera/disparity", "world/rocks", "world/rover",
             "world/trajectory", "plots/zone", "plots/closest_m", "plots/closest_near_m", "status")
@@ -62,40 +64,40 @@ class RerunLog:
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         self.trajectory: list[list[float]] = []
 
-    def on_frame(self, report: dict[str, Any], pair, result, frame_pose) -> None:
+    def on_frame(self, report: FrameReport, pair, result, frame_pose) -> None:
         """Log one frame (the ``on_frame`` hook of :func:`opal.app.runtime.run_clip`)."""
         rr, rec = self.rr, self.rec
-        rec.set_time("frame", sequence=int(report["frame"]))
-        rec.set_time("time", duration=float(report["t_s"]))
+        rec.set_time("frame", sequence=int(report.frame))
+        rec.set_time("time", duration=float(report.t_s))
         if pair is not None and not isinstance(pair, FrameError):
             left = pair.left if pair.left.ndim == 2 else cv2.cvtColor(pair.left, cv2.COLOR_BGR2RGB)
             rec.log("camera/left", rr.Image(left).compress(jpeg_quality=JPEG_QUALITY))
-        detections = report["detections"]
+        detections = report.detections
         rec.log("camera/left/detections", rr.Boxes2D(
-            array=np.array([d["box_px"] for d in detections], np.float32).reshape(-1, 4),
+            array=np.array([d.box_px for d in detections], np.float32).reshape(-1, 4),
             array_format=rr.Box2DFormat.XYXY,
-            labels=[(f"#{d['track_id']} " if d["track_id"] else "") + f"{d['distance_m']:.2f} m" for d in detections]))
+            labels=[(f"#{d.track_id} " if d.track_id else "") + f"{d.distance_m:.2f} m" for d in detections]))
         if result is not None and result.disparity is not None:
             rec.log("camera/disparity", rr.Image(self._coloured(result.disparity.disparity_px))
                     .compress(jpeg_quality=JPEG_QUALITY))
-        tracks = report["tracks"]
+        tracks = report.tracks
         rec.log("world/rocks", rr.Ellipsoids3D(
-            centers=np.array([t["position_m"] for t in tracks], np.float32).reshape(-1, 3),
-            half_sizes=np.array([[max(2 * s, 0.005) for s in t["sigma_m"]] for t in tracks], np.float32).reshape(-1, 3),
-            colors=[STATE_COLOURS.get(t["state"], (160, 160, 160)) for t in tracks],
-            labels=[f"#{t['id']} {t['state']}" for t in tracks]))
+            centers=np.array([t.position_m for t in tracks], np.float32).reshape(-1, 3),
+            half_sizes=np.array([[max(2 * s, 0.005) for s in t.sigma_m] for t in tracks], np.float32).reshape(-1, 3),
+            colors=[STATE_COLOURS.get(t.state, (160, 160, 160)) for t in tracks],
+            labels=[f"#{t.id} {t.state}" for t in tracks]))
         T = frame_pose.pose.T_world_rover
         rec.log("world/rover", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
         self.trajectory.append([float(v) for v in T[:3, 3]])
         rec.log("world/trajectory", rr.LineStrips3D([self.trajectory]))
-        rec.log("plots/zone", rr.Scalars([ZONE_LEVELS.get(report["zone"], 4)]))
-        closest = report["closest"]
+        rec.log("plots/zone", rr.Scalars([ZONE_LEVELS.get(report.zone, 4)]))
+        closest = report.closest
         if closest is not None:
-            rec.log("plots/closest_m", rr.Scalars([closest["distance_m"]]))
-            rec.log("plots/closest_near_m", rr.Scalars([closest["distance_m"] - 2 * closest["distance_sigma_m"]]))
-        level = {"ok": "INFO", "degraded": "WARN"}.get(report["status"], "ERROR")
-        rec.log("status", rr.TextLog(f"frame {report['frame']}: code {report['code']} {report['status']}"
-                                     + (f": {report['message']}" if report["message"] else ""), level=level))
+            rec.log("plots/closest_m", rr.Scalars([closest.distance_m]))
+            rec.log("plots/closest_near_m", rr.Scalars([closest.distance_m - 2 * closest.distance_sigma_m]))
+        level = {"ok": "INFO", "degraded": "WARN"}.get(report.status, "ERROR")
+        rec.log("status", rr.TextLog(f"frame {report.frame}: code {report.code} {report.status}"
+                                     + (f": {report.message}" if report.message else ""), level=level))
 
     def log_map(self, rocks: list[dict[str, Any]], clouds: list[tuple[int, np.ndarray]]) -> None:
         """Log the reconstructed map (static): each rock's box and its fused points."""

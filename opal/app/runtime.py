@@ -18,6 +18,7 @@ from mapping.rockmap import RockMap
 from mapping.zones import Zone, clear_distance_m, closest_in_corridor, zone_of
 from opal.app.config import Config
 from opal.app.pipeline import measurement_of, sensor_view
+from opal.app.report import FrameReport, make_report
 from opal.calibration import StereoCalibration
 from opal.clip import StereoPair
 from opal.cloud import distance_sigma_m
@@ -70,7 +71,7 @@ class Runtime:
                                                      point_sigma_m=error.point_sigma_m))
 
     def process(self, frame: int, t_s: float, pair: StereoPair | FrameError, frame_pose: FramePose
-                ) -> tuple[dict[str, Any], DetectionResult | None]:
+                ) -> tuple[FrameReport, DetectionResult | None]:
         """Detect, track, map and report one frame. Never raises for a bad frame."""
         start = time.perf_counter()
         result = None
@@ -112,25 +113,10 @@ class Runtime:
         state.zone = zone.value
         timings = {name: round(getattr(result.timings_ms, name), 2) for name in STAGES} if result else {}
         timings["total"] = round(1000.0 * (time.perf_counter() - start), 2)
-        report = {
-            "frame": frame, "t_s": t_s, "status": status_word(code), "code": int(code), "message": message,
-            "closest": None if closest is None else {
-                "track_id": closest.track_id or None, "distance_m": round(closest.distance_m, 4),
-                "distance_sigma_m": round(closest.distance_sigma_m, 4), "lateral_m": round(closest.lateral_m, 4),
-                "height_m": round(closest.height_m, 4), "width_m": round(closest.width_m, 4),
-                "in_view": closest.in_view},
-            "zone": zone.value,
-            "corridor_verified_m": round(verified_m, 3),
-            "detections": [{"box_px": list(d.box_px), "distance_m": round(d.distance_m, 4),
-                            "lateral_m": round(d.lateral_m, 4), "height_m": round(d.height_m, 4),
-                            "track_id": track_id}
-                           for d, track_id in zip(detections, track_ids)],
-            "tracks": [{"id": t.id, "state": t.state.value, "position_m": [round(v, 4) for v in t.position_m],
-                        "sigma_m": [round(float(math.sqrt(max(v, 0.0))), 4) for v in np.diag(t.covariance_m2)],
-                        "hits": t.stats.hits, "misses": t.misses} for t in (self.tracker.tracks if self.tracking else ())],
-            "pose": pose_block(pose),
-            "timing_ms": timings,
-        }
+        report = make_report(frame=frame, t_s=t_s, status=status_word(code), code=int(code), message=message,
+                             closest=closest, zone=zone.value, verified_m=verified_m, detections=detections,
+                             track_ids=track_ids, tracks=self.tracker.tracks if self.tracking else (), pose=pose,
+                             timing_ms=timings)
         return report, result
 
     def save(self, path, **extra: Any) -> None:
@@ -190,16 +176,6 @@ def _detections_as_rocks(detections, pose: Pose) -> tuple:
                          first_seen_t_s=0.0, last_seen_t_s=0.0, hits=1, misses=0, in_view=True,
                          doubt=PoseDoubt.of(pose))
                  for d in detections)
-
-
-def pose_block(pose: Pose) -> dict[str, float]:
-    """The report's pose: world position and heading, and their sigmas (the world: the first frame)."""
-    T, cov = pose.T_world_rover, pose.position_covariance_m2
-    return {"x_m": round(float(T[0, 3]), 4), "y_m": round(float(T[1, 3]), 4),
-            "yaw_rad": round(float(math.atan2(T[1, 0], T[0, 0])), 5),
-            "x_sigma_m": round(math.sqrt(max(float(cov[0, 0]), 0.0)), 4),
-            "y_sigma_m": round(math.sqrt(max(float(cov[1, 1]), 0.0)), 4),
-            "yaw_sigma_rad": round(math.sqrt(pose.yaw_variance_rad2), 5)}
 
 
 def pose_unknown(note: str = NO_ODOMETRY) -> FramePose:
@@ -295,7 +271,6 @@ def run_clip(clip_path, config: Config, report_path, *, resume: bool = False, st
         calibration: A calibration.yaml replacing a bag's CameraInfo (bags only).
         log_offset_s: Added to the odometry and IMU logs' times: the logs' clock on the camera's.
     """
-    import json
     import os
     from contextlib import nullcontext
     from pathlib import Path
@@ -329,10 +304,10 @@ def run_clip(clip_path, config: Config, report_path, *, resume: bool = False, st
                     continue
                 frame_pose = odometry.pose_at(t_s) if odometry is not None else no_pose
                 report, result = runtime.process(frame, t_s, pair, frame_pose)
-                out.write(json.dumps(report) + "\n")
+                out.write(report.to_json() + "\n")
                 out.flush()
-                codes[report["code"]] = codes.get(report["code"], 0) + 1
-                zones.append(report["zone"])
+                codes[report.code] = codes.get(report.code, 0) + 1
+                zones.append(report.zone)
                 if done % every == 0 or done == total:
                     os.fsync(out.fileno())  # the report is on disk before a checkpoint says it is
                     runtime.save(state_path, clip=record)

@@ -30,7 +30,6 @@ from typing import Any
 import numpy as np
 
 from mapping.odometry import Odometry, OdometryState
-from mapping.store import TrackerSnapshot, restore_tracker, snapshot_tracker
 from opal import __version__
 from opal.app.config import Config
 from opal.app.protocol import (
@@ -46,6 +45,7 @@ from opal.app.runtime import Runtime, RuntimeState
 from opal.calibration import StereoCalibration
 from opal.clip import frame_rows_problem, log_rows_problem
 from opal.status import InputError, StatusCode
+from tracking.state import TrackerSnapshot, restore_tracker, snapshot_tracker
 
 log = logging.getLogger(__name__)
 LOGS = ("odometry", "imu")  # a request's rows: legs (t, left, right), IMU (t, gyro xyz, accel xyz)
@@ -206,7 +206,7 @@ class Service:
             for name, rows in (("odometry", legs), ("imu", imu)):
                 if rows.shape[0]:
                     self.last_rows[name] = rows[-1].copy()
-            reply = {"type": "report", "report": report}
+            reply = {"type": "report", "report": report.to_dict()}
             encode(reply)  # a report that cannot be sent is not kept either
             if self.frames % self.config.serve.checkpoint_every_frames == 0:
                 saving = True

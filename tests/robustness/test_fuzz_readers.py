@@ -11,8 +11,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from opal.app.analyze import read_run
 from opal.app.config import load_config
+from opal.app.report import read_reports
 from opal.app.runtime import Runtime
 from opal.calibration import load_calibration
 from opal.clip import open_clip, read_imu, read_odometry, read_truth
@@ -102,7 +102,7 @@ def test_report_jsonl(tmp_path: Path, lines):
     path = tmp_path / "report.jsonl"
     path.write_text("\n".join(line.replace("\n", " ") for line in lines))
     try:
-        read_run(path)
+        read_reports(path)
     except ValueError as exc:
         assert "report.jsonl" in str(exc)
 

@@ -16,12 +16,12 @@ from hypothesis import strategies as st
 
 from mapping.odometry import Odometry
 from mapping.rockmap import RockMap
-from mapping.store import tracker_from_dict
 from opal.app.client import clip_requests
 from opal.app.config import load_config
 from opal.app.runtime import Runtime
 from opal.app.serve import Service, compare_reports
 from tests.helpers import make_calibration, write_clip
+from tracking.state import tracker_from_dict
 from tracking.tracker import Tracker
 
 CONFIG = load_config()

@@ -43,11 +43,11 @@ def run(args: argparse.Namespace, config: Config) -> int:
         import trackeval.metrics  # noqa: F401 - checked first: the tracking metrics need it
     except ImportError:
         raise InputError("opal analyze", f"needs TrackEval for MOTA/IDF1/HOTA: {TRACKEVAL_INSTALL}") from None
-    from opal.app.analyze import (
+    from opal.app.report import read_reports
+    from opal.app.scoring.analysis import (
         analyze,
         check_truth_of_run,
         read_map,
-        read_run,
         run_clip_name,
         score_map,
         summary_table,
@@ -57,8 +57,8 @@ def run(args: argparse.Namespace, config: Config) -> int:
     from opal.clip import read_truth
 
     truth = read_truth(args.truth)
-    reports = read_run(args.run_path)
-    other_reports = read_run(args.compare) if args.compare else None
+    reports = read_reports(args.run_path)
+    other_reports = read_reports(args.compare) if args.compare else None
     for path, lines in ((args.run_path, reports), (args.compare, other_reports)):
         if lines is not None:
             problem = check_truth_of_run(lines, truth, run_clip=run_clip_name(path), truth_clip=truth_clip_name(args.truth))

@@ -76,7 +76,7 @@ def test_analyze_a_file_that_is_no_report_is_a_clear_error(tmp_path: Path, capsy
 def test_score_map_cells_and_rock_errors():
     import numpy as np
 
-    from opal.app.analyze import score_map
+    from opal.app.scoring.analysis import score_map
     from opal.clip import Truth, TruthFrame, TruthRock
 
     frames = tuple(TruthFrame(frame=i, t_s=float(i), T_world_rover=np.eye(4), rocks=(), closest=None, zone="clear")
@@ -133,7 +133,8 @@ def test_write_html_names_its_inputs_shows_the_map_explains_metrics_and_greys_ou
     import cv2
     import numpy as np
 
-    from opal.app.analyze import METRICS, UNSCORED_COLOUR, analyze, write_html
+    from opal.app.report import FrameReport, ReportedDetection, ReportedPose
+    from opal.app.scoring.analysis import METRICS, UNSCORED_COLOUR, analyze, write_html
     from opal.clip import Truth, TruthFrame, TruthFrameRock, TruthRock
 
     rock = TruthRock(id=1, center_m=(2.6, 0.0, 0.1), size_m=(0.3, 0.3, 0.2), yaw_rad=0.0)
@@ -142,9 +143,11 @@ def test_write_html_names_its_inputs_shows_the_map_explains_metrics_and_greys_ou
                                                     distance_m=2.5, lateral_m=0.0),))  # beyond 2 m: not scored
                    for i in range(3))
     truth = Truth(rocks=(rock,), frames=frames)
-    reports = [{"frame": i, "t_s": float(i), "zone": "clear", "closest": None, "tracks": [],
-                "detections": [{"box_px": [300, 200, 340, 240], "distance_m": 2.5, "lateral_m": 0.0, "height_m": 0.2,
-                                "track_id": None}]} for i in range(3)]
+    pose = ReportedPose(x_m=0.0, y_m=0.0, yaw_rad=0.0, x_sigma_m=0.0, y_sigma_m=0.0, yaw_sigma_rad=0.0)
+    far = ReportedDetection(box_px=(300, 200, 340, 240), distance_m=2.5, lateral_m=0.0, height_m=0.2, track_id=None)
+    reports = [FrameReport(frame=i, t_s=float(i), status="ok", code=0, message="", closest=None, zone="clear",
+                           corridor_verified_m=1.0, detections=(far,), tracks=(), pose=pose, timing_ms=())
+               for i in range(3)]
     metrics = analyze(reports, truth, CONFIG)
     assert metrics["detection"]["fp"] == 0 and metrics["detection"]["tp"] == 0
     map_png = tmp_path / "map.png"

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from opal.app.config import load_config
-from opal.app.evaluate import DetectorScore, exact_disparity, score_detector
+from opal.app.scoring.detection import DetectorScore, exact_disparity, score_detector
 from opal.calibration import build_rectification
 from opal.status import InputError
 from tests.helpers import make_calibration, write_clip

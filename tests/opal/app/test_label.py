@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 import yaml
 
-from opal.app.analyze import analyze, read_run
 from opal.app.cli import main
 from opal.app.config import load_config
 from opal.app.label import _Camera, interpolate_distances, label_clip, pose_prediction
+from opal.app.report import read_reports
 from opal.app.runtime import run_clip
+from opal.app.scoring.analysis import analyze
 from opal.clip import read_truth
 from opal.cluster import box_iou
 from opal.status import InputError
@@ -69,7 +70,7 @@ def test_label_a_video_rate_clip_from_first_frame_boxes_and_two_tape_points(rend
         assert errors and max(errors) <= 0.03, (rock_id, max(errors))
     # opal analyze takes it as is
     run_clip(clip, CONFIG, tmp_path / "run.jsonl")
-    metrics = analyze(read_run(tmp_path / "run.jsonl"), labelled, CONFIG)
+    metrics = analyze(read_reports(tmp_path / "run.jsonl"), labelled, CONFIG)
     detection = metrics["detection"]
     assert metrics["frames"] == len(labelled.frames)
     assert detection["tp"] + detection["fn"] >= len(labelled.frames) // 2  # the labelled rock is counted

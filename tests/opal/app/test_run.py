@@ -179,15 +179,17 @@ def _shift_logs(clip: Path, by_s: float, *, after_s: float = -float("inf")) -> N
 def test_run_log_offset_puts_the_logs_on_the_camera_clock_and_an_uncertain_heading_says_13(
         faulty, tmp_path: Path, capsys):
     import shutil
+    from dataclasses import asdict
 
-    from opal.app.runtime import open_odometry, pose_block
+    from opal.app.report import pose_report
+    from opal.app.runtime import open_odometry
     from opal.clip import open_clip
 
     clip = tmp_path / "clip"
     shutil.copytree(faulty, clip)
     with open_clip(faulty) as original:  # the poses of the logs as recorded
         odometry = open_odometry(original, CONFIG)
-        expected = [pose_block(odometry.pose_at(float(t)).pose) for t in original.times.t_s]
+        expected = [asdict(pose_report(odometry.pose_at(float(t)).pose)) for t in original.times.t_s]
     _shift_logs(clip, 1000.0)  # stamped from the rover's boot, 1000 s before the camera's 0
     report = tmp_path / "r.jsonl"
     assert main(["run", str(clip), "--report", str(report), "--quiet"]) == 2

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from opal.app.analyze import is_false_stop, is_unsafe
-from opal.app.scoring import CountRule, match_frame
+from opal.app.scoring.analysis import is_false_stop, is_unsafe
+from opal.app.scoring.matching import CountRule, match_frame
 from opal.clip import TruthFrame, TruthFrameRock
 
 # rock 1: 4 cm high at 1 m; rock 2: 12 cm at 1.5 m; rock 3: a 2 cm pebble

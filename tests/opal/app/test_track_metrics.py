@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from opal.app.track_metrics import FrameBoxes, read_mot_file, tracking_metrics
+from opal.app.scoring.tracks import FrameBoxes, read_mot_file, tracking_metrics
 
 
 def _tud_campus() -> Path:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import pytest
 
 from opal.app.config import load_config
-from opal.app.evaluate import score_detector
+from opal.app.scoring.detection import score_detector
 
 CONFIG = load_config()
 SETTINGS = CONFIG.detector_settings()

@@ -17,7 +17,7 @@ import pytest
 
 from opal.app.config import load_config
 from opal.app.runtime import Runtime, pose_unknown
-from opal.app.scoring import CountRule, match_frame
+from opal.app.scoring.matching import CountRule, match_frame
 from opal.clip import StereoPair, open_clip
 from opal.detector import Detector
 from opal.synth import scenarios
@@ -93,9 +93,9 @@ def test_a_corridor_with_an_unmatched_patch_big_enough_for_a_rock_is_not_clear(r
     columns = slice(290, 350)
     runtime = Runtime(calibration, CONFIG)
     report, _ = runtime.process(0, t0, seen, pose_unknown())
-    assert report["corridor_verified_m"] >= runtime.clear_needs_m  # the walkable ground, seen
-    assert report["zone"] == "clear"
+    assert report.corridor_verified_m >= runtime.clear_needs_m  # the walkable ground, seen
+    assert report.zone == "clear"
     report, _ = runtime.process(1, t1, _blanked(second, rows, columns), pose_unknown())
-    assert report["corridor_verified_m"] < 0.45
-    assert report["zone"] == "unknown"  # not clear, though no rock is in the path
-    assert report["closest"] is None and "seen free to" in report["message"]
+    assert report.corridor_verified_m < 0.45
+    assert report.zone == "unknown"  # not clear, though no rock is in the path
+    assert report.closest is None and "seen free to" in report.message

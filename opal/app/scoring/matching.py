@@ -38,6 +38,24 @@ class FrameMatch:
     missed: tuple[int, ...]
 
 
+def counted_rocks(frame: TruthFrame, heights_m: dict[int, float], rule: CountRule, *,
+                  hidden_too: bool = False) -> list:
+    """The frame's true rocks that ``rule`` counts: visible obstacles in its distance band and height class.
+
+    Args:
+        hidden_too: Count rocks under ``rule.min_visible_fraction`` visible too (the tracking
+            metrics follow a rock however little of it shows).
+    """
+    return [r for r in _visible_obstacles(frame, heights_m, rule)
+            if r.distance_m is not None and rule.min_distance_m <= r.distance_m <= rule.max_distance_m
+            and (hidden_too or r.visible_fraction >= rule.min_visible_fraction)
+            and rule.min_height_m <= heights_m[r.id] < rule.max_height_m]
+
+
+def _visible_obstacles(frame: TruthFrame, heights_m: dict[int, float], rule: CountRule) -> list:
+    return [r for r in frame.rocks if r.box_px is not None and heights_m.get(r.id, 0.0) > rule.obstacle_height_m]
+
+
 def match_frame(boxes_px: np.ndarray, frame: TruthFrame, heights_m: dict[int, float], rule: CountRule) -> FrameMatch:
     """Match a frame's detection boxes to its true rocks, one to one, by IoU.
 
@@ -46,10 +64,8 @@ def match_frame(boxes_px: np.ndarray, frame: TruthFrame, heights_m: dict[int, fl
     false positive. Counted rocks left unmatched are missed.
     """
     boxes_px = np.asarray(boxes_px, dtype=np.float64).reshape(-1, 4)
-    visible = [r for r in frame.rocks if r.box_px is not None and heights_m.get(r.id, 0.0) > rule.obstacle_height_m]
-    counted = [r for r in visible if r.distance_m is not None and rule.min_distance_m <= r.distance_m <= rule.max_distance_m
-               and r.visible_fraction >= rule.min_visible_fraction
-               and rule.min_height_m <= heights_m[r.id] < rule.max_height_m]
+    visible = _visible_obstacles(frame, heights_m, rule)
+    counted = counted_rocks(frame, heights_m, rule)
     if boxes_px.shape[0] == 0 or not visible:
         return FrameMatch(true_positives=(), false_positives=tuple(range(boxes_px.shape[0])),
                           missed=tuple(r.id for r in counted))

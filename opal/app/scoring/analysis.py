@@ -10,15 +10,17 @@ from typing import Any
 
 import numpy as np
 
+from mapping.zones import Zone
 from opal.app.config import Config
-from opal.app.scoring import CountRule, match_frame
-from opal.app.track_metrics import FrameBoxes, tracking_metrics
+from opal.app.report import FrameReport, report_file
+from opal.app.scoring.bands import RUN_DISTANCE_BANDS, distance_band
+from opal.app.scoring.matching import CountRule, counted_rocks, match_frame
+from opal.app.scoring.tracks import FrameBoxes, tracking_metrics
 from opal.clip import Truth
+from opal.cloud import stereo_sigma_m
 from opal.cluster import box_iou
-from opal.status import InputError
 
-BANDS = ((0.3, 0.7), (0.7, 1.2), (1.2, 2.0))
-ZONES = ("clear", "stop", "danger", "blind")
+ZONES = tuple(z.value for z in Zone if z is not Zone.UNKNOWN)  # least to most severe
 SEVERITY = {z: i for i, z in enumerate(ZONES)}
 
 
@@ -32,7 +34,7 @@ def is_unsafe(true_zone: str, reported_zone: str) -> bool:
 
 def is_false_stop(true_zone: str, reported_zone: str) -> bool:
     """Whether a frame's report stopped the rover (stop, danger or blind) on a truly clear path."""
-    return true_zone == "clear" and reported_zone in SEVERITY and SEVERITY[reported_zone] > 0
+    return true_zone == Zone.CLEAR.value and reported_zone in SEVERITY and SEVERITY[reported_zone] > 0
 
 
 CELL_M = 0.15  # NASA Lunar Autonomy Challenge map cells
@@ -92,36 +94,6 @@ def score_map(mapped: dict[str, Any], truth: Truth, *, obstacle_height_m: float)
             "rocks": rocks}
 
 
-def report_file(path: str | Path) -> Path:
-    """The report.jsonl of a run given as the file or as a reconstruct folder."""
-    path = Path(path)
-    return path / "report.jsonl" if path.is_dir() else path
-
-
-def read_run(path: str | Path) -> list[dict[str, Any]]:
-    """A run: a report.jsonl, or a reconstruct folder holding one.
-
-    Raises:
-        InputError: Naming the file (once) and the line that is no report.
-    """
-    path = report_file(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(path, "not found (a report.jsonl, or a folder of opal reconstruct)") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(path, f"cannot read ({exc})") from None
-    lines = []
-    for number, line in enumerate(text.splitlines(), start=1):
-        try:
-            report = json.loads(line)
-            report["frame"], report["t_s"], report["zone"], report["detections"]  # noqa: B018 - the fields it needs
-        except (ValueError, KeyError, TypeError):
-            raise InputError(path, f"line {number} is not a report line") from None
-        lines.append(report)
-    return lines
-
-
 def run_clip_name(path: str | Path) -> str | None:
     """The name of the clip a run was made of, as its checkpoint (or map.json) records it."""
     report = report_file(path)
@@ -144,7 +116,7 @@ def truth_clip_name(truth_path: str | Path) -> str | None:
         return None
 
 
-def check_truth_of_run(reports: list[dict[str, Any]], truth: Truth, *, run_clip: str | None,
+def check_truth_of_run(reports: list[FrameReport], truth: Truth, *, run_clip: str | None,
                        truth_clip: str | None) -> str | None:
     """Why the truth is not of this run, or None when it is: the clips' names (where both are
     known), the number of frames, and each frame's time.
@@ -155,42 +127,42 @@ def check_truth_of_run(reports: list[dict[str, Any]], truth: Truth, *, run_clip:
         return f"the run has {len(reports)} frames, the truth {len(truth.frames)}"
     times = {f.frame: f.t_s for f in truth.frames}
     for report in reports:
-        t_s = times.get(report["frame"])
+        t_s = times.get(report.frame)
         if t_s is None:
-            return f"the run's frame {report['frame']} is not in the truth"
-        if abs(t_s - float(report["t_s"])) > 1e-6:
-            return f"frame {report['frame']} is at {report['t_s']} s in the run, {t_s} s in the truth"
+            return f"the run's frame {report.frame} is not in the truth"
+        if abs(t_s - float(report.t_s)) > 1e-6:
+            return f"frame {report.frame} is at {report.t_s} s in the run, {t_s} s in the truth"
     return None
 
 
-def analyze(reports: list[dict[str, Any]], truth: Truth, config: Config) -> dict[str, Any]:
+def analyze(reports: list[FrameReport], truth: Truth, config: Config) -> dict[str, Any]:
     """Every metric of a run, as JSON-ready data."""
     rule = CountRule()
     heights = {r.id: r.size_m[2] for r in truth.rocks}
     by_frame = {f.frame: f for f in truth.frames}
-    counts = {band: [0, 0, 0] for band in BANDS}  # tp, fp, fn by the true or reported distance
+    counts = {band: [0, 0, 0] for band in RUN_DISTANCE_BANDS}  # tp, fp, fn by the true or reported distance
     errors, frames_boxes, glitch_false, glitch_reported = [], [], 0, 0
     k, floor = config.stereo_error.k_px, config.stereo_error.point_sigma_m
     fb = config.camera.focal_px * config.camera.baseline_m
     confusion = np.zeros((len(ZONES) + 1, len(ZONES) + 1), dtype=int)  # truth x reported (+ unknown)
     closest_errors, timeline = [], []
     for report in reports:
-        frame = by_frame.get(report["frame"])
+        frame = by_frame.get(report.frame)
         if frame is None:
             continue
-        boxes = np.array([d["box_px"] for d in report["detections"]], float).reshape(-1, 4)
+        boxes = np.array([d.box_px for d in report.detections], float).reshape(-1, 4)
         match = match_frame(boxes, frame, heights, rule)
         distances = {r.id: r.distance_m for r in frame.rocks}
         for i, rock_id in match.true_positives:
-            d = report["detections"][i]
+            d = report.detections[i]
             band = distance_band(distances[rock_id])
             if band:
                 counts[band][0] += 1
-            error = d["distance_m"] - distances[rock_id]
-            sigma = float(np.hypot(k * distances[rock_id] ** 2 / fb, floor))
+            error = d.distance_m - distances[rock_id]
+            sigma = float(stereo_sigma_m(distances[rock_id], fb, k_px=k, point_sigma_m=floor))
             errors.append((distances[rock_id], error, abs(error) <= 2 * sigma))
         for i in match.false_positives:
-            band = distance_band(report["detections"][i]["distance_m"])
+            band = distance_band(report.detections[i].distance_m)
             if band:
                 counts[band][1] += 1
         for rock_id in match.missed:
@@ -200,27 +172,26 @@ def analyze(reports: list[dict[str, Any]], truth: Truth, config: Config) -> dict
         if "sky_glitch" in frame.faults:
             glitch_false += len(match.false_positives)
             glitch_reported += _closest_is_no_rock(report, frame, heights)
-        counted = [r for r in frame.rocks if r.box_px is not None and heights.get(r.id, 0) > rule.min_height_m
-                   and r.distance_m is not None and rule.min_distance_m <= r.distance_m <= rule.max_distance_m]
-        believed = {t["id"] for t in report["tracks"] if t["state"] != "tentative"}
-        tracked = [d for d in report["detections"] if d["track_id"] in believed]
+        counted = counted_rocks(frame, heights, rule, hidden_too=True)
+        believed = {t.id for t in report.tracks if t.state != "tentative"}
+        tracked = [d for d in report.detections if d.track_id in believed]
         if tracked and counted:
-            overlap = box_iou(np.array([d["box_px"] for d in tracked], float), np.array([r.box_px for r in counted], float))
+            overlap = box_iou(np.array([d.box_px for d in tracked], float), np.array([r.box_px for r in counted], float))
         for i, d in enumerate(tracked):
             best = int(np.argmax(overlap[i])) if counted else -1
             rock = counted[best].id if counted and overlap[i, best] >= rule.iou else None
-            timeline.append([report["frame"], d["track_id"], rock])
+            timeline.append([report.frame, d.track_id, rock])
         frames_boxes.append(FrameBoxes(np.array([r.id for r in counted], int),
                                        np.array([r.box_px for r in counted], float).reshape(-1, 4),
-                                       np.array([d["track_id"] for d in tracked], int),
-                                       np.array([d["box_px"] for d in tracked], float).reshape(-1, 4)))
-        reported_zone = report["zone"]
+                                       np.array([d.track_id for d in tracked], int),
+                                       np.array([d.box_px for d in tracked], float).reshape(-1, 4)))
+        reported_zone = report.zone
         confusion[SEVERITY[frame.zone], SEVERITY.get(reported_zone, len(ZONES))] += 1
-        if frame.closest is not None and report["closest"] is not None:
-            closest_errors.append(report["closest"]["distance_m"] - frame.closest.distance_m)
+        if frame.closest is not None and report.closest is not None:
+            closest_errors.append(report.closest.distance_m - frame.closest.distance_m)
     tp, fp, fn = (sum(c[i] for c in counts.values()) for i in range(3))
     errors_arr = np.array(errors).reshape(-1, 3)
-    labels = [*ZONES, "unknown"]
+    labels = [*ZONES, Zone.UNKNOWN.value]
     unsafe = int(sum(confusion[t, r] for t in range(len(ZONES)) for r in range(len(labels))
                      if is_unsafe(ZONES[t], labels[r])))
     false_stops = int(sum(confusion[t, r] for t in range(len(ZONES)) for r in range(len(labels))
@@ -240,13 +211,13 @@ def analyze(reports: list[dict[str, Any]], truth: Truth, config: Config) -> dict
             "rms_error_m": float(np.sqrt(np.mean(errors_arr[:, 1] ** 2))) if errors else None,
             "inside_2_sigma": float(errors_arr[:, 2].mean()) if errors else None,
             "closest_rms_error_m": float(np.sqrt(np.mean(np.square(closest_errors)))) if closest_errors else None,
-            "by_band": {f"{lo}-{hi} m": _error_band(errors_arr, lo, hi) for lo, hi in BANDS},
+            "by_band": {f"{lo}-{hi} m": _error_band(errors_arr, lo, hi) for lo, hi in RUN_DISTANCE_BANDS},
             "samples": errors_arr.tolist(),
         },
         # a run without tracking (opal run --no-tracking) has no track ids: no tracking metrics
         "tracking": tracking_metrics(frames_boxes) if any(len(f.tracker_ids) for f in frames_boxes) else {},
         "safety": {"zones": list(ZONES), "confusion_truth_by_reported": confusion.tolist(),
-                   "reported_labels": [*ZONES, "unknown"], "unsafe_frames": unsafe, "false_stops": false_stops},
+                   "reported_labels": [*ZONES, Zone.UNKNOWN.value], "unsafe_frames": unsafe, "false_stops": false_stops},
         "timeline": timeline,  # [frame, track id, matched true rock id or None]
         "glitches": {"frames": [f.frame for f in truth.frames if "sky_glitch" in f.faults],
                      "false_detections": glitch_false,
@@ -254,20 +225,15 @@ def analyze(reports: list[dict[str, Any]], truth: Truth, config: Config) -> dict
     }
 
 
-def _closest_is_no_rock(report: dict[str, Any], frame, heights: dict[int, float]) -> bool:
+def _closest_is_no_rock(report: FrameReport, frame, heights: dict[int, float]) -> bool:
     """Whether the frame's reported closest obstacle matches no true obstacle of the frame."""
-    closest = report["closest"]
+    closest = report.closest
     if closest is None:
         return False
-    tolerance = max(0.1, 3 * closest["distance_sigma_m"])
-    return not any(abs(r.distance_m - closest["distance_m"]) <= tolerance and abs(r.lateral_m - closest["lateral_m"]) <= 0.25
+    tolerance = max(0.1, 3 * closest.distance_sigma_m)
+    return not any(abs(r.distance_m - closest.distance_m) <= tolerance and abs(r.lateral_m - closest.lateral_m) <= 0.25
                    for r in frame.rocks if heights.get(r.id, 0) > 0.03 and r.distance_m is not None
                    and r.lateral_m is not None)
-
-
-def distance_band(distance: float) -> tuple[float, float] | None:
-    """The band of BANDS holding a distance, None outside them (where detection is not scored)."""
-    return next(((lo, hi) for lo, hi in BANDS if lo <= distance < hi), None)
 
 
 def _error_band(errors: np.ndarray, lo: float, hi: float) -> dict[str, Any]:
@@ -323,7 +289,7 @@ def _fmt(value) -> str:
     return f"{value:.3f}" if isinstance(value, float) else str(value)
 
 
-def write_html(path: Path, metrics: dict[str, Any], reports: list[dict[str, Any]], truth: Truth, config: Config,
+def write_html(path: Path, metrics: dict[str, Any], reports: list[FrameReport], truth: Truth, config: Config,
                other: dict[str, Any] | None = None, *, sources: dict[str, str | None] | None = None,
                map_png: Path | None = None) -> list[Path]:
     """report.html with its pictures embedded; the pictures also as PNG beside it.
@@ -345,18 +311,18 @@ def write_html(path: Path, metrics: dict[str, Any], reports: list[dict[str, Any]
     if true_closest:
         ax.plot(*zip(*true_closest), "-", color="0.2", lw=1.2, label="true closest in corridor")
     for report in reports:
-        frame = by_frame.get(report["frame"])
+        frame = by_frame.get(report.frame)
         if frame is None:
             continue
-        boxes = np.array([d["box_px"] for d in report["detections"]], float).reshape(-1, 4)
+        boxes = np.array([d.box_px for d in report.detections], float).reshape(-1, 4)
         match = match_frame(boxes, frame, heights, CountRule())
         tps, fps = {i for i, _ in match.true_positives}, set(match.false_positives)
-        for i, d in enumerate(report["detections"]):
+        for i, d in enumerate(report.detections):
             colour = "tab:green" if i in tps else "tab:red" if i in fps else UNSCORED_COLOUR
-            ax.plot(report["frame"], d["distance_m"], "o", ms=3, color=colour)
-        if report["closest"]:
-            c = report["closest"]
-            ax.errorbar(report["frame"], c["distance_m"], yerr=2 * c["distance_sigma_m"], fmt="_", color="tab:blue",
+            ax.plot(report.frame, d.distance_m, "o", ms=3, color=colour)
+        if report.closest:
+            c = report.closest
+            ax.errorbar(report.frame, c.distance_m, yerr=2 * c.distance_sigma_m, fmt="_", color="tab:blue",
                         lw=0.8, alpha=0.7)
     for name, value, colour in (("stop", config.zones.stop_m, "goldenrod"), ("danger", config.zones.danger_m, "tab:orange"),
                                 ("blind", config.zones.blind_m, "tab:red")):
@@ -383,7 +349,7 @@ def write_html(path: Path, metrics: dict[str, Any], reports: list[dict[str, Any]
         ax.plot(samples[:, 0], samples[:, 1], ".", ms=4, label="true positives")
     z = np.linspace(0.2, 2.0, 50)
     fb = config.camera.focal_px * config.camera.baseline_m
-    curve = 2 * np.hypot(config.stereo_error.k_px * z**2 / fb, config.stereo_error.point_sigma_m)
+    curve = 2 * stereo_sigma_m(z, fb, k_px=config.stereo_error.k_px, point_sigma_m=config.stereo_error.point_sigma_m)
     ax.plot(z, curve, "k--", lw=0.8, label="2 sigma stereo error")
     ax.plot(z, -curve, "k--", lw=0.8)
     ax.set_xlabel("true distance (m)")
@@ -396,7 +362,7 @@ def write_html(path: Path, metrics: dict[str, Any], reports: list[dict[str, Any]
     ax.imshow(confusion, cmap="Blues")
     for (i, j), v in np.ndenumerate(confusion):
         ax.text(j, i, str(v), ha="center", va="center", fontsize=8, color="red" if j < i and v else "black")
-    ax.set_xticks(range(len(ZONES) + 1), [*ZONES, "unknown"], fontsize=7)
+    ax.set_xticks(range(len(ZONES) + 1), [*ZONES, Zone.UNKNOWN.value], fontsize=7)
     ax.set_yticks(range(len(ZONES)), ZONES, fontsize=7)
     ax.set_xlabel("reported zone")
     ax.set_ylabel("true zone")

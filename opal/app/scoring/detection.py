@@ -15,23 +15,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from opal.app.scoring import CountRule, match_frame
+from opal.app.scoring.bands import RECALL_DISTANCE_BANDS, RECALL_HEIGHT_BANDS
+from opal.app.scoring.matching import CountRule, match_frame
 from opal.calibration import Rectification
 from opal.clip import open_clip
 from opal.detector import Detector, DetectorSettings
 from opal.status import FrameError, InputError
 from opal.stereo import Disparity
-
-
-def _named_bands(bounds: tuple[tuple[float, float], ...], scale: float, unit: str) -> tuple[tuple[str, float, float], ...]:
-    return tuple((f">={lo * scale:g} {unit}" if hi == np.inf else f"{lo * scale:g}-{hi * scale:g} {unit}", lo, hi)
-                 for lo, hi in bounds)
-
-
-# recall is reported per band of true rock height and of distance: (name, lower bound inclusive,
-# upper bound exclusive, except the last band's, which holds its bound: 2 m is counted)
-HEIGHT_BANDS = _named_bands(((0.03, 0.05), (0.05, 0.10), (0.10, np.inf)), 100, "cm")
-DISTANCE_BANDS = _named_bands(((0.3, 1.0), (1.0, 1.5), (1.5, 2.0)), 1, "m")
 
 
 @dataclass(slots=True, kw_only=True)
@@ -89,8 +79,8 @@ class DetectorScore:
 
     def count(self, height_m: float, distance_m: float, *, found: bool) -> None:
         """Tally one counted rock of a frame in its height and distance bands."""
-        for tallies, value, bands in ((self.by_height, height_m, HEIGHT_BANDS),
-                                      (self.by_distance, distance_m, DISTANCE_BANDS)):
+        for tallies, value, bands in ((self.by_height, height_m, RECALL_HEIGHT_BANDS),
+                                      (self.by_distance, distance_m, RECALL_DISTANCE_BANDS)):
             last = bands[-1][2]
             for name, lo, hi in bands:
                 if lo <= value < hi or value == hi == last:
@@ -104,7 +94,7 @@ class DetectorScore:
         def line(tallies: dict[str, list[int]], bands: tuple[tuple[str, float, float], ...]) -> str:
             return ", ".join(f"{name} {tallies[name][0] / tallies[name][1]:.2f} ({tallies[name][0]}/{tallies[name][1]})"
                              for name, _, _ in bands if name in tallies)
-        return f"recall by height: {line(self.by_height, HEIGHT_BANDS)}; by distance: {line(self.by_distance, DISTANCE_BANDS)}"
+        return f"recall by height: {line(self.by_height, RECALL_HEIGHT_BANDS)}; by distance: {line(self.by_distance, RECALL_DISTANCE_BANDS)}"
 
     def summary(self) -> str:
         """One line: precision, recall, counts, distances within 2 sigma, frames with detections."""
