@@ -49,14 +49,10 @@ stereo:                     # thesis table 6.2 (StereoSGBM) and its WLS post-fil
   left_right: wls           # wls: a right matcher for the WLS confidence (two SGBMs); sgbm: SGBM's own check, one matcher
   downscale: 1              # match at 1/2 or 1/4 resolution, disparity scaled back (speed option)
   threads: 0                # OpenCV threads, set when the detector is built; 0: one per core
-  # texture is judged against the frame's own sensor noise (opal/noise.py), never in grey
-  # levels: snr = the window's horizontal-gradient energy above pure noise's, over noise's
-  min_texture_snr: 0.7      # a window of pure noise passes in 1% of cases: its gradient energy is
-                            # chi-square of about 80 degrees of freedom in 15 x 15 (tests/opal/test_noise.py)
-  texture_window_px: 15     # SGBM's paths carry a 5 x 5 block's evidence over about this much: weak
-                            # texture it matches right (SNR 0.3-1) is told from none at this size
-  max_clipped_share: 0.25   # windows with more pixels at grey 0 or 255 have no texture: the noise is cut
-                            # there (a quarter at the clip when the mean is 0.67 sigma from it)
+  min_gradient: 1.5         # RMS grey levels a pixel along the rows (raw image): texture to match
+  obstacle_min_gradient: 3.0 # obstacle points need twice that (they are few, the ground is many):
+                            # measured on the 8 scenarios, precision 0.13 -> 0.68 at equal recall
+  texture_window_px: 7
 
 ground:                     # thesis 6.6 + 7.3: Hough per strip, RANSAC plane, profile, plausibility
   sample_stride_px: 3
@@ -111,10 +107,6 @@ classify:                   # thesis 6.8 and 6.9
   height_percentile: 98.0
   shaded_face_share: 0.8    # a box grows over the columns beside it unmatched in 80% of its rows
                             # (below the horizon): the rock's shaded face. 0.7-0.95 measured (README)
-  corridor_hide_share: 0.5  # the corridor is seen clear only where no 3 cm face could hide: half of
-                            # one unobserved (unmatched, untrusted, tall but no detection) could be a rock
-  height_sigma: 3.0         # obstacles are measured out to where the 3 cm line is 3 sigma of a ground
-                            # point's height error (k_px H z / (f b)): 2.0 m from 10 cm up, 1.7 m from 12
 
 tracking:                   # tracking/: static rocks, gated GNN, a cautious lifecycle
   gate_probability: 0.99    # chi-square gate, 3 dof: 11.34

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import enum
-import math
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -98,26 +96,3 @@ def zone_of(closest: Closest | None, zones: ZonesConfig) -> Zone:
     if closest is None:
         return Zone.CLEAR
     return zone_of_distance(closest.distance_m - zones.sigma_margin * closest.distance_sigma_m, zones)
-
-
-def clear_distance_m(zones: ZonesConfig, sigma_at: Callable[[float], float]) -> float:
-    """How far a frame must have seen the corridor clear to report ``clear`` (DESIGN.md).
-
-    A rock at distance D is judged on its near edge, D - margin * sigma(D): out to the D where
-    that edge passes the stop line, a rock would make the zone ``stop`` or worse, so the
-    corridor must be seen free that far. The fixed point of D = stop + margin * sigma(D)
-    (sigma grows slowly with D: a few iterations converge); infinite when it has none (a camera
-    whose error outgrows the distance: ``clear`` can never be vouched for).
-
-    Args:
-        sigma_at: The distance's standard deviation (m) at a forward distance (m).
-    """
-    distance = zones.stop_m
-    for _ in range(100):
-        updated = zones.stop_m + zones.sigma_margin * float(sigma_at(distance))
-        if abs(updated - distance) < 1e-6:
-            return updated
-        if updated > 2.0 * distance + 1.0:  # the error outgrows the distance: no D is ever vouched for
-            return math.inf
-        distance = updated
-    return math.inf

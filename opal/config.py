@@ -273,15 +273,9 @@ class StereoConfig:
     # OpenCV worker threads (cv2.setNumThreads, process-wide), set when a detector is built;
     # 0: one per core. SGBM and the WLS filter split their rows over them
     threads: int = 0
-    # texture against the frame's own sensor noise (opal.noise.texture_snr), not in grey levels,
-    # in a window of about SGBM's reach (configs/default.yaml): a disparity counts where the
-    # window's gradient energy stands out of pure noise's (1% of pure-noise windows pass)
-    min_texture_snr: float = 0.7
-    texture_window_px: int = 15
-    # a window with more of its pixels at the sensor's floor or ceiling has no measurable texture
-    # (opal.noise.clipped_share): a Gaussian noise cut there puts a quarter of the pixels at the
-    # clip level when its mean is 0.67 sigma from it, where the noise model no longer holds
-    max_clipped_share: float = 0.25
+    min_gradient: float = 1.5  # RMS grey levels a pixel along the rows (raw image): texture to match
+    obstacle_min_gradient: float = 3.0  # texture an obstacle's points need (they are few; the ground many)
+    texture_window_px: int = 7
 
     def __post_init__(self) -> None:
         require(
@@ -305,8 +299,9 @@ class StereoConfig:
         require(self.wls_sigma_color > 0, "wls_sigma_color: must be > 0")
         require(self.wls_discontinuity_radius_px is None or self.wls_discontinuity_radius_px >= 0,
                 f"wls_discontinuity_radius_px: must be >= 0, got {self.wls_discontinuity_radius_px}")
-        require(self.min_texture_snr >= 0, f"min_texture_snr: must be >= 0, got {self.min_texture_snr}")
-        require(0 < self.max_clipped_share <= 1, f"max_clipped_share: must be in (0, 1], got {self.max_clipped_share}")
+        require(self.min_gradient >= 0, f"min_gradient: must be >= 0, got {self.min_gradient}")
+        require(self.obstacle_min_gradient >= self.min_gradient,
+                f"obstacle_min_gradient: must be >= min_gradient, got {self.obstacle_min_gradient}")
         require(self.texture_window_px >= 3, "texture_window_px: must be >= 3")
         require(
             0 <= self.wls_min_confidence <= 1,
@@ -421,12 +416,6 @@ class ClassifyConfig:
     histogram_min_fraction: float = 0.1  # far rocks have few points: the bin needs this share
     height_percentile: float = 98.0  # a cluster's height, robust to single wild points
     shaded_face_share: float = 0.8  # a column beside a rock unmatched in this share of its rows is its shaded face
-    # the corridor is seen clear only where no smallest obstacle's face could hide: half of it
-    # unobserved (unmatched, untrusted, or tall without being a detection) could be a rock
-    corridor_hide_share: float = 0.5
-    # obstacles are measured out to where the obstacle line is this many sigmas of a ground point's
-    # height error (stereo_error.k_px through dh/dd = H / d): the 3 cm line out to 2.0 m
-    height_sigma: float = 3.0
 
     def __post_init__(self) -> None:
         require(self.obstacle_height_m > 0, "obstacle_height_m: must be > 0")
@@ -440,8 +429,6 @@ class ClassifyConfig:
         require(0 < self.histogram_min_fraction <= 1, "histogram_min_fraction: must be in (0, 1]")
         require(50 <= self.height_percentile <= 100, "height_percentile: must be in [50, 100]")
         require(0 < self.shaded_face_share <= 1, "shaded_face_share: must be in (0, 1]")
-        require(0 < self.corridor_hide_share <= 1, "corridor_hide_share: must be in (0, 1]")
-        require(self.height_sigma >= 0, "height_sigma: must be >= 0")
 
 
 

@@ -27,7 +27,6 @@ from opal.calibration import (
 from opal.classify import ClusterPoints, Detection, Measurement, make_detection, measure_cluster
 from opal.cloud import StereoGeometry, reproject_points
 from opal.cluster import cluster_top_view, depth_gaps, image_silhouette, merge_split_clusters, suppress_boxes
-from opal.corridor import CorridorView, occluded_ground, verify_corridor
 from opal.config import (
     ClassifyConfig,
     ClusterConfig,
@@ -44,7 +43,6 @@ from opal.ground import (
     local_ground_offset,
     recover_obstacles,
 )
-from opal.noise import clipped_share, estimate_noise, texture_snr
 from opal.preprocess import preprocess_image, to_gray
 from opal.roi import Roi, select_roi
 from opal.status import StatusCode
@@ -52,9 +50,6 @@ from opal.stereo import (Disparity, StereoMatcher, discontinuity_radius_px, rest
                          textured_mask)
 
 log = logging.getLogger(__name__)
-
-# an image whose standard deviation is within twice its noise holds nothing but noise
-UNIFORM_NOISE_FACTOR = 2.0
 
 STAGES = ("preprocess", "rectify", "roi", "stereo", "ground", "cloud", "cluster", "classify")
 
@@ -70,9 +65,6 @@ class DetectorSettings:
     cluster: ClusterConfig = field(default_factory=ClusterConfig)
     classify: ClassifyConfig = field(default_factory=ClassifyConfig)
     stereo_error: StereoErrorConfig = field(default_factory=StereoErrorConfig)
-    # the walking corridor's half width: the zones' (mapping.config.ZonesConfig), which
-    # opal.app.config hands over; the per-frame modules do not import mapping
-    corridor_half_width_m: float = 0.15
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -99,8 +91,6 @@ class DetectionResult:
     """One frame's outcome: the obstacles seen, and why the frame is what it is.
 
     rejected: clusters measured but judged no obstacle (walkable, floating), for analysis.
-    corridor: how far ahead the walking corridor's ground was observed (nothing, in a frame
-        that did not reach the obstacle stage).
     disparity, ground, roi: the intermediate results, for pictures; None when not reached.
     """
 
@@ -109,7 +99,6 @@ class DetectionResult:
     message: str
     timings_ms: StageTimings
     rejected: tuple[Measurement, ...] = ()
-    corridor: CorridorView = CorridorView(near_m=0.0, verified_m=0.0)
     disparity: Disparity | None = None
     ground: GroundModel | None = None
     roi: Roi | None = None
@@ -213,21 +202,12 @@ class Detector:
         gray_right = preprocess_image(right, config=s.preprocess)
         clock.lap("preprocess")
         rect_left, rect_right = rectify_pair(gray_left, gray_right, self.rectification)
-        # texture is judged on the camera's own pixels against its own noise, then carried into
-        # the rectified view: CLAHE makes noise look like texture, and rectification's
-        # interpolation smooths the noise (not the texture) by up to half
-        raw_left, raw_right = to_gray(left), to_gray(right)
-        noise = estimate_noise(raw_left)
-        window = s.stereo.texture_window_px
-        snr_raw = texture_snr(texture_strength(raw_left, window_px=window), cv2.blur(raw_left, (window, window)),
-                              noise)
-        snr_raw[clipped_share(raw_left, window_px=window) > s.stereo.max_clipped_share] = 0.0
-        snr = cv2.remap(snr_raw, *self.rectification.map_left, cv2.INTER_LINEAR)
+        # texture is judged on the camera's own image: CLAHE makes sensor noise look like texture
+        raw_left = cv2.remap(to_gray(left), *self.rectification.map_left, cv2.INTER_LINEAR)
         clock.lap("rectify")
-        if any(_std(image) <= UNIFORM_NOISE_FACTOR * float(noise.sigma(np.mean(image))) for image in (raw_left, raw_right)):
+        if _std(rect_left) < 2.0 or _std(rect_right) < 2.0:
             return DetectionResult(detections=(), status=StatusCode.LOW_TEXTURE,
-                                   message=f"image is uniform: nothing but noise ({noise.sigma_mid:.1f} grey levels) to match",
-                                   timings_ms=clock.timings())
+                                   message="image is uniform: nothing to match", timings_ms=clock.timings())
         roi = select_roi(rect_left, config=s.roi)
         clock.lap("roi")
         if s.roi.crop_before_matching:
@@ -240,14 +220,12 @@ class Detector:
         disparity_px = np.full((h, w), np.nan, np.float32)
         confidence = np.zeros((h, w), np.float32)
         disparity_px[roi.top:roi.bottom, roi.left:roi.right] = crop.disparity_px[:, roi.left:roi.right]
+        strength = np.zeros((h, w), np.float32)
+        strength[roi.top:roi.bottom] = texture_strength(raw_left[roi.top:roi.bottom],
+                                                        window_px=s.stereo.texture_window_px)
         margin = s.stereo.block_size // 2 + 1
-        # the ground is seen wherever the texture stands out of the noise; the halo of the
-        # matching block round a textureless region (the margin) matters to obstacles only
-        seen_px = np.where(snr >= s.stereo.min_texture_snr, disparity_px, np.float32(np.nan))
-        textured = textured_mask(snr, min_snr=s.stereo.min_texture_snr, margin_px=margin)
-        disparity_px[~textured] = np.nan
-        # the margin is the block's reach into a textureless region (a halo against the sky);
-        # inside a textured face, a pixel's own window decides
+        disparity_px[~textured_mask(strength, min_gradient=s.stereo.min_gradient, margin_px=margin)] = np.nan
+        obstacle_textured = textured_mask(strength, min_gradient=s.stereo.obstacle_min_gradient, margin_px=margin)
         confidence[roi.top:roi.bottom, roi.left:roi.right] = crop.confidence[:, roi.left:roi.right]
         disparity = Disparity(disparity_px=disparity_px, confidence=confidence)
         clock.lap("stereo")
@@ -274,9 +252,9 @@ class Detector:
         if fit.model is None:
             return DetectionResult(detections=(), status=StatusCode.NO_GROUND, message=f"no ground: {fit.reason}",
                                    timings_ms=clock.timings(), disparity=disparity, roi=roi)
-        detections, rejected, corridor = self._obstacles(disparity, seen_px, fit.model, roi, clock)
+        detections, rejected = self._obstacles(disparity, obstacle_textured, fit.model, roi, clock)
         return DetectionResult(detections=detections, status=StatusCode.OK, message="", timings_ms=clock.timings(),
-                               rejected=rejected, corridor=corridor, disparity=disparity, ground=fit.model, roi=roi)
+                               rejected=rejected, disparity=disparity, ground=fit.model, roi=roi)
 
     def _points(self, disparity: Disparity, usable: np.ndarray, ground: GroundModel) -> tuple[np.ndarray, ...]:
         """The usable pixels' u, v, disparity, camera and rover points, height above the local ground,
@@ -294,20 +272,13 @@ class Detector:
         candidate = (heights >= classify.base_height_m) & (heights <= classify.max_height_m)
         return u, v, d, points_camera, points_rover, heights, candidate
 
-    def _obstacles(self, disparity: Disparity, seen_px: np.ndarray, ground: GroundModel, roi: Roi,
-                   clock: _Clock) -> tuple[tuple[Detection, ...], tuple[Measurement, ...], CorridorView]:
+    def _obstacles(self, disparity: Disparity, textured: np.ndarray, ground: GroundModel, roi: Roi,
+                   clock: _Clock) -> tuple[tuple[Detection, ...], tuple[Measurement, ...]]:
         s, geometry = self.settings, self.geometry
-        min_d = geometry.focal_baseline / obstacle_range_m(ground.height_m, geometry, classify=s.classify,
-                                                          stereo_error=s.stereo_error)
-        confident = disparity.confidence >= s.stereo.wls_min_confidence
-        # what the frame saw of the ground: every trusted point under the obstacle line
-        seen = Disparity(disparity_px=seen_px, confidence=disparity.confidence)
-        u, v, _, _, _, heights, _ = self._points(seen, (seen_px >= min_d) & confident, ground)
-        free = heights < s.classify.obstacle_height_m
-        observed = np.zeros(confident.shape, dtype=bool)
-        observed[v[free], u[free]] = True
-        matched = disparity.disparity_px >= min_d  # NaN: False
-        usable = matched & confident
+        matched = np.isfinite(disparity.disparity_px) & (disparity.disparity_px > 0) & textured
+        # beyond max_range_m (a minimum disparity) the stereo error is larger than any rock
+        matched &= disparity.disparity_px >= geometry.focal_baseline / s.classify.max_range_m
+        usable = matched & (disparity.confidence >= s.stereo.wls_min_confidence)
         u, v, d, points_camera, points_rover, heights, candidate = self._points(disparity, usable, ground)
         if s.stereo.restore_rock_tops:
             seed = np.zeros(usable.shape, dtype=bool)
@@ -354,9 +325,8 @@ class Detector:
             if not above_line.any():
                 continue
             pixels_per_m2 = (float(np.median(d[above_line])) / geometry.baseline_m) ** 2
-            # and the cap is at least one matching block: fewer pixels are one measurement, not a face
             if (kept.sum() < s.cluster.min_area_m2 * pixels_per_m2
-                    or above_line.sum() < max(s.cluster.min_obstacle_area_m2 * pixels_per_m2, s.stereo.block_size ** 2)):
+                    or above_line.sum() < s.cluster.min_obstacle_area_m2 * pixels_per_m2):
                 continue
             clusters.append((members, kept))
         if clusters:
@@ -401,25 +371,8 @@ class Detector:
                            points=cluster_points[i])
             for i in sorted(accepted, key=lambda i: measurements[i].distance_m)
         )
-        # the right camera's shadows of what was measured hide nothing taller than what casts them
-        v_all, u_all = np.mgrid[0:observed.shape[0], 0:observed.shape[1]]
-        observed |= occluded_ground(seen_px, ground.plane_disparity(u_all.astype(np.float64), v_all.astype(np.float64)))
-        # a gap narrower than the WLS filter's band of zero confidence round a depth edge is that
-        # band (a pebble's outline), not unseen ground: no rock's face is that thin where it matters
-        band = 2 * discontinuity_radius_px(s.stereo) + 1
-        observed = cv2.morphologyEx(observed.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((band, band), np.uint8)) > 0
-        nearest = np.inf
-        for i in accepted:
-            points = cluster_points[i]
-            observed[points.v_px, points.u_px] = True
-            m = measurements[i]
-            if abs(m.lateral_m) - m.width_m / 2 <= s.corridor_half_width_m:
-                nearest = min(nearest, m.distance_m)
-        corridor = verify_corridor(observed, ground, geometry, roi, half_width_m=s.corridor_half_width_m,
-                                   min_obstacle_m=s.classify.obstacle_height_m, max_range_m=s.classify.max_range_m,
-                                   hide_share=s.classify.corridor_hide_share, obstacle_m=nearest)
         clock.lap("classify")
-        return detections, rejected, corridor
+        return detections, rejected
 
     def _raw_box(self, box: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
         """The rectified box's outline mapped into the raw left image, clipped to it."""
@@ -444,21 +397,6 @@ class Detector:
         forward = _consistent_share(small_left, small_right)
         backward = _consistent_share(cv2.flip(small_left, 1), cv2.flip(small_right, 1))
         return backward > 1.3 * forward and backward > 0.2
-
-
-def obstacle_range_m(camera_height_m: float, geometry: StereoGeometry, *, classify: ClassifyConfig,
-                     stereo_error: StereoErrorConfig) -> float:
-    """How far the obstacle line can be told from the ground: where it is ``classify.height_sigma``
-    sigmas of a ground point's height error, or ``classify.max_range_m`` if nearer.
-
-    A disparity error of k px moves a point near the ground by k H / d in height (dh/dd = H / d),
-    which grows as the distance z = f b / d: h_line / (n k H / (f b)), 2.0 m for the 3 cm line
-    seen from 10 cm with k = 1 px and n = 3. Farther, the stereo error is larger than a rock's
-    height over the line, and nothing there is claimed.
-    """
-    told = classify.obstacle_height_m * geometry.focal_baseline / (
-        classify.height_sigma * stereo_error.k_px * max(camera_height_m, 1e-3))
-    return min(classify.max_range_m, told)
 
 
 def _consistent_share(left: np.ndarray, right: np.ndarray) -> float:

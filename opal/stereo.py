@@ -201,7 +201,7 @@ def restore_rock_tops(disparity_px: np.ndarray, seed: np.ndarray, restorable: np
 
 
 def texture_strength(gray: np.ndarray, *, window_px: int) -> np.ndarray:
-    """(H, W) float32 RMS of the horizontal gradient (Sobel / 8) in a window, grey levels a pixel.
+    """(H, W) float32 RMS of the horizontal gradient in a window, grey levels a pixel.
 
     The disparity is a shift along the rows, so only the horizontal gradient tells it; a
     horizontal edge (a skyline) or a flat patch (black sky, a shadow) does not. Measure it on
@@ -216,8 +216,8 @@ def texture_strength(gray: np.ndarray, *, window_px: int) -> np.ndarray:
     return np.sqrt(cv2.boxFilter(gradient * gradient, -1, (window_px, window_px)))
 
 
-def textured_mask(snr: np.ndarray, *, min_snr: float, margin_px: int) -> np.ndarray:
-    """Where the matcher can measure a disparity: the texture's ``snr`` at least ``min_snr``.
+def textured_mask(strength: np.ndarray, *, min_gradient: float, margin_px: int) -> np.ndarray:
+    """Where the matcher can measure a disparity: ``strength`` at least ``min_gradient``.
 
     Eroded by ``margin_px``: a block straddling a textureless region takes the textured side's
     disparity (foreground fattening, the halo round rocks against the sky).
@@ -225,7 +225,7 @@ def textured_mask(snr: np.ndarray, *, min_snr: float, margin_px: int) -> np.ndar
     Returns:
         (H, W) bool.
     """
-    mask = (snr >= min_snr).astype(np.uint8)
+    mask = (strength >= min_gradient).astype(np.uint8)
     if margin_px > 0:
         kernel = np.ones((2 * margin_px + 1, 2 * margin_px + 1), np.uint8)
         mask = cv2.erode(mask, kernel, borderType=cv2.BORDER_REPLICATE)

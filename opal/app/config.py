@@ -135,8 +135,7 @@ class Config:
 
         return DetectorSettings(preprocess=self.preprocess, roi=self.roi, stereo=self.stereo,
                                 ground=self.ground, cluster=self.cluster, classify=self.classify,
-                                stereo_error=self.stereo_error,
-                                corridor_half_width_m=self.zones.corridor_half_width_m)
+                                stereo_error=self.stereo_error)
 
 
 def parse_override(text: str) -> tuple[str, str, Any]:

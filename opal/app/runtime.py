@@ -15,12 +15,11 @@ import numpy as np
 
 from mapping.odometry import NO_ODOMETRY, FramePose
 from mapping.rockmap import RockMap
-from mapping.zones import Zone, clear_distance_m, closest_in_corridor, zone_of
+from mapping.zones import Zone, closest_in_corridor, zone_of
 from opal.app.config import Config
 from opal.app.pipeline import measurement_of, sensor_view
 from opal.calibration import StereoCalibration
 from opal.clip import StereoPair
-from opal.cloud import distance_sigma_m
 from opal.detector import STAGES, Detector, DetectionResult
 from opal.status import FrameError, StatusCode
 from tracking.models import Pose, PoseDoubt
@@ -62,12 +61,6 @@ class Runtime:
         self.map = RockMap(config.map)
         self.state = RuntimeState()
         self.camera_x_m = float(calibration.mount.x_m)
-        # clear needs the corridor seen free out to where a rock would be a stop (0: no geometry,
-        # the calibration is unusable and every frame says so)
-        error = config.stereo_error
-        self.clear_needs_m = 0.0 if self.detector.failure else clear_distance_m(
-            config.zones, lambda z: distance_sigma_m(z, self.detector.geometry, k_px=error.k_px,
-                                                     point_sigma_m=error.point_sigma_m))
 
     def process(self, frame: int, t_s: float, pair: StereoPair | FrameError, frame_pose: FramePose
                 ) -> tuple[dict[str, Any], DetectionResult | None]:
@@ -103,12 +96,6 @@ class Runtime:
             zone = Zone.UNKNOWN
         else:
             zone = zone_of(closest, self.config.zones)
-        # a frame vouches for a clear corridor only as far as it saw it (a failed frame: not at all)
-        verified_m = result.corridor.verified_m if result is not None else 0.0
-        if zone is Zone.CLEAR and verified_m < self.clear_needs_m:
-            zone = Zone.UNKNOWN
-            unseen = f"the corridor was seen free to {verified_m:.2f} m only ({self.clear_needs_m:.2f} m needed for clear)"
-            message = f"{message}; {unseen}" if message else unseen
         state.zone = zone.value
         timings = {name: round(getattr(result.timings_ms, name), 2) for name in STAGES} if result else {}
         timings["total"] = round(1000.0 * (time.perf_counter() - start), 2)
@@ -121,7 +108,6 @@ class Runtime:
                 "height_m": round(closest.height_m, 4), "width_m": round(closest.width_m, 4),
                 "in_view": closest.in_view},
             "zone": zone.value,
-            "corridor_verified_m": round(verified_m, 3),
             "detections": [{"box_px": list(d.box_px), "distance_m": round(d.distance_m, 4),
                             "lateral_m": round(d.lateral_m, 4), "height_m": round(d.height_m, 4),
                             "track_id": track_id}

@@ -19,8 +19,8 @@ from opal.app.runtime import run_clip
 from opal.clip import read_truth
 
 CONFIG = load_config()
-REPORT_KEYS = {"frame", "t_s", "status", "code", "message", "closest", "zone", "corridor_verified_m", "detections",
-               "tracks", "pose", "timing_ms"}
+REPORT_KEYS = {"frame", "t_s", "status", "code", "message", "closest", "zone", "detections", "tracks",
+               "pose", "timing_ms"}
 SEVERITY = {"clear": 0, "stop": 1, "danger": 2, "blind": 3}
 POSE_KEYS = {"x_m", "y_m", "yaw_rad", "x_sigma_m", "y_sigma_m", "yaw_sigma_rad"}
 

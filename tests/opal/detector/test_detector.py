@@ -180,8 +180,8 @@ def test_a_rocks_far_rim_cut_off_its_silhouette_still_counts_for_its_width(detec
         d[rows, 300:340] = d_rock  # the lit face
         d[rows, 340:349] = np.nan  # the shaded face
         d[rows, 349:352] = d_rock  # the far rim
-        detections, _, _ = detector._obstacles(Disparity(disparity_px=d, confidence=np.ones_like(d)), d,
-                                               ground, roi, _Clock())
+        detections, _ = detector._obstacles(Disparity(disparity_px=d, confidence=np.ones_like(d)),
+                                            np.ones(d.shape, bool), ground, roi, _Clock())
         assert len(detections) == 1
         return detections[0], g
 

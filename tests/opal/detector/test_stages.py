@@ -27,7 +27,6 @@ from opal.ground import (
     recover_obstacles,
 )
 from opal.detector import _base_visibility, _box_over_shaded_face, _box_to_view_edges
-from opal.noise import estimate_noise, texture_snr
 from opal.preprocess import preprocess_image, to_gray
 from opal.roi import Roi, find_horizon_row, select_roi
 from opal.stereo import (Disparity, StereoMatcher, discontinuity_radius_px, restore_rock_tops, texture_strength,
@@ -111,15 +110,12 @@ def test_stereo_matcher_recovers_a_known_shift_subpixel(left_right, downscale):
 
 
 def test_stereo_matcher_keeps_untextured_pixels_invalid_not_zero():
-    import cv2
-
     wide = _texture((H, W + 8), seed=2)
     left, right = wide[:, :W].copy(), wide[:, 8:].copy()
     left[200:300, 300:400] = 128
     right[200:300, 292:392] = 128
     disparity = StereoMatcher(StereoConfig()).compute(left, right)
-    snr = texture_snr(texture_strength(left, window_px=7), cv2.blur(left, (7, 7)), estimate_noise(left))
-    mask = textured_mask(snr, min_snr=1.0, margin_px=4)
+    mask = textured_mask(texture_strength(left, window_px=7), min_gradient=1.5, margin_px=4)
     assert not mask[230:270, 330:370].any() and mask[50:150, 150:250].all()
     d = disparity.disparity_px
     edge = d[50:-50, 12:60]  # the left edge is matched too (the matcher pads its input)
