@@ -83,7 +83,6 @@ class FrameReport:
     message: str
     closest: ClosestRock | None
     zone: str
-    corridor_verified_m: float
     detections: tuple[ReportedDetection, ...]
     tracks: tuple[ReportedTrack, ...]
     pose: ReportedPose
@@ -99,7 +98,6 @@ class FrameReport:
                 "distance_sigma_m": closest.distance_sigma_m, "lateral_m": closest.lateral_m,
                 "height_m": closest.height_m, "width_m": closest.width_m, "in_view": closest.in_view},
             "zone": self.zone,
-            "corridor_verified_m": self.corridor_verified_m,
             "detections": [{"box_px": list(d.box_px), "distance_m": d.distance_m, "lateral_m": d.lateral_m,
                             "height_m": d.height_m, "track_id": d.track_id} for d in self.detections],
             "tracks": [{"id": t.id, "state": t.state, "position_m": list(t.position_m), "sigma_m": list(t.sigma_m),
@@ -129,7 +127,6 @@ class FrameReport:
                 track_id=c["track_id"], distance_m=c["distance_m"], distance_sigma_m=c["distance_sigma_m"],
                 lateral_m=c["lateral_m"], height_m=c["height_m"], width_m=c["width_m"], in_view=bool(c["in_view"])),
             zone=str(data["zone"]),
-            corridor_verified_m=data["corridor_verified_m"],
             detections=tuple(ReportedDetection(box_px=tuple(d["box_px"]), distance_m=d["distance_m"],
                                                lateral_m=d["lateral_m"], height_m=d["height_m"],
                                                track_id=d["track_id"]) for d in data["detections"]),
@@ -142,7 +139,7 @@ class FrameReport:
 
 
 def make_report(*, frame: int, t_s: float, status: str, code: int, message: str, closest, zone: str,
-                verified_m: float, detections: Sequence, track_ids: Sequence[int | None], tracks: Iterable,
+                detections: Sequence, track_ids: Sequence[int | None], tracks: Iterable,
                 pose, timing_ms: dict[str, float]) -> FrameReport:
     """A frame's report from the runtime's objects, rounded as the line carries them.
 
@@ -159,7 +156,6 @@ def make_report(*, frame: int, t_s: float, status: str, code: int, message: str,
             distance_sigma_m=round(closest.distance_sigma_m, 4), lateral_m=round(closest.lateral_m, 4),
             height_m=round(closest.height_m, 4), width_m=round(closest.width_m, 4), in_view=closest.in_view),
         zone=zone,
-        corridor_verified_m=round(verified_m, 3),
         detections=tuple(ReportedDetection(box_px=tuple(d.box_px), distance_m=round(d.distance_m, 4),
                                            lateral_m=round(d.lateral_m, 4), height_m=round(d.height_m, 4),
                                            track_id=track_id)

@@ -15,13 +15,12 @@ import numpy as np
 
 from mapping.odometry import NO_ODOMETRY, FramePose
 from mapping.rockmap import RockMap
-from mapping.zones import Zone, clear_distance_m, closest_in_corridor, zone_of
+from mapping.zones import Zone, closest_in_corridor, zone_of
 from opal.app.config import Config
 from opal.app.pipeline import measurement_of, sensor_view
 from opal.app.report import FrameReport, make_report
 from opal.calibration import StereoCalibration
 from opal.clip import StereoPair
-from opal.cloud import distance_sigma_m
 from opal.detector import STAGES, DetectionResult, Detector
 from opal.status import FrameError, StatusCode
 from tracking.models import Pose, PoseDoubt
@@ -63,12 +62,6 @@ class Runtime:
         self.map = RockMap(config.map)
         self.state = RuntimeState()
         self.camera_x_m = float(calibration.mount.x_m)
-        # clear needs the corridor seen free out to where a rock would be a stop (0: no geometry,
-        # the calibration is unusable and every frame says so)
-        error = config.stereo_error
-        self.clear_needs_m = 0.0 if self.detector.failure else clear_distance_m(
-            config.zones, lambda z: distance_sigma_m(z, self.detector.geometry, k_px=error.k_px,
-                                                     point_sigma_m=error.point_sigma_m))
 
     def process(self, frame: int, t_s: float, pair: StereoPair | FrameError, frame_pose: FramePose
                 ) -> tuple[FrameReport, DetectionResult | None]:
@@ -104,17 +97,11 @@ class Runtime:
             zone = Zone.UNKNOWN
         else:
             zone = zone_of(closest, self.config.zones)
-        # a frame vouches for a clear corridor only as far as it saw it (a failed frame: not at all)
-        verified_m = result.corridor.verified_m if result is not None else 0.0
-        if zone is Zone.CLEAR and verified_m < self.clear_needs_m:
-            zone = Zone.UNKNOWN
-            unseen = f"the corridor was seen free to {verified_m:.2f} m only ({self.clear_needs_m:.2f} m needed for clear)"
-            message = f"{message}; {unseen}" if message else unseen
         state.zone = zone.value
         timings = {name: round(getattr(result.timings_ms, name), 2) for name in STAGES} if result else {}
         timings["total"] = round(1000.0 * (time.perf_counter() - start), 2)
         report = make_report(frame=frame, t_s=t_s, status=status_word(code), code=int(code), message=message,
-                             closest=closest, zone=zone.value, verified_m=verified_m, detections=detections,
+                             closest=closest, zone=zone.value, detections=detections,
                              track_ids=track_ids, tracks=self.tracker.tracks if self.tracking else (), pose=pose,
                              timing_ms=timings)
         return report, result

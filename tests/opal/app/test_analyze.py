@@ -146,7 +146,7 @@ def test_write_html_names_its_inputs_shows_the_map_explains_metrics_and_greys_ou
     pose = ReportedPose(x_m=0.0, y_m=0.0, yaw_rad=0.0, x_sigma_m=0.0, y_sigma_m=0.0, yaw_sigma_rad=0.0)
     far = ReportedDetection(box_px=(300, 200, 340, 240), distance_m=2.5, lateral_m=0.0, height_m=0.2, track_id=None)
     reports = [FrameReport(frame=i, t_s=float(i), status="ok", code=0, message="", closest=None, zone="clear",
-                           corridor_verified_m=1.0, detections=(far,), tracks=(), pose=pose, timing_ms=())
+                           detections=(far,), tracks=(), pose=pose, timing_ms=())
                for i in range(3)]
     metrics = analyze(reports, truth, CONFIG)
     assert metrics["detection"]["fp"] == 0 and metrics["detection"]["tp"] == 0
