@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from opal.boxes import base_visibility, box_in_raw_image, rock_box
+from opal.calibration import Rectification, StereoCalibration
 from opal.cloud import StereoGeometry, distance_sigma_m, stereo_covariance
-from opal.config import ClassifyConfig
+from opal.cluster import Cluster, suppress_boxes
+from opal.config import ClassifyConfig, StereoErrorConfig
+from opal.ground import GroundModel
+from opal.roi import Roi
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -66,7 +72,7 @@ class ClusterPoints:
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class Measurement:
+class ClusterMeasurement:
     """A cluster's measures in the rectified image; ``reason`` says why it is no obstacle."""
 
     box_rectified_px: tuple[int, int, int, int]
@@ -96,7 +102,7 @@ def first_dense_bin(values_m: np.ndarray, *, bin_m: float, min_points: int) -> f
 
 
 def measure_cluster(points: ClusterPoints, *, camera_x_m: float, base_hidden: bool,
-                    config: ClassifyConfig) -> Measurement:
+                    config: ClassifyConfig) -> ClusterMeasurement:
     """Measure a cluster and judge it: obstacle when taller than the obstacle line and grounded.
 
     Distance comes from the points above the obstacle line only (walkable points in front of
@@ -123,7 +129,7 @@ def measure_cluster(points: ClusterPoints, *, camera_x_m: float, base_hidden: bo
         reason = f"{100 * height:.1f} cm tall: walkable"
     elif bottom > config.max_float_m and not base_hidden:
         reason = f"floats {100 * bottom:.0f} cm above the ground"
-    return Measurement(box_rectified_px=box, distance_m=float(distance), lateral_m=float(np.median(lateral)),
+    return ClusterMeasurement(box_rectified_px=box, distance_m=float(distance), lateral_m=float(np.median(lateral)),
                        height_m=height, width_m=width, point_camera_m=tuple(float(v) for v in point),
                        n_points=n, reason=reason)
 
@@ -142,7 +148,7 @@ def _bottom_height(u_px: np.ndarray, heights_m: np.ndarray) -> float:
     return float(np.percentile(lowest, 10))
 
 
-def make_detection(measurement: Measurement, box_raw_px: tuple[int, int, int, int], geometry: StereoGeometry,
+def make_detection(measurement: ClusterMeasurement, box_raw_px: tuple[int, int, int, int], geometry: StereoGeometry,
                    *, k_px: float, point_sigma_m: float, points: ClusterPoints | None = None) -> Detection:
     """A Detection in the rover frame, with the stereo covariance of its measured point."""
     point_camera = np.array(measurement.point_camera_m)
@@ -160,3 +166,58 @@ def make_detection(measurement: Measurement, box_raw_px: tuple[int, int, int, in
         points_rover_m=np.zeros((0, 3)) if points is None else points.points_rover_m,
         points_height_m=np.zeros(0) if points is None else points.height_m,
     )
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class Classified:
+    """The classification stage's result: the obstacles, nearest first, and the clusters judged none."""
+
+    detections: tuple[Detection, ...]
+    rejected: tuple[ClusterMeasurement, ...]
+
+
+def classify_clusters(clusters: tuple[Cluster, ...], points: ClusterPoints, disparity_px: np.ndarray,
+                      ground: GroundModel, roi: Roi, geometry: StereoGeometry, rectification: Rectification,
+                      calibration: StereoCalibration, *, nms_iou: float, stereo_error: StereoErrorConfig,
+                      config: ClassifyConfig) -> Classified:
+    """Measure and judge each cluster, box it, suppress duplicate boxes, and make the detections.
+
+    The box is the silhouette's (:func:`opal.boxes.rock_box`); the measures (distance, width,
+    height, the float test) are of all the cluster's points, the pieces off the silhouette too:
+    they may be the rock's own, and a width short by them can put a rock out of the path.
+
+    Args:
+        points: The frame's obstacle points; each cluster's masks select among them.
+        disparity_px: (H, W) float32 the frame's disparity, NaN invalid.
+        nms_iou: Boxes at a shared depth overlapping more than this are one rock (``cluster.nms_iou``).
+    """
+    measurements, ranges, cluster_points = [], [], []
+    camera_x = float(geometry.T_rover_camera[0, 3])
+    for cluster in clusters:
+        members, silhouette = (_subset(points, mask) for mask in (cluster.members, cluster.silhouette))
+        base = base_visibility(members.u_px, members.v_px, members.disparity_px, disparity_px, ground,
+                               bottom_row=roi.bottom)
+        measurement = measure_cluster(members, camera_x_m=camera_x, base_hidden=base != "seen", config=config)
+        box = rock_box(silhouette, base, disparity_px, ground, roi, shaded_face_share=config.shaded_face_share)
+        measurements.append(dataclasses.replace(measurement, box_rectified_px=box))
+        cluster_points.append(members)
+        ranges.append((float(members.disparity_px.min()), float(members.disparity_px.max())))
+    accepted = [i for i, m in enumerate(measurements) if not m.reason]
+    if accepted:
+        boxes = np.array([measurements[i].box_rectified_px for i in accepted], dtype=float)
+        order = suppress_boxes(boxes, np.array([measurements[i].n_points for i in accepted], float), iou=nms_iou,
+                               disparity_ranges=np.array([ranges[i] for i in accepted]))
+        accepted = [accepted[i] for i in order]
+    detections = tuple(
+        make_detection(measurements[i], box_in_raw_image(measurements[i].box_rectified_px, rectification, calibration),
+                       geometry, k_px=stereo_error.k_px, point_sigma_m=stereo_error.point_sigma_m,
+                       points=cluster_points[i])
+        for i in sorted(accepted, key=lambda i: measurements[i].distance_m)
+    )
+    return Classified(detections=detections, rejected=tuple(m for m in measurements if m.reason))
+
+
+def _subset(points: ClusterPoints, mask: np.ndarray) -> ClusterPoints:
+    return ClusterPoints(u_px=points.u_px[mask], v_px=points.v_px[mask], disparity_px=points.disparity_px[mask],
+                         points_camera_m=points.points_camera_m[mask], points_rover_m=points.points_rover_m[mask],
+                         height_m=points.height_m[mask], obstacle=points.obstacle[mask])

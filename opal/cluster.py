@@ -257,3 +257,72 @@ def suppress_boxes(boxes: np.ndarray, scores: np.ndarray, *, iou: float,
         chosen = cv2.dnn.NMSBoxes(xywh, [float(s) for s in scores[members]], 0.0, iou)
         kept.extend(members[np.asarray(chosen, dtype=np.int64).reshape(-1)].tolist())
     return np.array(sorted(kept, key=lambda i: -scores[i]), dtype=np.int64)
+
+
+def pixel_box(u_px: np.ndarray, v_px: np.ndarray) -> tuple[int, int, int, int]:
+    """[x0, y0, x1, y1] of pixels, x1 and y1 exclusive."""
+    return int(u_px.min()), int(v_px.min()), int(u_px.max()) + 1, int(v_px.max()) + 1
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class Cluster:
+    """One rock's points among the frame's obstacle points: (N,) bool masks over them.
+
+    members: every point of the cluster (its measures are of these); silhouette: its
+    connected pieces in the image (its box is of these).
+    """
+
+    members: np.ndarray
+    silhouette: np.ndarray
+
+
+def cluster_obstacles(points, *, baseline_m: float, config: ClusterConfig) -> tuple[Cluster, ...]:
+    """Cluster a frame's obstacle points into rocks: top view, depth split, silhouette, area, merge.
+
+    The points above the obstacle line are labelled in the top view; the base points join the
+    cluster of a neighbouring cell. A cluster thinning out between two depths is two rocks in
+    line, bridged by the near one's rim (:func:`depth_gaps`). Each part is cut to its
+    silhouette (:func:`image_silhouette`); a face of area A at disparity d covers A (d / b)^2
+    pixels, so a part needs ``min_area_m2`` of silhouette and ``min_obstacle_area_m2`` above the
+    obstacle line (a small rock's cap is all there is above it; a few noisy points there do not
+    make a pebble a rock). Parts of one rock split by the grid are merged last.
+
+    Args:
+        points: The frame's :class:`opal.classify.ClusterPoints` (``obstacle``: above the line).
+        baseline_m: The stereo baseline.
+    """
+    u, v, d, obstacle = points.u_px, points.v_px, points.disparity_px, points.obstacle
+    lateral = points.points_rover_m[:, 1]
+    labels_grid = cluster_top_view(lateral[obstacle], d[obstacle], config=config)
+    labels = labels_grid.label_of(lateral, d, grow_cells=1)
+    labels[obstacle] = labels_grid.label_of(lateral[obstacle], d[obstacle])
+    ids = np.flatnonzero(np.bincount(labels[obstacle], minlength=labels_grid.grid.max() + 1)[1:]) + 1
+    parts = []
+    for k in ids:
+        members = labels == k
+        gaps = depth_gaps(d[members & obstacle], bin_px=config.cell_disparity_px,
+                          valley_fraction=config.split_valley_fraction)
+        if not gaps:
+            parts.append(members)
+            continue
+        edges = [-np.inf, *(edge for gap in gaps for edge in gap), np.inf]
+        parts += [members & (d >= lo) & (d < hi) for lo, hi in zip(edges[::2], edges[1::2])]
+    clusters = []
+    for members in parts:
+        in_part = np.flatnonzero(members)
+        kept = np.zeros_like(members)
+        kept[in_part[image_silhouette(u[in_part], v[in_part], min_share=config.silhouette_min_share)]] = True
+        above_line = kept & obstacle
+        if not above_line.any():
+            continue
+        pixels_per_m2 = (float(np.median(d[above_line])) / baseline_m) ** 2
+        if kept.sum() < config.min_area_m2 * pixels_per_m2 or above_line.sum() < config.min_obstacle_area_m2 * pixels_per_m2:
+            continue
+        clusters.append((members, kept))
+    if clusters:
+        boxes = np.array([pixel_box(u[k], v[k]) for _, k in clusters], float)
+        ranges = np.array([[d[k].min(), d[k].max()] for _, k in clusters])
+        groups = merge_split_clusters(boxes, ranges, config=config)
+        clusters = [tuple(np.logical_or.reduce([clusters[i][j] for i in np.flatnonzero(groups == g)]) for j in (0, 1))
+                    for g in range(groups.max() + 1)]
+    return tuple(Cluster(members=members, silhouette=kept) for members, kept in clusters)

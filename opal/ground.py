@@ -1,4 +1,4 @@
-"""The ground: V-disparity Hough estimate, RANSAC plane, curved profile, and obstacle recovery.
+"""The ground: V-disparity Hough estimate, RANSAC plane, curved profile, and the local ground.
 
 Thesis 6.6 fits one line in V-disparity. That line is a flat-world, zero-roll model: the gait
 rolls the camera 1-2 degrees, which tilts the ground's disparity across each row by several
@@ -511,43 +511,3 @@ def local_ground_offset(forward_m: np.ndarray, lateral_m: np.ndarray, heights_m:
     has_ground = share > 0.5 / size**2  # at least one ground cell in the window (not filter round-off)
     level = np.where(has_ground, ground_sum / np.where(has_ground, share, 1.0), envelope)
     return np.clip(level[ix, iy], -config.local_max_offset_m, config.local_max_offset_m)
-
-
-def recover_obstacles(disparity_px: np.ndarray, candidates: np.ndarray, geometry: StereoGeometry, *,
-                      min_area_m2: float, config: GroundConfig) -> np.ndarray:
-    """Keep the candidate pixels that belong to an obstacle's column in V-disparity.
-
-    An obstacle stands upright, so in V-disparity it is a vertical run at its disparity; a
-    rock's own depth spreads that run over a band which widens as the rock comes closer
-    (thesis 8.2: a fixed band cut near rocks in half). The band of a peak at disparity d is
-    the spread of a rock ``max_rock_depth_m`` deep: d^2 L / (f b + L d).
-
-    Args:
-        disparity_px: (H, W) float32 disparity, NaN invalid.
-        candidates: (H, W) bool, pixels standing above the ground.
-        min_area_m2: Smallest obstacle face; at disparity d it covers area * (d / b)^2 pixels.
-
-    Returns:
-        (H, W) bool: the candidates inside some obstacle's band.
-    """
-    if disparity_px.shape != candidates.shape:
-        raise ValueError(f"disparity_px {disparity_px.shape} and candidates {candidates.shape} differ")
-    d = disparity_px[candidates]
-    if d.size == 0:
-        return np.zeros_like(candidates)
-    max_d = int(np.ceil(d.max())) + 2
-    counts = np.bincount(np.clip(d.astype(np.int64), 0, max_d), minlength=max_d + 1).astype(np.float64)
-    centres = np.arange(counts.size) + 0.5
-    fb, depth = geometry.focal_baseline, config.max_rock_depth_m
-    bands = np.maximum(config.min_band_px, centres**2 * depth / (fb + depth * centres))
-    # a peak's support: the candidates within its band (an obstacle spread over many bins)
-    cumulative = np.concatenate([[0.0], np.cumsum(counts)])
-    lo = np.clip(np.floor(centres - bands).astype(np.int64), 0, counts.size)
-    hi = np.clip(np.ceil(centres + bands).astype(np.int64), 0, counts.size)
-    support = cumulative[hi] - cumulative[lo]
-    needed = min_area_m2 * (centres / geometry.baseline_m) ** 2
-    keep_bin = np.zeros(counts.size, dtype=bool)
-    for k in np.flatnonzero((support >= needed) & (counts > 0)):
-        keep_bin[lo[k]:hi[k]] = True
-    bins = np.clip(np.nan_to_num(disparity_px, nan=0.0).astype(np.int64), 0, counts.size - 1)
-    return candidates & keep_bin[bins]

@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 
 from opal.config import StereoConfig
+from opal.roi import Roi
 
 MODES = {
     "SGBM": cv2.STEREO_SGBM_MODE_SGBM,
@@ -247,3 +248,51 @@ def _to_float(fixed_point: np.ndarray, min_disparity: int) -> np.ndarray:
     disparity = fixed_point.astype(np.float32) / 16.0
     disparity[fixed_point < min_disparity * 16] = np.nan
     return disparity
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class StereoMatch:
+    """The stereo stage's result over the whole rectified frame.
+
+    disparity: NaN outside the ROI and where the camera's image has too little texture to match.
+    obstacle_textured: (H, W) bool, the pixels textured enough to be an obstacle's.
+    matched_share: share of the ROI below the horizon holding a disparity.
+    """
+
+    disparity: Disparity
+    obstacle_textured: np.ndarray
+    matched_share: float
+
+
+def match_stereo(rect_left: np.ndarray, rect_right: np.ndarray, raw_left: np.ndarray, roi: Roi, matcher, *,
+                 crop_before_matching: bool, config: StereoConfig) -> StereoMatch:
+    """Match a rectified pair inside its ROI and drop the untextured pixels' disparities.
+
+    Args:
+        rect_left, rect_right: (H, W) uint8 rectified, pre-processed pair.
+        raw_left: (H, W) uint8 the rectified left image before pre-processing: texture is judged
+            on the camera's own image (CLAHE makes sensor noise look like texture).
+        matcher: Anything with ``compute(left, right) -> Disparity`` (SGBM + WLS by default).
+        crop_before_matching: Match the ROI's rows only (``roi.crop_before_matching``), or the
+            whole pair and cut them afterwards.
+    """
+    top, bottom, left, right = roi.top, roi.bottom, roi.left, roi.right
+    if crop_before_matching:
+        crop = matcher.compute(rect_left[top:bottom], rect_right[top:bottom])
+    else:  # the whole pair matched, the ROI's rows cut afterwards (the speed option's baseline)
+        full = matcher.compute(rect_left, rect_right)
+        crop = Disparity(disparity_px=full.disparity_px[top:bottom], confidence=full.confidence[top:bottom])
+    h, w = rect_left.shape
+    disparity_px = np.full((h, w), np.nan, np.float32)
+    confidence = np.zeros((h, w), np.float32)
+    disparity_px[top:bottom, left:right] = crop.disparity_px[:, left:right]
+    strength = np.zeros((h, w), np.float32)
+    strength[top:bottom] = texture_strength(raw_left[top:bottom], window_px=config.texture_window_px)
+    margin = config.block_size // 2 + 1
+    disparity_px[~textured_mask(strength, min_gradient=config.min_gradient, margin_px=margin)] = np.nan
+    obstacle_textured = textured_mask(strength, min_gradient=config.obstacle_min_gradient, margin_px=margin)
+    confidence[top:bottom, left:right] = crop.confidence[:, left:right]
+    below = disparity_px[roi.horizon_row:bottom, left:right]
+    return StereoMatch(disparity=Disparity(disparity_px=disparity_px, confidence=confidence),
+                       obstacle_textured=obstacle_textured,
+                       matched_share=float(np.isfinite(below).mean()) if below.size else 0.0)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from mapping.frames import rover_camera_transform
+from opal.boxes import base_visibility, box_over_shaded_face, box_to_view_edges
 from opal.classify import ClusterPoints, first_dense_bin, measure_cluster
 from opal.cloud import StereoGeometry, distance_sigma_m, reproject_points, stereo_covariance
 from opal.cluster import (
@@ -26,14 +27,13 @@ from opal.config import (
     RoiConfig,
     StereoConfig,
 )
-from opal.detector import _base_visibility, _box_over_shaded_face, _box_to_view_edges
 from opal.ground import (
     AttitudePrior,
     expected_plane,
     fit_ground,
     local_ground_offset,
-    recover_obstacles,
 )
+from opal.obstacles import recover_obstacles
 from opal.preprocess import preprocess_image, to_gray
 from opal.roi import Roi, find_horizon_row, select_roi
 from opal.stereo import (
@@ -392,12 +392,12 @@ def test_base_of_a_backlit_rock_is_its_face_going_on_to_the_ground_not_a_float()
         d = _ground_disparity()
         d[rows, 300:340] = np.nan
         d[rows.start:rows.stop:2, 300:340] = below  # sparse matches under the trusted pixels
-        return _base_visibility(u, v, np.full(u.size, 20.0), d, ground, bottom_row=400)
+        return base_visibility(u, v, np.full(u.size, 20.0), d, ground, bottom_row=400)
 
     assert base(20.0) == "unmatched"  # a backlit rock: its untrusted face goes on to the ground
     d = _ground_disparity()
     d[250:262, 300:340] = 20.0  # a face that ends over the ground behind it: a float
-    assert _base_visibility(u, v, np.full(u.size, 20.0), d, ground, bottom_row=400) == "seen"
+    assert base_visibility(u, v, np.full(u.size, 20.0), d, ground, bottom_row=400) == "seen"
     assert base(_ground_disparity()[250:contact:2, 300:340]) == "seen"  # the ground behind a float
     assert base(30.0, rows=np.s_[250:258]) == "occluded"  # a nearer rock in front of its foot
     # a lit-up sky over a rock: the rock behind it under it, however much of the blob's own
@@ -405,13 +405,13 @@ def test_base_of_a_backlit_rock_is_its_face_going_on_to_the_ground_not_a_float()
     d = _ground_disparity()
     d[250:contact, 300:340] = 20.0
     d[270:275, 300:340] = 12.0
-    assert _base_visibility(u, v, np.full(u.size, 20.0), d, ground, bottom_row=400) == "seen"
+    assert base_visibility(u, v, np.full(u.size, 20.0), d, ground, bottom_row=400) == "seen"
     # far, the matcher's fronto-parallel steps hold the ground's disparity for rows: within
     # 2 px of the plane the same disparity below is no face
     far_v, far_u = (a.ravel() for a in np.mgrid[249:254, 300:340])
     d = _ground_disparity()
     d[255:261, 300:340] = 8.0  # the plane there: 6.2-8.2 px
-    assert _base_visibility(far_u, far_v, np.full(far_u.size, 8.0), d, ground, bottom_row=400) == "seen"
+    assert base_visibility(far_u, far_v, np.full(far_u.size, 8.0), d, ground, bottom_row=400) == "seen"
 
 
 def test_merge_split_clusters_joins_a_rock_split_in_two_only():
@@ -470,7 +470,7 @@ def test_a_rock_cut_by_what_stereo_cannot_see_reaches_the_image_edge():
     def box_of(u0, u1, d):
         u = np.arange(u0, u1)
         cluster = _cluster(np.linspace(0.0, 0.2, u.size))
-        return _box_to_view_edges((u0, 150, u1, 300), dataclasses.replace(cluster, u_px=u, disparity_px=np.full(u.size, d)),
+        return box_to_view_edges((u0, 150, u1, 300), dataclasses.replace(cluster, u_px=u, disparity_px=np.full(u.size, d)),
                                   roi, width=640)
 
     # left of column d a point at disparity d has no match: the rock goes on beyond it
@@ -488,7 +488,7 @@ def test_box_over_shaded_face_takes_the_unmatched_face_not_a_cast_shadow_or_the_
         d = _ground_disparity()
         d[box[1]:box[3], box[0]:box[2]] = 20.0  # the rock's lit half, matched
         d[unmatched] = np.nan
-        return _box_over_shaded_face(box, d, ground, roi, unmatched_share=0.8)
+        return box_over_shaded_face(box, d, ground, roi, unmatched_share=0.8)
 
     box = (300, 250, 340, 300)
     assert grown(box, np.s_[250:300, 340:360]) == (300, 250, 360, 300)  # the shaded face beside it

@@ -1,0 +1,168 @@
+"""A rock's box in the image, and how its base shows (the float test's evidence).
+
+DESIGN.md's box is of the cluster's points; a rock's silhouette goes on where stereo has none:
+down to the ground under its base (:func:`box_to_ground`), to the image's side where stereo
+cannot see (:func:`box_to_view_edges`), and across its shaded face (:func:`box_over_shaded_face`).
+:func:`rock_box` applies them in order; :func:`box_in_raw_image` maps a box to the raw image.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+
+from opal.calibration import Rectification, StereoCalibration, rectified_to_raw_pixels
+from opal.cluster import pixel_box
+from opal.ground import GroundModel
+from opal.roi import Roi
+
+if TYPE_CHECKING:
+    from opal.classify import ClusterPoints
+
+BaseView = Literal["seen", "cut", "occluded", "unmatched"]  # how a cluster's base shows (base_visibility)
+
+
+def rock_box(silhouette: ClusterPoints, base: BaseView, disparity_px: np.ndarray, ground: GroundModel, roi: Roi, *,
+             shaded_face_share: float) -> tuple[int, int, int, int]:
+    """The rectified box of a rock's silhouette, grown to the view's edges, the ground and its shaded face.
+
+    It reaches the ground only where the base is seen or unmatched, not where a nearer rock hides it.
+    """
+    box = box_to_view_edges(pixel_box(silhouette.u_px, silhouette.v_px), silhouette, roi, width=disparity_px.shape[1])
+    if base in ("seen", "unmatched"):  # the silhouette reaches the ground, not a nearer rock
+        box = box_to_ground(box, silhouette, ground, roi)
+    return box_over_shaded_face(box, disparity_px, ground, roi, unmatched_share=shaded_face_share)
+
+
+def box_in_raw_image(box: tuple[int, int, int, int], rectification: Rectification,
+                     calibration: StereoCalibration) -> tuple[int, int, int, int]:
+    """The rectified box's outline mapped into the raw left image, clipped to it."""
+    x0, y0, x1, y1 = box
+    xs = np.linspace(x0, x1, 5)
+    ys = np.linspace(y0, y1, 5)
+    outline = np.array([(x, y) for x in xs for y in (y0, y1)] + [(x, y) for y in ys for x in (x0, x1)], float)
+    raw = rectified_to_raw_pixels(outline, rectification, calibration)
+    w, h = calibration.image_size
+    bx0, by0 = np.clip(np.floor(raw.min(axis=0)), 0, [w - 1, h - 1]).astype(int)
+    bx1, by1 = np.clip(np.ceil(raw.max(axis=0)), 1, [w, h]).astype(int)
+    return int(bx0), int(by0), int(max(bx1, bx0 + 1)), int(max(by1, by0 + 1))
+
+
+def box_to_ground(box: tuple[int, int, int, int], points: ClusterPoints, ground: GroundModel, roi: Roi
+                   ) -> tuple[int, int, int, int]:
+    """The box grown down to where the rock meets the ground.
+
+    The points lower than the base line are not the obstacle's, but the rock's silhouette goes
+    down to the ground: the row where the ground's disparity equals the rock's front's.
+    """
+    x0, y0, x1, y1 = box
+    front_d = float(np.percentile(points.disparity_px, 95))
+    u = float(np.median(points.u_px))
+    contact = ground.plane_row(u, front_d)
+    if not np.isfinite(contact):
+        return box
+    bottom = int(np.clip(np.ceil(contact), y1, roi.bottom))
+    return x0, y0, x1, bottom
+
+
+def box_to_view_edges(box: tuple[int, int, int, int], points: ClusterPoints, roi: Roi, *, width: int
+                       ) -> tuple[int, int, int, int]:
+    """The box grown to the image's side when the rock runs into what stereo cannot see.
+
+    Left of column d a point at disparity d is outside the right camera's view, and the side
+    margins are not matched: a cluster that reaches either limit is a rock cut by it, whose
+    silhouette goes on to the image's edge (the left camera sees it; stereo cannot).
+    """
+    x0, y0, x1, y1 = box
+    if x0 <= max(roi.left, float(np.percentile(points.disparity_px, 95))) + 2:
+        x0 = 0
+    if x1 >= roi.right - 2:
+        x1 = width
+    return x0, y0, x1, y1
+
+
+def box_over_shaded_face(box: tuple[int, int, int, int], disparity_px: np.ndarray, ground: GroundModel, roi: Roi,
+                          *, unmatched_share: float) -> tuple[int, int, int, int]:
+    """Carry a rock's box across the unmatched columns beside it: the face turned from the sun.
+
+    A rock's shaded side has no texture and no disparity, so its points, and its box, end at
+    the lit half. Beside a rock the ground is matched, except in a cast shadow, which is a few
+    rows of the rock's height at most. So a column whose pixels are unmatched in at least
+    ``unmatched_share`` of the box's rows is taken as the rock's own face, and the box grows
+    over such columns, from each side, by at most its own width and within the ROI. Only rows
+    under the ground plane's vanishing line count: above it a rock stands against the sky,
+    which is unmatched too.
+    """
+    x0, y0, x1, y1 = box
+    if ground.beta <= 0:
+        return box
+    top = max(y0, roi.horizon_row, int(np.ceil(ground.plane_row((x0 + x1) / 2.0, 0.0))) + 2)
+    if y1 - top < 3:
+        return box
+    face = (~np.isfinite(disparity_px[top:y1])).mean(axis=0) >= unmatched_share
+    width = x1 - x0
+    right = x1
+    while right < min(roi.right, x1 + width) and face[right]:
+        right += 1
+    left = x0
+    while left > max(roi.left, x0 - width) and face[left - 1]:
+        left -= 1
+    return int(left), y0, int(right), y1
+
+
+def base_visibility(u_px: np.ndarray, v_px: np.ndarray, d_px: np.ndarray, disparity_px: np.ndarray,
+                     ground: GroundModel, *, bottom_row: int, face_margin_px: float = 2.0) -> BaseView:
+    """How a cluster's base shows: "seen", or why not: "cut" by the ROI's bottom, "occluded" by
+    something nearer, "unmatched" (the rock's foot in dark shade, or its face going on down to
+    the ground without trusted points).
+
+    Judged column by column, just below the cluster's lowest pixel in that column: something
+    nearer there has a larger disparity than the cluster's in that column; the ground behind a
+    floating mismatch a smaller one. A rock seen over a nearer rock is occluded in some columns
+    only, so a quarter of the judged columns is enough.
+
+    A column is not judged when the rock's face goes on down to the ground: from its lowest
+    pixel to the row where the ground plane has the column's disparity, nothing matched lies
+    behind it, and at least 3 pixels are at its disparity where the plane's is
+    ``face_margin_px`` or more smaller (so that far ground, which the matcher holds at one
+    disparity for rows, is no face). Only the rim of a rock with the sun behind it is trusted;
+    a lit-up sky has the sky or the rocks behind under it.
+    """
+    if int(v_px.max()) >= bottom_row - 3:
+        return "cut"
+    columns = np.unique(u_px)
+    sample_columns = columns[:: max(1, columns.size // 24)]
+    occluded = judged = 0
+    for c in sample_columns:
+        in_column = u_px == c
+        row = int(v_px[in_column].max())
+        own = float(np.median(d_px[in_column]))
+        if _face_reaches_ground(disparity_px[:, c], c, row, own, ground, bottom_row=bottom_row,
+                                margin_px=face_margin_px):
+            continue
+        strip = disparity_px[row + 2:min(row + 8, disparity_px.shape[0]), c]
+        strip = strip[np.isfinite(strip)]
+        if strip.size < 3:
+            continue
+        judged += 1
+        occluded += float(np.median(strip)) > own + 1.0
+    if judged < 0.5 * sample_columns.size:  # mostly unmatched below: no evidence of floating
+        return "unmatched"
+    return "occluded" if occluded >= 0.25 * judged else "seen"
+
+
+def _face_reaches_ground(column_px: np.ndarray, u: int, row: int, own_px: float, ground: GroundModel, *,
+                         bottom_row: int, margin_px: float) -> bool:
+    """Whether a column's pixels under ``row`` continue a face at ``own_px`` down to the ground."""
+    contact = ground.plane_row(float(u), own_px)
+    if not np.isfinite(contact):
+        return False
+    rows = np.arange(row + 2, int(np.clip(np.ceil(contact), row + 2, bottom_row)))
+    values = column_px[rows]
+    matched = np.isfinite(values)
+    rows, values = rows[matched], values[matched]
+    if np.any(values < own_px - 1.0):
+        return False
+    plane = ground.plane_disparity(np.full(rows.size, float(u)), rows.astype(np.float64))
+    return int(np.sum((np.abs(values - own_px) <= 1.0) & (own_px - plane >= margin_px))) >= 3
