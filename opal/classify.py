@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -101,8 +100,8 @@ def first_dense_bin(values_m: np.ndarray, *, bin_m: float, min_points: int) -> f
     return low + float(dense[0]) * bin_m
 
 
-def measure_cluster(points: ClusterPoints, *, camera_x_m: float, base_hidden: bool,
-                    config: ClassifyConfig) -> ClusterMeasurement:
+def measure_cluster(points: ClusterPoints, *, box_rectified_px: tuple[int, int, int, int], camera_x_m: float,
+                    base_hidden: bool, config: ClassifyConfig) -> ClusterMeasurement:
     """Measure a cluster and judge it: obstacle when taller than the obstacle line and grounded.
 
     Distance comes from the points above the obstacle line only (walkable points in front of
@@ -113,7 +112,6 @@ def measure_cluster(points: ClusterPoints, *, camera_x_m: float, base_hidden: bo
     """
     heights = points.height_m
     obstacle = points.obstacle
-    box = (int(points.u_px.min()), int(points.v_px.min()), int(points.u_px.max()) + 1, int(points.v_px.max()) + 1)
     height = float(np.percentile(heights, config.height_percentile))
     lateral = points.points_rover_m[:, 1]
     width = float(np.percentile(lateral, 98) - np.percentile(lateral, 2))
@@ -129,7 +127,7 @@ def measure_cluster(points: ClusterPoints, *, camera_x_m: float, base_hidden: bo
         reason = f"{100 * height:.1f} cm tall: walkable"
     elif bottom > config.max_float_m and not base_hidden:
         reason = f"floats {100 * bottom:.0f} cm above the ground"
-    return ClusterMeasurement(box_rectified_px=box, distance_m=float(distance), lateral_m=float(np.median(lateral)),
+    return ClusterMeasurement(box_rectified_px=box_rectified_px, distance_m=float(distance), lateral_m=float(np.median(lateral)),
                        height_m=height, width_m=width, point_camera_m=tuple(float(v) for v in point),
                        n_points=n, reason=reason)
 
@@ -197,9 +195,9 @@ def classify_clusters(clusters: tuple[Cluster, ...], points: ClusterPoints, disp
         members, silhouette = (_subset(points, mask) for mask in (cluster.members, cluster.silhouette))
         base = base_visibility(members.u_px, members.v_px, members.disparity_px, disparity_px, ground,
                                bottom_row=roi.bottom)
-        measurement = measure_cluster(members, camera_x_m=camera_x, base_hidden=base != "seen", config=config)
         box = rock_box(silhouette, base, disparity_px, ground, roi, shaded_face_share=config.shaded_face_share)
-        measurements.append(dataclasses.replace(measurement, box_rectified_px=box))
+        measurements.append(measure_cluster(members, box_rectified_px=box, camera_x_m=camera_x,
+                                            base_hidden=base != "seen", config=config))
         cluster_points.append(members)
         ranges.append((float(members.disparity_px.min()), float(members.disparity_px.max())))
     accepted = [i for i, m in enumerate(measurements) if not m.reason]

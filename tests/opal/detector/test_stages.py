@@ -443,14 +443,14 @@ def _cluster(heights, forward=1.0):
 
 def test_measure_cluster_rock_walkable_and_floating():
     config = ClassifyConfig()
-    rock = measure_cluster(_cluster(np.linspace(0.0, 0.08, 400)), camera_x_m=0.0, base_hidden=False, config=config)
+    rock = measure_cluster(_cluster(np.linspace(0.0, 0.08, 400)), box_rectified_px=(0, 0, 1, 1), camera_x_m=0.0, base_hidden=False, config=config)
     assert rock.reason == "" and rock.height_m == pytest.approx(0.08, abs=0.005)
     assert rock.distance_m == pytest.approx(1.0, abs=0.03)
-    pebble = measure_cluster(_cluster(np.linspace(0.0, 0.02, 400)), camera_x_m=0.0, base_hidden=False, config=config)
+    pebble = measure_cluster(_cluster(np.linspace(0.0, 0.02, 400)), box_rectified_px=(0, 0, 1, 1), camera_x_m=0.0, base_hidden=False, config=config)
     assert "walkable" in pebble.reason
-    cloud = measure_cluster(_cluster(np.linspace(0.2, 0.3, 400)), camera_x_m=0.0, base_hidden=False, config=config)
+    cloud = measure_cluster(_cluster(np.linspace(0.2, 0.3, 400)), box_rectified_px=(0, 0, 1, 1), camera_x_m=0.0, base_hidden=False, config=config)
     assert "floats" in cloud.reason
-    hidden = measure_cluster(_cluster(np.linspace(0.2, 0.3, 400)), camera_x_m=0.0, base_hidden=True, config=config)
+    hidden = measure_cluster(_cluster(np.linspace(0.2, 0.3, 400)), box_rectified_px=(0, 0, 1, 1), camera_x_m=0.0, base_hidden=True, config=config)
     assert hidden.reason == ""
 
 
@@ -458,9 +458,9 @@ def test_a_tall_rock_resting_on_the_ground_does_not_float():
     # the cluster's points start at the base line; a 30 cm face spreads them so thin that its
     # lowest 2 % span 6 mm: a percentile of all points called this deviating_path rock floating
     heights = np.linspace(0.015, 0.30, 6000)
-    tall = measure_cluster(_cluster(heights), camera_x_m=0.0, base_hidden=False, config=ClassifyConfig())
+    tall = measure_cluster(_cluster(heights), box_rectified_px=(0, 0, 1, 1), camera_x_m=0.0, base_hidden=False, config=ClassifyConfig())
     assert np.percentile(heights, 2) > ClassifyConfig().max_float_m and tall.reason == ""
-    lifted = measure_cluster(_cluster(heights + 0.03), camera_x_m=0.0, base_hidden=False, config=ClassifyConfig())
+    lifted = measure_cluster(_cluster(heights + 0.03), box_rectified_px=(0, 0, 1, 1), camera_x_m=0.0, base_hidden=False, config=ClassifyConfig())
     assert "floats" in lifted.reason
 
 
