@@ -319,7 +319,7 @@ def main(argv: list[str] | None = None) -> int:
     from tqdm import tqdm
 
     from opal.app.config import load_config
-    from opal.config import ConfigError
+    from opal.config_loader import ConfigError
 
     try:
         load_config(None, args.overrides)

@@ -226,11 +226,16 @@ class Detector:
             return _stopped(StatusCode.BAD_FRAME, "left and right images look swapped", clock, stereo, roi)
         if fit.model is None:
             return _stopped(StatusCode.NO_GROUND, f"no ground: {fit.reason}", clock, stereo, roi)
-        points = measure_points(stereo, fit.model, geometry, stereo_config=s.stereo, classify=s.classify,
+        return self._find_obstacles(stereo, fit.model, roi, clock)
+
+    def _find_obstacles(self, stereo: StereoMatch, ground: GroundModel, roi: Roi, clock: _Clock) -> DetectionResult:
+        """The stages after the ground, each timed: points, rock tops, obstacle points, clusters, classification."""
+        s, geometry = self.settings, self.geometry
+        points = measure_points(stereo, ground, geometry, stereo_config=s.stereo, classify=s.classify,
                                 ground_config=s.ground)
         clock.lap("cloud")
         if s.stereo.restore_rock_tops:
-            points = restore_tops(points, stereo, fit.model, geometry, stereo_config=s.stereo, classify=s.classify,
+            points = restore_tops(points, stereo, ground, geometry, stereo_config=s.stereo, classify=s.classify,
                                   ground_config=s.ground)
             clock.lap("restore")
         obstacle_points = select_obstacle_points(points, stereo.disparity.disparity_px, geometry, classify=s.classify,
@@ -238,13 +243,13 @@ class Detector:
         clock.lap("cloud")
         clusters = cluster_obstacles(obstacle_points, baseline_m=geometry.baseline_m, config=s.cluster)
         clock.lap("cluster")
-        classified = classify_clusters(clusters, obstacle_points, stereo.disparity.disparity_px, fit.model, roi,
+        classified = classify_clusters(clusters, obstacle_points, stereo.disparity.disparity_px, ground, roi,
                                        geometry, self.rectification, self.calibration, nms_iou=s.cluster.nms_iou,
                                        stereo_error=s.stereo_error, config=s.classify)
         clock.lap("classify")
         return DetectionResult(detections=classified.detections, status=StatusCode.OK, message="",
                                timings_ms=clock.timings(), rejected=classified.rejected, disparity=stereo.disparity,
-                               ground=fit.model, roi=roi)
+                               ground=ground, roi=roi)
 
     def _looks_swapped(self, left: np.ndarray, right: np.ndarray) -> bool:
         """Whether the pair is far more consistent read the other way round (quarter size, cheap).

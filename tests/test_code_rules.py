@@ -46,3 +46,36 @@ def test_every_pytest_raises_matches_its_message():
                     and not any(k.arg == "match" for k in node.keywords)):
                 missing.append(f"{path.relative_to(ROOT)}:{node.lineno}")
     assert not missing, missing
+
+
+MAX_MODULE_LINES = 450
+MAX_FUNCTION_LINES = 80  # docstring aside
+# over the limits still (issue 25 left them): each entry must stay over, so the list only shrinks;
+# opal/clip.py and opal/synth/ are in the frozen splits' render key (benchmarks/splits.py)
+KNOWN_LONG = {
+}
+
+
+def _long_code() -> set[str]:
+    found = set()
+    for package in ("opal", "tracking", "mapping"):
+        for path in sorted((ROOT / package).rglob("*.py")):
+            name = str(path.relative_to(ROOT))
+            source = path.read_text(encoding="utf-8")
+            if len(source.splitlines()) > MAX_MODULE_LINES:
+                found.add(name)
+            for node in ast.walk(ast.parse(source, name)):
+                if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                    first = node.body[0]
+                    has_doc = isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) \
+                        and isinstance(first.value.value, str)
+                    docstring = first.end_lineno - first.lineno + 1 if has_doc else 0
+                    if node.end_lineno - node.lineno + 1 - docstring > MAX_FUNCTION_LINES:
+                        found.add(f"{name}:{node.name}")
+    return found
+
+
+def test_no_module_over_450_lines_and_no_function_over_80():
+    found = _long_code()
+    assert found - set(KNOWN_LONG) == set(), "over the limits"
+    assert set(KNOWN_LONG) - found == set(), "now within the limits: take them off KNOWN_LONG"

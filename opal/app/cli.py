@@ -9,7 +9,7 @@ from collections.abc import Sequence
 
 from opal import __version__
 from opal.app import commands
-from opal.config import ConfigError
+from opal.config_loader import ConfigError
 from opal.status import InputError
 
 DESCRIPTION = """\

@@ -19,16 +19,14 @@ from opal.config import (
     CameraConfig,
     ClassifyConfig,
     ClusterConfig,
-    ConfigError,
     GroundConfig,
     LimitsConfig,
     PreprocessConfig,
     RoiConfig,
     StereoConfig,
     StereoErrorConfig,
-    build_section,
-    dump_section,
 )
+from opal.config_loader import ConfigError, build_section, dump_section
 from opal.safe_io import loads_yaml, read_file
 from opal.status import InputError
 from opal.synth.config import SynthConfig

@@ -31,7 +31,7 @@ def with_bag_topics(config: Config, args: argparse.Namespace) -> Config:
     given = {name: getattr(args, name) for name in TOPIC_OPTIONS if getattr(args, name, None)}
     if not given:
         return config
-    from opal.config import ConfigError
+    from opal.config_loader import ConfigError
 
     try:
         return dataclasses.replace(config, bag=dataclasses.replace(config.bag, **given))

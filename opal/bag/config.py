@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from opal.config import require
+from opal.config_loader import require
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

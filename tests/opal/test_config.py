@@ -8,7 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from opal.app.config import DEFAULT_CONFIG_PATH, Config, dump_config, load_config, parse_override
-from opal.config import ConfigError, StereoConfig, dump_section
+from opal.config import StereoConfig
+from opal.config_loader import ConfigError, dump_section
 
 
 def test_load_config_default_yaml_matches_dataclass_defaults():

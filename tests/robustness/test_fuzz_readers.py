@@ -16,7 +16,7 @@ from opal.app.report import read_reports
 from opal.app.runtime import Runtime
 from opal.calibration import load_calibration
 from opal.clip import open_clip, read_imu, read_odometry, read_truth
-from opal.config import ConfigError
+from opal.config_loader import ConfigError
 from opal.status import FrameError, InputError
 from tests.helpers import make_calibration, write_clip
 

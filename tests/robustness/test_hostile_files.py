@@ -21,7 +21,7 @@ from opal.app.cli import main
 from opal.app.config import load_config
 from opal.app.runtime import run_clip
 from opal.clip import decode_image, open_clip, read_frame_times, read_imu, read_odometry, read_truth
-from opal.config import ConfigError
+from opal.config_loader import ConfigError
 from opal.safe_io import json_shape, loads_json, loads_yaml
 from opal.status import FrameError, InputError
 from tests.helpers import SMALL_SIZE, write_clip

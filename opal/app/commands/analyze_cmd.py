@@ -50,10 +50,9 @@ def run(args: argparse.Namespace, config: Config) -> int:
         read_map,
         run_clip_name,
         score_map,
-        summary_table,
         truth_clip_name,
-        write_html,
     )
+    from opal.app.scoring.html_report import summary_table, write_html
     from opal.clip import read_truth
 
     truth = read_truth(args.truth)

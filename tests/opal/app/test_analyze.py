@@ -134,7 +134,8 @@ def test_write_html_names_its_inputs_shows_the_map_explains_metrics_and_greys_ou
     import numpy as np
 
     from opal.app.report import FrameReport, ReportedDetection, ReportedPose
-    from opal.app.scoring.analysis import METRICS, UNSCORED_COLOUR, analyze, write_html
+    from opal.app.scoring.analysis import UNSCORED_COLOUR, analyze
+    from opal.app.scoring.html_report import METRICS, write_html
     from opal.clip import Truth, TruthFrame, TruthFrameRock, TruthRock
 
     rock = TruthRock(id=1, center_m=(2.6, 0.0, 0.1), size_m=(0.3, 0.3, 0.2), yaw_rad=0.0)

@@ -13,12 +13,10 @@ import yaml
 
 from opal.app.config import load_config
 from opal.calibration import load_calibration
-from opal.classify import classify_clusters
 from opal.clip import open_clip
-from opal.cluster import box_iou, cluster_obstacles
-from opal.detector import STAGES, Detector
+from opal.cluster import box_iou
+from opal.detector import STAGES, Detector, _Clock
 from opal.ground import AttitudePrior, expected_plane, fit_ground
-from opal.obstacles import measure_points, restore_tops, select_obstacle_points
 from opal.roi import Roi
 from opal.status import InputError, StatusCode
 from opal.stereo import Disparity, StereoMatch
@@ -157,21 +155,6 @@ def test_restoring_rock_tops_measures_a_rock_nearer_its_true_height(approach, de
     assert plain.height_m < restored.height_m <= true_height + 0.01
 
 
-def _obstacle_stages(detector: Detector, stereo: StereoMatch, ground, roi: Roi) -> tuple:
-    """The detector's stages after the ground, as Detector._detect chains them."""
-    s, g = detector.settings, detector.geometry
-    points = measure_points(stereo, ground, g, stereo_config=s.stereo, classify=s.classify, ground_config=s.ground)
-    if s.stereo.restore_rock_tops:
-        points = restore_tops(points, stereo, ground, g, stereo_config=s.stereo, classify=s.classify,
-                              ground_config=s.ground)
-    obstacle = select_obstacle_points(points, stereo.disparity.disparity_px, g, classify=s.classify, cluster=s.cluster,
-                                      ground_config=s.ground)
-    clusters = cluster_obstacles(obstacle, baseline_m=g.baseline_m, config=s.cluster)
-    return classify_clusters(clusters, obstacle, stereo.disparity.disparity_px, ground, roi, g, detector.rectification,
-                             detector.calibration, nms_iou=s.cluster.nms_iou, stereo_error=s.stereo_error,
-                             config=s.classify).detections
-
-
 def test_a_rocks_far_rim_cut_off_its_silhouette_still_counts_for_its_width(detector_and_pair):
     # a rock 1 m away, lit face, shaded face (unmatched), far rim: the rim is a piece of its own
     # in the image, under 10% of the cluster, so the box leaves it; the width, which decides
@@ -199,7 +182,7 @@ def test_a_rocks_far_rim_cut_off_its_silhouette_still_counts_for_its_width(detec
         d[rows, 349:352] = d_rock  # the far rim
         stereo = StereoMatch(disparity=Disparity(disparity_px=d, confidence=np.ones_like(d)),
                              obstacle_textured=np.ones(d.shape, bool), matched_share=1.0)
-        detections = _obstacle_stages(detector, stereo, ground, roi)
+        detections = detector._find_obstacles(stereo, ground, roi, _Clock()).detections
         assert len(detections) == 1
         return detections[0], g
 

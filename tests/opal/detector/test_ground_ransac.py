@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from opal.ground import fit_plane_least_squares, fit_plane_ransac
+from opal.plane_fit import fit_plane_least_squares, fit_plane_ransac
 
 TRUE_PLANE = (0.004, 0.39, 1.2)  # a level ground 0.10 m under a 40 mm, 502 px stereo camera
 
