@@ -42,7 +42,7 @@ def test_every_fault_mixed_reports_every_frame_and_loses_no_rock(rendered_clip, 
 
 @pytest.mark.slow
 def test_every_fault_mixed_through_the_socket_gives_opal_runs_reports(rendered_clip, tmp_path: Path):
-    from opal.app.serve import selftest
+    from opal.app.selftest import selftest
 
     faulty = rendered_clip("two_rocks_in_line", ALL_FAULTS)
     assert selftest(CONFIG, faulty, workdir=tmp_path) == []
@@ -54,7 +54,7 @@ EXPECTED_CODE = {"drop": 20, "corrupt": 20, "odometry_gap": 12}
 @pytest.mark.slow
 @pytest.mark.parametrize("fault", [f.split("@")[0] for f in ALL_FAULTS])
 def test_each_fault_alone_through_run_and_the_socket(rendered_clip, tmp_path: Path, fault: str):
-    from opal.app.serve import selftest
+    from opal.app.selftest import selftest
 
     clip = rendered_clip("two_rocks_in_line", (f"{fault}@5",), 10)
     assert selftest(CONFIG, clip, workdir=tmp_path) == []  # the socket's replies equal run's reports

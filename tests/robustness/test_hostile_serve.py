@@ -28,7 +28,7 @@ from opal.app.client import clip_requests
 from opal.app.config import load_config
 from opal.app.protocol import REPLIES, encode, read_message
 from opal.app.runtime import run_clip
-from opal.app.serve import compare_reports
+from opal.app.selftest import compare_reports
 from tests.helpers import write_clip
 from tests.robustness.attacks import deep_json, jpeg_header, png_bomb
 

@@ -19,7 +19,8 @@ from mapping.rockmap import RockMap
 from opal.app.client import clip_requests
 from opal.app.config import load_config
 from opal.app.runtime import Runtime
-from opal.app.serve import Service, compare_reports
+from opal.app.selftest import compare_reports
+from opal.app.serve import Service
 from tests.helpers import make_calibration, write_clip
 from tracking.state import tracker_from_dict
 from tracking.tracker import Tracker

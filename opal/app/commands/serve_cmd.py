@@ -89,7 +89,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
 
 def _selftest(args: argparse.Namespace, config: Config) -> int:
     from opal.app.progress import progress_bar
-    from opal.app.serve import selftest
+    from opal.app.selftest import selftest
 
     what = args.clip or "a 12-frame synth clip with faults (rendered first)"
     print(f"opal serve --selftest: {what}: opal run, then the same frames through a socket on loopback")

@@ -34,7 +34,8 @@ from opal.app.protocol import (
     read_message,
 )
 from opal.app.runtime import run_clip
-from opal.app.serve import Service, compare_reports, listen, serve
+from opal.app.selftest import compare_reports
+from opal.app.serve import Service, listen, serve
 from tests.helpers import SMALL_SIZE, make_calibration, random_images
 
 CONFIG = load_config()
