@@ -115,9 +115,8 @@ class StereoConfig:
     speckle_window_size: int = 0
     speckle_range: int = 0
     pre_filter_cap: int = 0
-    mode: SgbmMode = "SGBM_3WAY"  # thesis HH; 3WAY measured as accurate, faster, lighter (README)
-    # WLS values measured, not copied: the sample code's lambda 8000 / sigma 1.5 doubled the
-    # bad-2.0 error on Middlebury and on rendered regolith; 500 / 0.8 lowered it on both
+    mode: SgbmMode = "SGBM_3WAY"  # thesis HH; as accurate, faster, lighter (benchmarks/RESULTS.md)
+    # WLS values measured, not the sample code's (benchmarks/RESULTS.md)
     wls_lambda: float = 500.0
     wls_sigma_color: float = 0.8
     wls_min_confidence: float = 0.5
@@ -125,8 +124,8 @@ class StereoConfig:
     # None: OpenCV's own choice, (block + 1) / 2 (3 px for a 5 px block); smaller lost precision
     wls_discontinuity_radius_px: int | None = None
     # restore the rows that radius took off the top of an obstacle: low-confidence pixels right
-    # above an obstacle's points, as many as the radius, whose disparity continues the face's.
-    # On by default: recall 0.79 -> 0.87 on the 8 scenarios at equal precision, walkable_only 96% clean (README)
+    # above an obstacle's points, as many as the radius, whose disparity continues the face's
+    # (its recall and precision: benchmarks/RESULTS.md)
     restore_rock_tops: bool = True
     # left-right check: "wls" runs a right matcher for the WLS filter's confidence map (two
     # SGBMs); "sgbm" uses SGBM's own check (disp12MaxDiff 1, one matcher) and no confidence
@@ -230,7 +229,7 @@ class ClusterConfig:
     method: Literal["grid", "dbscan"] = "grid"
     cell_lateral_m: float = 0.02
     cell_disparity_px: float = 0.5
-    min_area_m2: float = 0.0009  # of rock face above the base line: a 4 cm rock's (measured trade-off: README)
+    min_area_m2: float = 0.0009  # of rock face above the base line: a 4 cm rock's (trade-off: benchmarks/RESULTS.md)
     min_obstacle_area_m2: float = 0.0001  # of it above the obstacle line: a cap, not a stray point
     split_valley_fraction: float = 0.25  # two rocks in line: a valley this deep in a cluster's disparities splits it
     silhouette_min_share: float = 0.1  # a cluster's pieces in the image smaller than this share are dropped
