@@ -311,6 +311,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=2, help="clips run at once (default 2)")
     parser.add_argument("--json", type=Path, help="write every figure and each clip's records here")
     parser.add_argument("--reports", type=Path, help="keep the report lines here (default: a temporary folder)")
+    parser.add_argument("--rendered-only", action="store_true",
+                        help="score the clips rendered so far and skip the missing ones (the figures are then "
+                             "of part of the split, and say so)")
     args = parser.parse_args(argv)
     from tqdm import tqdm
 
@@ -325,10 +328,13 @@ def main(argv: list[str] | None = None) -> int:
     root = args.splits.expanduser()
     names = ["dev", "test"] if args.split == "both" else [args.split]
     code = split_defs.render_code_hash()
-    jobs, stale = [], []
+    jobs, stale, missing = [], [], []
     for name in names:
         for seed in split_defs.SPLITS[name]:
             path = split_defs.clip_path(root, name, seed)
+            if not (path / "render.json").is_file() and args.rendered_only:
+                missing.append(path.name)
+                continue
             if not (path / "truth.json").is_file():
                 print(f"generalization.py: {path}: missing; render it with benchmarks/splits.py render --out {root}",
                       file=sys.stderr)
@@ -336,6 +342,12 @@ def main(argv: list[str] | None = None) -> int:
             if not split_defs.is_current(path, split_defs.render_key(seed, code)):
                 stale.append(path.name)
             jobs.append((name, str(path)))
+    if missing:
+        print(f"warning: {len(missing)} clips of the split not rendered yet, left out: the figures are of "
+              f"{len(jobs)} clips, not of the whole split", file=sys.stderr)
+    if not jobs:
+        print(f"generalization.py: {root}: no rendered clip of the split", file=sys.stderr)
+        return 2
     if stale:
         print(f"warning: {len(stale)} clips were rendered by other synth code or config than this "
               f"({', '.join(stale[:5])}...): benchmarks/splits.py render updates them", file=sys.stderr)
@@ -359,7 +371,8 @@ def main(argv: list[str] | None = None) -> int:
         elapsed = time.perf_counter() - start
     results = {name: summarize(sorted(clips[name], key=lambda c: c["clip"])) for name in names}
     print(f"generalization: {len(jobs)} clips through opal run in {elapsed / 60:.1f} min ({args.jobs} jobs); "
-          f"overrides: {' '.join(args.overrides) or 'none'}")
+          f"overrides: {' '.join(args.overrides) or 'none'}"
+          + (f"; PART of the split only ({len(missing)} clips not rendered)" if missing else ""))
     print_results(results)
     if args.json:
         args.json.write_text(json.dumps({"overrides": args.overrides, "results": results, "gap": dev_test_gap(results),

@@ -65,7 +65,9 @@ def test_source_files_of_the_renderer_follow_its_imports_and_only_them():
     names = {str(p.relative_to(ROOT)) for p in source_files(["opal.synth.generate"])}
     # render.py is imported by generate, open3d lazily inside it; zones judge the truth
     assert {"opal/synth/generate.py", "opal/synth/render.py", "mapping/zones.py", "opal/__init__.py"} <= names
-    assert "opal/detector.py" not in names and not any(n.startswith("tracking/") for n in names)
+    # of the tracker, only the doubt model the zones' margin uses (mapping.zones); not the detector
+    assert "opal/detector.py" not in names
+    assert {n for n in names if n.startswith("tracking/")} == {"tracking/__init__.py", "tracking/models.py"}
 
 
 def test_prune_clip_cache_removes_entries_unused_for_weeks_only(tmp_path: Path):

@@ -78,10 +78,11 @@ def test_synthesize_clip_is_deterministic_for_a_seed(tmp_path: Path):
     for name in ("truth.json", "odometry.csv", "imu.csv", "left/000001.png", "right/000001.png"):
         assert (a / name).read_bytes() == (b / name).read_bytes(), name
     assert (a / "truth.json").read_bytes() != (c / "truth.json").read_bytes()
-    # and as it was rendered before the randomized family came (2026-12-17): the named scenarios'
-    # figures stay comparable; a deliberate change of their rendering updates these hashes
-    before = {"truth.json": "da045dd1c2d533d9", "left/000001.png": "6fd34cba2a7c31f2",
-              "right/000001.png": "50d54cb3d3d4f11c", "imu.csv": "c3a56fe60fc5e09b"}
+    # and the images as they were rendered before the randomized family came (2026-12-17): the
+    # named scenarios' figures stay comparable; a deliberate change of their rendering updates
+    # these hashes (the IMU and truth's: the per-clip gyro bias, drawn and recorded, issue 23)
+    before = {"truth.json": "d64c6f06991a395f", "left/000001.png": "6fd34cba2a7c31f2",
+              "right/000001.png": "50d54cb3d3d4f11c", "imu.csv": "79f9c774e46b18c4"}
     assert {name: hashlib.sha256((a / name).read_bytes()).hexdigest()[:16] for name in before} == before
 
 
