@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import importlib.util
 import math
 import types
 import typing
@@ -374,6 +375,8 @@ class ClusterConfig:
     nms_iou: float = 0.5
 
     def __post_init__(self) -> None:
+        require(self.method != "dbscan" or importlib.util.find_spec("sklearn") is not None,
+                "method: dbscan needs scikit-learn, which is not installed: pip install '.[dbscan]'")
         require(self.cell_lateral_m > 0, "cell_lateral_m: must be > 0")
         require(self.cell_disparity_px > 0, "cell_disparity_px: must be > 0")
         require(self.min_area_m2 > 0, "min_area_m2: must be > 0")

@@ -96,6 +96,15 @@ def test_parse_override_malformed_raises(text: str):
         parse_override(text)
 
 
+def test_load_config_dbscan_without_scikit_learn_names_the_install(monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "sklearn" else real(name, *a))
+    with pytest.raises(ConfigError, match=r"cluster\.method: dbscan needs scikit-learn.*pip install '\.\[dbscan\]'"):
+        load_config(None, ["cluster.method=dbscan"])
+
+
 def test_stereo_config_rejects_p1_not_below_p2():
     with pytest.raises(ValueError, match="p1_per_block_area"):
         StereoConfig(p1_per_block_area=64, p2_per_block_area=8)
