@@ -33,11 +33,32 @@ from tracking.state import restore_tracker, snapshot_tracker, tracker_from_dict
 
 def tracks(n: int) -> list[dict]:
     rng = np.random.default_rng(0)
-    return [{"id": i + 1, "state": "confirmed", "x": [1.0 + 0.01 * i, 0.1, 0.05], "P": (np.eye(3) * 1e-3).tolist(),
-             "born_frame": 0, "window": [True] * 3, "misses": 0, "height_m": 0.05, "width_m": 0.1,
-             "box_px": [1, 2, 30, 40], "in_view": True, "pending_s": 0.0, "view_xy": [1.0, 0.0],
-             "stats": {"born_t_s": 0.0, "last_hit_t_s": 1.0, "hits": 200, "expected_misses": 0, "unseen_frames": 0,
-                       "nis": rng.chisquare(3, 200).tolist()}} for i in range(n)]
+    return [
+        {
+            "id": i + 1,
+            "state": "confirmed",
+            "x": [1.0 + 0.01 * i, 0.1, 0.05],
+            "P": (np.eye(3) * 1e-3).tolist(),
+            "born_frame": 0,
+            "window": [True] * 3,
+            "misses": 0,
+            "height_m": 0.05,
+            "width_m": 0.1,
+            "box_px": [1, 2, 30, 40],
+            "in_view": True,
+            "pending_s": 0.0,
+            "view_xy": [1.0, 0.0],
+            "stats": {
+                "born_t_s": 0.0,
+                "last_hit_t_s": 1.0,
+                "hits": 200,
+                "expected_misses": 0,
+                "unseen_frames": 0,
+                "nis": rng.chisquare(3, 200).tolist(),
+            },
+        }
+        for i in range(n)
+    ]
 
 
 def median_ms(action, repeats: int) -> float:
@@ -83,7 +104,7 @@ def frame_times(clip: Path, config) -> None:
     requests = []
     for _, message in clip_requests(clip):
         size = struct.unpack("!II", message[:8])[0]
-        requests.append((json.loads(message[8:8 + size]), message[8 + size:]))
+        requests.append((json.loads(message[8 : 8 + size]), message[8 + size :]))
     medians: dict[int, list[float]] = {1: [], 10: []}
     with tempfile.TemporaryDirectory(prefix="opal-bench-frames-") as tmp:
         for _ in range(2):
@@ -99,8 +120,10 @@ def frame_times(clip: Path, config) -> None:
                 medians[every].append(1000.0 * statistics.median(times))
                 tracks = len(service.runtime.tracker.tracks)
     for every, values in medians.items():
-        print(f"{clip.name}: {len(requests)} frames, checkpoint every {every:>2}: median frame "
-              f"{' / '.join(f'{v:.1f}' for v in values)} ms ({tracks} tracks at the end)")
+        print(
+            f"{clip.name}: {len(requests)} frames, checkpoint every {every:>2}: median frame "
+            f"{' / '.join(f'{v:.1f}' for v in values)} ms ({tracks} tracks at the end)"
+        )
 
 
 if __name__ == "__main__":

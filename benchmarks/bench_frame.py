@@ -30,8 +30,9 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[], dest="overrides")
     args = parser.parse_args()
     config = load_config(None, [f"stereo.threads={args.threads}", *args.overrides])  # the detector sets them
-    stages: dict[str, list[float]] = {name: [] for name in (*STAGES, "detector", "odometry", "track+map+report",
-                                                           "frame")}
+    stages: dict[str, list[float]] = {
+        name: [] for name in (*STAGES, "detector", "odometry", "track+map+report", "frame")
+    }
     sgbm = []
     with open_clip(args.clip) as clip:
         pairs = [(f, t, p) for f, t, p in clip.iter_pairs() if not isinstance(p, FrameError)]
@@ -45,8 +46,11 @@ def main() -> None:
                 odometry_ms = 1000 * (time.perf_counter() - start)
                 report, result = runtime.process(frame, t_s, pair, pose)
                 total = 1000 * (time.perf_counter() - start)
-                rect = rectify_pair(preprocess_image(pair.left, config=config.preprocess),
-                                    preprocess_image(pair.right, config=config.preprocess), runtime.detector.rectification)
+                rect = rectify_pair(
+                    preprocess_image(pair.left, config=config.preprocess),
+                    preprocess_image(pair.right, config=config.preprocess),
+                    runtime.detector.rectification,
+                )
                 start = time.perf_counter()
                 matcher.compute(*rect)
                 alone = 1000 * (time.perf_counter() - start)

@@ -32,8 +32,11 @@ def cycled_clip(source: Path, out: Path, frames: int) -> None:
         pairs = [clip.read_pair(i) for i in range(len(clip))]
         info, calibration = clip.info, clip.calibration
     dt = 1.0 / info.fps
-    with ClipWriter(out, ClipInfo(name=f"{info.name}-x{frames}", fps=info.fps, image_size=info.image_size,
-                                  stereo=info.stereo), calibration) as writer:
+    with ClipWriter(
+        out,
+        ClipInfo(name=f"{info.name}-x{frames}", fps=info.fps, image_size=info.image_size, stereo=info.stereo),
+        calibration,
+    ) as writer:
         for i in range(frames):
             pair = pairs[i % len(pairs)]
             writer.write_pair(i, 2.0 + i * dt, pair.left, pair.right)
@@ -58,9 +61,24 @@ def serve_peak_rss_mb(clip: Path, state: Path) -> tuple[float, float]:
     from opal.app.client import Client, stream_clip
 
     code = "import sys; from opal.app.cli import main; sys.exit(main(sys.argv[1:]))"
-    server = subprocess.Popen([sys.executable, "-c", code, "serve", "--calibration", str(clip / "calibration.yaml"),
-                               "--port", "0", "--fresh", "--state", str(state)],
-                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    server = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            code,
+            "serve",
+            "--calibration",
+            str(clip / "calibration.yaml"),
+            "--port",
+            "0",
+            "--fresh",
+            "--state",
+            str(state),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
     try:
         line = server.stdout.readline()  # "opal serve: listening on HOST:PORT; memory -> ..."
         port = int(line.split("listening on ")[1].split(";")[0].rsplit(":", 1)[1])
@@ -90,18 +108,25 @@ def main() -> None:
             clip = Path(tmp) / f"clip{n}"
             cycled_clip(args.source, clip, n)
             # each run in its own process: ru_maxrss of children is the max over them, so measure one at a time
-            code = ("import resource, sys; from opal.app.cli import main; main(sys.argv[1:]); "
-                    "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
+            code = (
+                "import resource, sys; from opal.app.cli import main; main(sys.argv[1:]); "
+                "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+            )
             start = time.perf_counter()
-            out = subprocess.run([sys.executable, "-c", code, "run", str(clip), "--report", str(clip / "r.jsonl"),
-                                  "--quiet"], check=True, capture_output=True, text=True).stdout
+            out = subprocess.run(
+                [sys.executable, "-c", code, "run", str(clip), "--report", str(clip / "r.jsonl"), "--quiet"],
+                check=True,
+                capture_output=True,
+                text=True,
+            ).stdout
             elapsed = time.perf_counter() - start
             peak = int(out.strip().splitlines()[-1]) / 1024.0
             print(f"opal run, {n:5d} frames: peak RSS {peak:.0f} MB, {1000 * elapsed / n:.0f} ms a frame", flush=True)
             if args.serve:
                 peak, per_frame = serve_peak_rss_mb(clip, Path(tmp) / f"serve{n}.state.json")
-                print(f"opal serve, {n:3d} frames: peak RSS {peak:.0f} MB, {1000 * per_frame:.0f} ms a frame",
-                      flush=True)
+                print(
+                    f"opal serve, {n:3d} frames: peak RSS {peak:.0f} MB, {1000 * per_frame:.0f} ms a frame", flush=True
+                )
             shutil.rmtree(clip)
 
 

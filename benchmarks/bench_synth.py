@@ -27,13 +27,21 @@ def main() -> None:
     for run in range(args.runs + 1):
         with tempfile.TemporaryDirectory() as tmp:
             start = time.perf_counter()
-            synthesize_clip(args.scenario, os.path.join(tmp, "clip"), SynthSettings(seed=run, frames=args.frames),
-                            camera=config.camera, synth=config.synth, zones=config.zones,
-                            obstacle_height_m=config.classify.obstacle_height_m)
+            synthesize_clip(
+                args.scenario,
+                os.path.join(tmp, "clip"),
+                SynthSettings(seed=run, frames=args.frames),
+                camera=config.camera,
+                synth=config.synth,
+                zones=config.zones,
+                obstacle_height_m=config.classify.obstacle_height_m,
+            )
             elapsed = time.perf_counter() - start
         label = "warm-up" if run == 0 else f"run {run}"
-        print(f"{label}: {args.frames} frames of {args.scenario} in {elapsed:.1f} s "
-              f"({1000 * elapsed / args.frames:.0f} ms a frame)")
+        print(
+            f"{label}: {args.frames} frames of {args.scenario} in {elapsed:.1f} s "
+            f"({1000 * elapsed / args.frames:.0f} ms a frame)"
+        )
         if run:
             times.append(elapsed)
     print(f"median: {statistics.median(times):.1f} s for {args.frames} frames on {os.cpu_count()} cores")

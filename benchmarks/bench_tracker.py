@@ -25,8 +25,7 @@ from tracking.tracker import SensorView, Tracker
 
 def measurement(p: np.ndarray, rng: np.random.Generator) -> Measurement:
     sigma = np.array([0.02 + 0.05 * p[0] ** 2, 0.015, 0.015])
-    return Measurement(position_m=p + rng.normal(0, sigma), covariance_m2=np.diag(sigma**2),
-                       height_m=0.1, width_m=0.1)
+    return Measurement(position_m=p + rng.normal(0, sigma), covariance_m2=np.diag(sigma**2), height_m=0.1, width_m=0.1)
 
 
 def run_case(n_tracks: int, n_detections: int, steps: int) -> tuple[float, float, float, float]:
@@ -34,8 +33,9 @@ def run_case(n_tracks: int, n_detections: int, steps: int) -> tuple[float, float
     ahead = np.column_stack([rng.uniform(0.5, 2.0, n_detections), rng.uniform(-0.3, 0.3, n_detections)])
     ahead[:, 1] *= ahead[:, 0]  # inside the 65 degree view at every distance
     # remembered rocks: passed on the way, now beside and behind the rover, out of view
-    around = np.column_stack([rng.uniform(-2.8, -0.6, n_tracks - n_detections),
-                              rng.uniform(-1.2, 1.2, n_tracks - n_detections)])
+    around = np.column_stack(
+        [rng.uniform(-2.8, -0.6, n_tracks - n_detections), rng.uniform(-1.2, 1.2, n_tracks - n_detections)]
+    )
     rocks = np.column_stack([np.vstack([ahead, around]), np.full(n_tracks, 0.05)])
     tracker = Tracker(TrackerConfig(), SensorView())
     rock_map = RockMap(MapConfig(capacity=max(n_tracks, MapConfig().capacity)))

@@ -41,11 +41,30 @@ void opal_cg_zero(void) { CALLGRIND_ZERO_STATS; }
 SINGLE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONHASHSEED": "0"}
 
 # the steps of a frame in the order they run; "SGBM alone" is the baseline, outside the frame
-MATCHER_STEPS = ("matcher: padding", "matcher: SGBM, left view", "matcher: SGBM, right view", "matcher: WLS filter",
-                 "matcher: confidence + conversions")
-FRAME_STEPS = ("read + odometry", "runtime before detector", "preprocess", "rectify", "roi", "stereo: before matching",
-               *MATCHER_STEPS, "stereo: texture + masks", "ground", "cloud", "cluster", "classify",
-               "detector after classify", "tracker + map + report", "report I/O + checkpoint")
+MATCHER_STEPS = (
+    "matcher: padding",
+    "matcher: SGBM, left view",
+    "matcher: SGBM, right view",
+    "matcher: WLS filter",
+    "matcher: confidence + conversions",
+)
+FRAME_STEPS = (
+    "read + odometry",
+    "runtime before detector",
+    "preprocess",
+    "rectify",
+    "roi",
+    "stereo: before matching",
+    *MATCHER_STEPS,
+    "stereo: texture + masks",
+    "ground",
+    "cloud",
+    "cluster",
+    "classify",
+    "detector after classify",
+    "tracker + map + report",
+    "report I/O + checkpoint",
+)
 BASELINE = "SGBM alone, full 640x480 pair"
 
 
@@ -151,8 +170,11 @@ def child(args: argparse.Namespace) -> None:
         dump("report I/O + checkpoint")
         runtime = state["last"][0]
         if state["on"] and not isinstance(pair, Exception):
-            rect = rectify_pair(preprocess_image(pair.left, config=config.preprocess),
-                                preprocess_image(pair.right, config=config.preprocess), runtime.detector.rectification)
+            rect = rectify_pair(
+                preprocess_image(pair.left, config=config.preprocess),
+                preprocess_image(pair.right, config=config.preprocess),
+                runtime.detector.rectification,
+            )
             dump("baseline set-up")
             baseline.compute(*rect)
             dump(BASELINE)
@@ -190,8 +212,9 @@ def annotate(out: Path, label: str, name: str) -> None:
     for path in sorted(out.glob("callgrind.out.*")):
         head = path.read_text(errors="replace")[:4000]
         if f"|{label}\n" in head:
-            text = subprocess.run(["callgrind_annotate", "--inclusive=yes", "--threshold=95", str(path)],
-                                  capture_output=True, text=True).stdout
+            text = subprocess.run(
+                ["callgrind_annotate", "--inclusive=yes", "--threshold=95", str(path)], capture_output=True, text=True
+            ).stdout
             (out / f"annotate-{name}.txt").write_text(text)
             return
 
@@ -214,16 +237,32 @@ def main() -> None:
     for old in out.glob("callgrind.out.*"):
         old.unlink()
     helper = build_helper(out)
-    command = ["valgrind", "--tool=callgrind", "--collect-atstart=no", "--dump-instr=no",
-               f"--callgrind-out-file={out}/callgrind.out.%p", sys.executable, __file__, "--child",
-               "--helper", str(helper), "--frames", str(args.frames), "--warmup", str(args.warmup), args.clip,
-               *[f"--set={o}" for o in args.overrides]]
+    command = [
+        "valgrind",
+        "--tool=callgrind",
+        "--collect-atstart=no",
+        "--dump-instr=no",
+        f"--callgrind-out-file={out}/callgrind.out.%p",
+        sys.executable,
+        __file__,
+        "--child",
+        "--helper",
+        str(helper),
+        "--frames",
+        str(args.frames),
+        "--warmup",
+        str(args.warmup),
+        args.clip,
+        *[f"--set={o}" for o in args.overrides],
+    ]
     print(f"running: {' '.join(command)}", flush=True)
     subprocess.run(command, check=True, env={**os.environ, **SINGLE_THREAD}, stderr=subprocess.DEVNULL)
     counts = read_dumps(out)
     frames = max((len(v) for v in counts.values()), default=0)
-    print(f"\n{frames} counted frames of {args.clip} (after {args.warmup} warm-up), one thread; "
-          "x86-64 instructions (Ir), mean a frame:")
+    print(
+        f"\n{frames} counted frames of {args.clip} (after {args.warmup} warm-up), one thread; "
+        "x86-64 instructions (Ir), mean a frame:"
+    )
     print("| step | instructions a frame (million) | share of the frame |")
     print("| --- | --- | --- |")
     frame_total = sum(sum(counts.get(s, [])) for s in FRAME_STEPS) / max(frames, 1)
@@ -231,19 +270,25 @@ def main() -> None:
         if step in counts:
             mean = sum(counts[step]) / frames
             print(f"| {step} | {mean / 1e6:.1f} | {100 * mean / frame_total:.1f}% |")
-    detector_steps = FRAME_STEPS[FRAME_STEPS.index("preprocess"):FRAME_STEPS.index("detector after classify") + 1]
+    detector_steps = FRAME_STEPS[FRAME_STEPS.index("preprocess") : FRAME_STEPS.index("detector after classify") + 1]
     detector = sum(sum(counts.get(s, [])) for s in detector_steps) / max(frames, 1)
     matcher = sum(sum(counts.get(s, [])) for s in MATCHER_STEPS) / max(frames, 1)
     alone = sum(counts.get(BASELINE, [])) / max(frames, 1)
     print(f"| **detector** (preprocess .. classify) | **{detector / 1e6:.1f}** | {100 * detector / frame_total:.1f}% |")
-    print(f"| matcher (SGBM left + right + WLS, with its padding and conversions) | {matcher / 1e6:.1f} | "
-          f"{100 * matcher / frame_total:.1f}% |")
-    print(f"| detector less the matcher | {(detector - matcher) / 1e6:.1f} | "
-          f"{100 * (detector - matcher) / frame_total:.1f}% |")
+    print(
+        f"| matcher (SGBM left + right + WLS, with its padding and conversions) | {matcher / 1e6:.1f} | "
+        f"{100 * matcher / frame_total:.1f}% |"
+    )
+    print(
+        f"| detector less the matcher | {(detector - matcher) / 1e6:.1f} | "
+        f"{100 * (detector - matcher) / frame_total:.1f}% |"
+    )
     print(f"| **whole frame** | **{frame_total / 1e6:.1f}** | 100% |")
     if alone:
-        print(f"| {BASELINE} (not part of the frame) | {alone / 1e6:.1f} | whole frame / SGBM alone = "
-              f"{frame_total / alone:.2f} |")
+        print(
+            f"| {BASELINE} (not part of the frame) | {alone / 1e6:.1f} | whole frame / SGBM alone = "
+            f"{frame_total / alone:.2f} |"
+        )
     annotate(out, "matcher: SGBM, left view", "sgbm-left")
     annotate(out, "cloud", "cloud")
     annotate(out, "ground", "ground")

@@ -22,14 +22,25 @@ from opal.status import InputError
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter,
-                                     epilog=__doc__.split("\n\n", 1)[1])
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=__doc__.split("\n\n", 1)[1],
+    )
     parser.add_argument("clips", nargs="+", metavar="CLIP", help="clip folders with truth.json")
-    parser.add_argument("--set", action="append", default=[], dest="overrides", metavar="SECTION.KEY=VALUE",
-                        help="override one configuration value (repeatable)")
-    parser.add_argument("--exact-disparity", action="store_true",
-                        help="feed the renderer's exact disparity instead of matching (clips synthesized with --depth)")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        dest="overrides",
+        metavar="SECTION.KEY=VALUE",
+        help="override one configuration value (repeatable)",
+    )
+    parser.add_argument(
+        "--exact-disparity",
+        action="store_true",
+        help="feed the renderer's exact disparity instead of matching (clips synthesized with --depth)",
+    )
     args = parser.parse_args()
     settings = load_config(None, args.overrides).detector_settings()
     total = DetectorScore()
@@ -41,8 +52,7 @@ def main() -> int:
             print(f"eval_detector: {exc}", file=sys.stderr)
             return 2
         total.merge(score)
-        print(f"{clip}: {score.summary()} statuses {score.statuses} ({time.perf_counter() - start:.0f} s)",
-              flush=True)
+        print(f"{clip}: {score.summary()} statuses {score.statuses} ({time.perf_counter() - start:.0f} s)", flush=True)
     print(f"all: {total.summary()}")
     print(f"all: {total.bands()}")
     return 0

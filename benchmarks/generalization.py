@@ -108,9 +108,14 @@ def score_clip(reports: list[FrameReport], truth) -> dict[str, Any]:
     heights = {r.id: r.size_m[2] for r in truth.rocks}
     rocks = {}
     for rock_id, f in factors["rocks"].items():
-        rocks[int(rock_id)] = {"rock_albedo": f["albedo"], "albedo_over_regolith": f["albedo"] / scene["regolith_albedo"],
-                               "rock_texture_contrast": f["texture_contrast"], "shape": f["shape"],
-                               "placement": f["placement"], "height_cm": 100 * heights[int(rock_id)]}
+        rocks[int(rock_id)] = {
+            "rock_albedo": f["albedo"],
+            "albedo_over_regolith": f["albedo"] / scene["regolith_albedo"],
+            "rock_texture_contrast": f["texture_contrast"],
+            "shape": f["shape"],
+            "placement": f["placement"],
+            "height_cm": 100 * heights[int(rock_id)],
+        }
     by_frame = {f.frame: f for f in truth.frames}
     rule = CountRule()
     rock_frames, false_positives, frames = [], [], []
@@ -128,13 +133,25 @@ def score_clip(reports: list[FrameReport], truth) -> dict[str, Any]:
             if distance_band(detections[i].distance_m) is not None:
                 false_positives.append([frame.frame, detections[i].distance_m, 100 * detections[i].height_m])
         closest = report.closest
-        frames.append({"frame": frame.frame, "true_zone": frame.zone, "zone": report.zone, "code": report.code,
-                       "unsafe": is_unsafe(frame.zone, report.zone),
-                       "false_stop": is_false_stop(frame.zone, report.zone),
-                       "true_closest": None if frame.closest is None else [frame.closest.id, frame.closest.distance_m],
-                       "reported_distance_m": None if closest is None else closest.distance_m})
-    return {"scene": scene, "rocks": {str(k): v for k, v in rocks.items()}, "rock_frames": rock_frames,
-            "false_positives": false_positives, "frames": frames}
+        frames.append(
+            {
+                "frame": frame.frame,
+                "true_zone": frame.zone,
+                "zone": report.zone,
+                "code": report.code,
+                "unsafe": is_unsafe(frame.zone, report.zone),
+                "false_stop": is_false_stop(frame.zone, report.zone),
+                "true_closest": None if frame.closest is None else [frame.closest.id, frame.closest.distance_m],
+                "reported_distance_m": None if closest is None else closest.distance_m,
+            }
+        )
+    return {
+        "scene": scene,
+        "rocks": {str(k): v for k, v in rocks.items()},
+        "rock_frames": rock_frames,
+        "false_positives": false_positives,
+        "frames": frames,
+    }
 
 
 @dataclass(slots=True)
@@ -165,14 +182,31 @@ class Tally:
     def as_dict(self) -> dict[str, Any]:
         precision = None if self.fp is None else (self.tp / (self.tp + self.fp) if self.tp + self.fp else None)
         recall = self.tp / (self.tp + self.fn) if self.tp + self.fn else None
-        small_p = None if self.fp is None else (self.tp_small / (self.tp_small + self.fp) if self.tp_small + self.fp else None)
+        small_p = (
+            None
+            if self.fp is None
+            else (self.tp_small / (self.tp_small + self.fp) if self.tp_small + self.fp else None)
+        )
         small_r = self.tp_small / (self.tp_small + self.fn_small) if self.tp_small + self.fn_small else None
         share = None if self.false_stops is None or not self.clear else self.false_stops / self.clear
-        return {"precision": precision, "recall": recall, "tp": self.tp, "fn": self.fn, "fp": self.fp,
-                "small_precision": small_p, "small_recall": small_r, "small_tp": self.tp_small,
-                "small_fn": self.fn_small, "frames": self.frames, "clear_frames": self.clear,
-                "unsafe_frames": self.unsafe, "false_stops": self.false_stops, "false_stop_share": share,
-                "unknown_frames": self.unknown, "clips": self.clips}
+        return {
+            "precision": precision,
+            "recall": recall,
+            "tp": self.tp,
+            "fn": self.fn,
+            "fp": self.fp,
+            "small_precision": small_p,
+            "small_recall": small_r,
+            "small_tp": self.tp_small,
+            "small_fn": self.fn_small,
+            "frames": self.frames,
+            "clear_frames": self.clear,
+            "unsafe_frames": self.unsafe,
+            "false_stops": self.false_stops,
+            "false_stop_share": share,
+            "unknown_frames": self.unknown,
+            "clips": self.clips,
+        }
 
 
 def _add_clip(tally: Tally, clip: dict[str, Any]) -> None:
@@ -203,8 +237,10 @@ def summarize(clips: list[dict[str, Any]]) -> dict[str, Any]:
                 _add_clip(tallies[label], clip)
         bins[factor] = {label: t.as_dict() for label, t in tallies.items()}
     for factor, edges in ROCK_BINS.items():
-        tallies = {label: Tally(fp=0 if factor in MEASURED else None, false_stops=0 if factor == "distance_m" else None)
-                   for label in _labels(edges)}
+        tallies = {
+            label: Tally(fp=0 if factor in MEASURED else None, false_stops=0 if factor == "distance_m" else None)
+            for label in _labels(edges)
+        }
         for clip in clips:
             for _frame, rock_id, distance, found in clip["rock_frames"]:
                 values = dict(clip["rocks"][str(rock_id)], distance_m=distance)
@@ -264,8 +300,10 @@ def _fmt(value: Any, digits: int = 3) -> str:
 
 def _line(t: dict[str, Any]) -> str:
     share = "" if t["false_stop_share"] is None else f" ({100 * t['false_stop_share']:.1f}%)"
-    return (f"P {_fmt(t['precision'])} R {_fmt(t['recall'])} (tp {t['tp']} fn {t['fn']} fp {_fmt(t['fp'])})  "
-            f"unsafe {t['unsafe_frames']}  false stops {_fmt(t['false_stops'])}{share}")
+    return (
+        f"P {_fmt(t['precision'])} R {_fmt(t['recall'])} (tp {t['tp']} fn {t['fn']} fp {_fmt(t['fp'])})  "
+        f"unsafe {t['unsafe_frames']}  false stops {_fmt(t['false_stops'])}{share}"
+    )
 
 
 def print_results(results: dict[str, dict[str, Any]]) -> None:
@@ -273,17 +311,27 @@ def print_results(results: dict[str, dict[str, Any]]) -> None:
     names = list(results)
     for name, result in results.items():
         t = result["total"]
-        print(f"\n== {name}: {t['clips']} clips, {t['frames']} frames ({t['clear_frames']} truly clear, "
-              f"{t['unknown_frames']} reported unknown)")
-        print(f"  rocks >= 5 cm within 2 m: P {_fmt(t['precision'])} R {_fmt(t['recall'])} "
-              f"(tp {t['tp']} fn {t['fn']} fp {t['fp']})")
-        print(f"  rocks 3-5 cm within 2 m:  P {_fmt(t['small_precision'])} R {_fmt(t['small_recall'])} "
-              f"(tp {t['small_tp']} fn {t['small_fn']}; the same fp)")
+        print(
+            f"\n== {name}: {t['clips']} clips, {t['frames']} frames ({t['clear_frames']} truly clear, "
+            f"{t['unknown_frames']} reported unknown)"
+        )
+        print(
+            f"  rocks >= 5 cm within 2 m: P {_fmt(t['precision'])} R {_fmt(t['recall'])} "
+            f"(tp {t['tp']} fn {t['fn']} fp {t['fp']})"
+        )
+        print(
+            f"  rocks 3-5 cm within 2 m:  P {_fmt(t['small_precision'])} R {_fmt(t['small_recall'])} "
+            f"(tp {t['small_tp']} fn {t['small_fn']}; the same fp)"
+        )
         clear = t["clear_frames"]
-        print(f"  unsafe frames {t['unsafe_frames']}; false stops {t['false_stops']} "
-              f"({100 * t['false_stops'] / clear if clear else 0:.1f}% of the truly clear frames)")
-    print("\n== per factor bin (scene factors: clips; rock factors: rock-frames >= 5 cm, height: all;"
-          " '-': not binnable by this factor)")
+        print(
+            f"  unsafe frames {t['unsafe_frames']}; false stops {t['false_stops']} "
+            f"({100 * t['false_stops'] / clear if clear else 0:.1f}% of the truly clear frames)"
+        )
+    print(
+        "\n== per factor bin (scene factors: clips; rock factors: rock-frames >= 5 cm, height: all;"
+        " '-': not binnable by this factor)"
+    )
     for factor in [*SCENE_BINS, *ROCK_BINS]:
         print(f"{factor}:")
         for label in results[names[0]]["bins"][factor]:
@@ -292,32 +340,50 @@ def print_results(results: dict[str, dict[str, Any]]) -> None:
                 t = results[name]["bins"][factor][label]
                 count = f"{t['clips']} clips" if factor in SCENE_BINS else f"n {t['tp'] + t['fn']}"
                 if factor == "height_cm" and label == "3-5":
-                    t = dict(t, precision=t["small_precision"], recall=t["small_recall"], tp=t["small_tp"],
-                             fn=t["small_fn"])
+                    t = dict(
+                        t, precision=t["small_precision"], recall=t["small_recall"], tp=t["small_tp"], fn=t["small_fn"]
+                    )
                     count = f"n {t['tp'] + t['fn']}"
                 cells.append(f"{name} {count:>9}  {_line(t)}")
             print(f"  {label:<15} " + "\n  {:<15} ".format("").join(cells))
     gap = dev_test_gap(results)
     if gap is not None:
-        print(f"\n== development-test gap (test - dev), rocks >= 5 cm: precision {_fmt(gap['precision'], 3)}, "
-              f"recall {_fmt(gap['recall'], 3)}")
+        print(
+            f"\n== development-test gap (test - dev), rocks >= 5 cm: precision {_fmt(gap['precision'], 3)}, "
+            f"recall {_fmt(gap['recall'], 3)}"
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter,
-                                     epilog=__doc__.split("\n\n", 1)[1])
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=__doc__.split("\n\n", 1)[1],
+    )
     parser.add_argument("--splits", type=Path, required=True, help="the folder benchmarks/splits.py rendered")
-    parser.add_argument("--split", choices=["dev", "test", "both"], default="dev",
-                        help="dev (default), test (report only, never tune) or both")
-    parser.add_argument("--set", action="append", default=[], dest="overrides", metavar="SECTION.KEY=VALUE",
-                        help="override one configuration value (repeatable)")
+    parser.add_argument(
+        "--split",
+        choices=["dev", "test", "both"],
+        default="dev",
+        help="dev (default), test (report only, never tune) or both",
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        dest="overrides",
+        metavar="SECTION.KEY=VALUE",
+        help="override one configuration value (repeatable)",
+    )
     parser.add_argument("--jobs", type=int, default=2, help="clips run at once (default 2)")
     parser.add_argument("--json", type=Path, help="write every figure and each clip's records here")
     parser.add_argument("--reports", type=Path, help="keep the report lines here (default: a temporary folder)")
-    parser.add_argument("--rendered-only", action="store_true",
-                        help="score the clips rendered so far and skip the missing ones (the figures are then "
-                             "of part of the split, and say so)")
+    parser.add_argument(
+        "--rendered-only",
+        action="store_true",
+        help="score the clips rendered so far and skip the missing ones (the figures are then "
+        "of part of the split, and say so)",
+    )
     args = parser.parse_args(argv)
     from tqdm import tqdm
 
@@ -340,31 +406,44 @@ def main(argv: list[str] | None = None) -> int:
                 missing.append(path.name)
                 continue
             if not (path / "truth.json").is_file():
-                print(f"generalization.py: {path}: missing; render it with benchmarks/splits.py render --out {root}",
-                      file=sys.stderr)
+                print(
+                    f"generalization.py: {path}: missing; render it with benchmarks/splits.py render --out {root}",
+                    file=sys.stderr,
+                )
                 return 2
             if not split_defs.is_current(path, split_defs.render_key(seed, code)):
                 stale.append(path.name)
             jobs.append((name, str(path)))
     if missing:
-        print(f"warning: {len(missing)} clips of the split not rendered yet, left out: the figures are of "
-              f"{len(jobs)} clips, not of the whole split", file=sys.stderr)
+        print(
+            f"warning: {len(missing)} clips of the split not rendered yet, left out: the figures are of "
+            f"{len(jobs)} clips, not of the whole split",
+            file=sys.stderr,
+        )
     if not jobs:
         print(f"generalization.py: {root}: no rendered clip of the split", file=sys.stderr)
         return 2
     if stale:
-        print(f"warning: {len(stale)} clips were rendered by other synth code or config than this "
-              f"({', '.join(stale[:5])}...): benchmarks/splits.py render updates them", file=sys.stderr)
+        print(
+            f"warning: {len(stale)} clips were rendered by other synth code or config than this "
+            f"({', '.join(stale[:5])}...): benchmarks/splits.py render updates them",
+            file=sys.stderr,
+        )
     with tempfile.TemporaryDirectory() as scratch:
         reports = args.reports or Path(scratch)
         clips: dict[str, list[dict[str, Any]]] = {name: [] for name in names}
         split_of = dict((path, name) for name, path in jobs)
         start = time.perf_counter()
-        with ProcessPoolExecutor(max_workers=args.jobs) as pool, tqdm(total=len(jobs), unit="clip", desc="opal run") as bar:
+        with (
+            ProcessPoolExecutor(max_workers=args.jobs) as pool,
+            tqdm(total=len(jobs), unit="clip", desc="opal run") as bar,
+        ):
             for name in names:
                 (reports / name).mkdir(parents=True, exist_ok=True)
-            futures = [pool.submit(_run, path, args.overrides, str(reports / name / f"{Path(path).name}.jsonl"))
-                       for name, path in jobs]
+            futures = [
+                pool.submit(_run, path, args.overrides, str(reports / name / f"{Path(path).name}.jsonl"))
+                for name, path in jobs
+            ]
             for future in as_completed(futures):
                 path, record, elapsed = future.result()
                 record["clip"] = Path(path).name
@@ -374,13 +453,20 @@ def main(argv: list[str] | None = None) -> int:
                 bar.update()
         elapsed = time.perf_counter() - start
     results = {name: summarize(sorted(clips[name], key=lambda c: c["clip"])) for name in names}
-    print(f"generalization: {len(jobs)} clips through opal run in {elapsed / 60:.1f} min ({args.jobs} jobs); "
-          f"overrides: {' '.join(args.overrides) or 'none'}"
-          + (f"; PART of the split only ({len(missing)} clips not rendered)" if missing else ""))
+    print(
+        f"generalization: {len(jobs)} clips through opal run in {elapsed / 60:.1f} min ({args.jobs} jobs); "
+        f"overrides: {' '.join(args.overrides) or 'none'}"
+        + (f"; PART of the split only ({len(missing)} clips not rendered)" if missing else "")
+    )
     print_results(results)
     if args.json:
-        args.json.write_text(json.dumps({"overrides": args.overrides, "results": results, "gap": dev_test_gap(results),
-                                         "clips": clips}, indent=1), encoding="utf-8")
+        args.json.write_text(
+            json.dumps(
+                {"overrides": args.overrides, "results": results, "gap": dev_test_gap(results), "clips": clips},
+                indent=1,
+            ),
+            encoding="utf-8",
+        )
         print(f"json: {args.json}")
     return 0
 

@@ -78,14 +78,19 @@ def score_run(lines: list[dict], truth) -> dict[str, float]:
         lateral.append(abs(closest["lateral_m"] - true_lateral))
         wrong += abs(true_lateral) > SIDE_M and np.sign(closest["lateral_m"]) != np.sign(true_lateral)
     told, told_wrong = _tracks_told(lines, truth)
-    return {"heading_median_deg": math.degrees(float(np.median(heading))),
-            "heading_worst_deg": math.degrees(max(heading)),
-            "heading_inside_2sigma": float(np.mean(inside)) if inside else float("nan"),
-            "lateral_frames": len(lateral),
-            "lateral_median_m": float(np.median(lateral)) if lateral else float("nan"),
-            "lateral_worst_m": max(lateral) if lateral else float("nan"), "wrong_side_frames": int(wrong),
-            "told_count": len(told), "told_median_m": float(np.median(told)) if told else float("nan"),
-            "told_worst_m": max(told) if told else float("nan"), "told_wrong_side": told_wrong}
+    return {
+        "heading_median_deg": math.degrees(float(np.median(heading))),
+        "heading_worst_deg": math.degrees(max(heading)),
+        "heading_inside_2sigma": float(np.mean(inside)) if inside else float("nan"),
+        "lateral_frames": len(lateral),
+        "lateral_median_m": float(np.median(lateral)) if lateral else float("nan"),
+        "lateral_worst_m": max(lateral) if lateral else float("nan"),
+        "wrong_side_frames": int(wrong),
+        "told_count": len(told),
+        "told_median_m": float(np.median(told)) if told else float("nan"),
+        "told_worst_m": max(told) if told else float("nan"),
+        "told_wrong_side": told_wrong,
+    }
 
 
 def _tracks_told(lines: list[dict], truth) -> tuple[list[float], int]:
@@ -130,11 +135,16 @@ def compare_cut(full: list[dict], cut: list[dict], truth_full, truth_cut, first:
         same_closest += ids[0] == ids[1] and (a["closest"] is None) == (b["closest"] is None)
         if a["closest"] is not None and b["closest"] is not None:
             distance.append(abs(a["closest"]["distance_m"] - b["closest"]["distance_m"]))
-    ids_full = {t["id"] for r in full[first + 3:] for t in r["tracks"] if t["state"] != "tentative"}
+    ids_full = {t["id"] for r in full[first + 3 :] for t in r["tracks"] if t["state"] != "tentative"}
     ids_cut = {t["id"] for r in cut[3:] for t in r["tracks"] if t["state"] != "tentative"}
-    return {"frames": frames, "same_believed_count": same_count, "same_closest": same_closest,
-            "closest_distance_diff_worst_m": max(distance) if distance else float("nan"),
-            "believed_ids_full": len(ids_full), "believed_ids_cut": len(ids_cut)}
+    return {
+        "frames": frames,
+        "same_believed_count": same_count,
+        "same_closest": same_closest,
+        "closest_distance_diff_worst_m": max(distance) if distance else float("nan"),
+        "believed_ids_full": len(ids_full),
+        "believed_ids_cut": len(ids_cut),
+    }
 
 
 def main() -> None:
@@ -155,16 +165,24 @@ def main() -> None:
         lines = _lines(report)
         score = score_run(lines, truth)
         codes = {c: sum(r["code"] == c for r in lines) for c in sorted({r["code"] for r in lines})}
-        print(f"{clip.name}: {len(lines)} frames, codes {codes}, gyro bias (deg/s) "
-              f"{[round(math.degrees(v), 3) for v in truth.extra.get('gyro_bias_rad_s', [])]}")
-        print(f"  heading error: median {score['heading_median_deg']:.2f} deg, worst {score['heading_worst_deg']:.2f}, "
-              f"inside 2 sigma {100 * score['heading_inside_2sigma']:.0f}% of frames")
-        print(f"  closest in view: lateral error median {100 * score['lateral_median_m']:.1f} cm, worst "
-              f"{100 * score['lateral_worst_m']:.1f} cm over {score['lateral_frames']} frames; wrong side "
-              f"(truth over {100 * SIDE_M:.0f} cm off) {score['wrong_side_frames']} frames")
-        print(f"  every obstacle in view, its nearest believed track: lateral error median "
-              f"{100 * score['told_median_m']:.1f} cm, worst {100 * score['told_worst_m']:.1f} cm over "
-              f"{score['told_count']} rock-frames; wrong side {score['told_wrong_side']}")
+        print(
+            f"{clip.name}: {len(lines)} frames, codes {codes}, gyro bias (deg/s) "
+            f"{[round(math.degrees(v), 3) for v in truth.extra.get('gyro_bias_rad_s', [])]}"
+        )
+        print(
+            f"  heading error: median {score['heading_median_deg']:.2f} deg, worst {score['heading_worst_deg']:.2f}, "
+            f"inside 2 sigma {100 * score['heading_inside_2sigma']:.0f}% of frames"
+        )
+        print(
+            f"  closest in view: lateral error median {100 * score['lateral_median_m']:.1f} cm, worst "
+            f"{100 * score['lateral_worst_m']:.1f} cm over {score['lateral_frames']} frames; wrong side "
+            f"(truth over {100 * SIDE_M:.0f} cm off) {score['wrong_side_frames']} frames"
+        )
+        print(
+            f"  every obstacle in view, its nearest believed track: lateral error median "
+            f"{100 * score['told_median_m']:.1f} cm, worst {100 * score['told_worst_m']:.1f} cm over "
+            f"{score['told_count']} rock-frames; wrong side {score['told_wrong_side']}"
+        )
         if args.cut:
             from tests.helpers import cut_clip
 
@@ -174,11 +192,13 @@ def main() -> None:
             run_clip(cut_path, config, args.out / f"{clip.name}-cut{args.cut}.jsonl", **offset)
             cut_lines = _lines(args.out / f"{clip.name}-cut{args.cut}.jsonl")
             compared = compare_cut(lines, cut_lines, truth, read_truth(cut_path / "truth.json"), args.cut)
-            print(f"  cut at frame {args.cut} (mid-walk): of {compared['frames']} frames after its first 3, "
-                  f"{compared['same_believed_count']} the same believed-track count, {compared['same_closest']} "
-                  f"the same closest rock (distance within {100 * compared['closest_distance_diff_worst_m']:.1f} cm); "
-                  f"believed track ids {compared['believed_ids_cut']} (full clip over those frames "
-                  f"{compared['believed_ids_full']})")
+            print(
+                f"  cut at frame {args.cut} (mid-walk): of {compared['frames']} frames after its first 3, "
+                f"{compared['same_believed_count']} the same believed-track count, {compared['same_closest']} "
+                f"the same closest rock (distance within {100 * compared['closest_distance_diff_worst_m']:.1f} cm); "
+                f"believed track ids {compared['believed_ids_cut']} (full clip over those frames "
+                f"{compared['believed_ids_full']})"
+            )
     print(f"reports in {args.out}")
 
 

@@ -75,10 +75,13 @@ def run_walk(seed: int, synth: SynthConfig, odometry_config: OdometryConfig) -> 
         sigmas.append(math.sqrt(estimate.pose.yaw_variance_rad2))
     true_walked = float(np.interp(frames[-1], trajectory.t_s, walked))
     position_error = float(np.linalg.norm(estimate.pose.T_world_rover[:2, 3] - truth[:2, 3]))
-    return {"heading_error_rad": np.array(errors), "heading_sigma_rad": np.array(sigmas),
-            "distance_error": (estimate.distance_m - true_walked) / true_walked,
-            "position_error": position_error / true_walked,
-            "ms_per_log_second": 1000.0 * seconds / float(frames[-1] - frames[0])}
+    return {
+        "heading_error_rad": np.array(errors),
+        "heading_sigma_rad": np.array(sigmas),
+        "distance_error": (estimate.distance_m - true_walked) / true_walked,
+        "position_error": position_error / true_walked,
+        "ms_per_log_second": 1000.0 * seconds / float(frames[-1] - frames[0]),
+    }
 
 
 def _wrap(angle: float) -> float:
@@ -94,25 +97,40 @@ def main() -> None:
     parser.add_argument("--stand-s", type=float, default=0.0)
     parser.add_argument("--set", action="append", default=[], help="odometry.key=value overrides")
     args = parser.parse_args()
-    synth = dataclasses.replace(SynthConfig(), stand_s=args.stand_s, gyro_bias_rad_s=math.radians(args.bias_deg_s),
-                                gyro_bias_uniform=True, slip_mean=0.075, slip_std=0.045, slip_max=0.15,
-                                slip_side_std=args.slip_side_std)
+    synth = dataclasses.replace(
+        SynthConfig(),
+        stand_s=args.stand_s,
+        gyro_bias_rad_s=math.radians(args.bias_deg_s),
+        gyro_bias_uniform=True,
+        slip_mean=0.075,
+        slip_std=0.045,
+        slip_max=0.15,
+        slip_side_std=args.slip_side_std,
+    )
     odometry_config = build_config({}, args.set, source="defaults").odometry
     results = [run_walk(args.seed * 1000 + k, synth, odometry_config) for k in range(args.walks)]
     end = np.degrees([abs(r["heading_error_rad"][-1]) for r in results])
     inside = np.concatenate([np.abs(r["heading_error_rad"][1:]) <= 2 * r["heading_sigma_rad"][1:] for r in results])
     distance = 100 * np.abs([r["distance_error"] for r in results])
     position = 100 * np.array([r["position_error"] for r in results])
-    print(f"{args.walks} walks of {WALK_M} m, standing {args.stand_s} s before the first frame, gyro bias uniform in "
-          f"+-{args.bias_deg_s} deg/s per axis, slip 0-15% a step, side std {args.slip_side_std}")
-    print(f"heading error at {WALK_M} m: median {np.median(end):.2f} deg, 90% {np.percentile(end, 90):.2f}, "
-          f"worst {end.max():.2f}; over 2 deg {np.sum(end > 2)}, over 5 deg {np.sum(end > 5)} of {end.size} walks")
+    print(
+        f"{args.walks} walks of {WALK_M} m, standing {args.stand_s} s before the first frame, gyro bias uniform in "
+        f"+-{args.bias_deg_s} deg/s per axis, slip 0-15% a step, side std {args.slip_side_std}"
+    )
+    print(
+        f"heading error at {WALK_M} m: median {np.median(end):.2f} deg, 90% {np.percentile(end, 90):.2f}, "
+        f"worst {end.max():.2f}; over 2 deg {np.sum(end > 2)}, over 5 deg {np.sum(end > 5)} of {end.size} walks"
+    )
     print(f"distance walked error: median {np.median(distance):.2f}%, worst {distance.max():.2f}%")
     print(f"end position error: median {np.median(position):.2f}% of the distance, worst {position.max():.2f}%")
     print(f"frames with the heading error inside 2 sigma: {100 * inside.mean():.1f}% of {inside.size}")
-    print(f"odometry time: {np.median([r['ms_per_log_second'] for r in results]):.2f} ms per second of logs "
-          "(median over the walks)")
-    print(f"reported heading sigma at the end: median {np.degrees(np.median([r['heading_sigma_rad'][-1] for r in results])):.2f} deg")
+    print(
+        f"odometry time: {np.median([r['ms_per_log_second'] for r in results]):.2f} ms per second of logs "
+        "(median over the walks)"
+    )
+    print(
+        f"reported heading sigma at the end: median {np.degrees(np.median([r['heading_sigma_rad'][-1] for r in results])):.2f} deg"
+    )
 
 
 if __name__ == "__main__":

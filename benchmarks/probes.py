@@ -72,15 +72,26 @@ class Server:
         calibration = tmp / "calibration.yaml"
         if not calibration.exists():
             save_calibration(ideal_calibration(CONFIG.camera), calibration)
-        args = [PYTHON, "-m", "opal.app.cli", "serve", "--calibration", str(calibration), "--port", "0",
-                "--state", str(self.state)]
+        args = [
+            PYTHON,
+            "-m",
+            "opal.app.cli",
+            "serve",
+            "--calibration",
+            str(calibration),
+            "--port",
+            "0",
+            "--state",
+            str(self.state),
+        ]
         if fresh:
             args.append("--fresh")
         for text in sets:
             args += ["--set", text]
         self.stderr = open(tmp / f"serve-{time.monotonic_ns()}.err", "w+")  # noqa: SIM115
-        self.process = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=self.stderr, text=True,
-                                        preexec_fn=_cap_memory)
+        self.process = subprocess.Popen(
+            args, stdout=subprocess.PIPE, stderr=self.stderr, text=True, preexec_fn=_cap_memory
+        )
         line = self.process.stdout.readline()
         if "listening on" not in line:
             self.process.wait(timeout=30)
@@ -164,8 +175,9 @@ def run_command(args: list[str], timeout_s: float = 180.0) -> dict:
     """Run an opal command in a child; its exit code, last stderr line, time and peak RSS."""
     start = time.perf_counter()
     with tempfile.TemporaryFile("w+") as err, tempfile.TemporaryFile("w+") as out:
-        process = subprocess.Popen([PYTHON, "-m", "opal.app.cli", *args], stdout=out,
-                                   stderr=err, preexec_fn=_cap_memory)
+        process = subprocess.Popen(
+            [PYTHON, "-m", "opal.app.cli", *args], stdout=out, stderr=err, preexec_fn=_cap_memory
+        )
         deadline = start + timeout_s
         status = usage = None
         while time.perf_counter() < deadline:
@@ -183,10 +195,14 @@ def run_command(args: list[str], timeout_s: float = 180.0) -> dict:
         printed = [line for line in out.read().splitlines() if "UNUSABLE" in line or "error" in line]
     lines = [line for line in text.splitlines() if line.strip()]
     code = os.waitstatus_to_exitcode(status) if process.returncode is not None or status is not None else None
-    return {"exit": code if time.perf_counter() < deadline else f"killed after {timeout_s:.0f} s (hung)",
-            "time_s": round(time.perf_counter() - start, 1), "peak_mb": round(usage.ru_maxrss / 1024.0, 1),
-            "traceback": "Traceback" in text, "stderr": lines[-1][:200] if lines else "",
-            "stdout_problem": printed[-1][:200] if printed else ""}
+    return {
+        "exit": code if time.perf_counter() < deadline else f"killed after {timeout_s:.0f} s (hung)",
+        "time_s": round(time.perf_counter() - start, 1),
+        "peak_mb": round(usage.ru_maxrss / 1024.0, 1),
+        "traceback": "Traceback" in text,
+        "stderr": lines[-1][:200] if lines else "",
+        "stdout_problem": printed[-1][:200] if printed else "",
+    }
 
 
 def small_clip(path: Path, frames: int = 12, legs=None) -> Path:
@@ -205,8 +221,9 @@ def small_clip(path: Path, frames: int = 12, legs=None) -> Path:
         t = np.arange(0, 0.5 * frames, 0.05)
         left = 0.3 * t if legs is None else legs(t)
         writer.write_odometry(OdometryLog(t_s=t, left_rev=left, right_rev=0.3 * t))
-        writer.write_imu(ImuLog(t_s=t, gyro_rad_s=np.zeros((t.size, 3)),
-                                accel_m_s2=np.tile([0.0, 0.0, 1.62], (t.size, 1))))
+        writer.write_imu(
+            ImuLog(t_s=t, gyro_rad_s=np.zeros((t.size, 3)), accel_m_s2=np.tile([0.0, 0.0, 1.62], (t.size, 1)))
+        )
     return path
 
 
@@ -218,9 +235,13 @@ def probe_deep_json(tmp: Path) -> dict:
     body = deep_json(100_000)
     reply = ask(server.port, struct.pack("!II", len(body), 0) + body)
     alive = server.alive()
-    result = {"reply": short(reply), "alive": alive, "peak_mb": server.peak_mb(),
-              "next_valid": next_valid(server, 0, 1.0) if alive else None,
-              "stderr": server.stderr_tail() if not alive else ""}
+    result = {
+        "reply": short(reply),
+        "alive": alive,
+        "peak_mb": server.peak_mb(),
+        "next_valid": next_valid(server, 0, 1.0) if alive else None,
+        "stderr": server.stderr_tail() if not alive else "",
+    }
     server.terminate()
     return result
 
@@ -231,12 +252,31 @@ def probe_nan_checkpoint(tmp: Path) -> dict:
     ask(server.port, encode({"type": "save"}))
     server.terminate()
     data = json.loads(server.state.read_text())
-    data["tracker"]["tracks"].append({
-        "id": 99, "state": "confirmed", "x": [0.8, 0.0, 0.05], "P": np.diag([1e-4] * 3).tolist(),
-        "born_frame": 0, "window": [], "misses": 0, "height_m": float("nan"), "width_m": 0.1, "box_px": None,
-        "in_view": True, "pending_s": 0.0, "view_xy": [1.0, 0.0],
-        "stats": {"born_t_s": 0.0, "last_hit_t_s": 1.0, "hits": 5, "expected_misses": 0, "unseen_frames": 0,
-                  "nis": []}})
+    data["tracker"]["tracks"].append(
+        {
+            "id": 99,
+            "state": "confirmed",
+            "x": [0.8, 0.0, 0.05],
+            "P": np.diag([1e-4] * 3).tolist(),
+            "born_frame": 0,
+            "window": [],
+            "misses": 0,
+            "height_m": float("nan"),
+            "width_m": 0.1,
+            "box_px": None,
+            "in_view": True,
+            "pending_s": 0.0,
+            "view_xy": [1.0, 0.0],
+            "stats": {
+                "born_t_s": 0.0,
+                "last_hit_t_s": 1.0,
+                "hits": 5,
+                "expected_misses": 0,
+                "unseen_frames": 0,
+                "nis": [],
+            },
+        }
+    )
     data["tracker"]["next_id"] = 100
     server.state.write_text(json.dumps(data))  # NaN is written as NaN, as Python's json does
     try:
@@ -262,9 +302,15 @@ def probe_png_bomb(tmp: Path, colour: bool, repeats: int) -> dict:
         replies.append(short(ask(server.port, message, timeout_s=300)) + f" in {time.perf_counter() - started:.1f} s")
         kept.append(server.rss_mb())
     alive = server.alive()
-    result = {"wire_mb": round(2 * len(bomb) / 1e6, 2), "replies": replies, "start_mb": start_mb,
-              "peak_mb": server.peak_mb(), "rss_after_each_mb": kept, "alive": alive,
-              "next_valid": next_valid(server, repeats, 1.0 + repeats) if alive else None}
+    result = {
+        "wire_mb": round(2 * len(bomb) / 1e6, 2),
+        "replies": replies,
+        "start_mb": start_mb,
+        "peak_mb": server.peak_mb(),
+        "rss_after_each_mb": kept,
+        "alive": alive,
+        "next_valid": next_valid(server, repeats, 1.0 + repeats) if alive else None,
+    }
     server.terminate()
     return result
 
@@ -325,17 +371,29 @@ def probe_time_1e150(tmp: Path) -> dict:
 
 
 def probe_row_time_1e300(tmp: Path) -> dict:
-    legs = {"legs_rows": [[0.5, 0.0, 0.0], [1.0, 0.0, 0.0]],
-            "imu_rows": [[0.5, 0, 0, 0, 0, 0, 1.62], [1.0, 0, 0, 0, 0, 0, 1.62]]}
-    return _poison(tmp, frame(1, 2.0, legs_rows=[[1e300, 0.0, 0.0]]), legs,
-                   [frame(2, 3.0, legs_rows=[[2.5, 0.0, 0.0]]), frame(3, 4.0, legs_rows=[[3.5, 0.0, 0.0]])])
+    legs = {
+        "legs_rows": [[0.5, 0.0, 0.0], [1.0, 0.0, 0.0]],
+        "imu_rows": [[0.5, 0, 0, 0, 0, 0, 1.62], [1.0, 0, 0, 0, 0, 0, 1.62]],
+    }
+    return _poison(
+        tmp,
+        frame(1, 2.0, legs_rows=[[1e300, 0.0, 0.0]]),
+        legs,
+        [frame(2, 3.0, legs_rows=[[2.5, 0.0, 0.0]]), frame(3, 4.0, legs_rows=[[3.5, 0.0, 0.0]])],
+    )
 
 
 def probe_revolutions_1e300(tmp: Path) -> dict:
-    legs = {"legs_rows": [[0.5, 0.0, 0.0], [1.0, 0.0, 0.0]],
-            "imu_rows": [[0.5, 0, 0, 0, 0, 0, 1.62], [1.0, 0, 0, 0, 0, 0, 1.62]]}
-    return _poison(tmp, frame(1, 2.0, legs_rows=[[1.5, 1e300, 1e300]]), legs,
-                   [frame(2, 3.0, legs_rows=[[2.5, 0.0, 0.0]]), frame(3, 4.0, legs_rows=[[3.5, 0.0, 0.0]])])
+    legs = {
+        "legs_rows": [[0.5, 0.0, 0.0], [1.0, 0.0, 0.0]],
+        "imu_rows": [[0.5, 0, 0, 0, 0, 0, 1.62], [1.0, 0, 0, 0, 0, 0, 1.62]],
+    }
+    return _poison(
+        tmp,
+        frame(1, 2.0, legs_rows=[[1.5, 1e300, 1e300]]),
+        legs,
+        [frame(2, 3.0, legs_rows=[[2.5, 0.0, 0.0]]), frame(3, 4.0, legs_rows=[[3.5, 0.0, 0.0]])],
+    )
 
 
 def probe_revolutions_csv(tmp: Path) -> dict:
@@ -360,15 +418,23 @@ def probe_resume_kill(tmp: Path) -> dict:
     lines_before = len(report.read_text().splitlines())
     killer = tmp / "kill_at_first_write.py"
     killer.write_text(KILL_AT_FIRST_WRITE)
-    killed = subprocess.run([PYTHON, str(killer), str(out), "run", str(clip), "--report", str(report), "--quiet",
-                             "--resume"], capture_output=True, text=True)
+    killed = subprocess.run(
+        [PYTHON, str(killer), str(out), "run", str(clip), "--report", str(report), "--quiet", "--resume"],
+        capture_output=True,
+        text=True,
+    )
     lines_after_kill = len(report.read_text().splitlines()) if report.exists() else 0
     again = run_command(["run", str(clip), "--report", str(report), "--quiet", "--resume"])
     frames = [json.loads(line)["frame"] for line in report.read_text().splitlines()]
     missing = sorted(set(range(12)) - set(frames))
-    return {"first_run_exit": first["exit"], "lines": lines_before,
-            "killed_resume": f"signal {-killed.returncode}" if killed.returncode < 0 else f"exit {killed.returncode}",
-            "lines_after_kill": lines_after_kill, "next_resume_exit": again["exit"], "frames_missing": missing}
+    return {
+        "first_run_exit": first["exit"],
+        "lines": lines_before,
+        "killed_resume": f"signal {-killed.returncode}" if killed.returncode < 0 else f"exit {killed.returncode}",
+        "lines_after_kill": lines_after_kill,
+        "next_resume_exit": again["exit"],
+        "frames_missing": missing,
+    }
 
 
 def probe_torn_checkpoint_run(tmp: Path) -> dict:
@@ -386,16 +452,19 @@ def probe_serve_sigkill(tmp: Path) -> dict:
     server.kill()
     server = Server(tmp, fresh=False)
     status = ask(server.port, encode({"type": "status"}))
-    result = {"answered": sum(r.get("type") == "report" for r in replies), "status_after_restart": {
-        k: status.get(k) for k in ("frames", "last_frame", "resumed_frames")}}
+    result = {
+        "answered": sum(r.get("type") == "report" for r in replies),
+        "status_after_restart": {k: status.get(k) for k in ("frames", "last_frame", "resumed_frames")},
+    }
     server.terminate()
     return result
 
 
 def probe_yaml_bomb_clip(tmp: Path) -> dict:
     clip = small_clip(tmp / "clip")
-    (clip / "clip.yaml").write_text(BILLION_LAUGHS + "format: opal-clip/1\nname: *i\nfps: 2.0\n"
-                                    "image_size: [64, 48]\nstereo: pairs\n")
+    (clip / "clip.yaml").write_text(
+        BILLION_LAUGHS + "format: opal-clip/1\nname: *i\nfps: 2.0\nimage_size: [64, 48]\nstereo: pairs\n"
+    )
     return run_command(["inspect", str(clip)])
 
 

@@ -55,16 +55,22 @@ def main() -> None:
         start = time.perf_counter()
         cycled_clip(args.source, clip, args.frames)
         print(f"built a {args.frames}-frame clip in {time.perf_counter() - start:.0f} s", flush=True)
-        out = subprocess.run([sys.executable, "-c", CHILD, str(clip), str(clip / "r.jsonl"), str(args.every)],
-                             check=True, capture_output=True, text=True).stdout
+        out = subprocess.run(
+            [sys.executable, "-c", CHILD, str(clip), str(clip / "r.jsonl"), str(args.every)],
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout
         samples = json.loads(out.strip().splitlines()[-1])
         shutil.rmtree(clip)
     for frames, rss, elapsed in samples:
         print(f"frame {frames:6d}: RSS {rss:6.1f} MB  ({1000 * elapsed / frames:.0f} ms a frame so far)")
     after = [rss for frames, rss, _ in samples if frames >= args.warmup]
     if after:
-        print(f"after {args.warmup} frames of warm-up: RSS {after[0]:.1f} -> {after[-1]:.1f} MB "
-              f"(max {max(after):.1f}); growth {after[-1] - after[0]:+.1f} MB over {samples[-1][0] - args.warmup} frames")
+        print(
+            f"after {args.warmup} frames of warm-up: RSS {after[0]:.1f} -> {after[-1]:.1f} MB "
+            f"(max {max(after):.1f}); growth {after[-1] - after[0]:+.1f} MB over {samples[-1][0] - args.warmup} frames"
+        )
 
 
 if __name__ == "__main__":

@@ -38,8 +38,10 @@ def main() -> int:
     parser.add_argument("--only", action="append", default=[], help="run only options whose name contains this")
     args = parser.parse_args()
     options = {name: o for name, o in OPTIONS.items() if not args.only or any(s in name for s in args.only)}
-    settings = {name: load_config(None, [f"stereo.threads={args.threads}", *overrides]).detector_settings()
-                for name, overrides in options.items()}
+    settings = {
+        name: load_config(None, [f"stereo.threads={args.threads}", *overrides]).detector_settings()
+        for name, overrides in options.items()
+    }
     totals = {name: DetectorScore() for name in options}
     for clip in args.clips:
         for name in options:
@@ -53,8 +55,10 @@ def main() -> int:
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for name, score in totals.items():
         error = float(np.median(score.distance_error_m)) if score.distance_error_m else float("nan")
-        print(f"| {name} | {np.median(score.total_ms):.1f} | {np.median(score.stereo_ms):.1f} | "
-              f"{score.precision:.3f} | {score.recall:.3f} | {100 * error:.1f} cm | {score.within_2_sigma:.3f} |")
+        print(
+            f"| {name} | {np.median(score.total_ms):.1f} | {np.median(score.stereo_ms):.1f} | "
+            f"{score.precision:.3f} | {score.recall:.3f} | {100 * error:.1f} cm | {score.within_2_sigma:.3f} |"
+        )
     return 0
 
 

@@ -37,8 +37,14 @@ TEST_SEEDS = tuple(range(5000, 5048))  # 48 scenes: report only, never tune
 SPLITS = {"dev": DEV_SEEDS, "test": TEST_SEEDS}
 ROOT = Path(__file__).resolve().parents[1]
 # what a rendered clip depends on: the generator and the modules it takes its geometry and truth from
-RENDER_SOURCES = ("opal/synth", "opal/clip.py", "opal/calibration.py", "mapping/frames.py", "mapping/zones.py",
-                  "mapping/config.py")
+RENDER_SOURCES = (
+    "opal/synth",
+    "opal/clip.py",
+    "opal/calibration.py",
+    "mapping/frames.py",
+    "mapping/zones.py",
+    "mapping/config.py",
+)
 
 
 def code_of(source: str) -> str:
@@ -46,9 +52,13 @@ def code_of(source: str) -> str:
     tree = ast.parse(source)
     for node in ast.walk(tree):
         body = getattr(node, "body", None)
-        if (isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and body
-                and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant)
-                and isinstance(body[0].value.value, str)):
+        if (
+            isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
+            and body
+            and isinstance(body[0], ast.Expr)
+            and isinstance(body[0].value, ast.Constant)
+            and isinstance(body[0].value.value, str)
+        ):
             node.body = body[1:] or [ast.Pass()]
     return ast.dump(tree)
 
@@ -64,8 +74,12 @@ def render_code_hash() -> str:
             digest.update(str(file.relative_to(ROOT)).encode())
             digest.update(code_of(file.read_text(encoding="utf-8")).encode())
     config = load_config()
-    settings = {"camera": asdict(config.camera), "synth": asdict(config.synth), "zones": asdict(config.zones),
-                "obstacle_height_m": config.classify.obstacle_height_m}
+    settings = {
+        "camera": asdict(config.camera),
+        "synth": asdict(config.synth),
+        "zones": asdict(config.zones),
+        "obstacle_height_m": config.classify.obstacle_height_m,
+    }
     digest.update(json.dumps(settings, sort_keys=True).encode())
     return digest.hexdigest()[:16]
 
@@ -101,8 +115,15 @@ def _render(path: str, seed: int, key: dict) -> tuple[str, int, float]:
     if out.exists():
         shutil.rmtree(out)
     config = load_config()
-    summary = synthesize_clip("randomized", out, SynthSettings(seed=seed), camera=config.camera, synth=config.synth,
-                              zones=config.zones, obstacle_height_m=config.classify.obstacle_height_m)
+    summary = synthesize_clip(
+        "randomized",
+        out,
+        SynthSettings(seed=seed),
+        camera=config.camera,
+        synth=config.synth,
+        zones=config.zones,
+        obstacle_height_m=config.classify.obstacle_height_m,
+    )
     (out / "render.json").write_text(json.dumps(key) + "\n", encoding="utf-8")
     return path, summary.frames, time.perf_counter() - start
 
@@ -133,8 +154,10 @@ def render(out: Path, splits: list[str], jobs: int) -> int:
             seconds.append(elapsed)
             bar.set_postfix_str(f"{Path(path).name} {count} frames {elapsed:.0f} s")
             bar.update()
-    print(f"rendered {len(todo)} clips, {frames} frames; {sum(seconds) / len(seconds):.0f} s a clip, "
-          f"{sum(seconds) / frames:.2f} s a frame (per worker, {jobs} workers)")
+    print(
+        f"rendered {len(todo)} clips, {frames} frames; {sum(seconds) / len(seconds):.0f} s a clip, "
+        f"{sum(seconds) / frames:.2f} s a frame (per worker, {jobs} workers)"
+    )
     return 0
 
 
@@ -151,21 +174,30 @@ def contact_sheet(out: Path, split: str, which: str) -> Path:
             truth = clip.read_truth()
             index = 0 if which == "0" else len(clip) - 1
             scene = truth.extra["factors"]["scene"]
-            image = draw_truth(clip.read_pair(index).left, truth.frames[index], truth_heights(truth),
-                               obstacle_height_m=0.03)
-        title = (f"{seed} #{index} sun {scene['sun_elevation_deg']:.0f} {scene['lighting']} {scene['sky']} "
-                 f"ev {scene['exposure_stops']:+.1f} q{scene['jpeg_quality']}")
+            image = draw_truth(
+                clip.read_pair(index).left, truth.frames[index], truth_heights(truth), obstacle_height_m=0.03
+            )
+        title = (
+            f"{seed} #{index} sun {scene['sun_elevation_deg']:.0f} {scene['lighting']} {scene['sky']} "
+            f"ev {scene['exposure_stops']:+.1f} q{scene['jpeg_quality']}"
+        )
         tiles.append(Tile(title, image))
     path = out / f"{split}-frame-{which}.png"
-    cv2.imwrite(str(path), make_contact_sheet(tiles, columns=8, tile_width_px=240,
-                                              title=f"{split} split, frame {which} of each clip (truth boxes)"))
+    cv2.imwrite(
+        str(path),
+        make_contact_sheet(
+            tiles, columns=8, tile_width_px=240, title=f"{split} split, frame {which} of each clip (truth boxes)"
+        ),
+    )
     return path
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter,
-                                     epilog=__doc__.split("\n\n", 1)[1])
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=__doc__.split("\n\n", 1)[1],
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     draw = sub.add_parser("render", help="render the splits' clips (skips the current ones)")
     draw.add_argument("--out", type=Path, required=True, help="folder of the splits, e.g. ~/.cache/opal/splits")

@@ -32,9 +32,23 @@ from bench_run_memory import cycled_clip  # noqa: E402
 
 # what the per-frame path (opal run: reading, detector, odometry, tracker, map, report) imports,
 # in the order the runtime pulls them in; scikit-learn is measured on its own below
-CHAIN = ("numpy", "cv2", "yaml", "tqdm", "scipy.ndimage", "scipy.sparse.csgraph", "scipy.optimize",
-         "scipy.stats", "filterpy.kalman", "opal.detector", "tracking.tracker", "mapping.rockmap",
-         "mapping.odometry", "opal.app.runtime", "opal.app.cli")
+CHAIN = (
+    "numpy",
+    "cv2",
+    "yaml",
+    "tqdm",
+    "scipy.ndimage",
+    "scipy.sparse.csgraph",
+    "scipy.optimize",
+    "scipy.stats",
+    "filterpy.kalman",
+    "opal.detector",
+    "tracking.tracker",
+    "mapping.rockmap",
+    "mapping.odometry",
+    "opal.app.runtime",
+    "opal.app.cli",
+)
 
 IMPORTS = """
 import importlib, json, sys, time
@@ -115,13 +129,26 @@ print(json.dumps({"before": before, "frames": frames,
                   "maxrss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}))
 """
 
-STEPS = ("read + odometry", "detector entry", "preprocess", "rectify", "roi", "stereo", "ground", "cloud",
-         "cluster", "classify", "detector exit", "tracker + map + report")
+STEPS = (
+    "read + odometry",
+    "detector entry",
+    "preprocess",
+    "rectify",
+    "roi",
+    "stereo",
+    "ground",
+    "cloud",
+    "cluster",
+    "classify",
+    "detector exit",
+    "tracker + map + report",
+)
 
 
 def import_table(chain: tuple[str, ...]) -> None:
-    rows = json.loads(subprocess.run([sys.executable, "-c", IMPORTS, *chain], check=True, capture_output=True,
-                                     text=True).stdout)
+    rows = json.loads(
+        subprocess.run([sys.executable, "-c", IMPORTS, *chain], check=True, capture_output=True, text=True).stdout
+    )
     print("| import (in this order) | RSS after, MB | added, MB | of it heap (anonymous), MB | modules | s |")
     print("| --- | --- | --- | --- | --- | --- |")
     prev = None
@@ -131,8 +158,10 @@ def import_table(chain: tuple[str, ...]) -> None:
         print(f"| {name} | {s['VmRSS']:.1f} | {added:+.1f} | {anon:+.1f} | {modules} | {seconds:.2f} |")
         prev = s
     last = rows[-1][1]
-    print(f"total: RSS {last['VmRSS']:.1f} MB, of it anonymous {last['Anonymous']:.1f} MB, "
-          f"file-backed {last['Rss'] - last['Anonymous']:.1f} MB")
+    print(
+        f"total: RSS {last['VmRSS']:.1f} MB, of it anonymous {last['Anonymous']:.1f} MB, "
+        f"file-backed {last['Rss'] - last['Anonymous']:.1f} MB"
+    )
 
 
 def stage_table(source: Path, frames: int, use_tracemalloc: bool) -> None:
@@ -140,13 +169,19 @@ def stage_table(source: Path, frames: int, use_tracemalloc: bool) -> None:
         clip = Path(tmp) / "clip"
         cycled_clip(source, clip, frames)
         start = time.perf_counter()
-        out = subprocess.run([sys.executable, "-c", CHILD, str(clip), str(clip / "r.jsonl"),
-                              "1" if use_tracemalloc else "0"], check=True, capture_output=True, text=True).stdout
+        out = subprocess.run(
+            [sys.executable, "-c", CHILD, str(clip), str(clip / "r.jsonl"), "1" if use_tracemalloc else "0"],
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout
         elapsed = time.perf_counter() - start
     data = json.loads(out.strip().splitlines()[-1])
     runs = data["frames"]
-    print(f"{len(runs)} frames in {elapsed:.0f} s; RSS before the first frame {data['before']['VmRSS']:.1f} MB, "
-          f"peak (ru_maxrss) {data['maxrss_mb']:.1f} MB")
+    print(
+        f"{len(runs)} frames in {elapsed:.0f} s; RSS before the first frame {data['before']['VmRSS']:.1f} MB, "
+        f"peak (ru_maxrss) {data['maxrss_mb']:.1f} MB"
+    )
     # how much each step raised the high-water mark, summed over the run
     raised = dict.fromkeys(STEPS, 0.0)
     hwm = data["before"]["VmHWM"]
@@ -157,8 +192,10 @@ def stage_table(source: Path, frames: int, use_tracemalloc: bool) -> None:
                 hwm = frame[step]["VmHWM"]
     steady = runs[10:] or runs
     traced = ["traced peak in step, MB (median)"] if use_tracemalloc else []
-    print("| step | RSS after, frame 1, MB | RSS after, median of frames 11-, MB | "
-          "raised the peak by (whole run), MB |" + "".join(f" {t} |" for t in traced))
+    print(
+        "| step | RSS after, frame 1, MB | RSS after, median of frames 11-, MB | "
+        "raised the peak by (whole run), MB |" + "".join(f" {t} |" for t in traced)
+    )
     print("| --- | --- | --- | --- |" + " --- |" * len(traced))
     for step in STEPS:
         seen = [f[step] for f in steady if step in f]
@@ -178,8 +215,12 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=300)
     parser.add_argument("--tracemalloc", action="store_true")
     parser.add_argument("--skip-imports", action="store_true")
-    parser.add_argument("--imports", nargs="+", metavar="MODULE",
-                        help="only the import table of these modules, in this order (e.g. numpy cv2 scipy.optimize)")
+    parser.add_argument(
+        "--imports",
+        nargs="+",
+        metavar="MODULE",
+        help="only the import table of these modules, in this order (e.g. numpy cv2 scipy.optimize)",
+    )
     args = parser.parse_args()
     if args.imports:
         import_table(tuple(args.imports))

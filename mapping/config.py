@@ -20,7 +20,6 @@ class ZonesConfig:
     sigma_margin: float = 2.0
     unseen_length_factor: float = 1.5  # a rock's unseen length, times its larger seen size
 
-
     def __post_init__(self) -> None:
         if not 0 < self.blind_m < self.danger_m < self.stop_m:
             raise ValueError(
@@ -28,9 +27,7 @@ class ZonesConfig:
                 f"blind {self.blind_m}, danger {self.danger_m}, stop {self.stop_m}"
             )
         if self.corridor_half_width_m <= 0:
-            raise ValueError(
-                f"corridor_half_width_m: must be > 0, got {self.corridor_half_width_m}"
-            )
+            raise ValueError(f"corridor_half_width_m: must be > 0, got {self.corridor_half_width_m}")
         if self.sigma_margin < 0:
             raise ValueError(f"sigma_margin: must be >= 0, got {self.sigma_margin}")
         if self.unseen_length_factor < 0:
@@ -63,17 +60,31 @@ class OdometryConfig:
     max_heading_sigma_rad: float = 0.047  # the heading's sigma above this: pose uncertain (status 13)
 
     def __post_init__(self) -> None:
-        for name in ("stride_m", "track_width_m", "max_gap_s", "legs_turn_scale_time_s",
-                     "gravity_tilt_sigma_rad", "gravity_correlation_s", "gyro_noise_rad_s",
-                     "gyro_bias_sigma_rad_s", "max_heading_sigma_rad"):
+        for name in (
+            "stride_m",
+            "track_width_m",
+            "max_gap_s",
+            "legs_turn_scale_time_s",
+            "gravity_tilt_sigma_rad",
+            "gravity_correlation_s",
+            "gyro_noise_rad_s",
+            "gyro_bias_sigma_rad_s",
+            "max_heading_sigma_rad",
+        ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be > 0, got {getattr(self, name)}")
         if not 0 <= self.slip < 0.5:
             raise ValueError(f"slip: must be in [0, 0.5), got {self.slip}")
         if not 0 < self.gate_probability < 1:
             raise ValueError(f"gate_probability: must be in (0, 1), got {self.gate_probability}")
-        for name in ("slip_sigma", "legs_yaw_noise_rad_per_sqrt_m", "legs_turn_scale_sigma",
-                     "gyro_bias_walk_rad_s_per_sqrt_s", "turn_scale_sigma", "standing_rev_per_s"):
+        for name in (
+            "slip_sigma",
+            "legs_yaw_noise_rad_per_sqrt_m",
+            "legs_turn_scale_sigma",
+            "gyro_bias_walk_rad_s_per_sqrt_s",
+            "turn_scale_sigma",
+            "standing_rev_per_s",
+        ):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)}")
 

@@ -43,9 +43,7 @@ def make_transform(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
     rotation = np.asarray(rotation, dtype=np.float64)
     translation = np.asarray(translation, dtype=np.float64)
     if rotation.shape != (3, 3) or translation.shape != (3,):
-        raise ValueError(
-            f"rotation must be (3, 3) and translation (3,), got {rotation.shape} and {translation.shape}"
-        )
+        raise ValueError(f"rotation must be (3, 3) and translation (3,), got {rotation.shape} and {translation.shape}")
     T = np.eye(4)
     T[:3, :3] = rotation
     T[:3, 3] = translation

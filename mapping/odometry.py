@@ -88,8 +88,14 @@ class Odometry:
         frame_pose = odometry.pose_at(t_s)
     """
 
-    def __init__(self, config: OdometryConfig, state: OdometryState | None = None, *,
-                 max_pending_rows: int | None = MAX_PENDING_ROWS, log_offset_s: float = 0.0) -> None:
+    def __init__(
+        self,
+        config: OdometryConfig,
+        state: OdometryState | None = None,
+        *,
+        max_pending_rows: int | None = MAX_PENDING_ROWS,
+        log_offset_s: float = 0.0,
+    ) -> None:
         if not math.isfinite(log_offset_s):
             raise ValueError(f"log_offset_s must be a finite number, got {log_offset_s}")
         self.config = config
@@ -124,12 +130,17 @@ class Odometry:
             ValueError: Rows not finite, not increasing in time, older than rows already
                 integrated, or more than MAX_PENDING_ROWS waiting.
         """
-        rows = np.column_stack([np.asarray(t_s, dtype=np.float64).ravel() + self.log_offset_s,
-                                np.asarray(left_rev, dtype=np.float64).ravel(),
-                                np.asarray(right_rev, dtype=np.float64).ravel()])
+        rows = np.column_stack(
+            [
+                np.asarray(t_s, dtype=np.float64).ravel() + self.log_offset_s,
+                np.asarray(left_rev, dtype=np.float64).ravel(),
+                np.asarray(right_rev, dtype=np.float64).ravel(),
+            ]
+        )
         s = self.state
-        s.legs_rows = _append(s.legs_rows, rows, s.legs_rows[-1, 0] if len(s.legs_rows) else s.legs_t, "odometry",
-                              self.max_pending_rows)
+        s.legs_rows = _append(
+            s.legs_rows, rows, s.legs_rows[-1, 0] if len(s.legs_rows) else s.legs_t, "odometry", self.max_pending_rows
+        )
 
     def add_imu(self, t_s, gyro_rad_s, accel_m_s2) -> None:
         """Append IMU rows (gyro rad/s and accelerometer m/s², rover frame; (N, 3) each).
@@ -143,9 +154,13 @@ class Odometry:
         if not t.shape[0] == gyro.shape[0] == accel.shape[0]:
             raise ValueError(f"imu rows: {t.shape[0]} times, {gyro.shape[0]} gyro, {accel.shape[0]} accel")
         s = self.state
-        s.imu_rows = _append(s.imu_rows, np.hstack([t, gyro, accel]),
-                             s.imu_rows[-1, 0] if len(s.imu_rows) else s.imu_t, "imu",
-                             self.max_pending_rows)
+        s.imu_rows = _append(
+            s.imu_rows,
+            np.hstack([t, gyro, accel]),
+            s.imu_rows[-1, 0] if len(s.imu_rows) else s.imu_t,
+            "imu",
+            self.max_pending_rows,
+        )
 
     # -- output --------------------------------------------------------------------------------
 
@@ -183,9 +198,12 @@ class Odometry:
                 if name == "odometry" and last is not None:  # unknown motion: a stride of doubt a second
                     cov = cov + np.eye(3) * (c.stride_m * gap) ** 2
         note = "; ".join(notes) + ": the pose is predicted" if notes else ""
-        return FramePose(pose=Pose(T_world_rover=s.T_world_odo @ T, position_covariance_m2=cov,
-                                   yaw_variance_rad2=yaw_var),
-                         stale=bool(notes), distance_m=float(s.distance), note=note)
+        return FramePose(
+            pose=Pose(T_world_rover=s.T_world_odo @ T, position_covariance_m2=cov, yaw_variance_rad2=yaw_var),
+            stale=bool(notes),
+            distance_m=float(s.distance),
+            note=note,
+        )
 
     # -- integration ---------------------------------------------------------------------------
 
@@ -298,8 +316,9 @@ class Odometry:
                 self._walk(0.5 * (step_left + step_right))
                 if gyro_mean is not None and s.imu_t is not None:
                     travel = 0.5 * (abs(step_left) + abs(step_right))
-                    self._update_legs_yaw((step_right - step_left) / c.track_width_m / dt, travel, dt,
-                                          on_spot=step_left * step_right < 0)
+                    self._update_legs_yaw(
+                        (step_right - step_left) / c.track_width_m / dt, travel, dt, on_spot=step_left * step_right < 0
+                    )
         s.pending_sum, s.pending_up_sum, s.pending_vertical, s.pending_count = np.zeros(3), np.zeros(3), 0.0, 0
         s.legs_t, s.legs_left, s.legs_right = t, left, right
         s.forward = s.R[:, 0].copy()
@@ -346,9 +365,11 @@ class Odometry:
         # the legs' random walk over this interval's travel; the slip's spread scaling the turn
         # read (correlated over a stride, as along the track: slip_sigma^2 (rate dt)^2 stride / travel);
         # and the gyro readings' noise
-        R = (c.legs_yaw_noise_rad_per_sqrt_m**2 * travel / dt**2
-             + c.slip_sigma**2 * rate**2 * c.stride_m / travel
-             + scale**2 * c.gyro_noise_rad_s**2 / readings)
+        R = (
+            c.legs_yaw_noise_rad_per_sqrt_m**2 * travel / dt**2
+            + c.slip_sigma**2 * rate**2 * c.stride_m / travel
+            + scale**2 * c.gyro_noise_rad_s**2 / readings
+        )
         self._update(np.array([rate - predicted]), H, slice(0, N_ERROR), np.array([[R]]), self._gate1)
 
     def _update(self, y: np.ndarray, H: np.ndarray, columns: slice, R: np.ndarray, gate: float) -> bool:
@@ -405,8 +426,7 @@ def chi2_quantile(probability: float, dof: int) -> float:
     return 0.5 * (lo + hi)
 
 
-def _append(pending: np.ndarray, rows: np.ndarray, last_t: float | None, name: str,
-            limit: int | None) -> np.ndarray:
+def _append(pending: np.ndarray, rows: np.ndarray, last_t: float | None, name: str, limit: int | None) -> np.ndarray:
     if rows.shape[0] == 0:
         return pending
     if not np.all(np.isfinite(rows)):

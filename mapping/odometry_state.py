@@ -36,7 +36,9 @@ class OdometryState:
     legs_right: float = 0.0
     forward: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0]))  # R's x at the last legs row
     distance: float = 0.0
-    gated_count: int = 0  # updates over the chi-square gate, down-weighted (slip, jolts); jolted accelerometer readings left out
+    gated_count: int = (
+        0  # updates over the chi-square gate, down-weighted (slip, jolts); jolted accelerometer readings left out
+    )
     T_world_odo: np.ndarray | None = None  # fixed by the first pose asked for after the first IMU row
     legs_rows: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))  # added, not yet integrated
     imu_rows: np.ndarray = field(default_factory=lambda: np.empty((0, 7)))  # t, gyro xyz, accel xyz

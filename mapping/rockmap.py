@@ -58,14 +58,25 @@ class RockMap:
         order = np.argsort(distance)
         kept = [i for i in order if not forget[i]]
         forget_ids = [tracks[i].id for i in range(len(tracks)) if forget[i]]
-        forget_ids += [tracks[i].id for i in kept[self.config.capacity:]]
+        forget_ids += [tracks[i].id for i in kept[self.config.capacity :]]
         if forget_ids:
             tracker.forget(set(forget_ids))
         self.rocks = tuple(
-            MapRock(id=t.id, state=t.state.value, position_m=t.position_m, covariance_m2=t.covariance_m2,
-                    width_m=t.width_m, height_m=t.height_m, first_seen_t_s=t.stats.born_t_s,
-                    last_seen_t_s=t.stats.last_hit_t_s, hits=t.stats.hits, misses=t.misses, in_view=t.in_view,
-                    doubt=t.doubt)
-            for t in tracker.tracks if t.believed
+            MapRock(
+                id=t.id,
+                state=t.state.value,
+                position_m=t.position_m,
+                covariance_m2=t.covariance_m2,
+                width_m=t.width_m,
+                height_m=t.height_m,
+                first_seen_t_s=t.stats.born_t_s,
+                last_seen_t_s=t.stats.last_hit_t_s,
+                hits=t.stats.hits,
+                misses=t.misses,
+                in_view=t.in_view,
+                doubt=t.doubt,
+            )
+            for t in tracker.tracks
+            if t.believed
         )
         return tuple(forget_ids)

@@ -66,8 +66,7 @@ def save_checkpoint(path: str | Path, tracker: Tracker, extra: dict[str, Any]) -
     Raises:
         ValueError: A value is NaN or infinite; the previous checkpoint stays as it was.
     """
-    write_json_atomic(path, {"format": FORMAT, "tracker": tracker_to_dict(tracker), "extra": extra},
-                      allow_nan=False)
+    write_json_atomic(path, {"format": FORMAT, "tracker": tracker_to_dict(tracker), "extra": extra}, allow_nan=False)
 
 
 def restore_checkpoint(data: Any, tracker: Tracker) -> dict[str, Any]:

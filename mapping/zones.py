@@ -86,8 +86,15 @@ def closest_in_corridor(rocks, pose, *, camera_x_m: float, zones: ZonesConfig) -
         edge = forward - zones.sigma_margin * sigma
         if edge < best_edge:
             best_edge = edge
-            best = Closest(track_id=rock.id, distance_m=forward, distance_sigma_m=sigma, lateral_m=float(p[1]),
-                           height_m=rock.height_m, width_m=rock.width_m, in_view=rock.in_view)
+            best = Closest(
+                track_id=rock.id,
+                distance_m=forward,
+                distance_sigma_m=sigma,
+                lateral_m=float(p[1]),
+                height_m=rock.height_m,
+                width_m=rock.width_m,
+                in_view=rock.in_view,
+            )
     return best
 
 

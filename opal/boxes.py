@@ -23,8 +23,15 @@ if TYPE_CHECKING:
 BaseView = Literal["seen", "cut", "occluded", "unmatched"]  # how a cluster's base shows (base_visibility)
 
 
-def rock_box(silhouette: ClusterPoints, base: BaseView, disparity_px: np.ndarray, ground: GroundModel, roi: Roi, *,
-             shaded_face_share: float) -> tuple[int, int, int, int]:
+def rock_box(
+    silhouette: ClusterPoints,
+    base: BaseView,
+    disparity_px: np.ndarray,
+    ground: GroundModel,
+    roi: Roi,
+    *,
+    shaded_face_share: float,
+) -> tuple[int, int, int, int]:
     """The rectified box of a rock's silhouette, grown to the view's edges, the ground and its shaded face.
 
     It reaches the ground only where the base is seen or unmatched, not where a nearer rock hides it.
@@ -35,8 +42,9 @@ def rock_box(silhouette: ClusterPoints, base: BaseView, disparity_px: np.ndarray
     return box_over_shaded_face(box, disparity_px, ground, roi, unmatched_share=shaded_face_share)
 
 
-def box_in_raw_image(box: tuple[int, int, int, int], rectification: Rectification,
-                     calibration: StereoCalibration) -> tuple[int, int, int, int]:
+def box_in_raw_image(
+    box: tuple[int, int, int, int], rectification: Rectification, calibration: StereoCalibration
+) -> tuple[int, int, int, int]:
     """The rectified box's outline mapped into the raw left image, clipped to it."""
     x0, y0, x1, y1 = box
     xs = np.linspace(x0, x1, 5)
@@ -49,8 +57,9 @@ def box_in_raw_image(box: tuple[int, int, int, int], rectification: Rectificatio
     return int(bx0), int(by0), int(max(bx1, bx0 + 1)), int(max(by1, by0 + 1))
 
 
-def box_to_ground(box: tuple[int, int, int, int], points: ClusterPoints, ground: GroundModel, roi: Roi
-                   ) -> tuple[int, int, int, int]:
+def box_to_ground(
+    box: tuple[int, int, int, int], points: ClusterPoints, ground: GroundModel, roi: Roi
+) -> tuple[int, int, int, int]:
     """The box grown down to where the rock meets the ground.
 
     The points lower than the base line are not the obstacle's, but the rock's silhouette goes
@@ -66,8 +75,9 @@ def box_to_ground(box: tuple[int, int, int, int], points: ClusterPoints, ground:
     return x0, y0, x1, bottom
 
 
-def box_to_view_edges(box: tuple[int, int, int, int], points: ClusterPoints, roi: Roi, *, width: int
-                       ) -> tuple[int, int, int, int]:
+def box_to_view_edges(
+    box: tuple[int, int, int, int], points: ClusterPoints, roi: Roi, *, width: int
+) -> tuple[int, int, int, int]:
     """The box grown to the image's side when the rock runs into what stereo cannot see.
 
     Left of column d a point at disparity d is outside the right camera's view, and the side
@@ -82,8 +92,9 @@ def box_to_view_edges(box: tuple[int, int, int, int], points: ClusterPoints, roi
     return x0, y0, x1, y1
 
 
-def box_over_shaded_face(box: tuple[int, int, int, int], disparity_px: np.ndarray, ground: GroundModel, roi: Roi,
-                          *, unmatched_share: float) -> tuple[int, int, int, int]:
+def box_over_shaded_face(
+    box: tuple[int, int, int, int], disparity_px: np.ndarray, ground: GroundModel, roi: Roi, *, unmatched_share: float
+) -> tuple[int, int, int, int]:
     """Carry a rock's box across the unmatched columns beside it: the face turned from the sun.
 
     A rock's shaded side has no texture and no disparity, so its points, and its box, end at
@@ -111,8 +122,16 @@ def box_over_shaded_face(box: tuple[int, int, int, int], disparity_px: np.ndarra
     return int(left), y0, int(right), y1
 
 
-def base_visibility(u_px: np.ndarray, v_px: np.ndarray, d_px: np.ndarray, disparity_px: np.ndarray,
-                     ground: GroundModel, *, bottom_row: int, face_margin_px: float = 2.0) -> BaseView:
+def base_visibility(
+    u_px: np.ndarray,
+    v_px: np.ndarray,
+    d_px: np.ndarray,
+    disparity_px: np.ndarray,
+    ground: GroundModel,
+    *,
+    bottom_row: int,
+    face_margin_px: float = 2.0,
+) -> BaseView:
     """How a cluster's base shows: "seen", or why not: "cut" by the ROI's bottom, "occluded" by
     something nearer, "unmatched" (the rock's foot in dark shade, or its face going on down to
     the ground without trusted points).
@@ -138,10 +157,11 @@ def base_visibility(u_px: np.ndarray, v_px: np.ndarray, d_px: np.ndarray, dispar
         in_column = u_px == c
         row = int(v_px[in_column].max())
         own = float(np.median(d_px[in_column]))
-        if _face_reaches_ground(disparity_px[:, c], c, row, own, ground, bottom_row=bottom_row,
-                                margin_px=face_margin_px):
+        if _face_reaches_ground(
+            disparity_px[:, c], c, row, own, ground, bottom_row=bottom_row, margin_px=face_margin_px
+        ):
             continue
-        strip = disparity_px[row + 2:min(row + 8, disparity_px.shape[0]), c]
+        strip = disparity_px[row + 2 : min(row + 8, disparity_px.shape[0]), c]
         strip = strip[np.isfinite(strip)]
         if strip.size < 3:
             continue
@@ -152,8 +172,9 @@ def base_visibility(u_px: np.ndarray, v_px: np.ndarray, d_px: np.ndarray, dispar
     return "occluded" if occluded >= 0.25 * judged else "seen"
 
 
-def _face_reaches_ground(column_px: np.ndarray, u: int, row: int, own_px: float, ground: GroundModel, *,
-                         bottom_row: int, margin_px: float) -> bool:
+def _face_reaches_ground(
+    column_px: np.ndarray, u: int, row: int, own_px: float, ground: GroundModel, *, bottom_row: int, margin_px: float
+) -> bool:
     """Whether a column's pixels under ``row`` continue a face at ``own_px`` down to the ground."""
     contact = ground.plane_row(float(u), own_px)
     if not np.isfinite(contact):

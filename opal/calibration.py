@@ -86,8 +86,14 @@ class StereoCalibration:
         w, h = self.image_size
         if not (isinstance(w, int) and isinstance(h, int) and w > 0 and h > 0):
             raise ValueError(f"image_size must be two positive integers, got {self.image_size}")
-        for name, shape in (("K_left", (3, 3)), ("K_right", (3, 3)), ("dist_left", (5,)),
-                            ("dist_right", (5,)), ("R", (3, 3)), ("T_m", (3,))):
+        for name, shape in (
+            ("K_left", (3, 3)),
+            ("K_right", (3, 3)),
+            ("dist_left", (5,)),
+            ("dist_right", (5,)),
+            ("R", (3, 3)),
+            ("T_m", (3,)),
+        ):
             object.__setattr__(self, name, _frozen_array(getattr(self, name), shape, name))
         for name in ("K_left", "K_right"):
             K = getattr(self, name)
@@ -130,8 +136,7 @@ def calibration_to_dict(calibration: StereoCalibration) -> dict[str, Any]:
         "right": {"K": calibration.K_right.tolist(), "dist": calibration.dist_right.tolist()},
         "R": calibration.R.tolist(),
         "T_m": calibration.T_m.tolist(),
-        "mount": {"height_m": m.height_m, "pitch_rad": m.pitch_rad, "roll_rad": m.roll_rad,
-                  "x_m": m.x_m, "y_m": m.y_m},
+        "mount": {"height_m": m.height_m, "pitch_rad": m.pitch_rad, "roll_rad": m.roll_rad, "x_m": m.x_m, "y_m": m.y_m},
     }
     if calibration.reprojection_error_px is not None:
         data["reprojection_error_px"] = float(calibration.reprojection_error_px)
@@ -167,8 +172,9 @@ def calibration_from_dict(data: Any, *, source: str) -> StereoCalibration:
         if not isinstance(mount, dict):
             raise ValueError("mount must be a mapping {height_m, pitch_rad, roll_rad, x_m, y_m}")
         error = data.get("reprojection_error_px")
-        if error is not None and (isinstance(error, bool) or not isinstance(error, int | float)
-                                  or not math.isfinite(error) or error < 0):
+        if error is not None and (
+            isinstance(error, bool) or not isinstance(error, int | float) or not math.isfinite(error) or error < 0
+        ):
             raise ValueError(f"reprojection_error_px must be a number >= 0, got {describe(error)}")
         return StereoCalibration(
             image_size=(size[0], size[1]),
@@ -193,13 +199,19 @@ def load_calibration(path: str | Path, *, limits: LimitsConfig | None = None) ->
     """
     path = Path(path)
     limits = limits or LimitsConfig()
-    data = safe_io.read_yaml(path, max_bytes=limits.max_yaml_bytes, max_depth=limits.max_nesting,
-                             max_nodes=limits.max_yaml_nodes, missing="calibration file not found")
+    data = safe_io.read_yaml(
+        path,
+        max_bytes=limits.max_yaml_bytes,
+        max_depth=limits.max_nesting,
+        max_nodes=limits.max_yaml_nodes,
+        missing="calibration file not found",
+    )
     calibration = calibration_from_dict(data, source=str(path))
     w, h = calibration.image_size
     if w * h > limits.max_image_pixels:
-        raise InputError(path, f"image_size {w}x{h} is more than {limits.max_image_pixels} pixels "
-                               "(limits.max_image_pixels)")
+        raise InputError(
+            path, f"image_size {w}x{h} is more than {limits.max_image_pixels} pixels (limits.max_image_pixels)"
+        )
     return calibration
 
 
@@ -247,16 +259,18 @@ def build_rectification(calibration: StereoCalibration) -> Rectification:
     """
     size = calibration.image_size
     R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(
-        calibration.K_left, calibration.dist_left, calibration.K_right, calibration.dist_right,
-        size, calibration.R, calibration.T_m.reshape(3, 1),
-        flags=cv2.CALIB_ZERO_DISPARITY, alpha=0.0,
+        calibration.K_left,
+        calibration.dist_left,
+        calibration.K_right,
+        calibration.dist_right,
+        size,
+        calibration.R,
+        calibration.T_m.reshape(3, 1),
+        flags=cv2.CALIB_ZERO_DISPARITY,
+        alpha=0.0,
     )
-    map_left = cv2.initUndistortRectifyMap(
-        calibration.K_left, calibration.dist_left, R1, P1, size, cv2.CV_16SC2
-    )
-    map_right = cv2.initUndistortRectifyMap(
-        calibration.K_right, calibration.dist_right, R2, P2, size, cv2.CV_16SC2
-    )
+    map_left = cv2.initUndistortRectifyMap(calibration.K_left, calibration.dist_left, R1, P1, size, cv2.CV_16SC2)
+    map_right = cv2.initUndistortRectifyMap(calibration.K_right, calibration.dist_right, R2, P2, size, cv2.CV_16SC2)
     for array in (*map_left, *map_right, P1, P2, Q, R1, R2):
         array.setflags(write=False)
     return Rectification(
@@ -275,9 +289,7 @@ def build_rectification(calibration: StereoCalibration) -> Rectification:
     )
 
 
-def rectify_pair(
-    left: np.ndarray, right: np.ndarray, rectification: Rectification
-) -> tuple[np.ndarray, np.ndarray]:
+def rectify_pair(left: np.ndarray, right: np.ndarray, rectification: Rectification) -> tuple[np.ndarray, np.ndarray]:
     """Undistort and rectify a stereo pair with precomputed maps.
 
     Args:
@@ -317,13 +329,19 @@ def mount_transform(mount: Mount) -> np.ndarray:
     return T
 
 
-def rectified_to_raw_pixels(points_px: np.ndarray, rectification: Rectification,
-                            calibration: StereoCalibration) -> np.ndarray:
+def rectified_to_raw_pixels(
+    points_px: np.ndarray, rectification: Rectification, calibration: StereoCalibration
+) -> np.ndarray:
     """Map (N, 2) pixels of the rectified left image to the raw (distorted) left image."""
     points_px = np.asarray(points_px, dtype=np.float64).reshape(-1, 2)
-    rays = np.stack([(points_px[:, 0] - rectification.cx_px) / rectification.focal_px,
-                     (points_px[:, 1] - rectification.cy_px) / rectification.focal_px,
-                     np.ones(points_px.shape[0])], axis=1)
+    rays = np.stack(
+        [
+            (points_px[:, 0] - rectification.cx_px) / rectification.focal_px,
+            (points_px[:, 1] - rectification.cy_px) / rectification.focal_px,
+            np.ones(points_px.shape[0]),
+        ],
+        axis=1,
+    )
     raw_rays = rays @ rectification.R_left  # R_left^T applied to each row
     raw, _ = cv2.projectPoints(raw_rays, np.zeros(3), np.zeros(3), calibration.K_left, calibration.dist_left)
     return raw.reshape(-1, 2)
@@ -342,15 +360,17 @@ class ChessboardCalibration:
 def find_chessboard(gray: np.ndarray, board: tuple[int, int]) -> np.ndarray | None:
     """(cols * rows, 1, 2) float32 sub-pixel inner corners, or None when the board is not found."""
     found, corners = cv2.findChessboardCorners(
-        gray, board, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+        gray, board, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+    )
     if not found:
         return None
     criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-4)
     return cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1), criteria)
 
 
-def calibrate_chessboard(pairs: Sequence[tuple[np.ndarray, np.ndarray]], *, board: tuple[int, int],
-                         square_m: float, mount: Mount) -> ChessboardCalibration:
+def calibrate_chessboard(
+    pairs: Sequence[tuple[np.ndarray, np.ndarray]], *, board: tuple[int, int], square_m: float, mount: Mount
+) -> ChessboardCalibration:
     """Calibrate a stereo pair from chessboard views (OpenCV's corner search and stereoCalibrate).
 
     Each camera is calibrated alone first (k3 fixed at 0: a 65-degree lens needs k1, k2 and the
@@ -382,20 +402,40 @@ def calibrate_chessboard(pairs: Sequence[tuple[np.ndarray, np.ndarray]], *, boar
         left_points.append(corners[0])
         right_points.append(corners[1])
     if len(objects) < 3:
-        raise ValueError(f"the {board[0]}x{board[1]} board was found in both images of only "
-                         f"{len(objects)} of {len(pairs)} views; at least 3 are needed")
+        raise ValueError(
+            f"the {board[0]}x{board[1]} board was found in both images of only "
+            f"{len(objects)} of {len(pairs)} views; at least 3 are needed"
+        )
     flags = cv2.CALIB_FIX_K3
     _, K_left, dist_left, _, _ = cv2.calibrateCamera(objects, left_points, size, None, None, flags=flags)
     _, K_right, dist_right, _, _ = cv2.calibrateCamera(objects, right_points, size, None, None, flags=flags)
     criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-9)
     rms, K_left, dist_left, K_right, dist_right, R, T, _, _ = cv2.stereoCalibrate(
-        objects, left_points, right_points, K_left, dist_left, K_right, dist_right, size,
-        flags=cv2.CALIB_USE_INTRINSIC_GUESS | flags, criteria=criteria)
+        objects,
+        left_points,
+        right_points,
+        K_left,
+        dist_left,
+        K_right,
+        dist_right,
+        size,
+        flags=cv2.CALIB_USE_INTRINSIC_GUESS | flags,
+        criteria=criteria,
+    )
     calibration = StereoCalibration(
-        image_size=size, K_left=K_left, dist_left=dist_left.ravel()[:5], K_right=K_right,
-        dist_right=dist_right.ravel()[:5], R=R, T_m=T.ravel(), mount=mount, reprojection_error_px=float(rms))
-    return ChessboardCalibration(calibration=calibration, rms_px=float(rms), views_used=len(objects),
-                                 views_rejected=tuple(rejected))
+        image_size=size,
+        K_left=K_left,
+        dist_left=dist_left.ravel()[:5],
+        K_right=K_right,
+        dist_right=dist_right.ravel()[:5],
+        R=R,
+        T_m=T.ravel(),
+        mount=mount,
+        reprojection_error_px=float(rms),
+    )
+    return ChessboardCalibration(
+        calibration=calibration, rms_px=float(rms), views_used=len(objects), views_rejected=tuple(rejected)
+    )
 
 
 def board_corners_m(board: tuple[int, int], square_m: float) -> np.ndarray:

@@ -45,7 +45,9 @@ class Detection:
         position = np.asarray(self.position_rover_m, dtype=np.float64)
         covariance = np.asarray(self.covariance_rover_m2, dtype=np.float64)
         if position.shape != (3,) or covariance.shape != (3, 3):
-            raise ValueError(f"position_rover_m must be (3,) and covariance (3, 3), got {position.shape}, {covariance.shape}")
+            raise ValueError(
+                f"position_rover_m must be (3,) and covariance (3, 3), got {position.shape}, {covariance.shape}"
+            )
         position.setflags(write=False)
         covariance.setflags(write=False)
         object.__setattr__(self, "position_rover_m", position)
@@ -100,8 +102,14 @@ def first_dense_bin(values_m: np.ndarray, *, bin_m: float, min_points: int) -> f
     return low + float(dense[0]) * bin_m
 
 
-def measure_cluster(points: ClusterPoints, *, box_rectified_px: tuple[int, int, int, int], camera_x_m: float,
-                    base_hidden: bool, config: ClassifyConfig) -> ClusterMeasurement:
+def measure_cluster(
+    points: ClusterPoints,
+    *,
+    box_rectified_px: tuple[int, int, int, int],
+    camera_x_m: float,
+    base_hidden: bool,
+    config: ClassifyConfig,
+) -> ClusterMeasurement:
     """Measure a cluster and judge it: obstacle when taller than the obstacle line and grounded.
 
     Distance comes from the points above the obstacle line only (walkable points in front of
@@ -127,9 +135,16 @@ def measure_cluster(points: ClusterPoints, *, box_rectified_px: tuple[int, int, 
         reason = f"{100 * height:.1f} cm tall: walkable"
     elif bottom > config.max_float_m and not base_hidden:
         reason = f"floats {100 * bottom:.0f} cm above the ground"
-    return ClusterMeasurement(box_rectified_px=box_rectified_px, distance_m=float(distance), lateral_m=float(np.median(lateral)),
-                       height_m=height, width_m=width, point_camera_m=tuple(float(v) for v in point),
-                       n_points=n, reason=reason)
+    return ClusterMeasurement(
+        box_rectified_px=box_rectified_px,
+        distance_m=float(distance),
+        lateral_m=float(np.median(lateral)),
+        height_m=height,
+        width_m=width,
+        point_camera_m=tuple(float(v) for v in point),
+        n_points=n,
+        reason=reason,
+    )
 
 
 def _bottom_height(u_px: np.ndarray, heights_m: np.ndarray) -> float:
@@ -146,8 +161,15 @@ def _bottom_height(u_px: np.ndarray, heights_m: np.ndarray) -> float:
     return float(np.percentile(lowest, 10))
 
 
-def make_detection(measurement: ClusterMeasurement, box_raw_px: tuple[int, int, int, int], geometry: StereoGeometry,
-                   *, k_px: float, point_sigma_m: float, points: ClusterPoints | None = None) -> Detection:
+def make_detection(
+    measurement: ClusterMeasurement,
+    box_raw_px: tuple[int, int, int, int],
+    geometry: StereoGeometry,
+    *,
+    k_px: float,
+    point_sigma_m: float,
+    points: ClusterPoints | None = None,
+) -> Detection:
     """A Detection in the rover frame, with the stereo covariance of its measured point."""
     point_camera = np.array(measurement.point_camera_m)
     R = geometry.T_rover_camera[:3, :3]
@@ -156,11 +178,17 @@ def make_detection(measurement: ClusterMeasurement, box_raw_px: tuple[int, int, 
     point_rover = geometry.T_rover_camera[:3, :3] @ point_camera + geometry.T_rover_camera[:3, 3]
     position = np.array([camera_x + measurement.distance_m, measurement.lateral_m, point_rover[2]])
     return Detection(
-        box_px=box_raw_px, distance_m=measurement.distance_m,
-        distance_sigma_m=distance_sigma_m(max(measurement.distance_m, 0.05), geometry, k_px=k_px,
-                                          point_sigma_m=point_sigma_m),
-        lateral_m=measurement.lateral_m, height_m=measurement.height_m, width_m=measurement.width_m,
-        position_rover_m=position, covariance_rover_m2=covariance, n_points=measurement.n_points,
+        box_px=box_raw_px,
+        distance_m=measurement.distance_m,
+        distance_sigma_m=distance_sigma_m(
+            max(measurement.distance_m, 0.05), geometry, k_px=k_px, point_sigma_m=point_sigma_m
+        ),
+        lateral_m=measurement.lateral_m,
+        height_m=measurement.height_m,
+        width_m=measurement.width_m,
+        position_rover_m=position,
+        covariance_rover_m2=covariance,
+        n_points=measurement.n_points,
         points_rover_m=np.zeros((0, 3)) if points is None else points.points_rover_m,
         points_height_m=np.zeros(0) if points is None else points.height_m,
     )
@@ -174,10 +202,20 @@ class Classified:
     rejected: tuple[ClusterMeasurement, ...]
 
 
-def classify_clusters(clusters: tuple[Cluster, ...], points: ClusterPoints, disparity_px: np.ndarray,
-                      ground: GroundModel, roi: Roi, geometry: StereoGeometry, rectification: Rectification,
-                      calibration: StereoCalibration, *, nms_iou: float, stereo_error: StereoErrorConfig,
-                      config: ClassifyConfig) -> Classified:
+def classify_clusters(
+    clusters: tuple[Cluster, ...],
+    points: ClusterPoints,
+    disparity_px: np.ndarray,
+    ground: GroundModel,
+    roi: Roi,
+    geometry: StereoGeometry,
+    rectification: Rectification,
+    calibration: StereoCalibration,
+    *,
+    nms_iou: float,
+    stereo_error: StereoErrorConfig,
+    config: ClassifyConfig,
+) -> Classified:
     """Measure and judge each cluster, box it, suppress duplicate boxes, and make the detections.
 
     The box is the silhouette's (:func:`opal.boxes.rock_box`); the measures (distance, width,
@@ -193,29 +231,48 @@ def classify_clusters(clusters: tuple[Cluster, ...], points: ClusterPoints, disp
     camera_x = float(geometry.T_rover_camera[0, 3])
     for cluster in clusters:
         members, silhouette = (_subset(points, mask) for mask in (cluster.members, cluster.silhouette))
-        base = base_visibility(members.u_px, members.v_px, members.disparity_px, disparity_px, ground,
-                               bottom_row=roi.bottom)
+        base = base_visibility(
+            members.u_px, members.v_px, members.disparity_px, disparity_px, ground, bottom_row=roi.bottom
+        )
         box = rock_box(silhouette, base, disparity_px, ground, roi, shaded_face_share=config.shaded_face_share)
-        measurements.append(measure_cluster(members, box_rectified_px=box, camera_x_m=camera_x,
-                                            base_hidden=base != "seen", config=config))
+        measurements.append(
+            measure_cluster(
+                members, box_rectified_px=box, camera_x_m=camera_x, base_hidden=base != "seen", config=config
+            )
+        )
         cluster_points.append(members)
         ranges.append((float(members.disparity_px.min()), float(members.disparity_px.max())))
     accepted = [i for i, m in enumerate(measurements) if not m.reason]
     if accepted:
         boxes = np.array([measurements[i].box_rectified_px for i in accepted], dtype=float)
-        order = suppress_boxes(boxes, np.array([measurements[i].n_points for i in accepted], float), iou=nms_iou,
-                               disparity_ranges=np.array([ranges[i] for i in accepted]))
+        order = suppress_boxes(
+            boxes,
+            np.array([measurements[i].n_points for i in accepted], float),
+            iou=nms_iou,
+            disparity_ranges=np.array([ranges[i] for i in accepted]),
+        )
         accepted = [accepted[i] for i in order]
     detections = tuple(
-        make_detection(measurements[i], box_in_raw_image(measurements[i].box_rectified_px, rectification, calibration),
-                       geometry, k_px=stereo_error.k_px, point_sigma_m=stereo_error.point_sigma_m,
-                       points=cluster_points[i])
+        make_detection(
+            measurements[i],
+            box_in_raw_image(measurements[i].box_rectified_px, rectification, calibration),
+            geometry,
+            k_px=stereo_error.k_px,
+            point_sigma_m=stereo_error.point_sigma_m,
+            points=cluster_points[i],
+        )
         for i in sorted(accepted, key=lambda i: measurements[i].distance_m)
     )
     return Classified(detections=detections, rejected=tuple(m for m in measurements if m.reason))
 
 
 def _subset(points: ClusterPoints, mask: np.ndarray) -> ClusterPoints:
-    return ClusterPoints(u_px=points.u_px[mask], v_px=points.v_px[mask], disparity_px=points.disparity_px[mask],
-                         points_camera_m=points.points_camera_m[mask], points_rover_m=points.points_rover_m[mask],
-                         height_m=points.height_m[mask], obstacle=points.obstacle[mask])
+    return ClusterPoints(
+        u_px=points.u_px[mask],
+        v_px=points.v_px[mask],
+        disparity_px=points.disparity_px[mask],
+        points_camera_m=points.points_camera_m[mask],
+        points_rover_m=points.points_rover_m[mask],
+        height_m=points.height_m[mask],
+        obstacle=points.obstacle[mask],
+    )

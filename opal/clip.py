@@ -92,8 +92,10 @@ def decode_image(data: bytes | np.ndarray, where: Path | str, size: tuple[int, i
         raise FrameError(where, str(exc)) from None
     w, h = size
     if (header.width_px, header.height_px) != (w, h):
-        raise FrameError(where, f"image is {header.width_px}x{header.height_px}, expected {w}x{h} "
-                                "(read from its header; not decoded)")
+        raise FrameError(
+            where,
+            f"image is {header.width_px}x{header.height_px}, expected {w}x{h} (read from its header; not decoded)",
+        )
     if header.bit_depth != 8:
         raise FrameError(where, f"image must be 8-bit, its header says {header.bit_depth}-bit")
     if header.format == "png" and tail != PNG_END:
@@ -179,7 +181,12 @@ CSV_FIELD_BYTES = 40  # a number in a CSV: a float's repr is at most 24 characte
 
 
 def _read_csv(
-    path: Path, columns: Sequence[str], *, integer: Sequence[str] = (), max_rows: int, limit: str,
+    path: Path,
+    columns: Sequence[str],
+    *,
+    integer: Sequence[str] = (),
+    max_rows: int,
+    limit: str,
 ) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Read a CSV of numbers with exactly ``columns`` (their order and plausibility: the caller's).
 
@@ -234,13 +241,16 @@ def _read_csv(
         except OverflowError:  # an integer beyond int64
             raise InputError(path, f"line {reader.line_num}: a value is out of range") from None
     table = np.frombuffer(values, dtype=np.float64).reshape(len(lines), len(columns))
-    data = {name: (table[:, i].astype(np.int64) if name in integer else table[:, i].copy())
-            for i, name in enumerate(columns)}
+    data = {
+        name: (table[:, i].astype(np.int64) if name in integer else table[:, i].copy())
+        for i, name in enumerate(columns)
+    }
     return data, np.frombuffer(lines, dtype=np.int64)
 
 
-def log_rows_problem(kind: str, rows: np.ndarray, *, previous: np.ndarray | None,
-                     limits: LimitsConfig) -> tuple[int, str] | None:
+def log_rows_problem(
+    kind: str, rows: np.ndarray, *, previous: np.ndarray | None, limits: LimitsConfig
+) -> tuple[int, str] | None:
     """The first row of a log no sensor of the rover could give, and why (None: all plausible).
 
     The bounds are physical (``limits``): times within the clock and strictly increasing, after
@@ -258,10 +268,14 @@ def log_rows_problem(kind: str, rows: np.ndarray, *, previous: np.ndarray | None
     offset = 0 if previous is None else 1  # index into ``every`` of rows[0]
     t = every[:, 0]
     checks: list[tuple[np.ndarray, Any]] = [
-        (np.abs(rows[:, 0]) > limits.max_clock_s,
-         lambda i: f"t_s {rows[i, 0]:.6g} is beyond any clock's {limits.max_clock_s:.6g} s (limits.max_clock_s)"),
-        (np.diff(t, prepend=-np.inf)[offset:] <= 0,
-         lambda i: f"t_s {rows[i, 0]:.6g} does not follow the row before ({t[i + offset - 1]:.6g})"),
+        (
+            np.abs(rows[:, 0]) > limits.max_clock_s,
+            lambda i: f"t_s {rows[i, 0]:.6g} is beyond any clock's {limits.max_clock_s:.6g} s (limits.max_clock_s)",
+        ),
+        (
+            np.diff(t, prepend=-np.inf)[offset:] <= 0,
+            lambda i: f"t_s {rows[i, 0]:.6g} does not follow the row before ({t[i + offset - 1]:.6g})",
+        ),
     ]
     if kind == "odometry":
         revs = rows[:, 1:3]
@@ -269,21 +283,37 @@ def log_rows_problem(kind: str, rows: np.ndarray, *, previous: np.ndarray | None
         dt = np.diff(t, prepend=t[0])[offset:]
         allowed = limits.max_leg_rev_per_s * np.maximum(dt, 0.0) + limits.leg_rev_jitter
         checks += [
-            (np.any(np.abs(revs) > limits.max_leg_revolutions, axis=1),
-             lambda i: f"{np.abs(revs[i]).max():.6g} leg revolutions are beyond a mission's "
-                       f"{limits.max_leg_revolutions:.6g} (limits.max_leg_revolutions)"),
-            (np.any(step > allowed[:, None], axis=1),
-             lambda i: f"the legs turned {step[i].max():.6g} revolutions in {dt[i]:.6g} s, faster than "
-                       f"{limits.max_leg_rev_per_s:g} rev/s (limits.max_leg_rev_per_s)"),
+            (
+                np.any(np.abs(revs) > limits.max_leg_revolutions, axis=1),
+                lambda i: (
+                    f"{np.abs(revs[i]).max():.6g} leg revolutions are beyond a mission's "
+                    f"{limits.max_leg_revolutions:.6g} (limits.max_leg_revolutions)"
+                ),
+            ),
+            (
+                np.any(step > allowed[:, None], axis=1),
+                lambda i: (
+                    f"the legs turned {step[i].max():.6g} revolutions in {dt[i]:.6g} s, faster than "
+                    f"{limits.max_leg_rev_per_s:g} rev/s (limits.max_leg_rev_per_s)"
+                ),
+            ),
         ]
     elif kind == "imu":
         checks += [
-            (np.any(np.abs(rows[:, 1:4]) > limits.max_gyro_rad_s, axis=1),
-             lambda i: f"a gyro rate of {np.abs(rows[i, 1:4]).max():.6g} rad/s is beyond its full scale "
-                       f"{limits.max_gyro_rad_s:g} (limits.max_gyro_rad_s)"),
-            (np.any(np.abs(rows[:, 4:7]) > limits.max_accel_m_s2, axis=1),
-             lambda i: f"an acceleration of {np.abs(rows[i, 4:7]).max():.6g} m/s2 is beyond its full scale "
-                       f"{limits.max_accel_m_s2:g} (limits.max_accel_m_s2)"),
+            (
+                np.any(np.abs(rows[:, 1:4]) > limits.max_gyro_rad_s, axis=1),
+                lambda i: (
+                    f"a gyro rate of {np.abs(rows[i, 1:4]).max():.6g} rad/s is beyond its full scale "
+                    f"{limits.max_gyro_rad_s:g} (limits.max_gyro_rad_s)"
+                ),
+            ),
+            (
+                np.any(np.abs(rows[:, 4:7]) > limits.max_accel_m_s2, axis=1),
+                lambda i: (
+                    f"an acceleration of {np.abs(rows[i, 4:7]).max():.6g} m/s2 is beyond its full scale "
+                    f"{limits.max_accel_m_s2:g} (limits.max_accel_m_s2)"
+                ),
+            ),
         ]
     else:
         raise ValueError(f"kind must be odometry or imu, got {kind!r}")
@@ -294,8 +324,9 @@ def log_rows_problem(kind: str, rows: np.ndarray, *, previous: np.ndarray | None
     return index, message(index)
 
 
-def frame_rows_problem(frame: np.ndarray, t_s: np.ndarray, *, previous: tuple[int, float] | None,
-                       limits: LimitsConfig) -> tuple[int, str] | None:
+def frame_rows_problem(
+    frame: np.ndarray, t_s: np.ndarray, *, previous: tuple[int, float] | None, limits: LimitsConfig
+) -> tuple[int, str] | None:
     """The first frame whose number or time no camera could give, and why (None: all plausible).
 
     Numbers and times strictly increase (after ``previous``: the last frame's (frame, t_s)),
@@ -317,16 +348,26 @@ def frame_rows_problem(frame: np.ndarray, t_s: np.ndarray, *, previous: tuple[in
         d_t[0] = 1.0  # the first frame has no step
     checks = [
         (frame < 0, lambda i: f"frame {frame[i]} is negative"),
-        (np.abs(t_s) > limits.max_clock_s,
-         lambda i: f"t_s {t_s[i]:.6g} is beyond any clock's {limits.max_clock_s:.6g} s (limits.max_clock_s)"),
+        (
+            np.abs(t_s) > limits.max_clock_s,
+            lambda i: f"t_s {t_s[i]:.6g} is beyond any clock's {limits.max_clock_s:.6g} s (limits.max_clock_s)",
+        ),
         (d_frame <= 0, lambda i: f"frame {frame[i]} does not follow frame {all_frames[i + offset - 1]}"),
         (d_t <= 0, lambda i: f"t_s {t_s[i]:.6g} does not follow the last frame's {all_t[i + offset - 1]:.6g}"),
-        (d_t > limits.max_frame_step_s,
-         lambda i: f"t_s {t_s[i]:.6g} is {d_t[i]:.6g} s after the last frame's, more than "
-                   f"{limits.max_frame_step_s:g} s (limits.max_frame_step_s)"),
-        ((d_t > 0) & (d_frame > limits.max_camera_fps * np.where(d_t > 0, d_t, 0.0) + 1),
-         lambda i: f"frame {frame[i]} is {d_frame[i]} frames after the last in {d_t[i]:.6g} s, faster than "
-                   f"{limits.max_camera_fps:g} fps (limits.max_camera_fps)"),
+        (
+            d_t > limits.max_frame_step_s,
+            lambda i: (
+                f"t_s {t_s[i]:.6g} is {d_t[i]:.6g} s after the last frame's, more than "
+                f"{limits.max_frame_step_s:g} s (limits.max_frame_step_s)"
+            ),
+        ),
+        (
+            (d_t > 0) & (d_frame > limits.max_camera_fps * np.where(d_t > 0, d_t, 0.0) + 1),
+            lambda i: (
+                f"frame {frame[i]} is {d_frame[i]} frames after the last in {d_t[i]:.6g} s, faster than "
+                f"{limits.max_camera_fps:g} fps (limits.max_camera_fps)"
+            ),
+        ),
     ]
     found = [(int(np.argmax(bad)), message) for bad, message in checks if np.any(bad)]
     if not found:
@@ -347,8 +388,9 @@ def _write_csv(path: Path, columns: Sequence[str], arrays: Sequence[np.ndarray])
 def read_frame_times(path: str | Path, *, limits: LimitsConfig = DEFAULT_LIMITS) -> FrameTimes:
     """Read frames.csv (frame,t_s): numbers and times strictly increasing and plausible."""
     path = Path(path)
-    data, lines = _read_csv(path, ("frame", "t_s"), integer=("frame",), max_rows=limits.max_clip_frames,
-                            limit="limits.max_clip_frames")
+    data, lines = _read_csv(
+        path, ("frame", "t_s"), integer=("frame",), max_rows=limits.max_clip_frames, limit="limits.max_clip_frames"
+    )
     problem = frame_rows_problem(data["frame"], data["t_s"], previous=None, limits=limits)
     if problem is not None:
         raise InputError(path, f"line {lines[problem[0]]}: {problem[1]}")
@@ -467,21 +509,37 @@ def truth_to_dict(truth: Truth) -> dict[str, Any]:
     """Return the truth as the JSON data of truth.json."""
 
     def frame_rock(r: TruthFrameRock) -> dict[str, Any]:
-        return {"id": r.id, "box_px": None if r.box_px is None else list(r.box_px),
-                "visible_fraction": r.visible_fraction, "distance_m": r.distance_m,
-                "lateral_m": r.lateral_m}
+        return {
+            "id": r.id,
+            "box_px": None if r.box_px is None else list(r.box_px),
+            "visible_fraction": r.visible_fraction,
+            "distance_m": r.distance_m,
+            "lateral_m": r.lateral_m,
+        }
 
     return {
         "format": TRUTH_FORMAT,
         "source": truth.source,
         **truth.extra,
-        "rocks": [{"id": r.id, "center_m": None if r.center_m is None else list(r.center_m), "size_m": list(r.size_m),
-                   "yaw_rad": r.yaw_rad} for r in truth.rocks],
+        "rocks": [
+            {
+                "id": r.id,
+                "center_m": None if r.center_m is None else list(r.center_m),
+                "size_m": list(r.size_m),
+                "yaw_rad": r.yaw_rad,
+            }
+            for r in truth.rocks
+        ],
         "frames": [
-            {"frame": f.frame, "t_s": f.t_s, "T_world_rover": f.T_world_rover.tolist(),
-             "rocks": [frame_rock(r) for r in f.rocks],
-             "closest": None if f.closest is None else {"id": f.closest.id, "distance_m": f.closest.distance_m},
-             "zone": f.zone, "faults": list(f.faults)}
+            {
+                "frame": f.frame,
+                "t_s": f.t_s,
+                "T_world_rover": f.T_world_rover.tolist(),
+                "rocks": [frame_rock(r) for r in f.rocks],
+                "closest": None if f.closest is None else {"id": f.closest.id, "distance_m": f.closest.distance_m},
+                "zone": f.zone,
+                "faults": list(f.faults),
+            }
             for f in truth.frames
         ],
     }
@@ -519,12 +577,14 @@ def truth_from_dict(data: Any, *, source: str) -> Truth:
         rocks = []
         for i, r in enumerate(data.get("rocks", [])):
             where = f"rocks[{i}]"
-            rocks.append(TruthRock(
-                id=_integer(r["id"], f"{where}.id"),
-                center_m=None if r["center_m"] is None else _numbers(r["center_m"], 3, f"{where}.center_m"),
-                size_m=_numbers(r["size_m"], 3, f"{where}.size_m"),
-                yaw_rad=_number(r["yaw_rad"], f"{where}.yaw_rad"),
-            ))
+            rocks.append(
+                TruthRock(
+                    id=_integer(r["id"], f"{where}.id"),
+                    center_m=None if r["center_m"] is None else _numbers(r["center_m"], 3, f"{where}.center_m"),
+                    size_m=_numbers(r["size_m"], 3, f"{where}.size_m"),
+                    yaw_rad=_number(r["yaw_rad"], f"{where}.yaw_rad"),
+                )
+            )
         frames = []
         for i, f in enumerate(data.get("frames", [])):
             where = f"frames[{i}]"
@@ -536,38 +596,53 @@ def truth_from_dict(data: Any, *, source: str) -> Truth:
                     box = tuple(int(v) for v in _numbers(box, 4, f"{w}.box_px"))
                     if box[2] <= box[0] or box[3] <= box[1]:
                         raise ValueError(f"{w}.box_px must have x1 > x0 and y1 > y0, got {list(box)}")
-                frame_rocks.append(TruthFrameRock(
-                    id=_integer(r["id"], f"{w}.id"), box_px=box,
-                    visible_fraction=_number(r["visible_fraction"], f"{w}.visible_fraction"),
-                    distance_m=None if r["distance_m"] is None else _number(r["distance_m"], f"{w}.distance_m"),
-                    lateral_m=None if r["lateral_m"] is None else _number(r["lateral_m"], f"{w}.lateral_m"),
-                ))
+                frame_rocks.append(
+                    TruthFrameRock(
+                        id=_integer(r["id"], f"{w}.id"),
+                        box_px=box,
+                        visible_fraction=_number(r["visible_fraction"], f"{w}.visible_fraction"),
+                        distance_m=None if r["distance_m"] is None else _number(r["distance_m"], f"{w}.distance_m"),
+                        lateral_m=None if r["lateral_m"] is None else _number(r["lateral_m"], f"{w}.lateral_m"),
+                    )
+                )
             closest = f.get("closest")
             if closest is not None:
-                closest = TruthClosest(id=_integer(closest["id"], f"{where}.closest.id"),
-                                       distance_m=_number(closest["distance_m"], f"{where}.closest.distance_m"))
+                closest = TruthClosest(
+                    id=_integer(closest["id"], f"{where}.closest.id"),
+                    distance_m=_number(closest["distance_m"], f"{where}.closest.distance_m"),
+                )
             faults = f.get("faults", [])
             if not isinstance(faults, list) or not all(isinstance(x, str) for x in faults):
                 raise ValueError(f"{where}.faults must be a list of names")
-            frames.append(TruthFrame(
-                frame=_integer(f["frame"], f"{where}.frame"), t_s=_number(f["t_s"], f"{where}.t_s"),
-                T_world_rover=np.array(f["T_world_rover"], dtype=np.float64),
-                rocks=tuple(frame_rocks), closest=closest, zone=f["zone"], faults=tuple(faults),
-            ))
+            frames.append(
+                TruthFrame(
+                    frame=_integer(f["frame"], f"{where}.frame"),
+                    t_s=_number(f["t_s"], f"{where}.t_s"),
+                    T_world_rover=np.array(f["T_world_rover"], dtype=np.float64),
+                    rocks=tuple(frame_rocks),
+                    closest=closest,
+                    zone=f["zone"],
+                    faults=tuple(faults),
+                )
+            )
     except KeyError as exc:
         raise InputError(source, f"missing key {exc.args[0]!r}") from None
     except (ValueError, TypeError) as exc:
         raise InputError(source, str(exc)) from None
     extra = {k: v for k, v in data.items() if k not in ("format", "source", "rocks", "frames")}
-    return Truth(rocks=tuple(rocks), frames=tuple(frames), source=str(data.get("source", "synthetic")),
-                 extra=extra)
+    return Truth(rocks=tuple(rocks), frames=tuple(frames), source=str(data.get("source", "synthetic")), extra=extra)
 
 
 def read_truth(path: str | Path, *, limits: LimitsConfig = DEFAULT_LIMITS) -> Truth:
     """Read truth.json (opal-truth/1), bounded in size, depth and values (``limits``)."""
     path = Path(path)
-    data = safe_io.read_json(path, max_bytes=limits.max_json_bytes, max_depth=limits.max_nesting,
-                             max_elements=limits.max_json_elements, limit="limits.max_json_bytes")
+    data = safe_io.read_json(
+        path,
+        max_bytes=limits.max_json_bytes,
+        max_depth=limits.max_nesting,
+        max_elements=limits.max_json_elements,
+        limit="limits.max_json_bytes",
+    )
     return truth_from_dict(data, source=str(path))
 
 
@@ -594,8 +669,13 @@ MAX_NAME_CHARS = 200
 
 
 def _load_clip_info(path: Path, limits: LimitsConfig) -> ClipInfo:
-    data = safe_io.read_yaml(path, max_bytes=limits.max_yaml_bytes, max_depth=limits.max_nesting,
-                             max_nodes=limits.max_yaml_nodes, missing="not found: is this folder an opal-clip/1 clip?")
+    data = safe_io.read_yaml(
+        path,
+        max_bytes=limits.max_yaml_bytes,
+        max_depth=limits.max_nesting,
+        max_nodes=limits.max_yaml_nodes,
+        missing="not found: is this folder an opal-clip/1 clip?",
+    )
     if not isinstance(data, dict):
         raise InputError(path, "must be a mapping {format, name, fps, image_size, stereo}")
     if data.get("format") != CLIP_FORMAT:
@@ -605,8 +685,10 @@ def _load_clip_info(path: Path, limits: LimitsConfig) -> ClipInfo:
         if not (isinstance(size, list) and len(size) == 2 and all(type(v) is int for v in size)):
             raise ValueError(f"image_size must be [width, height], got {describe(size)}")
         if size[0] * size[1] > limits.max_image_pixels:
-            raise ValueError(f"image_size {size[0]}x{size[1]} is more than {limits.max_image_pixels} pixels "
-                             "(limits.max_image_pixels)")
+            raise ValueError(
+                f"image_size {size[0]}x{size[1]} is more than {limits.max_image_pixels} pixels "
+                "(limits.max_image_pixels)"
+            )
         fps = _number(data["fps"], "fps")
         if fps > limits.max_camera_fps:
             raise ValueError(f"fps {fps:g} is more than the camera's {limits.max_camera_fps:g} (limits.max_camera_fps)")
@@ -653,8 +735,7 @@ class Clip:
         if self.calibration.image_size != self.info.image_size:
             raise InputError(
                 path / "calibration.yaml",
-                f"image_size {list(self.calibration.image_size)} differs from clip.yaml's "
-                f"{list(self.info.image_size)}",
+                f"image_size {list(self.calibration.image_size)} differs from clip.yaml's {list(self.info.image_size)}",
             )
         self.times = read_frame_times(path / "frames.csv", limits=limits)
         self._video: cv2.VideoCapture | None = None
@@ -707,8 +788,12 @@ class Clip:
     def _read_png(self, side: str, frame: int) -> np.ndarray:
         file = self.path / side / f"{frame:06d}.png"
         try:
-            data = safe_io.read_file(file, max_bytes=self.limits.max_image_bytes, limit="limits.max_image_bytes",
-                                     missing="image file missing")
+            data = safe_io.read_file(
+                file,
+                max_bytes=self.limits.max_image_bytes,
+                limit="limits.max_image_bytes",
+                missing="image file missing",
+            )
         except InputError as exc:
             raise FrameError(file, exc.problem) from None
         return decode_image(data, file, self.info.image_size)
@@ -734,7 +819,9 @@ class Clip:
             raise FrameError(file, f"frame {index} cannot be decoded (video too short or corrupt)")
         w, h = self.info.image_size
         if image.shape[:2] != (h, 2 * w):
-            raise FrameError(file, f"video frame is {image.shape[1]}x{image.shape[0]}, expected {2 * w}x{h} (left|right)")
+            raise FrameError(
+                file, f"video frame is {image.shape[1]}x{image.shape[0]}, expected {2 * w}x{h} (left|right)"
+            )
         return image
 
     def read_pair(self, index: int) -> StereoPair:
@@ -751,8 +838,9 @@ class Clip:
         if self.info.stereo is StereoLayout.PAIRS:
             left, right = self._read_png("left", frame), self._read_png("right", frame)
             if left.shape != right.shape:
-                raise FrameError(self.path / "right" / f"{frame:06d}.png",
-                                 f"right image has shape {right.shape}, left {left.shape}")
+                raise FrameError(
+                    self.path / "right" / f"{frame:06d}.png", f"right image has shape {right.shape}, left {left.shape}"
+                )
         else:
             both = self._read_video_frame(frame)
             w = self.info.image_size[0]
@@ -801,8 +889,15 @@ class ClipWriter:
             writer.write_odometry(log)
     """
 
-    def __init__(self, path: str | Path, info: ClipInfo, calibration: StereoCalibration,
-                 *, overwrite: bool = False, video_codec: str = "FFV1") -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        info: ClipInfo,
+        calibration: StereoCalibration,
+        *,
+        overwrite: bool = False,
+        video_codec: str = "FFV1",
+    ) -> None:
         self.path = Path(path)
         if self.path.exists() and any(self.path.iterdir()):
             if not overwrite:
@@ -816,8 +911,13 @@ class ClipWriter:
         self._times: list[float] = []
         self._video: cv2.VideoWriter | None = None
         self._codec = video_codec
-        clip_yaml = {"format": CLIP_FORMAT, "name": info.name, "fps": info.fps,
-                     "image_size": list(info.image_size), "stereo": info.stereo.value}
+        clip_yaml = {
+            "format": CLIP_FORMAT,
+            "name": info.name,
+            "fps": info.fps,
+            "image_size": list(info.image_size),
+            "stereo": info.stereo.value,
+        }
         (self.path / "clip.yaml").write_text(yaml.safe_dump(clip_yaml, sort_keys=False), encoding="utf-8")
         save_calibration(calibration, self.path / "calibration.yaml")
         if info.stereo is StereoLayout.PAIRS:
@@ -830,8 +930,7 @@ class ClipWriter:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def write_pair(self, frame: int, t_s: float, left: np.ndarray, right: np.ndarray,
-                   *, images: bool = True) -> None:
+    def write_pair(self, frame: int, t_s: float, left: np.ndarray, right: np.ndarray, *, images: bool = True) -> None:
         """Append a frame; ``images=False`` records the row only (a dropped frame)."""
         if self._frames and (frame <= self._frames[-1] or t_s <= self._times[-1]):
             raise ValueError("frames must be written with increasing frame number and t_s")
@@ -850,8 +949,13 @@ class ClipWriter:
         if self._video is None:
             if frame != 0:
                 raise ValueError("a side-by-side clip's frames must be numbered from 0")
-            self._video = cv2.VideoWriter(str(self.path / "stereo.mp4"), cv2.CAP_FFMPEG,
-                                          cv2.VideoWriter_fourcc(*self._codec), self.info.fps, (2 * w, h))
+            self._video = cv2.VideoWriter(
+                str(self.path / "stereo.mp4"),
+                cv2.CAP_FFMPEG,
+                cv2.VideoWriter_fourcc(*self._codec),
+                self.info.fps,
+                (2 * w, h),
+            )
             if not self._video.isOpened():
                 raise InputError(self.path / "stereo.mp4", f"cannot open a video writer ({self._codec})")
         if frame != len(self._frames) - 1:
@@ -879,14 +983,20 @@ class ClipWriter:
         if self._video is not None:
             self._video.release()
             self._video = None
-        times = FrameTimes(frame=np.array(self._frames, dtype=np.int64),
-                           t_s=np.array(self._times, dtype=np.float64))
+        times = FrameTimes(frame=np.array(self._frames, dtype=np.int64), t_s=np.array(self._times, dtype=np.float64))
         write_frame_times(times, self.path / "frames.csv")
 
 
-def clip_from_video(video: str | Path, calibration: str | Path, folder: str | Path, *,
-                    odometry: str | Path | None = None, imu: str | Path | None = None,
-                    fps: float | None = None, limits: LimitsConfig = DEFAULT_LIMITS) -> Path:
+def clip_from_video(
+    video: str | Path,
+    calibration: str | Path,
+    folder: str | Path,
+    *,
+    odometry: str | Path | None = None,
+    imu: str | Path | None = None,
+    fps: float | None = None,
+    limits: LimitsConfig = DEFAULT_LIMITS,
+) -> Path:
     """Make a clip folder around a side-by-side stereo video (as a StereoPi records) and its files.
 
     The video is linked, not copied; frame times are i / fps (the video's own rate unless given);
@@ -914,11 +1024,17 @@ def clip_from_video(video: str | Path, calibration: str | Path, folder: str | Pa
         raise InputError(video, f"has {count} frames, more than {limits.max_clip_frames} (limits.max_clip_frames)")
     cal = load_calibration(calibration, limits=limits)
     if (width // 2, height) != cal.image_size:
-        raise InputError(calibration, f"image_size {list(cal.image_size)}, but the video's halves are "
-                                      f"{width // 2}x{height}")
+        raise InputError(
+            calibration, f"image_size {list(cal.image_size)}, but the video's halves are {width // 2}x{height}"
+        )
     folder.mkdir(parents=True, exist_ok=True)
-    info = {"format": CLIP_FORMAT, "name": video.stem, "fps": rate, "image_size": [width // 2, height],
-            "stereo": StereoLayout.SIDE_BY_SIDE.value}
+    info = {
+        "format": CLIP_FORMAT,
+        "name": video.stem,
+        "fps": rate,
+        "image_size": [width // 2, height],
+        "stereo": StereoLayout.SIDE_BY_SIDE.value,
+    }
     (folder / "clip.yaml").write_text(yaml.safe_dump(info, sort_keys=False), encoding="utf-8")
     shutil.copyfile(calibration, folder / "calibration.yaml")
     target = folder / "stereo.mp4"

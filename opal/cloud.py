@@ -37,8 +37,9 @@ class StereoGeometry:
         return self.focal_px * self.baseline_m
 
 
-def reproject_points(u_px: np.ndarray, v_px: np.ndarray, disparity_px: np.ndarray,
-                     geometry: StereoGeometry) -> np.ndarray:
+def reproject_points(
+    u_px: np.ndarray, v_px: np.ndarray, disparity_px: np.ndarray, geometry: StereoGeometry
+) -> np.ndarray:
     """Triangulate rectified pixels: (N,) u, v, disparity -> (N, 3) float64 camera-frame metres.
 
     A disparity <= 0 has no finite depth: its point is NaN (never a huge fake depth).
@@ -53,8 +54,14 @@ def reproject_points(u_px: np.ndarray, v_px: np.ndarray, disparity_px: np.ndarra
     return np.stack([x, y, z], axis=1)
 
 
-def stereo_covariance(point_camera_m: np.ndarray, geometry: StereoGeometry, *, k_px: float,
-                      point_sigma_m: float = 0.0, pixel_sigma_px: float = 0.5) -> np.ndarray:
+def stereo_covariance(
+    point_camera_m: np.ndarray,
+    geometry: StereoGeometry,
+    *,
+    k_px: float,
+    point_sigma_m: float = 0.0,
+    pixel_sigma_px: float = 0.5,
+) -> np.ndarray:
     """Covariance (3, 3) of a measured point: the Jacobian of (u, v, d) -> (x, y, z), plus a floor.
 
     The disparity error is ``k_px`` (thesis eq. 7.3: sigma_z = k z^2 / (f b)); the image

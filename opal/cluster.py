@@ -70,13 +70,21 @@ def cluster_top_view(lateral_m: np.ndarray, disparity_px: np.ndarray, *, config:
     if lateral_m.shape != disparity_px.shape or lateral_m.ndim != 1:
         raise ValueError(f"lateral_m and disparity_px must be (N,) alike, got {lateral_m.shape}, {disparity_px.shape}")
     if lateral_m.size == 0:
-        return TopViewLabels(grid=np.zeros((1, 1), np.int32), x0_m=0.0,
-                             cell_lateral_m=config.cell_lateral_m, cell_disparity_px=config.cell_disparity_px)
+        return TopViewLabels(
+            grid=np.zeros((1, 1), np.int32),
+            x0_m=0.0,
+            cell_lateral_m=config.cell_lateral_m,
+            cell_disparity_px=config.cell_disparity_px,
+        )
     x0 = float(lateral_m.min()) - config.cell_lateral_m
     nx = int((lateral_m.max() - x0) / config.cell_lateral_m) + 2
     nd = int(disparity_px.max() / config.cell_disparity_px) + 2
-    labels = TopViewLabels(grid=np.zeros((nx, nd), np.int32), x0_m=x0,
-                           cell_lateral_m=config.cell_lateral_m, cell_disparity_px=config.cell_disparity_px)
+    labels = TopViewLabels(
+        grid=np.zeros((nx, nd), np.int32),
+        x0_m=x0,
+        cell_lateral_m=config.cell_lateral_m,
+        cell_disparity_px=config.cell_disparity_px,
+    )
     ix, idd = labels.cells(lateral_m, disparity_px)
     if config.method == "grid":
         occupied = np.zeros((nx, nd), dtype=bool)
@@ -92,8 +100,12 @@ def cluster_top_view(lateral_m: np.ndarray, disparity_px: np.ndarray, *, config:
         found = DBSCAN(eps=1.5, min_samples=1).fit(coords, sample_weight=counts).labels_
         grid = np.zeros((nx, nd), np.int32)
         grid[cells // nd, cells % nd] = found + 1
-    return TopViewLabels(grid=grid.astype(np.int32), x0_m=x0, cell_lateral_m=config.cell_lateral_m,
-                         cell_disparity_px=config.cell_disparity_px)
+    return TopViewLabels(
+        grid=grid.astype(np.int32),
+        x0_m=x0,
+        cell_lateral_m=config.cell_lateral_m,
+        cell_disparity_px=config.cell_disparity_px,
+    )
 
 
 def _intersections(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -234,8 +246,9 @@ def merge_split_clusters(boxes: np.ndarray, disparity_ranges: np.ndarray, *, con
     return np.unique(roots, return_inverse=True)[1]
 
 
-def suppress_boxes(boxes: np.ndarray, scores: np.ndarray, *, iou: float,
-                   disparity_ranges: np.ndarray | None = None) -> np.ndarray:
+def suppress_boxes(
+    boxes: np.ndarray, scores: np.ndarray, *, iou: float, disparity_ranges: np.ndarray | None = None
+) -> np.ndarray:
     """Non-maximum suppression (``cv2.dnn.NMSBoxes``): indices of the boxes kept, best first.
 
     With ``disparity_ranges`` ((N, 2) [min, max]), a box only competes with boxes at a shared
@@ -300,8 +313,9 @@ def cluster_obstacles(points, *, baseline_m: float, config: ClusterConfig) -> tu
     parts = []
     for k in ids:
         members = labels == k
-        gaps = depth_gaps(d[members & obstacle], bin_px=config.cell_disparity_px,
-                          valley_fraction=config.split_valley_fraction)
+        gaps = depth_gaps(
+            d[members & obstacle], bin_px=config.cell_disparity_px, valley_fraction=config.split_valley_fraction
+        )
         if not gaps:
             parts.append(members)
             continue
@@ -316,13 +330,18 @@ def cluster_obstacles(points, *, baseline_m: float, config: ClusterConfig) -> tu
         if not above_line.any():
             continue
         pixels_per_m2 = (float(np.median(d[above_line])) / baseline_m) ** 2
-        if kept.sum() < config.min_area_m2 * pixels_per_m2 or above_line.sum() < config.min_obstacle_area_m2 * pixels_per_m2:
+        if (
+            kept.sum() < config.min_area_m2 * pixels_per_m2
+            or above_line.sum() < config.min_obstacle_area_m2 * pixels_per_m2
+        ):
             continue
         clusters.append((members, kept))
     if clusters:
         boxes = np.array([pixel_box(u[k], v[k]) for _, k in clusters], float)
         ranges = np.array([[d[k].min(), d[k].max()] for _, k in clusters])
         groups = merge_split_clusters(boxes, ranges, config=config)
-        clusters = [tuple(np.logical_or.reduce([clusters[i][j] for i in np.flatnonzero(groups == g)]) for j in (0, 1))
-                    for g in range(groups.max() + 1)]
+        clusters = [
+            tuple(np.logical_or.reduce([clusters[i][j] for i in np.flatnonzero(groups == g)]) for j in (0, 1))
+            for g in range(groups.max() + 1)
+        ]
     return tuple(Cluster(members=members, silhouette=kept) for members, kept in clusters)

@@ -33,9 +33,7 @@ class CameraConfig:
 
     def __post_init__(self) -> None:
         require(self.image_width_px >= 64, f"image_width_px: must be >= 64, got {self.image_width_px}")
-        require(
-            self.image_height_px >= 48, f"image_height_px: must be >= 48, got {self.image_height_px}"
-        )
+        require(self.image_height_px >= 48, f"image_height_px: must be >= 48, got {self.image_height_px}")
         require(0 < self.hfov_rad < math.pi, f"hfov_rad: must be in (0, pi), got {self.hfov_rad}")
         require(0 < self.baseline_m <= 1.0, f"baseline_m: must be in (0, 1], got {self.baseline_m}")
         require(0 < self.height_m <= 2.0, f"height_m: must be in (0, 2], got {self.height_m}")
@@ -161,11 +159,15 @@ class StereoConfig:
         require(self.threads >= 0, f"threads: must be >= 0 (0: one per core), got {self.threads}")
         require(self.wls_lambda >= 0, "wls_lambda: must be >= 0")
         require(self.wls_sigma_color > 0, "wls_sigma_color: must be > 0")
-        require(self.wls_discontinuity_radius_px is None or self.wls_discontinuity_radius_px >= 0,
-                f"wls_discontinuity_radius_px: must be >= 0, got {self.wls_discontinuity_radius_px}")
+        require(
+            self.wls_discontinuity_radius_px is None or self.wls_discontinuity_radius_px >= 0,
+            f"wls_discontinuity_radius_px: must be >= 0, got {self.wls_discontinuity_radius_px}",
+        )
         require(self.min_gradient >= 0, f"min_gradient: must be >= 0, got {self.min_gradient}")
-        require(self.obstacle_min_gradient >= self.min_gradient,
-                f"obstacle_min_gradient: must be >= min_gradient, got {self.obstacle_min_gradient}")
+        require(
+            self.obstacle_min_gradient >= self.min_gradient,
+            f"obstacle_min_gradient: must be >= min_gradient, got {self.obstacle_min_gradient}",
+        )
         require(self.texture_window_px >= 3, "texture_window_px: must be >= 3")
         require(
             0 <= self.wls_min_confidence <= 1,
@@ -208,8 +210,10 @@ class GroundConfig:
         require(self.band_px > 0 and self.ransac_residual_px > 0, "band_px: must be > 0")
         require(self.ransac_max_trials >= 10, "ransac_max_trials: must be >= 10")
         require(0 < self.min_inlier_fraction < 1, "min_inlier_fraction: must be in (0, 1)")
-        require(self.min_inlier_fraction <= self.suspect_inlier_fraction <= 1,
-                "suspect_inlier_fraction: must be in [min_inlier_fraction, 1]")
+        require(
+            self.min_inlier_fraction <= self.suspect_inlier_fraction <= 1,
+            "suspect_inlier_fraction: must be in [min_inlier_fraction, 1]",
+        )
         require(0 < self.height_tolerance < 1, "height_tolerance: must be in (0, 1)")
         require(0 < self.attitude_tolerance_rad < 0.8, "attitude_tolerance_rad: must be in (0, 0.8)")
         require(0 < self.attitude_range_rad < 0.8, "attitude_range_rad: must be in (0, 0.8)")
@@ -238,8 +242,10 @@ class ClusterConfig:
     nms_iou: float = 0.5
 
     def __post_init__(self) -> None:
-        require(self.method != "dbscan" or importlib.util.find_spec("sklearn") is not None,
-                "method: dbscan needs scikit-learn, which is not installed: pip install '.[dbscan]'")
+        require(
+            self.method != "dbscan" or importlib.util.find_spec("sklearn") is not None,
+            "method: dbscan needs scikit-learn, which is not installed: pip install '.[dbscan]'",
+        )
         require(self.cell_lateral_m > 0, "cell_lateral_m: must be > 0")
         require(self.cell_disparity_px > 0, "cell_disparity_px: must be > 0")
         require(self.min_area_m2 > 0, "min_area_m2: must be > 0")
@@ -285,8 +291,7 @@ class ClassifyConfig:
 
     def __post_init__(self) -> None:
         require(self.obstacle_height_m > 0, "obstacle_height_m: must be > 0")
-        require(0 < self.base_height_m <= self.obstacle_height_m,
-                "base_height_m: must be in (0, obstacle_height_m]")
+        require(0 < self.base_height_m <= self.obstacle_height_m, "base_height_m: must be in (0, obstacle_height_m]")
         require(self.max_height_m > self.obstacle_height_m, "max_height_m: must exceed obstacle_height_m")
         require(self.max_float_m > 0, "max_float_m: must be > 0")
         require(self.max_range_m > 0, "max_range_m: must be > 0")
@@ -295,7 +300,6 @@ class ClassifyConfig:
         require(0 < self.histogram_min_fraction <= 1, "histogram_min_fraction: must be in (0, 1]")
         require(50 <= self.height_percentile <= 100, "height_percentile: must be in [50, 100]")
         require(0 < self.shaded_face_share <= 1, "shaded_face_share: must be in (0, 1]")
-
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -331,12 +335,28 @@ class LimitsConfig:
     max_accel_m_s2: float = 235.4  # per axis: 24 g, the widest full scale of a MEMS accelerometer
 
     def __post_init__(self) -> None:
-        for name in ("max_yaml_bytes", "max_yaml_nodes", "max_json_bytes", "max_json_elements",
-                     "max_checkpoint_bytes", "max_image_bytes", "max_image_pixels", "max_clip_frames",
-                     "max_log_rows"):
+        for name in (
+            "max_yaml_bytes",
+            "max_yaml_nodes",
+            "max_json_bytes",
+            "max_json_elements",
+            "max_checkpoint_bytes",
+            "max_image_bytes",
+            "max_image_pixels",
+            "max_clip_frames",
+            "max_log_rows",
+        ):
             require(getattr(self, name) >= 1, f"{name}: must be >= 1, got {getattr(self, name)}")
         require(4 <= self.max_nesting <= 200, f"max_nesting: must be in [4, 200], got {self.max_nesting}")
-        for name in ("max_clock_s", "max_frame_step_s", "max_log_lead_s", "max_camera_fps",
-                     "max_leg_rev_per_s", "max_leg_revolutions", "max_gyro_rad_s", "max_accel_m_s2"):
+        for name in (
+            "max_clock_s",
+            "max_frame_step_s",
+            "max_log_lead_s",
+            "max_camera_fps",
+            "max_leg_rev_per_s",
+            "max_leg_revolutions",
+            "max_gyro_rad_s",
+            "max_accel_m_s2",
+        ):
             require(getattr(self, name) > 0, f"{name}: must be > 0, got {getattr(self, name)}")
         require(self.leg_rev_jitter >= 0, f"leg_rev_jitter: must be >= 0, got {self.leg_rev_jitter}")

@@ -67,9 +67,7 @@ def _convert(value: Any, tp: Any, key: str) -> Any:
         try:
             return tp(value)
         except ValueError:
-            raise ConfigError(
-                f"{key}: must be one of {[m.value for m in tp]}, got {value!r}"
-            ) from None
+            raise ConfigError(f"{key}: must be one of {[m.value for m in tp]}, got {value!r}") from None
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, Mapping):
             raise ConfigError(f"{key}: must be a mapping of keys, got {value!r}")
@@ -118,9 +116,7 @@ def build_section(cls: type[T], data: Mapping[str, Any], *, where: str) -> T:
     fields = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     unknown = sorted(set(data) - fields)
     if unknown:
-        raise ConfigError(
-            f"{where}.{unknown[0]}: unknown key (known: {', '.join(sorted(fields))})"
-        )
+        raise ConfigError(f"{where}.{unknown[0]}: unknown key (known: {', '.join(sorted(fields))})")
     values = {name: _convert(v, hints[name], f"{where}.{name}") for name, v in data.items()}
     try:
         return cls(**values)

@@ -132,8 +132,9 @@ class Detector:
         result = detector.detect(left, right)
     """
 
-    def __init__(self, calibration: StereoCalibration, settings: DetectorSettings, *,
-                 matcher: Matcher | None = None) -> None:
+    def __init__(
+        self, calibration: StereoCalibration, settings: DetectorSettings, *, matcher: Matcher | None = None
+    ) -> None:
         """``matcher`` replaces SGBM + WLS (an evaluation feeds exact disparities through it)."""
         self.calibration = calibration
         self.settings = settings
@@ -152,9 +153,12 @@ class Detector:
             T_raw_rect = np.eye(4)
             T_raw_rect[:3, :3] = self.rectification.R_left.T
             self.geometry = StereoGeometry(
-                focal_px=self.rectification.focal_px, cx_px=self.rectification.cx_px,
-                cy_px=self.rectification.cy_px, baseline_m=self.rectification.baseline_m,
-                T_rover_camera=T_rover_raw @ T_raw_rect, image_size=calibration.image_size,
+                focal_px=self.rectification.focal_px,
+                cx_px=self.rectification.cx_px,
+                cy_px=self.rectification.cy_px,
+                baseline_m=self.rectification.baseline_m,
+                T_rover_camera=T_rover_raw @ T_raw_rect,
+                image_size=calibration.image_size,
             )
         except (cv2.error, ValueError) as exc:
             self.failure = f"calibration unusable: {exc}"
@@ -170,18 +174,24 @@ class Detector:
         """
         clock = _Clock()
         if self.failure:
-            return DetectionResult(detections=(), status=StatusCode.BAD_CALIBRATION, message=self.failure,
-                                   timings_ms=clock.timings())
+            return DetectionResult(
+                detections=(), status=StatusCode.BAD_CALIBRATION, message=self.failure, timings_ms=clock.timings()
+            )
         problem = self._check_input(left, right)
         if problem:
-            return DetectionResult(detections=(), status=StatusCode.BAD_FRAME, message=problem,
-                                   timings_ms=clock.timings())
+            return DetectionResult(
+                detections=(), status=StatusCode.BAD_FRAME, message=problem, timings_ms=clock.timings()
+            )
         try:
             return self._detect(left, right, prior or AttitudePrior(), clock)
         except Exception as exc:  # noqa: BLE001 - the rover must get a report, whatever happened
             log.exception("detect failed")
-            return DetectionResult(detections=(), status=StatusCode.INTERNAL_ERROR,
-                                   message=f"internal error: {type(exc).__name__}: {exc}", timings_ms=clock.timings())
+            return DetectionResult(
+                detections=(),
+                status=StatusCode.INTERNAL_ERROR,
+                message=f"internal error: {type(exc).__name__}: {exc}",
+                timings_ms=clock.timings(),
+            )
 
     def _check_input(self, left: np.ndarray, right: np.ndarray) -> str:
         w, h = self.calibration.image_size
@@ -207,17 +217,35 @@ class Detector:
             return _stopped(StatusCode.LOW_TEXTURE, "image is uniform: nothing to match", clock)
         roi = select_roi(rect_left, config=s.roi)
         clock.lap("roi")
-        stereo = match_stereo(rect_left, rect_right, raw_left, roi, self.matcher,
-                              crop_before_matching=s.roi.crop_before_matching, config=s.stereo)
+        stereo = match_stereo(
+            rect_left,
+            rect_right,
+            raw_left,
+            roi,
+            self.matcher,
+            crop_before_matching=s.roi.crop_before_matching,
+            config=s.stereo,
+        )
         clock.lap("stereo")
         if stereo.matched_share < 0.05:
             if self._looks_swapped(rect_left, rect_right):
                 return _stopped(StatusCode.BAD_FRAME, "left and right images look swapped", clock, stereo, roi)
-            return _stopped(StatusCode.LOW_TEXTURE, f"too little texture: {100 * stereo.matched_share:.1f}% of the "
-                            "pixels matched", clock, stereo, roi)
-        fit = fit_ground(stereo.disparity, roi, geometry, prior=prior,
-                         nominal_height_m=float(self.calibration.mount.height_m),
-                         min_confidence=s.stereo.wls_min_confidence, config=s.ground)
+            return _stopped(
+                StatusCode.LOW_TEXTURE,
+                f"too little texture: {100 * stereo.matched_share:.1f}% of the pixels matched",
+                clock,
+                stereo,
+                roi,
+            )
+        fit = fit_ground(
+            stereo.disparity,
+            roi,
+            geometry,
+            prior=prior,
+            nominal_height_m=float(self.calibration.mount.height_m),
+            min_confidence=s.stereo.wls_min_confidence,
+            config=s.ground,
+        )
         clock.lap("ground")
         # a swapped pair matches mostly nothing, and what it matches is no ground, or a plane of
         # few inliers by chance: a frame with little ground is checked before its ground is used
@@ -231,25 +259,50 @@ class Detector:
     def _find_obstacles(self, stereo: StereoMatch, ground: GroundModel, roi: Roi, clock: _Clock) -> DetectionResult:
         """The stages after the ground, each timed: points, rock tops, obstacle points, clusters, classification."""
         s, geometry = self.settings, self.geometry
-        points = measure_points(stereo, ground, geometry, stereo_config=s.stereo, classify=s.classify,
-                                ground_config=s.ground)
+        points = measure_points(
+            stereo, ground, geometry, stereo_config=s.stereo, classify=s.classify, ground_config=s.ground
+        )
         clock.lap("cloud")
         if s.stereo.restore_rock_tops:
-            points = restore_tops(points, stereo, ground, geometry, stereo_config=s.stereo, classify=s.classify,
-                                  ground_config=s.ground)
+            points = restore_tops(
+                points, stereo, ground, geometry, stereo_config=s.stereo, classify=s.classify, ground_config=s.ground
+            )
             clock.lap("restore")
-        obstacle_points = select_obstacle_points(points, stereo.disparity.disparity_px, geometry, classify=s.classify,
-                                                 cluster=s.cluster, ground_config=s.ground)
+        obstacle_points = select_obstacle_points(
+            points,
+            stereo.disparity.disparity_px,
+            geometry,
+            classify=s.classify,
+            cluster=s.cluster,
+            ground_config=s.ground,
+        )
         clock.lap("cloud")
         clusters = cluster_obstacles(obstacle_points, baseline_m=geometry.baseline_m, config=s.cluster)
         clock.lap("cluster")
-        classified = classify_clusters(clusters, obstacle_points, stereo.disparity.disparity_px, ground, roi,
-                                       geometry, self.rectification, self.calibration, nms_iou=s.cluster.nms_iou,
-                                       stereo_error=s.stereo_error, config=s.classify)
+        classified = classify_clusters(
+            clusters,
+            obstacle_points,
+            stereo.disparity.disparity_px,
+            ground,
+            roi,
+            geometry,
+            self.rectification,
+            self.calibration,
+            nms_iou=s.cluster.nms_iou,
+            stereo_error=s.stereo_error,
+            config=s.classify,
+        )
         clock.lap("classify")
-        return DetectionResult(detections=classified.detections, status=StatusCode.OK, message="",
-                               timings_ms=clock.timings(), rejected=classified.rejected, disparity=stereo.disparity,
-                               ground=ground, roi=roi)
+        return DetectionResult(
+            detections=classified.detections,
+            status=StatusCode.OK,
+            message="",
+            timings_ms=clock.timings(),
+            rejected=classified.rejected,
+            disparity=stereo.disparity,
+            ground=ground,
+            roi=roi,
+        )
 
     def _looks_swapped(self, left: np.ndarray, right: np.ndarray) -> bool:
         """Whether the pair is far more consistent read the other way round (quarter size, cheap).
@@ -264,11 +317,18 @@ class Detector:
         return backward > 1.3 * forward and backward > 0.2
 
 
-def _stopped(status: StatusCode, message: str, clock: _Clock, stereo: StereoMatch | None = None,
-             roi: Roi | None = None) -> DetectionResult:
+def _stopped(
+    status: StatusCode, message: str, clock: _Clock, stereo: StereoMatch | None = None, roi: Roi | None = None
+) -> DetectionResult:
     """The result of a frame that stopped at a stage: no detections, its status and message."""
-    return DetectionResult(detections=(), status=status, message=message, timings_ms=clock.timings(),
-                           disparity=None if stereo is None else stereo.disparity, roi=roi)
+    return DetectionResult(
+        detections=(),
+        status=status,
+        message=message,
+        timings_ms=clock.timings(),
+        disparity=None if stereo is None else stereo.disparity,
+        roi=roi,
+    )
 
 
 def _consistent_share(left: np.ndarray, right: np.ndarray) -> float:

@@ -97,8 +97,9 @@ class GroundFit:
     reason: str = ""
 
 
-def _plane_from_disparity(alpha: float | np.ndarray, beta: float | np.ndarray, gamma: float | np.ndarray,
-                          geometry: StereoGeometry) -> tuple[np.ndarray, float | np.ndarray]:
+def _plane_from_disparity(
+    alpha: float | np.ndarray, beta: float | np.ndarray, gamma: float | np.ndarray, geometry: StereoGeometry
+) -> tuple[np.ndarray, float | np.ndarray]:
     """Normal (toward the ground) and camera height of disparity-space planes.
 
     Args:
@@ -109,8 +110,12 @@ def _plane_from_disparity(alpha: float | np.ndarray, beta: float | np.ndarray, g
         (3,) or (N, 3) unit normals, and the camera height(s) in metres (inf for no plane).
     """
     b, f = geometry.baseline_m, geometry.focal_px
-    w = np.stack(np.broadcast_arrays(np.asarray(alpha, np.float64), np.asarray(beta, np.float64),
-                                     np.asarray(gamma, np.float64) / f), axis=-1)  # = (b / h) n
+    w = np.stack(
+        np.broadcast_arrays(
+            np.asarray(alpha, np.float64), np.asarray(beta, np.float64), np.asarray(gamma, np.float64) / f
+        ),
+        axis=-1,
+    )  # = (b / h) n
     norm = np.linalg.norm(w, axis=-1)
     good = np.isfinite(norm) & (norm > 0)
     safe = np.where(good, norm, 1.0)
@@ -141,9 +146,15 @@ def expected_plane(prior: AttitudePrior, geometry: StereoGeometry) -> tuple[floa
     return b * n[0] / h, b * n[1] / h, b * n[2] * f / h, h
 
 
-def _implausible(alpha: float | np.ndarray, beta: float | np.ndarray, gamma: float | np.ndarray,
-                 geometry: StereoGeometry, prior: AttitudePrior, nominal_height_m: float, config: GroundConfig
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def _implausible(
+    alpha: float | np.ndarray,
+    beta: float | np.ndarray,
+    gamma: float | np.ndarray,
+    geometry: StereoGeometry,
+    prior: AttitudePrior,
+    nominal_height_m: float,
+    config: GroundConfig,
+) -> tuple[np.ndarray, np.ndarray]:
     """Whether planes are no ground the rover can stand on: (wrong height, wrong attitude), each () or (N,) bool.
 
     The camera must be within ``height_tolerance`` of its nominal height above the plane, and
@@ -157,8 +168,15 @@ def _implausible(alpha: float | np.ndarray, beta: float | np.ndarray, gamma: flo
     return wrong_height, wrong_attitude
 
 
-def _plausible(alpha: float, beta: float, gamma: float, geometry: StereoGeometry, prior: AttitudePrior,
-               nominal_height_m: float, config: GroundConfig) -> str:
+def _plausible(
+    alpha: float,
+    beta: float,
+    gamma: float,
+    geometry: StereoGeometry,
+    prior: AttitudePrior,
+    nominal_height_m: float,
+    config: GroundConfig,
+) -> str:
     """'' when the plane is a ground the rover can stand on, else why not."""
     wrong_height, wrong_attitude = _implausible(alpha, beta, gamma, geometry, prior, nominal_height_m, config)
     normal, height = _plane_from_disparity(alpha, beta, gamma, geometry)
@@ -167,14 +185,17 @@ def _plausible(alpha: float, beta: float, gamma: float, geometry: StereoGeometry
     if wrong_attitude:
         pitch, roll = _attitude_of(normal, geometry)
         tolerance = config.attitude_tolerance_rad if prior.measured else config.attitude_range_rad
-        return (f"fitted ground pitch {np.degrees(pitch):.1f} deg, roll {np.degrees(roll):.1f} deg; "
-                f"expected {np.degrees(prior.pitch_rad):.1f}, {np.degrees(prior.roll_rad):.1f} "
-                f"within {np.degrees(tolerance):.0f} deg")
+        return (
+            f"fitted ground pitch {np.degrees(pitch):.1f} deg, roll {np.degrees(roll):.1f} deg; "
+            f"expected {np.degrees(prior.pitch_rad):.1f}, {np.degrees(prior.roll_rad):.1f} "
+            f"within {np.degrees(tolerance):.0f} deg"
+        )
     return ""
 
 
-def _hough_line(u: np.ndarray, v: np.ndarray, d: np.ndarray, rows: tuple[int, int], max_d: int,
-                config: GroundConfig) -> list[tuple[float, float]]:
+def _hough_line(
+    u: np.ndarray, v: np.ndarray, d: np.ndarray, rows: tuple[int, int], max_d: int, config: GroundConfig
+) -> list[tuple[float, float]]:
     """Candidate ground lines d = slope * v + offset of one strip's V-disparity, by votes."""
     top, bottom = rows
     n_rows = bottom - top
@@ -202,9 +223,17 @@ def _hough_line(u: np.ndarray, v: np.ndarray, d: np.ndarray, rows: tuple[int, in
     return candidates
 
 
-def _initial_plane(u: np.ndarray, v: np.ndarray, d: np.ndarray, roi: Roi, geometry: StereoGeometry,
-                   prior: AttitudePrior, nominal_height_m: float, max_d: int, config: GroundConfig
-                   ) -> tuple[float, float, float] | None:
+def _initial_plane(
+    u: np.ndarray,
+    v: np.ndarray,
+    d: np.ndarray,
+    roi: Roi,
+    geometry: StereoGeometry,
+    prior: AttitudePrior,
+    nominal_height_m: float,
+    max_d: int,
+    config: GroundConfig,
+) -> tuple[float, float, float] | None:
     """Per-strip Hough lines -> one plane (roll from the lines' offsets across the strips)."""
     edges = np.linspace(roi.left, roi.right, STRIPS + 1)
     centres, slopes, offsets = [], [], []
@@ -212,8 +241,7 @@ def _initial_plane(u: np.ndarray, v: np.ndarray, d: np.ndarray, roi: Roi, geomet
     for left, right in zip(edges[:-1], edges[1:]):
         inside = (u >= left) & (u < right)
         centre = 0.5 * (left + right)
-        for slope, offset in _hough_line(u[inside], v[inside], d[inside], (roi.horizon_row, roi.bottom),
-                                         max_d, config):
+        for slope, offset in _hough_line(u[inside], v[inside], d[inside], (roi.horizon_row, roi.bottom), max_d, config):
             # as a plane through this strip's centre with the prior's roll
             beta = slope
             gamma = offset + slope * geometry.cy_px - a0 * (centre - geometry.cx_px)
@@ -230,8 +258,16 @@ def _initial_plane(u: np.ndarray, v: np.ndarray, d: np.ndarray, roi: Roi, geomet
     return float(alpha), float(np.median(slopes)), float(gamma)
 
 
-def fit_ground(disparity: Disparity, roi: Roi, geometry: StereoGeometry, *, prior: AttitudePrior,
-               nominal_height_m: float, min_confidence: float, config: GroundConfig) -> GroundFit:
+def fit_ground(
+    disparity: Disparity,
+    roi: Roi,
+    geometry: StereoGeometry,
+    *,
+    prior: AttitudePrior,
+    nominal_height_m: float,
+    min_confidence: float,
+    config: GroundConfig,
+) -> GroundFit:
     """Fit the ground of one frame.
 
     Args:
@@ -246,8 +282,8 @@ def fit_ground(disparity: Disparity, roi: Roi, geometry: StereoGeometry, *, prio
         The model, or no model with the reason (the caller reports status 10).
     """
     stride = config.sample_stride_px
-    sub = disparity.disparity_px[roi.horizon_row:roi.bottom:stride, roi.left:roi.right:stride]
-    conf = disparity.confidence[roi.horizon_row:roi.bottom:stride, roi.left:roi.right:stride]
+    sub = disparity.disparity_px[roi.horizon_row : roi.bottom : stride, roi.left : roi.right : stride]
+    conf = disparity.confidence[roi.horizon_row : roi.bottom : stride, roi.left : roi.right : stride]
     rows, cols = np.nonzero(np.isfinite(sub) & (sub > 0) & (conf >= min_confidence))
     if rows.size < 200:
         return GroundFit(model=None, reason=f"only {rows.size} usable disparities below the horizon")
@@ -269,8 +305,9 @@ def fit_ground(disparity: Disparity, roi: Roi, geometry: StereoGeometry, *, prio
         wrong_height, wrong_attitude = _implausible(alpha, beta, gamma, geometry, prior, nominal_height_m, config)
         return ~(wrong_height | wrong_attitude)
 
-    plane = fit_plane_ransac(X[near], d[near], plausible, residual_px=config.ransac_residual_px,
-                             max_trials=config.ransac_max_trials, seed=0)
+    plane = fit_plane_ransac(
+        X[near], d[near], plausible, residual_px=config.ransac_residual_px, max_trials=config.ransac_max_trials, seed=0
+    )
     if plane is None:  # every hypothesis implausible: say what the data's best plane was
         reason = _plausible(*fit_plane_least_squares(X[near], d[near]), geometry, prior, nominal_height_m, config)
         return GroundFit(model=None, reason=f"no plausible ground plane: {reason or 'no consensus'}")
@@ -285,19 +322,40 @@ def fit_ground(disparity: Disparity, roi: Roi, geometry: StereoGeometry, *, prio
         return GroundFit(model=None, reason=f"only {100 * fraction:.0f}% of the disparities fit a ground plane")
     normal, height = _plane_from_disparity(alpha, beta, gamma, geometry)
     pitch, roll = _attitude_of(normal, geometry)
-    base = GroundModel(alpha=alpha, beta=beta, gamma=gamma, normal_camera=normal, height_m=height,
-                       pitch_rad=pitch, roll_rad=roll, inlier_fraction=fraction,
-                       profile_forward_m=np.zeros(1), profile_height_m=np.zeros(1), geometry=geometry)
-    forward, heights = _fit_profile(u, v, d, plane_d, base, roi, config)
-    return GroundFit(model=GroundModel(
-        alpha=alpha, beta=beta, gamma=gamma, normal_camera=normal, height_m=height, pitch_rad=pitch,
-        roll_rad=roll, inlier_fraction=fraction, profile_forward_m=forward, profile_height_m=heights,
+    base = GroundModel(
+        alpha=alpha,
+        beta=beta,
+        gamma=gamma,
+        normal_camera=normal,
+        height_m=height,
+        pitch_rad=pitch,
+        roll_rad=roll,
+        inlier_fraction=fraction,
+        profile_forward_m=np.zeros(1),
+        profile_height_m=np.zeros(1),
         geometry=geometry,
-    ))
+    )
+    forward, heights = _fit_profile(u, v, d, plane_d, base, roi, config)
+    return GroundFit(
+        model=GroundModel(
+            alpha=alpha,
+            beta=beta,
+            gamma=gamma,
+            normal_camera=normal,
+            height_m=height,
+            pitch_rad=pitch,
+            roll_rad=roll,
+            inlier_fraction=fraction,
+            profile_forward_m=forward,
+            profile_height_m=heights,
+            geometry=geometry,
+        )
+    )
 
 
-def _fit_profile(u: np.ndarray, v: np.ndarray, d: np.ndarray, plane_d: np.ndarray, plane: GroundModel,
-                 roi: Roi, config: GroundConfig) -> tuple[np.ndarray, np.ndarray]:
+def _fit_profile(
+    u: np.ndarray, v: np.ndarray, d: np.ndarray, plane_d: np.ndarray, plane: GroundModel, roi: Roi, config: GroundConfig
+) -> tuple[np.ndarray, np.ndarray]:
     """The ground's height above the plane against forward distance, slope-limited.
 
     Per band of image rows, the median residual of the points that agree with the ground
@@ -320,8 +378,9 @@ def _fit_profile(u: np.ndarray, v: np.ndarray, d: np.ndarray, plane_d: np.ndarra
         # disparities themselves would carry the plane's own slope (b / h = 0.4 px a row, 3 px
         # over a band of 8) wherever the band's matched pixels are not spread evenly over its rows
         v_centre = top + config.profile_bin_px / 2.0
-        d_ground = (float(plane.plane_disparity(np.array(geometry.cx_px), np.array(v_centre)))
-                    + float(np.median(residual[agree])))
+        d_ground = float(plane.plane_disparity(np.array(geometry.cx_px), np.array(v_centre))) + float(
+            np.median(residual[agree])
+        )
         if d_ground <= 0.5:
             continue
         point = reproject_points(np.array([geometry.cx_px]), np.array([v_centre]), np.array([d_ground]), geometry)[0]
@@ -343,8 +402,9 @@ def _fit_profile(u: np.ndarray, v: np.ndarray, d: np.ndarray, plane_d: np.ndarra
     return forward_m, limited
 
 
-def local_ground_offset(forward_m: np.ndarray, lateral_m: np.ndarray, heights_m: np.ndarray, *,
-                        ground_band_m: float, config: GroundConfig) -> np.ndarray:
+def local_ground_offset(
+    forward_m: np.ndarray, lateral_m: np.ndarray, heights_m: np.ndarray, *, ground_band_m: float, config: GroundConfig
+) -> np.ndarray:
     """The local ground's height around each point, from a morphological opening of the top view.
 
     Mean height per top-view cell, then a grey opening (erosion, then dilation) with a window

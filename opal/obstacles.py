@@ -40,8 +40,15 @@ class FramePoints:
     usable: np.ndarray
 
 
-def measure_points(stereo: StereoMatch, ground: GroundModel, geometry: StereoGeometry, *, stereo_config: StereoConfig,
-                   classify: ClassifyConfig, ground_config: GroundConfig) -> FramePoints:
+def measure_points(
+    stereo: StereoMatch,
+    ground: GroundModel,
+    geometry: StereoGeometry,
+    *,
+    stereo_config: StereoConfig,
+    classify: ClassifyConfig,
+    ground_config: GroundConfig,
+) -> FramePoints:
     """The matched, trusted pixels in range as rover-frame points with their height above the local ground.
 
     Beyond ``classify.max_range_m`` (a minimum disparity) the stereo error is larger than any rock.
@@ -50,12 +57,21 @@ def measure_points(stereo: StereoMatch, ground: GroundModel, geometry: StereoGeo
     matched = np.isfinite(disparity.disparity_px) & (disparity.disparity_px > 0) & stereo.obstacle_textured
     matched &= disparity.disparity_px >= geometry.focal_baseline / classify.max_range_m
     usable = matched & (disparity.confidence >= stereo_config.wls_min_confidence)
-    return _points_of(disparity.disparity_px, matched, usable, ground, geometry, classify=classify,
-                      ground_config=ground_config)
+    return _points_of(
+        disparity.disparity_px, matched, usable, ground, geometry, classify=classify, ground_config=ground_config
+    )
 
 
-def restore_tops(points: FramePoints, stereo: StereoMatch, ground: GroundModel, geometry: StereoGeometry, *,
-                 stereo_config: StereoConfig, classify: ClassifyConfig, ground_config: GroundConfig) -> FramePoints:
+def restore_tops(
+    points: FramePoints,
+    stereo: StereoMatch,
+    ground: GroundModel,
+    geometry: StereoGeometry,
+    *,
+    stereo_config: StereoConfig,
+    classify: ClassifyConfig,
+    ground_config: GroundConfig,
+) -> FramePoints:
     """Give back the untrusted rows over the candidates (:func:`opal.stereo.restore_rock_tops`).
 
     When any is restored, the local ground is measured again, over every point.
@@ -63,48 +79,96 @@ def restore_tops(points: FramePoints, stereo: StereoMatch, ground: GroundModel, 
     disparity_px = stereo.disparity.disparity_px
     seed = np.zeros(points.usable.shape, dtype=bool)
     seed[points.v_px[points.candidate], points.u_px[points.candidate]] = True
-    restored = restore_rock_tops(disparity_px, seed, points.matched & ~points.usable,
-                                 rows=discontinuity_radius_px(stereo_config))
+    restored = restore_rock_tops(
+        disparity_px, seed, points.matched & ~points.usable, rows=discontinuity_radius_px(stereo_config)
+    )
     if not restored.any():
         return points
-    return _points_of(disparity_px, points.matched, points.usable | restored, ground, geometry, classify=classify,
-                      ground_config=ground_config)
+    return _points_of(
+        disparity_px,
+        points.matched,
+        points.usable | restored,
+        ground,
+        geometry,
+        classify=classify,
+        ground_config=ground_config,
+    )
 
 
-def select_obstacle_points(points: FramePoints, disparity_px: np.ndarray, geometry: StereoGeometry, *,
-                           classify: ClassifyConfig, cluster: ClusterConfig,
-                           ground_config: GroundConfig) -> ClusterPoints:
+def select_obstacle_points(
+    points: FramePoints,
+    disparity_px: np.ndarray,
+    geometry: StereoGeometry,
+    *,
+    classify: ClassifyConfig,
+    cluster: ClusterConfig,
+    ground_config: GroundConfig,
+) -> ClusterPoints:
     """The candidates in an obstacle's V-disparity band (:func:`recover_obstacles`).
 
     ``obstacle`` marks the points above the obstacle line; the others are the rocks' bases.
     """
     mask = np.zeros(points.usable.shape, dtype=bool)
     mask[points.v_px[points.candidate], points.u_px[points.candidate]] = True
-    kept = recover_obstacles(disparity_px, mask, geometry, min_area_m2=cluster.min_area_m2,
-                             config=ground_config)[points.v_px, points.u_px] & points.candidate
+    kept = (
+        recover_obstacles(disparity_px, mask, geometry, min_area_m2=cluster.min_area_m2, config=ground_config)[
+            points.v_px, points.u_px
+        ]
+        & points.candidate
+    )
     heights = points.height_m[kept]
-    return ClusterPoints(u_px=points.u_px[kept], v_px=points.v_px[kept], disparity_px=points.disparity_px[kept],
-                         points_camera_m=points.points_camera_m[kept], points_rover_m=points.points_rover_m[kept],
-                         height_m=heights, obstacle=heights >= classify.obstacle_height_m)
+    return ClusterPoints(
+        u_px=points.u_px[kept],
+        v_px=points.v_px[kept],
+        disparity_px=points.disparity_px[kept],
+        points_camera_m=points.points_camera_m[kept],
+        points_rover_m=points.points_rover_m[kept],
+        height_m=heights,
+        obstacle=heights >= classify.obstacle_height_m,
+    )
 
 
-def _points_of(disparity_px: np.ndarray, matched: np.ndarray, usable: np.ndarray, ground: GroundModel,
-               geometry: StereoGeometry, *, classify: ClassifyConfig, ground_config: GroundConfig) -> FramePoints:
+def _points_of(
+    disparity_px: np.ndarray,
+    matched: np.ndarray,
+    usable: np.ndarray,
+    ground: GroundModel,
+    geometry: StereoGeometry,
+    *,
+    classify: ClassifyConfig,
+    ground_config: GroundConfig,
+) -> FramePoints:
     v, u = np.nonzero(usable)
     d = disparity_px[v, u].astype(np.float64)
     points_camera = reproject_points(u.astype(np.float64), v.astype(np.float64), d, geometry)
     T = geometry.T_rover_camera
     points_rover = points_camera @ T[:3, :3].T + T[:3, 3]
     heights = ground.height_of(points_camera)
-    heights = heights - local_ground_offset(points_rover[:, 0], points_rover[:, 1], heights,
-                                            ground_band_m=classify.base_height_m, config=ground_config)
+    heights = heights - local_ground_offset(
+        points_rover[:, 0], points_rover[:, 1], heights, ground_band_m=classify.base_height_m, config=ground_config
+    )
     candidate = (heights >= classify.base_height_m) & (heights <= classify.max_height_m)
-    return FramePoints(u_px=u, v_px=v, disparity_px=d, points_camera_m=points_camera, points_rover_m=points_rover,
-                       height_m=heights, candidate=candidate, matched=matched, usable=usable)
+    return FramePoints(
+        u_px=u,
+        v_px=v,
+        disparity_px=d,
+        points_camera_m=points_camera,
+        points_rover_m=points_rover,
+        height_m=heights,
+        candidate=candidate,
+        matched=matched,
+        usable=usable,
+    )
 
 
-def recover_obstacles(disparity_px: np.ndarray, candidates: np.ndarray, geometry: StereoGeometry, *,
-                      min_area_m2: float, config: GroundConfig) -> np.ndarray:
+def recover_obstacles(
+    disparity_px: np.ndarray,
+    candidates: np.ndarray,
+    geometry: StereoGeometry,
+    *,
+    min_area_m2: float,
+    config: GroundConfig,
+) -> np.ndarray:
     """Keep the candidate pixels that belong to an obstacle's column in V-disparity.
 
     An obstacle stands upright, so in V-disparity it is a vertical run at its disparity; a
@@ -138,6 +202,6 @@ def recover_obstacles(disparity_px: np.ndarray, candidates: np.ndarray, geometry
     needed = min_area_m2 * (centres / geometry.baseline_m) ** 2
     keep_bin = np.zeros(counts.size, dtype=bool)
     for k in np.flatnonzero((support >= needed) & (counts > 0)):
-        keep_bin[lo[k]:hi[k]] = True
+        keep_bin[lo[k] : hi[k]] = True
     bins = np.clip(np.nan_to_num(disparity_px, nan=0.0).astype(np.int64), 0, counts.size - 1)
     return candidates & keep_bin[bins]

@@ -33,8 +33,9 @@ def fit_plane_least_squares(X: np.ndarray, d: np.ndarray) -> tuple[float, float,
     return float(alpha), float(beta), float(gamma)
 
 
-def _sample_planes(points: np.ndarray, rng: np.random.Generator, count: int
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _sample_planes(
+    points: np.ndarray, rng: np.random.Generator, count: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(count,) alpha, beta, gamma of planes through three distinct random (N, 3) points (x, y, d) each.
 
     NaN for three points whose (x, y) lie on one line (no plane d(x, y) passes through them).
@@ -73,8 +74,9 @@ def _trials_needed(inliers: int, points: int) -> float:
 PlaneCheck = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]  # (K,) alpha, beta, gamma -> (K,) bool
 
 
-def fit_plane_ransac(X: np.ndarray, d: np.ndarray, plausible: PlaneCheck, *, residual_px: float, max_trials: int,
-                     seed: int = 0) -> tuple[float, float, float] | None:
+def fit_plane_ransac(
+    X: np.ndarray, d: np.ndarray, plausible: PlaneCheck, *, residual_px: float, max_trials: int, seed: int = 0
+) -> tuple[float, float, float] | None:
     """RANSAC of a plane d = alpha x + beta y + gamma, each hypothesis checked for plausibility.
 
     Each trial draws three distinct points; their plane is dropped (the trial spent) when

@@ -33,8 +33,9 @@ def preprocess_image(image: np.ndarray, *, config: PreprocessConfig) -> np.ndarr
     """
     gray = to_gray(image)
     if config.bilateral_diameter_px > 0:
-        gray = cv2.bilateralFilter(gray, config.bilateral_diameter_px, config.bilateral_sigma_color,
-                                   config.bilateral_sigma_space_px)
+        gray = cv2.bilateralFilter(
+            gray, config.bilateral_diameter_px, config.bilateral_sigma_color, config.bilateral_sigma_space_px
+        )
     if config.clahe_clip_limit > 0:
         tiles = (config.clahe_tile_grid, config.clahe_tile_grid)
         gray = cv2.createCLAHE(clipLimit=config.clahe_clip_limit, tileGridSize=tiles).apply(gray)

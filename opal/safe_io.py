@@ -32,8 +32,13 @@ import yaml
 
 from opal.status import InputError
 
-_KINDS = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
-          (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
+_KINDS = (
+    (stat.S_ISDIR, "a folder"),
+    (stat.S_ISFIFO, "a FIFO"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISSOCK, "a socket"),
+)
 
 
 def _kind(mode: int) -> str:
@@ -145,7 +150,7 @@ def json_shape(data: bytes) -> tuple[int, int]:
     codes = np.frombuffer(structure, dtype=np.uint8)
     depth = deepest = 0
     for start in range(0, codes.size, 1 << 20):
-        running = np.cumsum(_DEPTH_STEP[codes[start:start + (1 << 20)]]) + depth
+        running = np.cumsum(_DEPTH_STEP[codes[start : start + (1 << 20)]]) + depth
         deepest, depth = max(deepest, int(running.max())), int(running[-1])
     elements = structure.count(b",") + structure.count(b"[") + structure.count(b"{") + 1
     return deepest, elements
@@ -173,8 +178,9 @@ def loads_json(data: bytes, *, source: str | Path, max_depth: int, max_elements:
     if depth > max_depth:
         raise InputError(source, f"JSON nested {depth} deep, the limit is {max_depth} (limits.max_nesting)")
     if elements > max_elements:
-        raise InputError(source, f"JSON of about {elements} values, the limit is {max_elements} "
-                                 "(limits.max_json_elements)")
+        raise InputError(
+            source, f"JSON of about {elements} values, the limit is {max_elements} (limits.max_json_elements)"
+        )
     try:
         return json.loads(data.decode("utf-8"), parse_float=_finite_float, parse_constant=_no_constant)
     except UnicodeDecodeError:
@@ -185,8 +191,9 @@ def loads_json(data: bytes, *, source: str | Path, max_depth: int, max_elements:
         raise InputError(source, f"not valid JSON here ({str(exc)[:80]})") from None
 
 
-def read_json(path: str | Path, *, max_bytes: int, max_depth: int, max_elements: int, limit: str,
-              missing: str = "file not found") -> Any:
+def read_json(
+    path: str | Path, *, max_bytes: int, max_depth: int, max_elements: int, limit: str, missing: str = "file not found"
+) -> Any:
     """Read a JSON file with :func:`read_file`'s and :func:`loads_json`'s bounds."""
     data = read_file(path, max_bytes=max_bytes, limit=limit, missing=missing)
     return loads_json(data, source=path, max_depth=max_depth, max_elements=max_elements)
@@ -219,8 +226,9 @@ def _count_yaml(text: str, *, source: str | Path, max_depth: int, max_nodes: int
             if anchor:
                 sizes[anchor] = count - began + 1
         if count > max_nodes:
-            raise InputError(source, f"more than {max_nodes} YAML values once aliases are expanded "
-                                     "(limits.max_yaml_nodes)")
+            raise InputError(
+                source, f"more than {max_nodes} YAML values once aliases are expanded (limits.max_yaml_nodes)"
+            )
 
 
 def loads_yaml(data: bytes | str, *, source: str | Path, max_depth: int, max_nodes: int) -> Any:
@@ -250,8 +258,9 @@ def loads_yaml(data: bytes | str, *, source: str | Path, max_depth: int, max_nod
         raise InputError(source, "not valid YAML (a value cannot be read)") from None
 
 
-def read_yaml(path: str | Path, *, max_bytes: int, max_depth: int, max_nodes: int,
-              missing: str = "file not found") -> Any:
+def read_yaml(
+    path: str | Path, *, max_bytes: int, max_depth: int, max_nodes: int, missing: str = "file not found"
+) -> Any:
     """Read a YAML file with :func:`read_file`'s and :func:`loads_yaml`'s bounds."""
     data = read_file(path, max_bytes=max_bytes, limit="limits.max_yaml_bytes", missing=missing)
     return loads_yaml(data, source=path, max_depth=max_depth, max_nodes=max_nodes)
@@ -297,11 +306,11 @@ def read_image_header(data: bytes) -> ImageHeader:
             if marker in _JPEG_STANDALONE:
                 pos += 2
                 continue
-            length = struct.unpack("!H", data[pos + 2:pos + 4])[0]
+            length = struct.unpack("!H", data[pos + 2 : pos + 4])[0]
             if marker in _JPEG_SOF:
                 if pos + 9 > len(data) or length < 7:
                     break
-                depth, height, width = struct.unpack("!BHH", data[pos + 4:pos + 9])
+                depth, height, width = struct.unpack("!BHH", data[pos + 4 : pos + 9])
                 return ImageHeader(format="jpeg", width_px=width, height_px=height, bit_depth=depth)
             if marker == 0xDA or length < 2:  # image data before any frame header
                 break

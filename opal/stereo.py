@@ -77,8 +77,11 @@ class StereoMatcher:
         self.config = config
         self.scale = config.downscale
         if self.scale > 1:  # the matchers see the downscaled pair: the disparity range shrinks with it
-            config = replace(config, min_disparity=config.min_disparity // self.scale,
-                             num_disparities=16 * max(1, -(-config.num_disparities // (16 * self.scale))))
+            config = replace(
+                config,
+                min_disparity=config.min_disparity // self.scale,
+                num_disparities=16 * max(1, -(-config.num_disparities // (16 * self.scale))),
+            )
         self._matching = config
         # createDisparityWLSFilter(matcher) quietly turns the matcher's own checks off
         # (uniqueness 0, speckle window 0, disp12MaxDiff 1e6), so the filter is built from a
@@ -103,7 +106,7 @@ class StereoMatcher:
 
     def compute_raw(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         """Plain SGBM: (H, W) float32 disparity, NaN where the matcher found none."""
-        raw = self.left.compute(*self._prepare(left, right))[:, self._pad:]
+        raw = self.left.compute(*self._prepare(left, right))[:, self._pad :]
         return self._up(_to_float(raw, self._matching.min_disparity), left.shape, disparity=True)
 
     def compute(self, left: np.ndarray, right: np.ndarray) -> Disparity:
@@ -130,8 +133,10 @@ class StereoMatcher:
         disparity = _to_float(filtered, self._matching.min_disparity)
         invalid = raw_left < self._matching.min_disparity * 16  # SGBM marks (minDisparity - 1) * 16
         disparity[invalid] = np.nan
-        return Disparity(disparity_px=self._up(disparity, shape, disparity=True),
-                         confidence=self._up(np.clip(confidence, 0.0, 1.0), shape, disparity=False))
+        return Disparity(
+            disparity_px=self._up(disparity, shape, disparity=True),
+            confidence=self._up(np.clip(confidence, 0.0, 1.0), shape, disparity=False),
+        )
 
     def _prepare(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The pair as the matchers take it: checked, downscaled when configured, padded on the left."""
@@ -164,8 +169,9 @@ def discontinuity_radius_px(config: StereoConfig) -> int:
     return radius * config.downscale
 
 
-def restore_rock_tops(disparity_px: np.ndarray, seed: np.ndarray, restorable: np.ndarray, *, rows: int,
-                      max_step_px: float = 1.0) -> np.ndarray:
+def restore_rock_tops(
+    disparity_px: np.ndarray, seed: np.ndarray, restorable: np.ndarray, *, rows: int, max_step_px: float = 1.0
+) -> np.ndarray:
     """The restorable pixels that continue a seed's column upward, at most ``rows`` above it.
 
     The WLS filter zeroes its confidence round every depth edge, and a small rock's top is one:
@@ -183,8 +189,10 @@ def restore_rock_tops(disparity_px: np.ndarray, seed: np.ndarray, restorable: np
         (H, W) bool, the restored pixels (none of ``seed``).
     """
     if not disparity_px.shape == seed.shape == restorable.shape:
-        raise ValueError(f"disparity_px, seed and restorable must be alike, got {disparity_px.shape}, "
-                         f"{seed.shape}, {restorable.shape}")
+        raise ValueError(
+            f"disparity_px, seed and restorable must be alike, got {disparity_px.shape}, "
+            f"{seed.shape}, {restorable.shape}"
+        )
     candidate = restorable & ~seed
     steps = np.zeros(seed.shape, bool)
     steps[:-1] = np.abs(disparity_px[:-1] - disparity_px[1:]) <= max_step_px  # NaN: no step
@@ -264,8 +272,16 @@ class StereoMatch:
     matched_share: float
 
 
-def match_stereo(rect_left: np.ndarray, rect_right: np.ndarray, raw_left: np.ndarray, roi: Roi, matcher, *,
-                 crop_before_matching: bool, config: StereoConfig) -> StereoMatch:
+def match_stereo(
+    rect_left: np.ndarray,
+    rect_right: np.ndarray,
+    raw_left: np.ndarray,
+    roi: Roi,
+    matcher,
+    *,
+    crop_before_matching: bool,
+    config: StereoConfig,
+) -> StereoMatch:
     """Match a rectified pair inside its ROI and drop the untextured pixels' disparities.
 
     Args:
@@ -292,7 +308,9 @@ def match_stereo(rect_left: np.ndarray, rect_right: np.ndarray, raw_left: np.nda
     disparity_px[~textured_mask(strength, min_gradient=config.min_gradient, margin_px=margin)] = np.nan
     obstacle_textured = textured_mask(strength, min_gradient=config.obstacle_min_gradient, margin_px=margin)
     confidence[top:bottom, left:right] = crop.confidence[:, left:right]
-    below = disparity_px[roi.horizon_row:bottom, left:right]
-    return StereoMatch(disparity=Disparity(disparity_px=disparity_px, confidence=confidence),
-                       obstacle_textured=obstacle_textured,
-                       matched_share=float(np.isfinite(below).mean()) if below.size else 0.0)
+    below = disparity_px[roi.horizon_row : bottom, left:right]
+    return StereoMatch(
+        disparity=Disparity(disparity_px=disparity_px, confidence=confidence),
+        obstacle_textured=obstacle_textured,
+        matched_share=float(np.isfinite(below).mean()) if below.size else 0.0,
+    )

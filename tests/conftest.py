@@ -40,17 +40,39 @@ def rendered_clip():
     root = clip_cache_root()
     prune_clip_cache(root)
     sources = source_files(["opal.synth.generate"])
-    rendering = (config.camera, config.synth, config.zones, config.classify.obstacle_height_m, sys.version,
-                 library_versions("numpy", "scipy", "opencv-contrib-python-headless", "open3d-cpu", "open3d"))
+    rendering = (
+        config.camera,
+        config.synth,
+        config.zones,
+        config.classify.obstacle_height_m,
+        sys.version,
+        library_versions("numpy", "scipy", "opencv-contrib-python-headless", "open3d-cpu", "open3d"),
+    )
 
-    def render(name: str, faults: tuple[str, ...] = (), frames: int | None = None, video_rate: bool = False,
-               depth: bool = False, side_by_side: bool = False) -> Path:
+    def render(
+        name: str,
+        faults: tuple[str, ...] = (),
+        frames: int | None = None,
+        video_rate: bool = False,
+        depth: bool = False,
+        side_by_side: bool = False,
+    ) -> Path:
         layout = StereoLayout.SIDE_BY_SIDE if side_by_side else StereoLayout.PAIRS
-        settings = SynthSettings(faults=tuple(faults), frames=frames, video_rate=video_rate, depth=depth,
-                                 layout=layout)
+        settings = SynthSettings(faults=tuple(faults), frames=frames, video_rate=video_rate, depth=depth, layout=layout)
         key = content_key(sources=sources, settings=(name, settings, rendering))
-        return cached_render(root, name, key, lambda out: synthesize_clip(
-            name, out, settings, camera=config.camera, synth=config.synth, zones=config.zones,
-            obstacle_height_m=config.classify.obstacle_height_m))
+        return cached_render(
+            root,
+            name,
+            key,
+            lambda out: synthesize_clip(
+                name,
+                out,
+                settings,
+                camera=config.camera,
+                synth=config.synth,
+                zones=config.zones,
+                obstacle_height_m=config.classify.obstacle_height_m,
+            ),
+        )
 
     return render

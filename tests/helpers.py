@@ -50,9 +50,13 @@ def make_calibration(size: tuple[int, int] = SMALL_SIZE) -> StereoCalibration:
     angle = np.radians(0.3)
     R = np.array([[np.cos(angle), 0, np.sin(angle)], [0, 1, 0], [-np.sin(angle), 0, np.cos(angle)]])
     return StereoCalibration(
-        image_size=size, K_left=K, dist_left=np.array([-0.05, 0.01, 0.0, 0.0, 0.0]),
-        K_right=K * np.array([[1.001], [1.001], [1.0]]), dist_right=np.zeros(5),
-        R=R, T_m=np.array([-0.040, 0.0005, 0.0]),
+        image_size=size,
+        K_left=K,
+        dist_left=np.array([-0.05, 0.01, 0.0, 0.0, 0.0]),
+        K_right=K * np.array([[1.001], [1.001], [1.0]]),
+        dist_right=np.zeros(5),
+        R=R,
+        T_m=np.array([-0.040, 0.0005, 0.0]),
         mount=Mount(height_m=0.10, pitch_rad=0.02, roll_rad=-0.01, x_m=0.0, y_m=0.0),
         reprojection_error_px=0.12,
     )
@@ -61,11 +65,20 @@ def make_calibration(size: tuple[int, int] = SMALL_SIZE) -> StereoCalibration:
 def make_truth(n_frames: int) -> Truth:
     frames = tuple(
         TruthFrame(
-            frame=i, t_s=i * 0.5, T_world_rover=np.eye(4),
-            rocks=(TruthFrameRock(id=1, box_px=(10, 20, 30, 40) if i % 2 == 0 else None,
-                                  visible_fraction=1.0 if i % 2 == 0 else 0.0,
-                                  distance_m=1.0 - 0.05 * i, lateral_m=0.02),),
-            closest=TruthClosest(id=1, distance_m=1.0 - 0.05 * i), zone="clear",
+            frame=i,
+            t_s=i * 0.5,
+            T_world_rover=np.eye(4),
+            rocks=(
+                TruthFrameRock(
+                    id=1,
+                    box_px=(10, 20, 30, 40) if i % 2 == 0 else None,
+                    visible_fraction=1.0 if i % 2 == 0 else 0.0,
+                    distance_m=1.0 - 0.05 * i,
+                    lateral_m=0.02,
+                ),
+            ),
+            closest=TruthClosest(id=1, distance_m=1.0 - 0.05 * i),
+            zone="clear",
             faults=("sky_glitch",) if i == 1 else (),
         )
         for i in range(n_frames)
@@ -80,8 +93,14 @@ def random_images(n: int, size: tuple[int, int] = SMALL_SIZE, seed: int = 0) -> 
     return [rng.integers(0, 256, (h, w), dtype=np.uint8) for _ in range(n)]
 
 
-def write_clip(path: Path, *, n_frames: int = 4, layout: StereoLayout = StereoLayout.PAIRS,
-               with_logs: bool = True, size: tuple[int, int] = SMALL_SIZE) -> Path:
+def write_clip(
+    path: Path,
+    *,
+    n_frames: int = 4,
+    layout: StereoLayout = StereoLayout.PAIRS,
+    with_logs: bool = True,
+    size: tuple[int, int] = SMALL_SIZE,
+) -> Path:
     """Write a small clip of random-texture frames, with logs and truth."""
     info = ClipInfo(name="small", fps=2.0, image_size=size, stereo=layout)
     images = random_images(2 * n_frames, size)
@@ -92,8 +111,13 @@ def write_clip(path: Path, *, n_frames: int = 4, layout: StereoLayout = StereoLa
             t = np.arange(0, 0.5 * n_frames, 0.05)
             writer.write_odometry(OdometryLog(t_s=t, left_rev=0.3 * t, right_rev=0.31 * t))
             rng = np.random.default_rng(1)
-            writer.write_imu(ImuLog(t_s=t, gyro_rad_s=rng.normal(0, 0.01, (t.size, 3)),
-                                    accel_m_s2=rng.normal([0, 0, 9.81], 0.05, (t.size, 3))))
+            writer.write_imu(
+                ImuLog(
+                    t_s=t,
+                    gyro_rad_s=rng.normal(0, 0.01, (t.size, 3)),
+                    accel_m_s2=rng.normal([0, 0, 9.81], 0.05, (t.size, 3)),
+                )
+            )
             writer.write_truth(make_truth(n_frames))
     return path
 
@@ -118,20 +142,32 @@ def cut_clip(source: Path, out: Path, first_frame: int) -> Path:
     write_frame_times(FrameTimes(frame=np.arange(kept.size), t_s=times.t_s[first_frame:]), out / "frames.csv")
     legs, imu = read_odometry(source / "odometry.csv"), read_imu(source / "imu.csv")
     keep, keep_imu = legs.t_s >= t0, imu.t_s >= t0
-    write_odometry(OdometryLog(t_s=legs.t_s[keep], left_rev=legs.left_rev[keep], right_rev=legs.right_rev[keep]),
-                   out / "odometry.csv")
-    write_imu(ImuLog(t_s=imu.t_s[keep_imu], gyro_rad_s=imu.gyro_rad_s[keep_imu],
-                     accel_m_s2=imu.accel_m_s2[keep_imu]), out / "imu.csv")
+    write_odometry(
+        OdometryLog(t_s=legs.t_s[keep], left_rev=legs.left_rev[keep], right_rev=legs.right_rev[keep]),
+        out / "odometry.csv",
+    )
+    write_imu(
+        ImuLog(t_s=imu.t_s[keep_imu], gyro_rad_s=imu.gyro_rad_s[keep_imu], accel_m_s2=imu.accel_m_s2[keep_imu]),
+        out / "imu.csv",
+    )
     truth = read_truth(source / "truth.json")
     T_new_old = np.linalg.inv(truth.frames[first_frame].T_world_rover)
     yaw = float(np.arctan2(T_new_old[1, 0], T_new_old[0, 0]))
-    rocks = tuple(dataclasses.replace(r, center_m=tuple(float(v) for v in T_new_old[:3, :3] @ r.center_m
-                                                        + T_new_old[:3, 3]), yaw_rad=r.yaw_rad + yaw)
-                  for r in truth.rocks)
-    frames = tuple(dataclasses.replace(f, frame=f.frame - first_frame, T_world_rover=T_new_old @ f.T_world_rover)
-                   for f in truth.frames[first_frame:])
+    rocks = tuple(
+        dataclasses.replace(
+            r,
+            center_m=tuple(float(v) for v in T_new_old[:3, :3] @ r.center_m + T_new_old[:3, 3]),
+            yaw_rad=r.yaw_rad + yaw,
+        )
+        for r in truth.rocks
+    )
+    frames = tuple(
+        dataclasses.replace(f, frame=f.frame - first_frame, T_world_rover=T_new_old @ f.T_world_rover)
+        for f in truth.frames[first_frame:]
+    )
     write_truth(dataclasses.replace(truth, rocks=rocks, frames=frames), out / "truth.json")
     return out
+
 
 # --- rendered clips, cached on disk by content -------------------------------------------------
 
@@ -200,8 +236,11 @@ def content_key(*, sources: Iterable[Path], settings: object) -> str:
 
 
 def _manifest(folder: Path) -> dict[str, str]:
-    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(folder.rglob("*")) if p.is_file() and p.name != "manifest.opal-cache.json"}
+    return {
+        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file() and p.name != "manifest.opal-cache.json"
+    }
 
 
 def cached_render(root: Path, name: str, key: str, render: Callable[[Path], None]) -> Path:

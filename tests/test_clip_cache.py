@@ -17,6 +17,7 @@ def _writer(log: Path):
         (out / "frame.txt").write_text("rendered")
         with log.open("a") as f:
             f.write("render\n")
+
     return render
 
 
@@ -38,15 +39,21 @@ def test_cached_render_renders_again_when_a_cached_file_changed(tmp_path: Path):
 
 
 def test_cached_render_two_processes_asking_at_once_render_once(tmp_path: Path):
-    code = ("import sys, time; from pathlib import Path; from tests.helpers import cached_render\n"
-            "def render(out):\n"
-            "    out.mkdir(parents=True); time.sleep(2.0); (out / 'frame.txt').write_text('rendered')\n"
-            "    open(sys.argv[2], 'a').write('render\\n')\n"
-            "print(cached_render(Path(sys.argv[1]), 'clip', 'k1', render))\n")
+    code = (
+        "import sys, time; from pathlib import Path; from tests.helpers import cached_render\n"
+        "def render(out):\n"
+        "    out.mkdir(parents=True); time.sleep(2.0); (out / 'frame.txt').write_text('rendered')\n"
+        "    open(sys.argv[2], 'a').write('render\\n')\n"
+        "print(cached_render(Path(sys.argv[1]), 'clip', 'k1', render))\n"
+    )
     log = tmp_path / "log"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    workers = [subprocess.Popen([sys.executable, "-c", code, str(tmp_path / "cache"), str(log)], env=env,
-                                stdout=subprocess.PIPE, text=True) for _ in range(2)]
+    workers = [
+        subprocess.Popen(
+            [sys.executable, "-c", code, str(tmp_path / "cache"), str(log)], env=env, stdout=subprocess.PIPE, text=True
+        )
+        for _ in range(2)
+    ]
     paths = {w.communicate(timeout=120)[0].strip() for w in workers}
     assert len(paths) == 1 and (Path(paths.pop()) / "frame.txt").read_text() == "rendered"
     assert log.read_text().count("render") == 1

@@ -32,8 +32,11 @@ def test_per_frame_contract_lists_every_per_frame_module():
     config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
     per_frame = next(c for c in config["contracts"] if "per-frame" in c["name"])
     offline = {"app", "synth", "__init__"}
-    modules = {f"opal.{p.stem}" for p in (ROOT / "opal").iterdir()
-               if (p.suffix == ".py" or (p.is_dir() and (p / "__init__.py").exists())) and p.stem not in offline}
+    modules = {
+        f"opal.{p.stem}"
+        for p in (ROOT / "opal").iterdir()
+        if (p.suffix == ".py" or (p.is_dir() and (p / "__init__.py").exists())) and p.stem not in offline
+    }
     assert set(per_frame["source_modules"]) == modules
 
 
@@ -41,9 +44,14 @@ def test_every_pytest_raises_matches_its_message():
     missing = []
     for path in sorted((ROOT / "tests").rglob("*.py")):
         for node in ast.walk(ast.parse(path.read_text(), str(path))):
-            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "raises"
-                    and isinstance(node.func.value, ast.Name) and node.func.value.id == "pytest"
-                    and not any(k.arg == "match" for k in node.keywords)):
+            if (
+                isinstance(node, ast.Call)
+                and isinstance(node.func, ast.Attribute)
+                and node.func.attr == "raises"
+                and isinstance(node.func.value, ast.Name)
+                and node.func.value.id == "pytest"
+                and not any(k.arg == "match" for k in node.keywords)
+            ):
                 missing.append(f"{path.relative_to(ROOT)}:{node.lineno}")
     assert not missing, missing
 
@@ -52,8 +60,7 @@ MAX_MODULE_LINES = 450
 MAX_FUNCTION_LINES = 80  # docstring aside
 # over the limits still (issue 25 left them): each entry must stay over, so the list only shrinks;
 # opal/clip.py and opal/synth/ are in the frozen splits' render key (benchmarks/splits.py)
-KNOWN_LONG = {
-}
+KNOWN_LONG = {}
 
 
 def _long_code() -> set[str]:
@@ -67,8 +74,11 @@ def _long_code() -> set[str]:
             for node in ast.walk(ast.parse(source, name)):
                 if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
                     first = node.body[0]
-                    has_doc = isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) \
+                    has_doc = (
+                        isinstance(first, ast.Expr)
+                        and isinstance(first.value, ast.Constant)
                         and isinstance(first.value.value, str)
+                    )
                     docstring = first.end_lineno - first.lineno + 1 if has_doc else 0
                     if node.end_lineno - node.lineno + 1 - docstring > MAX_FUNCTION_LINES:
                         found.add(f"{name}:{node.name}")

@@ -41,8 +41,7 @@ def mahalanobis_sq(track_x: np.ndarray, track_P: np.ndarray, z: np.ndarray, R: n
     D, E, F = a * f - c * c, b * c - a * e, a * d - b * b
     det = a * A + b * B + c * C
     y0, y1, y2 = y[..., 0], y[..., 1], y[..., 2]
-    quadratic = (A * y0 * y0 + D * y1 * y1 + F * y2 * y2
-                 + 2.0 * (B * y0 * y1 + C * y0 * y2 + E * y1 * y2))
+    quadratic = A * y0 * y0 + D * y1 * y1 + F * y2 * y2 + 2.0 * (B * y0 * y1 + C * y0 * y2 + E * y1 * y2)
     return quadratic / det
 
 
@@ -68,8 +67,11 @@ def assign(costs: np.ndarray, gate: float) -> Assignment:
     pairs = tuple((int(r), int(c)) for r, c in zip(rows, cols) if gated[r, c] < INFEASIBLE)
     used_tracks = {r for r, _ in pairs}
     used_detections = {c for _, c in pairs}
-    return Assignment(pairs, tuple(i for i in range(n_tracks) if i not in used_tracks),
-                      tuple(j for j in range(n_detections) if j not in used_detections))
+    return Assignment(
+        pairs,
+        tuple(i for i in range(n_tracks) if i not in used_tracks),
+        tuple(j for j in range(n_detections) if j not in used_detections),
+    )
 
 
 def implausible(measurement: Measurement, config: TrackerConfig) -> str:

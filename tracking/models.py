@@ -30,8 +30,9 @@ class Pose:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "T_world_rover", _frozen(self.T_world_rover, (4, 4), "T_world_rover"))
-        object.__setattr__(self, "position_covariance_m2",
-                           _frozen(self.position_covariance_m2, (3, 3), "position_covariance_m2"))
+        object.__setattr__(
+            self, "position_covariance_m2", _frozen(self.position_covariance_m2, (3, 3), "position_covariance_m2")
+        )
         if not (np.isfinite(self.yaw_variance_rad2) and self.yaw_variance_rad2 >= 0):
             raise ValueError(f"yaw_variance_rad2 must be >= 0, got {self.yaw_variance_rad2}")
 
@@ -76,8 +77,9 @@ class PoseDoubt:
     yaw_variance_rad2: float = 0.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "position_covariance_m2",
-                           _frozen(self.position_covariance_m2, (3, 3), "position_covariance_m2"))
+        object.__setattr__(
+            self, "position_covariance_m2", _frozen(self.position_covariance_m2, (3, 3), "position_covariance_m2")
+        )
         if not (np.isfinite(self.yaw_variance_rad2) and self.yaw_variance_rad2 >= 0):
             raise ValueError(f"yaw_variance_rad2 must be >= 0, got {self.yaw_variance_rad2}")
 
@@ -147,8 +149,9 @@ def random_walk_noise(dt_s: float, noise_m_per_sqrt_s: float) -> np.ndarray:
     return _IDENTITY * (noise_m_per_sqrt_s**2 * max(dt_s, 0.0))  # a new array; np.eye per call cost more
 
 
-def rock_footprint(front_xy: np.ndarray, view_xy: np.ndarray, width_m: float, height_m: float
-                   ) -> tuple[np.ndarray, float]:
+def rock_footprint(
+    front_xy: np.ndarray, view_xy: np.ndarray, width_m: float, height_m: float
+) -> tuple[np.ndarray, float]:
     """The ground a rock covers, as a disc: (centre (2,), radius).
 
     The camera measures a rock's front face; how far it reaches back is not seen. Boulders are

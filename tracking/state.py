@@ -27,17 +27,36 @@ def tracker_to_dict(tracker: Tracker) -> dict[str, Any]:
     return {
         "next_id": tracker._next_id,
         "t_s": tracker._t_s,
-        "tracks": [{
-            "id": t.id, "state": t.state.value, "x": t.kf.x[:, 0].tolist(), "P": t.kf.P.tolist(),
-            "born_frame": t.born_frame, "window": t.window, "misses": t.misses, "height_m": t.height_m,
-            "width_m": t.width_m, "box_px": None if t.box_px is None else list(t.box_px), "in_view": t.in_view,
-            "pending_s": t.pending_s, "view_xy": list(t.view_xy),
-            "doubt": {"position_covariance_m2": t.doubt.position_covariance_m2.tolist(),
-                      "yaw_variance_rad2": t.doubt.yaw_variance_rad2},
-            "stats": {"born_t_s": t.stats.born_t_s, "last_hit_t_s": t.stats.last_hit_t_s, "hits": t.stats.hits,
-                      "expected_misses": t.stats.expected_misses, "unseen_frames": t.stats.unseen_frames,
-                      "nis": t.stats.nis[-MAX_NIS_KEPT:]},
-        } for t in tracker.tracks],
+        "tracks": [
+            {
+                "id": t.id,
+                "state": t.state.value,
+                "x": t.kf.x[:, 0].tolist(),
+                "P": t.kf.P.tolist(),
+                "born_frame": t.born_frame,
+                "window": t.window,
+                "misses": t.misses,
+                "height_m": t.height_m,
+                "width_m": t.width_m,
+                "box_px": None if t.box_px is None else list(t.box_px),
+                "in_view": t.in_view,
+                "pending_s": t.pending_s,
+                "view_xy": list(t.view_xy),
+                "doubt": {
+                    "position_covariance_m2": t.doubt.position_covariance_m2.tolist(),
+                    "yaw_variance_rad2": t.doubt.yaw_variance_rad2,
+                },
+                "stats": {
+                    "born_t_s": t.stats.born_t_s,
+                    "last_hit_t_s": t.stats.last_hit_t_s,
+                    "hits": t.stats.hits,
+                    "expected_misses": t.stats.expected_misses,
+                    "unseen_frames": t.stats.unseen_frames,
+                    "nis": t.stats.nis[-MAX_NIS_KEPT:],
+                },
+            }
+            for t in tracker.tracks
+        ],
     }
 
 
@@ -64,15 +83,23 @@ def _pose_doubt(value: Any, where: str) -> PoseDoubt:
     """A track's pose doubt; absent (a checkpoint written before issue 23): none."""
     if value is None:
         return PoseDoubt()
-    if not isinstance(value, dict) or not isinstance(value.get("position_covariance_m2"), list) \
-            or len(value["position_covariance_m2"]) != 3:
+    if (
+        not isinstance(value, dict)
+        or not isinstance(value.get("position_covariance_m2"), list)
+        or len(value["position_covariance_m2"]) != 3
+    ):
         raise ValueError(f"{where}.doubt.position_covariance_m2 must be 3x3 finite numbers")
-    C = np.array([_finite_list(row, 3, f"{where}.doubt.position_covariance_m2")
-                  for row in value["position_covariance_m2"]])
+    C = np.array(
+        [_finite_list(row, 3, f"{where}.doubt.position_covariance_m2") for row in value["position_covariance_m2"]]
+    )
     if not np.allclose(C, C.T, rtol=1e-9, atol=1e-12) or np.any(np.diag(C) < 0):
-        raise ValueError(f"{where}.doubt.position_covariance_m2 must be a covariance (symmetric, non-negative diagonal)")
-    return PoseDoubt(position_covariance_m2=C,
-                     yaw_variance_rad2=_finite(value.get("yaw_variance_rad2"), f"{where}.doubt.yaw_variance_rad2", low=0.0))
+        raise ValueError(
+            f"{where}.doubt.position_covariance_m2 must be a covariance (symmetric, non-negative diagonal)"
+        )
+    return PoseDoubt(
+        position_covariance_m2=C,
+        yaw_variance_rad2=_finite(value.get("yaw_variance_rad2"), f"{where}.doubt.yaw_variance_rad2", low=0.0),
+    )
 
 
 def tracker_from_dict(tracker: Tracker, data: dict[str, Any]) -> None:
@@ -109,8 +136,11 @@ def tracker_from_dict(tracker: Tracker, data: dict[str, Any]) -> None:
             if not isinstance(window, list) or not all(isinstance(v, bool) for v in window):
                 raise ValueError(f"{where}.window must be a list of true/false")
             box = item["box_px"]
-            if box is not None and not (isinstance(box, list) and len(box) == 4
-                                        and all(isinstance(v, int) and not isinstance(v, bool) for v in box)):
+            if box is not None and not (
+                isinstance(box, list)
+                and len(box) == 4
+                and all(isinstance(v, int) and not isinstance(v, bool) for v in box)
+            ):
                 raise ValueError(f"{where}.box_px must be null or 4 integers")
             view = _finite_list(item["view_xy"], 2, f"{where}.view_xy")
             if not isinstance(item["in_view"], bool):
@@ -118,22 +148,32 @@ def tracker_from_dict(tracker: Tracker, data: dict[str, Any]) -> None:
             nis = _finite_list(stats["nis"], None, f"{where}.stats.nis")
             if any(v < 0 for v in nis):
                 raise ValueError(f"{where}.stats.nis must not be negative")
-            tracks.append(Track(
-                id=_count(item["id"], f"{where}.id", low=1), kf=landmark_filter(x, P), state=TrackState(item["state"]),
-                stats=TrackStats(born_t_s=_finite(stats["born_t_s"], f"{where}.stats.born_t_s"),
-                                 last_hit_t_s=_finite(stats["last_hit_t_s"], f"{where}.stats.last_hit_t_s"),
-                                 hits=_count(stats["hits"], f"{where}.stats.hits"),
-                                 expected_misses=_count(stats["expected_misses"], f"{where}.stats.expected_misses"),
-                                 unseen_frames=_count(stats["unseen_frames"], f"{where}.stats.unseen_frames"),
-                                 nis=nis),
-                born_frame=_count(item["born_frame"], f"{where}.born_frame"), window=list(window),
-                misses=_count(item["misses"], f"{where}.misses"),
-                height_m=_finite(item["height_m"], f"{where}.height_m", low=0.0),
-                width_m=_finite(item["width_m"], f"{where}.width_m", low=0.0),
-                box_px=None if box is None else tuple(box), in_view=item["in_view"],
-                pending_s=_finite(item["pending_s"], f"{where}.pending_s", low=0.0), view_xy=tuple(view),
-                process_noise=tracker.config.process_noise_m_per_sqrt_s, doubt=_pose_doubt(item.get("doubt"), where),
-            ))
+            tracks.append(
+                Track(
+                    id=_count(item["id"], f"{where}.id", low=1),
+                    kf=landmark_filter(x, P),
+                    state=TrackState(item["state"]),
+                    stats=TrackStats(
+                        born_t_s=_finite(stats["born_t_s"], f"{where}.stats.born_t_s"),
+                        last_hit_t_s=_finite(stats["last_hit_t_s"], f"{where}.stats.last_hit_t_s"),
+                        hits=_count(stats["hits"], f"{where}.stats.hits"),
+                        expected_misses=_count(stats["expected_misses"], f"{where}.stats.expected_misses"),
+                        unseen_frames=_count(stats["unseen_frames"], f"{where}.stats.unseen_frames"),
+                        nis=nis,
+                    ),
+                    born_frame=_count(item["born_frame"], f"{where}.born_frame"),
+                    window=list(window),
+                    misses=_count(item["misses"], f"{where}.misses"),
+                    height_m=_finite(item["height_m"], f"{where}.height_m", low=0.0),
+                    width_m=_finite(item["width_m"], f"{where}.width_m", low=0.0),
+                    box_px=None if box is None else tuple(box),
+                    in_view=item["in_view"],
+                    pending_s=_finite(item["pending_s"], f"{where}.pending_s", low=0.0),
+                    view_xy=tuple(view),
+                    process_noise=tracker.config.process_noise_m_per_sqrt_s,
+                    doubt=_pose_doubt(item.get("doubt"), where),
+                )
+            )
         ids = [t.id for t in tracks]
         next_id = _count(data["next_id"], "tracker.next_id", low=1)
         if len(set(ids)) != len(ids) or (ids and max(ids) >= next_id):
@@ -164,8 +204,9 @@ def _copy_track(track: Track) -> Track:
 
 def snapshot_tracker(tracker: Tracker) -> TrackerSnapshot:
     """A copy of the tracker's state that later steps cannot change (7 ms for 256 tracks)."""
-    return TrackerSnapshot(tracks=tuple(_copy_track(t) for t in tracker.tracks), next_id=tracker._next_id,
-                           t_s=tracker._t_s)
+    return TrackerSnapshot(
+        tracks=tuple(_copy_track(t) for t in tracker.tracks), next_id=tracker._next_id, t_s=tracker._t_s
+    )
 
 
 def restore_tracker(tracker: Tracker, snapshot: TrackerSnapshot) -> None:

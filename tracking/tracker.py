@@ -119,8 +119,9 @@ class Tracker:
         self._gate = chi2_bound(config.gate_probability)
         self._merge_gate = chi2_bound(config.merge_probability)
 
-    def step(self, frame: int, t_s: float, pose: Pose, measurements: list[Measurement], *,
-             frame_usable: bool = True) -> StepResult:
+    def step(
+        self, frame: int, t_s: float, pose: Pose, measurements: list[Measurement], *, frame_usable: bool = True
+    ) -> StepResult:
         """Predict every track to ``t_s``, associate, update, and run the lifecycle.
 
         Args:
@@ -164,8 +165,11 @@ class Tracker:
                 continue
             x = np.array([self.tracks[i].kf.x[:, 0] for i in rows])
             pending = np.array([self.tracks[i].pending_s for i in rows])
-            P = np.array([self.tracks[i].kf.P for i in rows]) + grown[rows] + (
-                self.config.process_noise_m_per_sqrt_s**2 * pending)[:, None, None] * np.eye(3)
+            P = (
+                np.array([self.tracks[i].kf.P for i in rows])
+                + grown[rows]
+                + (self.config.process_noise_m_per_sqrt_s**2 * pending)[:, None, None] * np.eye(3)
+            )
             costs = mahalanobis_sq(x, P, z[free], R[free])
             result = assign(costs, self._gate)
             for r, c in result.pairs:
@@ -193,8 +197,9 @@ class Tracker:
         """Drop these tracks (the map bounds its memory)."""
         self.tracks = [t for t in self.tracks if t.id not in ids]
 
-    def _update(self, track: Track, m: Measurement, z: np.ndarray, R: np.ndarray, t_s: float,
-                grown: np.ndarray, pose: Pose) -> None:
+    def _update(
+        self, track: Track, m: Measurement, z: np.ndarray, R: np.ndarray, t_s: float, grown: np.ndarray, pose: Pose
+    ) -> None:
         track.kf.predict(Q=random_walk_noise(track.pending_s, self.config.process_noise_m_per_sqrt_s) + grown)
         track.pending_s = 0.0
         track.doubt = PoseDoubt.of(pose)
@@ -210,12 +215,20 @@ class Tracker:
         if track.state is TrackState.LOST:
             track.state = TrackState.CONFIRMED
 
-    def _new_track(self, frame: int, m: Measurement, z: np.ndarray, R: np.ndarray, t_s: float,
-                   pose: Pose) -> Track:
-        track = Track(id=self._next_id, kf=landmark_filter(z, R), state=TrackState.TENTATIVE,
-                      stats=TrackStats(born_t_s=t_s, last_hit_t_s=t_s), born_frame=frame, window=[True],
-                      height_m=m.height_m, width_m=m.width_m, box_px=m.box_px,
-                      process_noise=self.config.process_noise_m_per_sqrt_s, doubt=PoseDoubt.of(pose))
+    def _new_track(self, frame: int, m: Measurement, z: np.ndarray, R: np.ndarray, t_s: float, pose: Pose) -> Track:
+        track = Track(
+            id=self._next_id,
+            kf=landmark_filter(z, R),
+            state=TrackState.TENTATIVE,
+            stats=TrackStats(born_t_s=t_s, last_hit_t_s=t_s),
+            born_frame=frame,
+            window=[True],
+            height_m=m.height_m,
+            width_m=m.width_m,
+            box_px=m.box_px,
+            process_noise=self.config.process_noise_m_per_sqrt_s,
+            doubt=PoseDoubt.of(pose),
+        )
         self._next_id += 1
         if self.config.confirm_hits <= 1:
             track.state = TrackState.CONFIRMED
@@ -259,8 +272,11 @@ class Tracker:
         widths = np.array([t.width_m for t in self.tracks])
         reach = np.minimum(c.max_range_m, c.miss_range_per_height * heights)
         bearing = np.arctan2(lateral, forward)
-        in_view = ((forward >= c.min_range_m) & (forward <= reach)
-                   & (np.abs(bearing) <= self.sensor.hfov_rad / 2 - c.fov_margin_rad))
+        in_view = (
+            (forward >= c.min_range_m)
+            & (forward <= reach)
+            & (np.abs(bearing) <= self.sensor.hfov_rad / 2 - c.fov_margin_rad)
+        )
         # hidden: a nearer believed rock covers its bearing and stands as high in the view
         distance = np.hypot(forward, lateral)
         half_angle = np.arctan2(widths / 2, np.maximum(distance, 1e-3))
@@ -269,8 +285,13 @@ class Tracker:
         candidates = np.flatnonzero(in_view)
         if candidates.size:
             # [candidate, other]: the other is a nearer believed rock covering its bearing, as high
-            nearer = believed[None, :] & (distance[None, :] < distance[candidates, None] - 1e-3) & (forward[None, :] > 0)
-            covers = np.abs(bearing[None, :] - bearing[candidates, None]) < half_angle[None, :] + half_angle[candidates, None]
+            nearer = (
+                believed[None, :] & (distance[None, :] < distance[candidates, None] - 1e-3) & (forward[None, :] > 0)
+            )
+            covers = (
+                np.abs(bearing[None, :] - bearing[candidates, None])
+                < half_angle[None, :] + half_angle[candidates, None]
+            )
             as_high = top[None, :] >= top[candidates, None]
             in_view[candidates[np.any(nearer & covers & as_high, axis=1)]] = False
         return in_view

@@ -64,7 +64,9 @@ def parse_sweeps(texts: list[str]) -> list[tuple[str, list[str]]]:
         key, sep, values = text.partition("=")
         key = key.strip()
         if not sep or not re.fullmatch(r"[a-z_]+\.[a-z_0-9]+", key) or not values.strip():
-            raise InputError("--sweep", f"{text!r}: expected section.key=v1,v2,... e.g. cluster.min_area_m2=0.0006,0.0009")
+            raise InputError(
+                "--sweep", f"{text!r}: expected section.key=v1,v2,... e.g. cluster.min_area_m2=0.0006,0.0009"
+            )
         if key in sweeps:
             raise InputError("--sweep", f"{key} is swept twice")
         sweeps[key] = [v.strip() for v in values.split(",") if v.strip()]
@@ -101,8 +103,10 @@ def sweep_points(sweeps: list[tuple[str, list[str]]]) -> list[tuple[str, ...]]:
     if not sweeps:
         return [()]
     names = [name for name, _ in sweeps]
-    return [tuple(f"{n}={v}" for n, v in zip(names, values))
-            for values in itertools.product(*(values for _, values in sweeps))]
+    return [
+        tuple(f"{n}={v}" for n, v in zip(names, values))
+        for values in itertools.product(*(values for _, values in sweeps))
+    ]
 
 
 # -- keys -----------------------------------------------------------------------------------
@@ -132,8 +136,15 @@ def task_key(identity: str, overrides: tuple[str, ...], version: str, config_tex
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def plan_tasks(clips: list[Path], synth: list[tuple[str, int]], points: list[tuple[str, ...]], out: Path,
-               config_path: Path | None, *, synth_frames: int | None = None) -> list[Task]:
+def plan_tasks(
+    clips: list[Path],
+    synth: list[tuple[str, int]],
+    points: list[tuple[str, ...]],
+    out: Path,
+    config_path: Path | None,
+    *,
+    synth_frames: int | None = None,
+) -> list[Task]:
     """The tasks of a batch (synth clips keyed by scenario and seed, as they are not rendered yet)."""
     version = code_version()
     config_text = config_path.read_text(encoding="utf-8") if config_path else ""
@@ -146,16 +157,30 @@ def plan_tasks(clips: list[Path], synth: list[tuple[str, int]], points: list[tup
         identity = clip_identity(clip)
         for point in points:
             key = task_key(identity, point, version, config_text)
-            tasks.append(Task(clip=str(clip), overrides=point, key=key, out=str(out / "runs" / key),
-                              config_path=None if config_path is None else str(config_path)))
+            tasks.append(
+                Task(
+                    clip=str(clip),
+                    overrides=point,
+                    key=key,
+                    out=str(out / "runs" / key),
+                    config_path=None if config_path is None else str(config_path),
+                )
+            )
     for scenario, seed in synth:
         name = f"{scenario}-s{seed}" + (f"-{synth_frames}f" if synth_frames else "")
         clip = out / "clips" / name
         for point in points:
             key = task_key(f"synth:{name}", point, version, config_text)
-            tasks.append(Task(clip=str(clip), overrides=point, key=key, out=str(out / "runs" / key),
-                              synth=(scenario, seed, synth_frames),
-                              config_path=None if config_path is None else str(config_path)))
+            tasks.append(
+                Task(
+                    clip=str(clip),
+                    overrides=point,
+                    key=key,
+                    out=str(out / "runs" / key),
+                    synth=(scenario, seed, synth_frames),
+                    config_path=None if config_path is None else str(config_path),
+                )
+            )
     return tasks
 
 
@@ -212,8 +237,16 @@ def _synthesize(spec: tuple[str, int, int | None], clip: Path, config) -> None:
         if marker.is_file():
             return
         scenario, seed, frames = spec
-        synthesize_clip(scenario, clip, SynthSettings(seed=seed, frames=frames), camera=config.camera, synth=config.synth,
-                        zones=config.zones, obstacle_height_m=config.classify.obstacle_height_m, overwrite=True)
+        synthesize_clip(
+            scenario,
+            clip,
+            SynthSettings(seed=seed, frames=frames),
+            camera=config.camera,
+            synth=config.synth,
+            zones=config.zones,
+            obstacle_height_m=config.classify.obstacle_height_m,
+            overwrite=True,
+        )
         marker.write_text("ok\n")
 
 
@@ -229,8 +262,9 @@ def _get(metrics: dict[str, Any], path: tuple[str, ...]):
 # -- the batch ------------------------------------------------------------------------------
 
 
-def run_batch(tasks: list[Task], *, scheduler: str | None = None, workers: int = 2, progress=None
-              ) -> list[dict[str, Any]]:
+def run_batch(
+    tasks: list[Task], *, scheduler: str | None = None, workers: int = 2, progress=None
+) -> list[dict[str, Any]]:
     """Run the tasks on a Dask cluster; return their rows in the tasks' order."""
     try:
         from dask.distributed import Client, LocalCluster, as_completed
@@ -242,12 +276,20 @@ def run_batch(tasks: list[Task], *, scheduler: str | None = None, workers: int =
         logging.getLogger(name).setLevel(logging.CRITICAL)
     cluster = None
     if scheduler is None:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                               host="127.0.0.1", silence_logs=logging.CRITICAL)
+        cluster = LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            host="127.0.0.1",
+            silence_logs=logging.CRITICAL,
+        )
     try:
         with Client(cluster if cluster is not None else scheduler) as client:
-            futures = {client.submit(run_task, task, key=f"opal-task-{task.key}", pure=False): i
-                       for i, task in enumerate(tasks)}
+            futures = {
+                client.submit(run_task, task, key=f"opal-task-{task.key}", pure=False): i
+                for i, task in enumerate(tasks)
+            }
             rows: list[dict[str, Any] | None] = [None] * len(tasks)
             for done, future in enumerate(as_completed(futures), start=1):
                 index = futures[future]
@@ -255,8 +297,13 @@ def run_batch(tasks: list[Task], *, scheduler: str | None = None, workers: int =
                     rows[index] = future.result()
                 except Exception as exc:  # the worker itself died: still a row
                     task = tasks[index]
-                    rows[index] = {"clip": task.clip, "overrides": list(task.overrides), "key": task.key,
-                                   "status": "failed", "error": f"{type(exc).__name__}: {exc}"}
+                    rows[index] = {
+                        "clip": task.clip,
+                        "overrides": list(task.overrides),
+                        "key": task.key,
+                        "status": "failed",
+                        "error": f"{type(exc).__name__}: {exc}",
+                    }
                 if progress is not None:
                     progress(done, len(tasks))
     finally:
@@ -274,8 +321,16 @@ def write_results(rows: list[dict[str, Any]], sweeps: list[tuple[str, list[str]]
         writer.writerow(["clip", *names, "status", *METRICS, "key", "error"])
         for row in rows:
             values = dict(o.split("=", 1) for o in row["overrides"])
-            writer.writerow([row["clip"], *(values.get(n, "") for n in names), row["status"],
-                             *(_cell(row.get(m)) for m in METRICS), row["key"], row.get("error", "")])
+            writer.writerow(
+                [
+                    row["clip"],
+                    *(values.get(n, "") for n in names),
+                    row["status"],
+                    *(_cell(row.get(m)) for m in METRICS),
+                    row["key"],
+                    row.get("error", ""),
+                ]
+            )
     return path
 
 
@@ -334,19 +389,33 @@ def plot_results(rows: list[dict[str, Any]], sweeps: list[tuple[str, list[str]]]
                 by_clip.setdefault(row["clip"], {}).setdefault(xs[values.index(value)], []).append(row[metric])
             for clip, series in by_clip.items():
                 x = sorted(series)
-                ax.plot(x, [sum(series[v]) / len(series[v]) for v in x], "o-", lw=1, ms=3, alpha=0.7,
-                        color=colours[clip], label=Path(clip).name)
+                ax.plot(
+                    x,
+                    [sum(series[v]) / len(series[v]) for v in x],
+                    "o-",
+                    lw=1,
+                    ms=3,
+                    alpha=0.7,
+                    color=colours[clip],
+                    label=Path(clip).name,
+                )
             if not by_clip:
                 ax.text(0.5, 0.5, "no data", transform=ax.transAxes, ha="center", color="0.5")
             means = [[v for s in by_clip.values() for v in s.get(x, [])] for x in xs]
-            ax.plot([x for x, m in zip(xs, means) if m], [sum(m) / len(m) for m in means if m], "k-", lw=2,
-                    label="mean")
+            ax.plot(
+                [x for x, m in zip(xs, means) if m], [sum(m) / len(m) for m in means if m], "k-", lw=2, label="mean"
+            )
             ax.set_title(label, fontsize=10)
             ax.set_xticks(xs, values, fontsize=8)
             ax.grid(alpha=0.3)
         handles = [plt.Line2D([], [], color=c, marker="o", lw=1) for c in colours.values()]
-        fig.legend([*handles, plt.Line2D([], [], color="k", lw=2)], [*(Path(c).name for c in colours), "mean"],
-                   loc="outside lower center", ncol=min(len(colours) + 1, 6), fontsize=8)
+        fig.legend(
+            [*handles, plt.Line2D([], [], color="k", lw=2)],
+            [*(Path(c).name for c in colours), "mean"],
+            loc="outside lower center",
+            ncol=min(len(colours) + 1, 6),
+            fontsize=8,
+        )
         fig.suptitle(f"opal batch: each metric against {name}")
         path = out / f"plot_{name.replace('.', '_')}.png"
         fig.savefig(path, dpi=90)

@@ -49,15 +49,29 @@ class Client:
     def send_raw(self, message: bytes) -> dict[str, Any]:
         """Send prepared message bytes; return the reply's header."""
         self.sock.sendall(message)
-        header, _ = read_message(self.sock, max_header_bytes=MAX_REPLY_BYTES, max_message_bytes=MAX_REPLY_BYTES,
-                                 types=REPLIES)
+        header, _ = read_message(
+            self.sock, max_header_bytes=MAX_REPLY_BYTES, max_message_bytes=MAX_REPLY_BYTES, types=REPLIES
+        )
         return header
 
-    def frame(self, frame: int, t_s: float, left: bytes, right: bytes, *, encoding: str = "png",
-              shape: tuple[int, ...] | None = None, legs_rows=(), imu_rows=()) -> dict[str, Any]:
+    def frame(
+        self,
+        frame: int,
+        t_s: float,
+        left: bytes,
+        right: bytes,
+        *,
+        encoding: str = "png",
+        shape: tuple[int, ...] | None = None,
+        legs_rows=(),
+        imu_rows=(),
+    ) -> dict[str, Any]:
         """Send a frame (and the odometry/IMU rows since the last one); return the reply."""
-        return self.send_raw(frame_message(frame, t_s, left, right, encoding=encoding, shape=shape,
-                                           legs_rows=legs_rows, imu_rows=imu_rows))
+        return self.send_raw(
+            frame_message(
+                frame, t_s, left, right, encoding=encoding, shape=shape, legs_rows=legs_rows, imu_rows=imu_rows
+            )
+        )
 
     def status(self) -> dict[str, Any]:
         """The server's status reply."""

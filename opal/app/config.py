@@ -131,9 +131,15 @@ class Config:
         """The sections the per-frame detector uses, as its ``DetectorSettings``."""
         from opal.detector import DetectorSettings
 
-        return DetectorSettings(preprocess=self.preprocess, roi=self.roi, stereo=self.stereo,
-                                ground=self.ground, cluster=self.cluster, classify=self.classify,
-                                stereo_error=self.stereo_error)
+        return DetectorSettings(
+            preprocess=self.preprocess,
+            roi=self.roi,
+            stereo=self.stereo,
+            ground=self.ground,
+            cluster=self.cluster,
+            classify=self.classify,
+            stereo_error=self.stereo_error,
+        )
 
 
 def parse_override(text: str) -> tuple[str, str, Any]:
@@ -148,8 +154,11 @@ def parse_override(text: str) -> tuple[str, str, Any]:
         raise ConfigError(f"--set {text!r}: expected section.key=value, e.g. stereo.block_size=7")
     limits = LimitsConfig()
     try:
-        value = (loads_yaml(raw, source="--set", max_depth=limits.max_nesting, max_nodes=limits.max_yaml_nodes)
-                 if raw.strip() else "")
+        value = (
+            loads_yaml(raw, source="--set", max_depth=limits.max_nesting, max_nodes=limits.max_yaml_nodes)
+            if raw.strip()
+            else ""
+        )
     except InputError:
         value = raw
     return section, name.strip(), value
@@ -173,9 +182,7 @@ def build_config(data: dict[str, Any], overrides: Sequence[str] = (), *, source:
     merged: dict[str, dict[str, Any]] = {}
     for name, body in data.items():
         if name not in sections:
-            raise ConfigError(
-                f"{name}: unknown section (known: {', '.join(sections)}) ({source})"
-            )
+            raise ConfigError(f"{name}: unknown section (known: {', '.join(sections)}) ({source})")
         if body is None:
             body = {}
         if not isinstance(body, dict):
@@ -184,9 +191,7 @@ def build_config(data: dict[str, Any], overrides: Sequence[str] = (), *, source:
     for text in overrides:
         section, key, value = parse_override(text)
         if section not in sections:
-            raise ConfigError(
-                f"{section}: unknown section (known: {', '.join(sections)}) (--set {text})"
-            )
+            raise ConfigError(f"{section}: unknown section (known: {', '.join(sections)}) (--set {text})")
         merged.setdefault(section, {})[key] = value
     built = {}
     for name, body in merged.items():
@@ -214,8 +219,12 @@ def load_config(path: str | Path | None = None, overrides: Sequence[str] = ()) -
     path = Path(path) if path is not None else DEFAULT_CONFIG_PATH
     limits = LimitsConfig()  # the file's own limits cannot bound the reading of it: the defaults do
     try:
-        text = read_file(path, max_bytes=limits.max_yaml_bytes, limit="limits.max_yaml_bytes",
-                         missing="cannot read the config file (no such file)")
+        text = read_file(
+            path,
+            max_bytes=limits.max_yaml_bytes,
+            limit="limits.max_yaml_bytes",
+            missing="cannot read the config file (no such file)",
+        )
         data = loads_yaml(text, source=path, max_depth=limits.max_nesting, max_nodes=limits.max_yaml_nodes)
     except InputError as exc:
         raise ConfigError(str(exc)) from None

@@ -63,8 +63,9 @@ class _Frames:
         return self._cache[index]
 
 
-def _track(frames: _Frames, start: int, box: Box, indices: range, size: tuple[int, int],
-           config: LabelConfig) -> dict[int, Box]:
+def _track(
+    frames: _Frames, start: int, box: Box, indices: range, size: tuple[int, int], config: LabelConfig
+) -> dict[int, Box]:
     """CSRT from ``box`` at index ``start`` over ``indices`` (in order); stops when lost."""
     params = cv2.TrackerCSRT_Params()
     params.psr_threshold = config.psr_threshold
@@ -90,8 +91,9 @@ def _track(frames: _Frames, start: int, box: Box, indices: range, size: tuple[in
     return out
 
 
-def label_boxes(frames: _Frames, seed: Seed, index_of: dict[int, int], n: int, size: tuple[int, int],
-                config: LabelConfig) -> dict[int, Box]:
+def label_boxes(
+    frames: _Frames, seed: Seed, index_of: dict[int, int], n: int, size: tuple[int, int], config: LabelConfig
+) -> dict[int, Box]:
     """The rock's box at every clip index where it is tracked (keyframes exact, spans blended)."""
     keys = [(index_of[frame], box) for frame, box in seed.keyframes]
     boxes: dict[int, Box] = {index: box for index, box in keys}
@@ -115,8 +117,9 @@ def label_boxes(frames: _Frames, seed: Seed, index_of: dict[int, int], n: int, s
 # -- distances ------------------------------------------------------------------------------
 
 
-def interpolate_distances(points: list[tuple[int, float]], index_of: dict[int, int], times: np.ndarray,
-                          predict=None) -> dict[int, float]:
+def interpolate_distances(
+    points: list[tuple[int, float]], index_of: dict[int, int], times: np.ndarray, predict=None
+) -> dict[int, float]:
     """Distances at the indices from the first to the last tape point; none outside.
 
     Between two tape points a and b, each predicts the distance at index i (``predict(a, d_a,
@@ -163,6 +166,7 @@ def pose_prediction(poses: list[np.ndarray], camera: _Camera, boxes: dict[int, B
     bearing) stays put in the world; its forward distance at i follows the rover's motion,
     turns included.
     """
+
     def predict(anchor: int, distance: float, index: int) -> float:
         box = boxes.get(anchor)
         lateral = camera.at_distance(box, distance)[0] if box is not None else 0.0
@@ -175,8 +179,9 @@ def pose_prediction(poses: list[np.ndarray], camera: _Camera, boxes: dict[int, B
 # -- the whole label ------------------------------------------------------------------------
 
 
-def label_clip(clip_path: str | Path, seeds_path: Path, tape_path: Path | None, config: Config, *,
-               progress=None) -> Truth:
+def label_clip(
+    clip_path: str | Path, seeds_path: Path, tape_path: Path | None, config: Config, *, progress=None
+) -> Truth:
     """Make an ``opal-truth/1`` truth for a clip (or a ROS bag) from hand seeds and tape points."""
     from opal.app.source import open_source
 
@@ -189,8 +194,11 @@ def label_clip(clip_path: str | Path, seeds_path: Path, tape_path: Path | None, 
         tape = read_tape(Path(tape_path), {s.id for s in seeds}, frames) if tape_path else {}
         for seed in seeds:
             if seed.id not in tape and seed.height_m is None:
-                raise InputError(seeds_path, f"rock {seed.id}: no tape distance and no height_m, so its height "
-                                             "(obstacle or not) cannot be known; give either")
+                raise InputError(
+                    seeds_path,
+                    f"rock {seed.id}: no tape distance and no height_m, so its height "
+                    "(obstacle or not) cannot be known; give either",
+                )
         poses, odometry = _poses(clip, config, times)
         camera = _Camera(clip.calibration)
         reader = _Frames(clip)
@@ -201,9 +209,21 @@ def label_clip(clip_path: str | Path, seeds_path: Path, tape_path: Path | None, 
             distances[seed.id] = interpolate_distances(tape.get(seed.id, []), index_of, np.array(times), predict)
             if progress is not None:
                 progress(done, len(seeds))
-    return _truth(seeds, boxes, distances, frames, times, poses, camera, size, config.zones,
-                  config.classify.obstacle_height_m, seeds_path=seeds_path, tape_path=tape_path,
-                  odometry=odometry)
+    return _truth(
+        seeds,
+        boxes,
+        distances,
+        frames,
+        times,
+        poses,
+        camera,
+        size,
+        config.zones,
+        config.classify.obstacle_height_m,
+        seeds_path=seeds_path,
+        tape_path=tape_path,
+        odometry=odometry,
+    )
 
 
 def _poses(clip: Clip, config: Config, times: list[float]) -> tuple[list[np.ndarray], bool]:
@@ -216,8 +236,22 @@ def _poses(clip: Clip, config: Config, times: list[float]) -> tuple[list[np.ndar
     return [odometry.pose_at(t).pose.T_world_rover for t in times], True
 
 
-def _truth(seeds, boxes, distances, frames, times, poses, camera: _Camera, size: tuple[int, int],
-           zones: ZonesConfig, obstacle_height_m: float, *, seeds_path, tape_path, odometry: bool) -> Truth:
+def _truth(
+    seeds,
+    boxes,
+    distances,
+    frames,
+    times,
+    poses,
+    camera: _Camera,
+    size: tuple[int, int],
+    zones: ZonesConfig,
+    obstacle_height_m: float,
+    *,
+    seeds_path,
+    tape_path,
+    odometry: bool,
+) -> Truth:
     at_distance, focal = camera.at_distance, camera.focal_px
     w, h = size
     heights: dict[int, float] = {}
@@ -249,30 +283,58 @@ def _truth(seeds, boxes, distances, frames, times, poses, camera: _Camera, size:
                     if closest is None or distance < closest.distance_m:
                         closest = TruthClosest(id=seed.id, distance_m=round(distance, 5))
             touches = box is not None and (box[0] <= 0 or box[1] <= 0 or box[2] >= w or box[3] >= h)
-            listed.append(TruthFrameRock(
-                id=seed.id, box_px=box, visible_fraction=0.0 if box is None else (0.5 if touches else 1.0),
-                distance_m=None if distance is None else round(distance, 5),
-                lateral_m=None if lateral is None else round(lateral, 5)))
+            listed.append(
+                TruthFrameRock(
+                    id=seed.id,
+                    box_px=box,
+                    visible_fraction=0.0 if box is None else (0.5 if touches else 1.0),
+                    distance_m=None if distance is None else round(distance, 5),
+                    lateral_m=None if lateral is None else round(lateral, 5),
+                )
+            )
         zone = Zone.CLEAR if closest is None else zone_of_distance(closest.distance_m, zones)
-        truth_frames.append(TruthFrame(frame=frame, t_s=t_s, T_world_rover=poses[index], rocks=tuple(listed),
-                                       closest=closest, zone=zone.value, faults=()))
-    rocks = tuple(TruthRock(id=s.id, center_m=tuple(float(v) for v in centres[s.id]) if s.id in centres else None,
-                            size_m=(widths[s.id], widths[s.id], heights[s.id]), yaw_rad=0.0)
-                  for s in seeds)
+        truth_frames.append(
+            TruthFrame(
+                frame=frame,
+                t_s=t_s,
+                T_world_rover=poses[index],
+                rocks=tuple(listed),
+                closest=closest,
+                zone=zone.value,
+                faults=(),
+            )
+        )
+    rocks = tuple(
+        TruthRock(
+            id=s.id,
+            center_m=tuple(float(v) for v in centres[s.id]) if s.id in centres else None,
+            size_m=(widths[s.id], widths[s.id], heights[s.id]),
+            yaw_rad=0.0,
+        )
+        for s in seeds
+    )
     extra: dict[str, Any] = {
-        "labelled": {"method": "opal label: CSRT boxes from hand keyframes, tape distances interpolated "
-                               + ("by the odometry's motion (the rock fixed in the world)" if odometry
-                                  else "at constant speed (linear in time)"),
-                     "seeds": str(seeds_path), "tape": None if tape_path is None else str(tape_path),
-                     "descriptions": {str(s.id): s.description for s in seeds},
-                     "unmeasured_rocks": [s.id for s in seeds if s.id not in centres],  # no place; size = height
-                     "sizes": "width from the box at the nearest measured view; length set to the width; "
-                              "height from the seeds' height_m, else from the box"}}
+        "labelled": {
+            "method": "opal label: CSRT boxes from hand keyframes, tape distances interpolated "
+            + (
+                "by the odometry's motion (the rock fixed in the world)"
+                if odometry
+                else "at constant speed (linear in time)"
+            ),
+            "seeds": str(seeds_path),
+            "tape": None if tape_path is None else str(tape_path),
+            "descriptions": {str(s.id): s.description for s in seeds},
+            "unmeasured_rocks": [s.id for s in seeds if s.id not in centres],  # no place; size = height
+            "sizes": "width from the box at the nearest measured view; length set to the width; "
+            "height from the seeds' height_m, else from the box",
+        }
+    }
     return Truth(rocks=rocks, frames=tuple(truth_frames), source="labelled", extra=extra)
 
 
-def write_preview(clip_path: str | Path, truth: Truth, folder: Path, *, every: int = 0,
-                  obstacle_height_m: float) -> Path:
+def write_preview(
+    clip_path: str | Path, truth: Truth, folder: Path, *, every: int = 0, obstacle_height_m: float
+) -> Path:
     """A contact sheet of the labelled boxes every ``every`` frames (0: 12 tiles); return its path."""
     from opal.synth.preview import Tile, draw_truth, make_contact_sheet, truth_heights
 
@@ -288,8 +350,9 @@ def write_preview(clip_path: str | Path, truth: Truth, folder: Path, *, every: i
                 image = clip.read_pair(index).left
             except FrameError:
                 continue
-            tiles.append(Tile(f"frame {frame.frame}", draw_truth(image, frame, heights,
-                                                                 obstacle_height_m=obstacle_height_m)))
+            tiles.append(
+                Tile(f"frame {frame.frame}", draw_truth(image, frame, heights, obstacle_height_m=obstacle_height_m))
+            )
         name = clip.info.name
     if not tiles:
         raise InputError(clip_path, "no readable frame to preview")

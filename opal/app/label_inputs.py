@@ -52,8 +52,9 @@ def read_seeds(path: Path, frames: list[int], size: tuple[int, int]) -> list[See
             raise InputError(path, f"{where}.id: rock {rock_id} is given twice")
         ids.add(rock_id)
         height = item.get("height_m")
-        if height is not None and (not isinstance(height, (int, float)) or isinstance(height, bool)
-                                   or not 0 < height < 5):
+        if height is not None and (
+            not isinstance(height, (int, float)) or isinstance(height, bool) or not 0 < height < 5
+        ):
             raise InputError(path, f"{where}.height_m: must be a number of metres, got {height!r}")
         keyframes = item.get("keyframes")
         if not isinstance(keyframes, list) or not keyframes:
@@ -67,8 +68,11 @@ def read_seeds(path: Path, frames: list[int], size: tuple[int, int]) -> list[See
             if frame in boxes:
                 raise InputError(path, f"{kwhere}.frame: rock {rock_id} has two keyframes at frame {frame}")
             box = key.get("box_px")
-            if (not isinstance(box, list) or len(box) != 4
-                    or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in box)):
+            if (
+                not isinstance(box, list)
+                or len(box) != 4
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in box)
+            ):
                 raise InputError(path, f"{kwhere}.box_px: must be [x0, y0, x1, y1], got {box!r}")
             x0, y0, x1, y1 = (int(round(v)) for v in box)
             if not (0 <= x0 < x1 <= w and 0 <= y0 < y1 <= h):
@@ -76,8 +80,14 @@ def read_seeds(path: Path, frames: list[int], size: tuple[int, int]) -> list[See
             if x1 - x0 < 4 or y1 - y0 < 4:
                 raise InputError(path, f"{kwhere}.box_px: {box} is smaller than 4x4 pixels")
             boxes[frame] = (x0, y0, x1, y1)
-        seeds.append(Seed(id=rock_id, description=str(item.get("description", "")),
-                          keyframes=tuple(sorted(boxes.items())), height_m=None if height is None else float(height)))
+        seeds.append(
+            Seed(
+                id=rock_id,
+                description=str(item.get("description", "")),
+                keyframes=tuple(sorted(boxes.items())),
+                height_m=None if height is None else float(height),
+            )
+        )
     return seeds
 
 
@@ -109,8 +119,10 @@ def read_tape(path: Path, rock_ids: set[int], frames: list[int]) -> dict[int, li
             except ValueError:
                 raise InputError(path, f"line {line}: {','.join(row)!r} is not frame,rock_id,distance_m") from None
             if rock_id not in rock_ids:
-                raise InputError(path, f"line {line}: rock {rock_id} is not in the seeds "
-                                       f"(known: {', '.join(map(str, sorted(rock_ids)))})")
+                raise InputError(
+                    path,
+                    f"line {line}: rock {rock_id} is not in the seeds (known: {', '.join(map(str, sorted(rock_ids)))})",
+                )
             if frame not in known:
                 raise InputError(path, f"line {line}: frame {frame} is no frame of the clip")
             if not (math.isfinite(distance) and distance > 0):

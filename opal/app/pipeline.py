@@ -12,8 +12,13 @@ from tracking.tracker import SensorView
 
 def measurement_of(detection: Detection) -> Measurement:
     """A detection as the tracker's measurement (rover frame, stereo covariance)."""
-    return Measurement(position_m=detection.position_rover_m, covariance_m2=detection.covariance_rover_m2,
-                       box_px=detection.box_px, height_m=detection.height_m, width_m=detection.width_m)
+    return Measurement(
+        position_m=detection.position_rover_m,
+        covariance_m2=detection.covariance_rover_m2,
+        box_px=detection.box_px,
+        height_m=detection.height_m,
+        width_m=detection.width_m,
+    )
 
 
 def sensor_view(calibration: StereoCalibration) -> SensorView:

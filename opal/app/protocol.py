@@ -69,9 +69,15 @@ def send_message(sock: socket.socket, header: dict[str, Any], payload: bytes = b
     sock.sendall(encode(header, payload))
 
 
-def read_message(sock: socket.socket, *, max_header_bytes: int, max_message_bytes: int,
-                 timeout_s: float | None = None, max_depth: int = DEFAULT_LIMITS.max_nesting,
-                 types: tuple[str, ...] = REQUESTS) -> tuple[dict[str, Any], bytes]:
+def read_message(
+    sock: socket.socket,
+    *,
+    max_header_bytes: int,
+    max_message_bytes: int,
+    timeout_s: float | None = None,
+    max_depth: int = DEFAULT_LIMITS.max_nesting,
+    types: tuple[str, ...] = REQUESTS,
+) -> tuple[dict[str, Any], bytes]:
     """Read one whole message from ``sock``.
 
     Args:
@@ -94,16 +100,18 @@ def read_message(sock: socket.socket, *, max_header_bytes: int, max_message_byte
         if header_bytes > max_header_bytes:
             raise ProtocolError(f"header of {header_bytes} bytes: the limit is {max_header_bytes}")
         if PREFIX.size + header_bytes + payload_bytes > max_message_bytes:
-            raise ProtocolError(f"message of {PREFIX.size + header_bytes + payload_bytes} bytes: "
-                                f"the limit is {max_message_bytes}")
+            raise ProtocolError(
+                f"message of {PREFIX.size + header_bytes + payload_bytes} bytes: the limit is {max_message_bytes}"
+            )
         header = parse_header(receiver.exact(header_bytes), types, max_depth=max_depth)
         return header, receiver.exact(payload_bytes)
     finally:
         receiver.restore()
 
 
-def parse_header(data: bytes, types: tuple[str, ...] = REQUESTS, *,
-                 max_depth: int = DEFAULT_LIMITS.max_nesting) -> dict[str, Any]:
+def parse_header(
+    data: bytes, types: tuple[str, ...] = REQUESTS, *, max_depth: int = DEFAULT_LIMITS.max_nesting
+) -> dict[str, Any]:
     """A header's JSON object, whose "type" is one of ``types``.
 
     Its depth is checked before it is parsed (a header nested 100,000 deep is 200 KB), and
@@ -146,8 +154,9 @@ class _Receiver:
             if self.deadline is not None:
                 left = self.deadline - time.monotonic()
                 if left <= 0:
-                    raise ProtocolError(f"timed out: the message was not whole within {self.timeout_s:g} s "
-                                        f"({self.got} bytes came)")
+                    raise ProtocolError(
+                        f"timed out: the message was not whole within {self.timeout_s:g} s ({self.got} bytes came)"
+                    )
                 self.sock.settimeout(left)
             try:
                 chunk = self.sock.recv(min(n - got, 1 << 20))
@@ -210,26 +219,40 @@ def parse_frame(header: dict[str, Any], payload: bytes) -> FrameRequest:
     shape = None
     if encoding == "raw":
         shape = header.get("shape")
-        if (not isinstance(shape, list) or len(shape) not in (2, 3)
-                or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in shape)
-                or (len(shape) == 3 and shape[2] != 3)):
+        if (
+            not isinstance(shape, list)
+            or len(shape) not in (2, 3)
+            or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in shape)
+            or (len(shape) == 3 and shape[2] != 3)
+        ):
             raise ProtocolError(f"shape: must be [h, w] or [h, w, 3] positive integers, got {describe(shape)}")
         shape = tuple(shape)
         expected = math.prod(shape)
         for name, size in zip(("left_bytes", "right_bytes"), sizes):
             if size not in (0, expected):
-                raise ProtocolError(f"{name}: {size} bytes for a raw image of shape {list(shape)} "
-                                    f"({expected} bytes, or 0 for a missing image)")
-    return FrameRequest(frame=frame, t_s=float(t_s), encoding=encoding, shape=shape,
-                        left=payload[:sizes[0]], right=payload[sizes[0]:],
-                        legs_rows=_rows(header.get("odometry", []), 3, "odometry"),
-                        imu_rows=_rows(header.get("imu", []), 7, "imu"))
+                raise ProtocolError(
+                    f"{name}: {size} bytes for a raw image of shape {list(shape)} "
+                    f"({expected} bytes, or 0 for a missing image)"
+                )
+    return FrameRequest(
+        frame=frame,
+        t_s=float(t_s),
+        encoding=encoding,
+        shape=shape,
+        left=payload[: sizes[0]],
+        right=payload[sizes[0] :],
+        legs_rows=_rows(header.get("odometry", []), 3, "odometry"),
+        imu_rows=_rows(header.get("imu", []), 7, "imu"),
+    )
 
 
 def _rows(value: Any, width: int, name: str) -> np.ndarray:
     if not isinstance(value, list) or not all(
-            isinstance(row, list) and len(row) == width
-            and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in row) for row in value):
+        isinstance(row, list)
+        and len(row) == width
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in row)
+        for row in value
+    ):
         raise ProtocolError(f"{name}: must be a list of rows of {width} numbers")
     try:
         rows = np.array(value, dtype=np.float64).reshape(-1, width)
@@ -255,18 +278,34 @@ def decode_pair(request: FrameRequest, size: tuple[int, int]) -> StereoPair | Fr
         except FrameError as exc:  # without its traceback: its frames hold the decoded arrays
             return exc.with_traceback(None)
     if images[0].shape != images[1].shape:
-        return FrameError(f"request frame {request.frame}", f"right image has shape {images[1].shape}, "
-                          f"left {images[0].shape}")
+        return FrameError(
+            f"request frame {request.frame}", f"right image has shape {images[1].shape}, left {images[0].shape}"
+        )
     return StereoPair(frame=request.frame, t_s=request.t_s, left=images[0], right=images[1])
 
 
-def frame_message(frame: int, t_s: float, left: bytes, right: bytes, *, encoding: str = "png",
-                  shape: tuple[int, ...] | None = None, legs_rows=(), imu_rows=()) -> bytes:
+def frame_message(
+    frame: int,
+    t_s: float,
+    left: bytes,
+    right: bytes,
+    *,
+    encoding: str = "png",
+    shape: tuple[int, ...] | None = None,
+    legs_rows=(),
+    imu_rows=(),
+) -> bytes:
     """A frame request's bytes (the client's side of :func:`parse_frame`)."""
-    header = {"type": "frame", "frame": int(frame), "t_s": float(t_s), "encoding": encoding,
-              "left_bytes": len(left), "right_bytes": len(right),
-              "odometry": np.asarray(legs_rows, dtype=np.float64).reshape(-1, 3).tolist(),
-              "imu": np.asarray(imu_rows, dtype=np.float64).reshape(-1, 7).tolist()}
+    header = {
+        "type": "frame",
+        "frame": int(frame),
+        "t_s": float(t_s),
+        "encoding": encoding,
+        "left_bytes": len(left),
+        "right_bytes": len(right),
+        "odometry": np.asarray(legs_rows, dtype=np.float64).reshape(-1, 3).tolist(),
+        "imu": np.asarray(imu_rows, dtype=np.float64).reshape(-1, 7).tolist(),
+    }
     if shape is not None:
         header["shape"] = [int(v) for v in shape]
     return encode(header, left + right)

@@ -26,8 +26,13 @@ MAP_MIN_SPAN_M = 1.0  # and at least this much on each axis
 VOXEL_M = 0.005
 OUTLIER_NEIGHBOURS = 20
 OUTLIER_STD_RATIO = 2.0
-BANNER = {Zone.CLEAR.value: (60, 160, 60), Zone.STOP.value: (0, 190, 255), Zone.DANGER.value: (0, 90, 255),
-          Zone.BLIND.value: (40, 40, 220), Zone.UNKNOWN.value: (128, 128, 128)}  # BGR
+BANNER = {
+    Zone.CLEAR.value: (60, 160, 60),
+    Zone.STOP.value: (0, 190, 255),
+    Zone.DANGER.value: (0, 90, 255),
+    Zone.BLIND.value: (40, 40, 220),
+    Zone.UNKNOWN.value: (128, 128, 128),
+}  # BGR
 
 
 @dataclass(slots=True)
@@ -55,13 +60,20 @@ class MappedRock:
 
     def to_dict(self) -> dict[str, Any]:
         """The rock as map.json writes it."""
-        return {"id": self.id, "center_m": list(self.center_m), "size_m": list(self.size_m),
-                "height_m": self.height_m, "obb": self.obb, "points": self.points,
-                "nearest_seen_m": self.nearest_seen_m}
+        return {
+            "id": self.id,
+            "center_m": list(self.center_m),
+            "size_m": list(self.size_m),
+            "height_m": self.height_m,
+            "obb": self.obb,
+            "points": self.points,
+            "nearest_seen_m": self.nearest_seen_m,
+        }
 
 
-def fuse_rock(rock_id: int, evidence: RockPoints, *, front_m: np.ndarray, width_m: float
-              ) -> tuple[MappedRock, np.ndarray] | None:
+def fuse_rock(
+    rock_id: int, evidence: RockPoints, *, front_m: np.ndarray, width_m: float
+) -> tuple[MappedRock, np.ndarray] | None:
     """Fuse a rock's points (voxel down-sampling, statistical outlier removal) and measure it.
 
     The camera sees a rock's front and sides only; its hidden length is taken as its larger
@@ -91,8 +103,11 @@ def fuse_rock(rock_id: int, evidence: RockPoints, *, front_m: np.ndarray, width_
     kept_heights = np.asarray(cloud.colors)[:, 0]
     try:
         box = cloud.get_oriented_bounding_box()
-        obb = {"center_m": np.asarray(box.center).tolist(), "R": np.asarray(box.R).tolist(),
-               "extent_m": np.asarray(box.extent).tolist()}
+        obb = {
+            "center_m": np.asarray(box.center).tolist(),
+            "R": np.asarray(box.R).tolist(),
+            "extent_m": np.asarray(box.extent).tolist(),
+        }
     except RuntimeError:  # degenerate (flat) point set
         obb = {}
     view = np.mean([kept.mean(axis=0)[:2] - v[:2] for v in evidence.viewpoints], axis=0)
@@ -108,8 +123,15 @@ def fuse_rock(rock_id: int, evidence: RockPoints, *, front_m: np.ndarray, width_
     ground_z = float(np.median(kept[:, 2] - kept_heights))
     center = (float(xy[0]), float(xy[1]), ground_z + height / 2.0)
     length = max(width, height, float(np.percentile(along_coords, 98) - front))
-    return MappedRock(id=rock_id, center_m=center, size_m=(width, length, height), height_m=height, obb=obb,
-                      points=int(kept.shape[0]), nearest_seen_m=evidence.nearest_m), kept
+    return MappedRock(
+        id=rock_id,
+        center_m=center,
+        size_m=(width, length, height),
+        height_m=height,
+        obb=obb,
+        points=int(kept.shape[0]),
+        nearest_seen_m=evidence.nearest_m,
+    ), kept
 
 
 class H264Writer:
@@ -158,8 +180,9 @@ class H264Writer:
         self.close()
 
 
-def reconstruct(clip_path, out: Path, config: Config, *, progress=None, calibration: Path | None = None,
-                rerun: Path | None = None) -> dict[str, Any]:
+def reconstruct(
+    clip_path, out: Path, config: Config, *, progress=None, calibration: Path | None = None, rerun: Path | None = None
+) -> dict[str, Any]:
     """Run the clip (or bag), fuse the rocks, write the map, pictures and video; return map.json's data.
 
     Args:
@@ -213,8 +236,9 @@ def _reconstruct(clip, out: Path, config: Config, *, progress, rerun: Path | Non
     for rock_id, track in believed.items():
         if rock_id not in evidence:
             continue
-        fused = fuse_rock(rock_id, evidence[rock_id], front_m=np.array(track.position_m),
-                          width_m=evidence[rock_id].width_m)
+        fused = fuse_rock(
+            rock_id, evidence[rock_id], front_m=np.array(track.position_m), width_m=evidence[rock_id].width_m
+        )
         if fused is not None:
             rocks.append(fused[0])
             clouds.append((rock_id, fused[1]))
@@ -222,9 +246,17 @@ def _reconstruct(clip, out: Path, config: Config, *, progress, rerun: Path | Non
     if log is not None:
         log.log_map([r.to_dict() for r in rocks], clouds)
         log.close()
-    data = {"format": "opal-map/1", "clip": str(clip.path), "clip_name": clip.info.name, "frames": summary.frames,
-            "rocks": [r.to_dict() for r in rocks], "trajectory": trajectory,
-            "tracks": final.to_dict()["tracks"], "zones": list(summary.zones), "codes": summary.codes}
+    data = {
+        "format": "opal-map/1",
+        "clip": str(clip.path),
+        "clip_name": clip.info.name,
+        "frames": summary.frames,
+        "rocks": [r.to_dict() for r in rocks],
+        "trajectory": trajectory,
+        "tracks": final.to_dict()["tracks"],
+        "zones": list(summary.zones),
+        "codes": summary.codes,
+    }
     (out / "map.json").write_text(json.dumps(data, indent=1))
     draw_map(out / "map.png", data, config)
     return data
@@ -233,8 +265,10 @@ def _reconstruct(clip, out: Path, config: Config, *, progress, rerun: Path | Non
 def write_ply(path: Path, clouds: list[tuple[int, np.ndarray]]) -> None:
     """All rocks' fused points, one colour a rock."""
     if not clouds:  # open3d refuses to write an empty cloud: a valid PLY with no vertex
-        path.write_text("ply\nformat ascii 1.0\ncomment opal reconstruct: no confirmed rock\nelement vertex 0\n"
-                        "property double x\nproperty double y\nproperty double z\nend_header\n")
+        path.write_text(
+            "ply\nformat ascii 1.0\ncomment opal reconstruct: no confirmed rock\nelement vertex 0\n"
+            "property double x\nproperty double y\nproperty double z\nend_header\n"
+        )
         return
     import open3d as o3d
 
@@ -242,7 +276,9 @@ def write_ply(path: Path, clouds: list[tuple[int, np.ndarray]]) -> None:
     if clouds:
         points = np.concatenate([c for _, c in clouds])
         palette = np.array([[0.9, 0.3, 0.2], [0.2, 0.6, 0.9], [0.3, 0.8, 0.3], [0.9, 0.7, 0.1], [0.7, 0.3, 0.8]])
-        colours = np.concatenate([np.tile(palette[i % len(palette)], (c.shape[0], 1)) for i, (_, c) in enumerate(clouds)])
+        colours = np.concatenate(
+            [np.tile(palette[i % len(palette)], (c.shape[0], 1)) for i, (_, c) in enumerate(clouds)]
+        )
         cloud.points = o3d.utility.Vector3dVector(points)
         cloud.colors = o3d.utility.Vector3dVector(colours)
     o3d.io.write_point_cloud(str(path), cloud)
@@ -255,8 +291,16 @@ def annotate(pair, report: FrameReport, size: tuple[int, int]) -> np.ndarray:
     w, h = size
     if isinstance(pair, FrameError) or pair is None:
         image = np.zeros((h, w, 3), np.uint8)
-        cv2.putText(image, f"frame {report.frame}: {report.message[:60]}", (10, h // 2),
-                    cv2.FONT_HERSHEY_SIMPLEX, 0.45, (200, 200, 200), 1, cv2.LINE_AA)
+        cv2.putText(
+            image,
+            f"frame {report.frame}: {report.message[:60]}",
+            (10, h // 2),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.45,
+            (200, 200, 200),
+            1,
+            cv2.LINE_AA,
+        )
     else:
         image = pair.left if pair.left.ndim == 3 else cv2.cvtColor(pair.left, cv2.COLOR_GRAY2BGR)
         image = image.copy()
@@ -274,8 +318,7 @@ def annotate(pair, report: FrameReport, size: tuple[int, int]) -> np.ndarray:
     text = f"frame {report.frame}  {zone.upper()}"
     if closest:
         seen = "in view" if closest.in_view else "from memory"
-        text += (f"  closest #{closest.track_id} {closest.distance_m:.2f} +- "
-                 f"{closest.distance_sigma_m:.2f} m ({seen})")
+        text += f"  closest #{closest.track_id} {closest.distance_m:.2f} +- {closest.distance_sigma_m:.2f} m ({seen})"
     if report.code:
         text += f"  code {report.code}"
     cv2.putText(image, text, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
@@ -300,8 +343,12 @@ def draw_map(path: Path, data: dict[str, Any], config: Config) -> dict[str, Any]
     ax.plot(trajectory[:, 1], trajectory[:, 0], "-", color="0.3", lw=1.5, label="rover path")
     ax.plot(trajectory[0, 1], trajectory[0, 0], "o", color="0.3", ms=5, label="start")
     end_x, end_y, end_yaw = trajectory[-1]
-    ax.annotate("", xy=(end_y + 0.15 * math.sin(end_yaw), end_x + 0.15 * math.cos(end_yaw)), xytext=(end_y, end_x),
-                arrowprops={"arrowstyle": "->", "color": "black", "lw": 1.5})
+    ax.annotate(
+        "",
+        xy=(end_y + 0.15 * math.sin(end_yaw), end_x + 0.15 * math.cos(end_yaw)),
+        xytext=(end_y, end_x),
+        arrowprops={"arrowstyle": "->", "color": "black", "lw": 1.5},
+    )
     half = config.zones.corridor_half_width_m
     x, y, yaw = trajectory[-1]
     forward, left = np.array([math.cos(yaw), math.sin(yaw)]), np.array([-math.sin(yaw), math.cos(yaw)])
@@ -309,9 +356,11 @@ def draw_map(path: Path, data: dict[str, Any], config: Config) -> dict[str, Any]
         a = np.array([x, y]) + sign * half * left
         b = a + 1.5 * forward
         ax.plot([a[1], b[1]], [a[0], b[0]], "--", color="tab:blue", lw=0.8, label="corridor" if sign < 0 else None)
-    for name, distance, colour in (("blind", config.zones.blind_m, "tab:red"),
-                                   ("danger", config.zones.danger_m, "tab:orange"),
-                                   ("stop", config.zones.stop_m, "goldenrod")):
+    for name, distance, colour in (
+        ("blind", config.zones.blind_m, "tab:red"),
+        ("danger", config.zones.danger_m, "tab:orange"),
+        ("stop", config.zones.stop_m, "goldenrod"),
+    ):
         centre = np.array([x, y]) + distance * forward
         a, b = centre - half * left, centre + half * left
         ax.plot([a[1], b[1]], [a[0], b[0]], "-", color=colour, lw=1.2, label=f"{name} line")
@@ -321,11 +370,18 @@ def draw_map(path: Path, data: dict[str, Any], config: Config) -> dict[str, Any]
     for track in heights:
         rock = by_id.get(track["id"])
         height = rock["height_m"] if rock else 0.05
-        px, py = (rock["center_m"][:2] if rock else track["position_m"][:2])
+        px, py = rock["center_m"][:2] if rock else track["position_m"][:2]
         sx, sy = track["sigma_m"][:2]
         colour = cmap(min(height / 0.35, 1.0))
-        ax.add_patch(Ellipse((py, px), width=4 * sy + (rock["size_m"][0] if rock else 0.05),
-                             height=4 * sx + (rock["size_m"][1] if rock else 0.05), color=colour, alpha=0.6))
+        ax.add_patch(
+            Ellipse(
+                (py, px),
+                width=4 * sy + (rock["size_m"][0] if rock else 0.05),
+                height=4 * sx + (rock["size_m"][1] if rock else 0.05),
+                color=colour,
+                alpha=0.6,
+            )
+        )
         ax.annotate(f"#{track['id']} {100 * height:.0f} cm", (py, px), fontsize=7, ha="center")
     sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, 0.35))
     fig.colorbar(sm, ax=ax, shrink=0.7, label="rock height (m)")
@@ -333,9 +389,14 @@ def draw_map(path: Path, data: dict[str, Any], config: Config) -> dict[str, Any]
     ax.set_ylabel("world x (m, forward at start)")
     # limits round everything drawn (at least MAP_MIN_SPAN_M a side), equal metres on both axes: the
     # shorter side grows to fill the figure instead of a straight walk shrinking into a strip
-    drawn = np.vstack([trajectory[:, :2]] + [np.array(line.get_xydata())[:, ::-1] for line in ax.get_lines()]
-                      + [np.array([[*p.center[::-1]]]) + np.array([[-1, -1], [1, 1]]) * [p.height / 2, p.width / 2]
-                         for p in ax.patches])
+    drawn = np.vstack(
+        [trajectory[:, :2]]
+        + [np.array(line.get_xydata())[:, ::-1] for line in ax.get_lines()]
+        + [
+            np.array([[*p.center[::-1]]]) + np.array([[-1, -1], [1, 1]]) * [p.height / 2, p.width / 2]
+            for p in ax.patches
+        ]
+    )
     lo, hi = drawn.min(axis=0) - MAP_MARGIN_M, drawn.max(axis=0) + MAP_MARGIN_M
     middle, half = (lo + hi) / 2, np.maximum((hi - lo) / 2, MAP_MIN_SPAN_M / 2)
     ax.dataLim.set_points(np.array([middle[::-1] - half[::-1], middle[::-1] + half[::-1]]))
@@ -343,16 +404,23 @@ def draw_map(path: Path, data: dict[str, Any], config: Config) -> dict[str, Any]
     ax.autoscale_view(tight=True)
     ax.invert_xaxis()  # left (+y) on the left, as seen from above
     ax.grid(True, lw=0.3)
-    ax.set_title(f"OPAL map: {len(data['rocks'])} rocks, {data['frames']} frames\n"
-                 "ellipses: rock size + 2 sigma; lines: corridor and zones at the last pose", fontsize=9)
+    ax.set_title(
+        f"OPAL map: {len(data['rocks'])} rocks, {data['frames']} frames\n"
+        "ellipses: rock size + 2 sigma; lines: corridor and zones at the last pose",
+        fontsize=9,
+    )
     ax.legend(loc="best", fontsize=7)
     fig.tight_layout()
     fig.savefig(path)
     fig.canvas.draw()
     box, title, canvas = ax.get_window_extent(), ax.title.get_window_extent(), fig.bbox
     (y_left, y_right), (x_lo, x_hi) = ax.get_xlim(), ax.get_ylim()
-    layout = {"world_x_m": (x_lo, x_hi), "world_y_m": (min(y_left, y_right), max(y_left, y_right)),
-              "metres_per_px_x": (x_hi - x_lo) / box.height, "metres_per_px_y": abs(y_left - y_right) / box.width,
-              "title_inside": bool(title.x0 >= canvas.x0 and title.x1 <= canvas.x1 and title.y1 <= canvas.y1)}
+    layout = {
+        "world_x_m": (x_lo, x_hi),
+        "world_y_m": (min(y_left, y_right), max(y_left, y_right)),
+        "metres_per_px_x": (x_hi - x_lo) / box.height,
+        "metres_per_px_y": abs(y_left - y_right) / box.width,
+        "title_inside": bool(title.x0 >= canvas.x0 and title.x1 <= canvas.x1 and title.y1 <= canvas.y1),
+    }
     plt.close(fig)
     return layout

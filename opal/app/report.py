@@ -92,19 +92,52 @@ class FrameReport:
         """The JSON object of the line, keys in the documented order."""
         closest = self.closest
         return {
-            "frame": self.frame, "t_s": self.t_s, "status": self.status, "code": self.code, "message": self.message,
-            "closest": None if closest is None else {
-                "track_id": closest.track_id, "distance_m": closest.distance_m,
-                "distance_sigma_m": closest.distance_sigma_m, "lateral_m": closest.lateral_m,
-                "height_m": closest.height_m, "width_m": closest.width_m, "in_view": closest.in_view},
+            "frame": self.frame,
+            "t_s": self.t_s,
+            "status": self.status,
+            "code": self.code,
+            "message": self.message,
+            "closest": None
+            if closest is None
+            else {
+                "track_id": closest.track_id,
+                "distance_m": closest.distance_m,
+                "distance_sigma_m": closest.distance_sigma_m,
+                "lateral_m": closest.lateral_m,
+                "height_m": closest.height_m,
+                "width_m": closest.width_m,
+                "in_view": closest.in_view,
+            },
             "zone": self.zone,
-            "detections": [{"box_px": list(d.box_px), "distance_m": d.distance_m, "lateral_m": d.lateral_m,
-                            "height_m": d.height_m, "track_id": d.track_id} for d in self.detections],
-            "tracks": [{"id": t.id, "state": t.state, "position_m": list(t.position_m), "sigma_m": list(t.sigma_m),
-                        "hits": t.hits, "misses": t.misses} for t in self.tracks],
-            "pose": {"x_m": self.pose.x_m, "y_m": self.pose.y_m, "yaw_rad": self.pose.yaw_rad,
-                     "x_sigma_m": self.pose.x_sigma_m, "y_sigma_m": self.pose.y_sigma_m,
-                     "yaw_sigma_rad": self.pose.yaw_sigma_rad},
+            "detections": [
+                {
+                    "box_px": list(d.box_px),
+                    "distance_m": d.distance_m,
+                    "lateral_m": d.lateral_m,
+                    "height_m": d.height_m,
+                    "track_id": d.track_id,
+                }
+                for d in self.detections
+            ],
+            "tracks": [
+                {
+                    "id": t.id,
+                    "state": t.state,
+                    "position_m": list(t.position_m),
+                    "sigma_m": list(t.sigma_m),
+                    "hits": t.hits,
+                    "misses": t.misses,
+                }
+                for t in self.tracks
+            ],
+            "pose": {
+                "x_m": self.pose.x_m,
+                "y_m": self.pose.y_m,
+                "yaw_rad": self.pose.yaw_rad,
+                "x_sigma_m": self.pose.x_sigma_m,
+                "y_sigma_m": self.pose.y_sigma_m,
+                "yaw_sigma_rad": self.pose.yaw_sigma_rad,
+            },
             "timing_ms": dict(self.timing_ms),
         }
 
@@ -121,26 +154,64 @@ class FrameReport:
         """
         c = data["closest"]
         return cls(
-            frame=int(data["frame"]), t_s=float(data["t_s"]), status=str(data["status"]), code=int(data["code"]),
+            frame=int(data["frame"]),
+            t_s=float(data["t_s"]),
+            status=str(data["status"]),
+            code=int(data["code"]),
             message=str(data["message"]),
-            closest=None if c is None else ClosestRock(
-                track_id=c["track_id"], distance_m=c["distance_m"], distance_sigma_m=c["distance_sigma_m"],
-                lateral_m=c["lateral_m"], height_m=c["height_m"], width_m=c["width_m"], in_view=bool(c["in_view"])),
+            closest=None
+            if c is None
+            else ClosestRock(
+                track_id=c["track_id"],
+                distance_m=c["distance_m"],
+                distance_sigma_m=c["distance_sigma_m"],
+                lateral_m=c["lateral_m"],
+                height_m=c["height_m"],
+                width_m=c["width_m"],
+                in_view=bool(c["in_view"]),
+            ),
             zone=str(data["zone"]),
-            detections=tuple(ReportedDetection(box_px=tuple(d["box_px"]), distance_m=d["distance_m"],
-                                               lateral_m=d["lateral_m"], height_m=d["height_m"],
-                                               track_id=d["track_id"]) for d in data["detections"]),
-            tracks=tuple(ReportedTrack(id=t["id"], state=str(t["state"]), position_m=tuple(t["position_m"]),
-                                       sigma_m=tuple(t["sigma_m"]), hits=t["hits"], misses=t["misses"])
-                         for t in data["tracks"]),
+            detections=tuple(
+                ReportedDetection(
+                    box_px=tuple(d["box_px"]),
+                    distance_m=d["distance_m"],
+                    lateral_m=d["lateral_m"],
+                    height_m=d["height_m"],
+                    track_id=d["track_id"],
+                )
+                for d in data["detections"]
+            ),
+            tracks=tuple(
+                ReportedTrack(
+                    id=t["id"],
+                    state=str(t["state"]),
+                    position_m=tuple(t["position_m"]),
+                    sigma_m=tuple(t["sigma_m"]),
+                    hits=t["hits"],
+                    misses=t["misses"],
+                )
+                for t in data["tracks"]
+            ),
             pose=ReportedPose(**data["pose"]),
             timing_ms=tuple((str(k), v) for k, v in data["timing_ms"].items()),
         )
 
 
-def make_report(*, frame: int, t_s: float, status: str, code: int, message: str, closest, zone: str,
-                detections: Sequence, track_ids: Sequence[int | None], tracks: Iterable,
-                pose, timing_ms: dict[str, float]) -> FrameReport:
+def make_report(
+    *,
+    frame: int,
+    t_s: float,
+    status: str,
+    code: int,
+    message: str,
+    closest,
+    zone: str,
+    detections: Sequence,
+    track_ids: Sequence[int | None],
+    tracks: Iterable,
+    pose,
+    timing_ms: dict[str, float],
+) -> FrameReport:
     """A frame's report from the runtime's objects, rounded as the line carries them.
 
     Args:
@@ -150,20 +221,44 @@ def make_report(*, frame: int, t_s: float, status: str, code: int, message: str,
         pose: The frame's :class:`tracking.models.Pose`.
     """
     return FrameReport(
-        frame=frame, t_s=t_s, status=status, code=code, message=message,
-        closest=None if closest is None else ClosestRock(
-            track_id=closest.track_id or None, distance_m=round(closest.distance_m, 4),
-            distance_sigma_m=round(closest.distance_sigma_m, 4), lateral_m=round(closest.lateral_m, 4),
-            height_m=round(closest.height_m, 4), width_m=round(closest.width_m, 4), in_view=closest.in_view),
+        frame=frame,
+        t_s=t_s,
+        status=status,
+        code=code,
+        message=message,
+        closest=None
+        if closest is None
+        else ClosestRock(
+            track_id=closest.track_id or None,
+            distance_m=round(closest.distance_m, 4),
+            distance_sigma_m=round(closest.distance_sigma_m, 4),
+            lateral_m=round(closest.lateral_m, 4),
+            height_m=round(closest.height_m, 4),
+            width_m=round(closest.width_m, 4),
+            in_view=closest.in_view,
+        ),
         zone=zone,
-        detections=tuple(ReportedDetection(box_px=tuple(d.box_px), distance_m=round(d.distance_m, 4),
-                                           lateral_m=round(d.lateral_m, 4), height_m=round(d.height_m, 4),
-                                           track_id=track_id)
-                         for d, track_id in zip(detections, track_ids)),
-        tracks=tuple(ReportedTrack(id=t.id, state=t.state.value, position_m=tuple(round(v, 4) for v in t.position_m),
-                                   sigma_m=tuple(round(float(math.sqrt(max(v, 0.0))), 4)
-                                                 for v in np.diag(t.covariance_m2)),
-                                   hits=t.stats.hits, misses=t.misses) for t in tracks),
+        detections=tuple(
+            ReportedDetection(
+                box_px=tuple(d.box_px),
+                distance_m=round(d.distance_m, 4),
+                lateral_m=round(d.lateral_m, 4),
+                height_m=round(d.height_m, 4),
+                track_id=track_id,
+            )
+            for d, track_id in zip(detections, track_ids)
+        ),
+        tracks=tuple(
+            ReportedTrack(
+                id=t.id,
+                state=t.state.value,
+                position_m=tuple(round(v, 4) for v in t.position_m),
+                sigma_m=tuple(round(float(math.sqrt(max(v, 0.0))), 4) for v in np.diag(t.covariance_m2)),
+                hits=t.stats.hits,
+                misses=t.misses,
+            )
+            for t in tracks
+        ),
         pose=pose_report(pose),
         timing_ms=tuple(timing_ms.items()),
     )
@@ -172,11 +267,14 @@ def make_report(*, frame: int, t_s: float, status: str, code: int, message: str,
 def pose_report(pose) -> ReportedPose:
     """The report's pose: world position and heading, and their sigmas (the world: the first frame)."""
     T, cov = pose.T_world_rover, pose.position_covariance_m2
-    return ReportedPose(x_m=round(float(T[0, 3]), 4), y_m=round(float(T[1, 3]), 4),
-                        yaw_rad=round(float(math.atan2(T[1, 0], T[0, 0])), 5),
-                        x_sigma_m=round(math.sqrt(max(float(cov[0, 0]), 0.0)), 4),
-                        y_sigma_m=round(math.sqrt(max(float(cov[1, 1]), 0.0)), 4),
-                        yaw_sigma_rad=round(math.sqrt(pose.yaw_variance_rad2), 5))
+    return ReportedPose(
+        x_m=round(float(T[0, 3]), 4),
+        y_m=round(float(T[1, 3]), 4),
+        yaw_rad=round(float(math.atan2(T[1, 0], T[0, 0])), 5),
+        x_sigma_m=round(math.sqrt(max(float(cov[0, 0]), 0.0)), 4),
+        y_sigma_m=round(math.sqrt(max(float(cov[1, 1]), 0.0)), 4),
+        yaw_sigma_rad=round(math.sqrt(pose.yaw_variance_rad2), 5),
+    )
 
 
 def report_file(path: str | Path) -> Path:

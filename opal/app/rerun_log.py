@@ -35,8 +35,18 @@ from opal.status import FrameError, InputError
 
 ZONE_LEVELS = {zone.value: level for level, zone in enumerate(Zone)}  # clear 0 .. blind 3, unknown 4
 STATE_COLOURS = {"confirmed": (255, 170, 0), "lost": (220, 60, 60), "tentative": (160, 160, 160)}  # RGB
-ENTITIES = ("camera/left", "camera/left/detections", "camera/disparity", "world/rocks", "world/rover",
-            "world/trajectory", "plots/zone", "plots/closest_m", "plots/closest_near_m", "status")
+ENTITIES = (
+    "camera/left",
+    "camera/left/detections",
+    "camera/disparity",
+    "world/rocks",
+    "world/rover",
+    "world/trajectory",
+    "plots/zone",
+    "plots/closest_m",
+    "plots/closest_near_m",
+    "status",
+)
 JPEG_QUALITY = 90  # pictures to look at: a tenth of the raw size, no visible loss
 
 
@@ -53,7 +63,9 @@ class RerunLog:
         try:
             import rerun as rr
         except ImportError:
-            raise InputError(path, "writing a Rerun recording needs rerun-sdk: pip install 'opal-rover[rerun]'") from None
+            raise InputError(
+                path, "writing a Rerun recording needs rerun-sdk: pip install 'opal-rover[rerun]'"
+            ) from None
         self.rr = rr
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -73,19 +85,31 @@ class RerunLog:
             left = pair.left if pair.left.ndim == 2 else cv2.cvtColor(pair.left, cv2.COLOR_BGR2RGB)
             rec.log("camera/left", rr.Image(left).compress(jpeg_quality=JPEG_QUALITY))
         detections = report.detections
-        rec.log("camera/left/detections", rr.Boxes2D(
-            array=np.array([d.box_px for d in detections], np.float32).reshape(-1, 4),
-            array_format=rr.Box2DFormat.XYXY,
-            labels=[(f"#{d.track_id} " if d.track_id else "") + f"{d.distance_m:.2f} m" for d in detections]))
+        rec.log(
+            "camera/left/detections",
+            rr.Boxes2D(
+                array=np.array([d.box_px for d in detections], np.float32).reshape(-1, 4),
+                array_format=rr.Box2DFormat.XYXY,
+                labels=[(f"#{d.track_id} " if d.track_id else "") + f"{d.distance_m:.2f} m" for d in detections],
+            ),
+        )
         if result is not None and result.disparity is not None:
-            rec.log("camera/disparity", rr.Image(self._coloured(result.disparity.disparity_px))
-                    .compress(jpeg_quality=JPEG_QUALITY))
+            rec.log(
+                "camera/disparity",
+                rr.Image(self._coloured(result.disparity.disparity_px)).compress(jpeg_quality=JPEG_QUALITY),
+            )
         tracks = report.tracks
-        rec.log("world/rocks", rr.Ellipsoids3D(
-            centers=np.array([t.position_m for t in tracks], np.float32).reshape(-1, 3),
-            half_sizes=np.array([[max(2 * s, 0.005) for s in t.sigma_m] for t in tracks], np.float32).reshape(-1, 3),
-            colors=[STATE_COLOURS.get(t.state, (160, 160, 160)) for t in tracks],
-            labels=[f"#{t.id} {t.state}" for t in tracks]))
+        rec.log(
+            "world/rocks",
+            rr.Ellipsoids3D(
+                centers=np.array([t.position_m for t in tracks], np.float32).reshape(-1, 3),
+                half_sizes=np.array([[max(2 * s, 0.005) for s in t.sigma_m] for t in tracks], np.float32).reshape(
+                    -1, 3
+                ),
+                colors=[STATE_COLOURS.get(t.state, (160, 160, 160)) for t in tracks],
+                labels=[f"#{t.id} {t.state}" for t in tracks],
+            ),
+        )
         T = frame_pose.pose.T_world_rover
         rec.log("world/rover", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
         self.trajectory.append([float(v) for v in T[:3, 3]])
@@ -96,19 +120,35 @@ class RerunLog:
             rec.log("plots/closest_m", rr.Scalars([closest.distance_m]))
             rec.log("plots/closest_near_m", rr.Scalars([closest.distance_m - 2 * closest.distance_sigma_m]))
         level = {"ok": "INFO", "degraded": "WARN"}.get(report.status, "ERROR")
-        rec.log("status", rr.TextLog(f"frame {report.frame}: code {report.code} {report.status}"
-                                     + (f": {report.message}" if report.message else ""), level=level))
+        rec.log(
+            "status",
+            rr.TextLog(
+                f"frame {report.frame}: code {report.code} {report.status}"
+                + (f": {report.message}" if report.message else ""),
+                level=level,
+            ),
+        )
 
     def log_map(self, rocks: list[dict[str, Any]], clouds: list[tuple[int, np.ndarray]]) -> None:
         """Log the reconstructed map (static): each rock's box and its fused points."""
         rr = self.rr
-        self.rec.log("world/map", rr.Boxes3D(
-            centers=np.array([r["center_m"] for r in rocks], np.float32).reshape(-1, 3),
-            sizes=np.array([[r["size_m"][1], r["size_m"][0], r["size_m"][2]] for r in rocks], np.float32).reshape(-1, 3),
-            labels=[f"#{r['id']} {100 * r['height_m']:.0f} cm" for r in rocks]), static=True)
+        self.rec.log(
+            "world/map",
+            rr.Boxes3D(
+                centers=np.array([r["center_m"] for r in rocks], np.float32).reshape(-1, 3),
+                sizes=np.array([[r["size_m"][1], r["size_m"][0], r["size_m"][2]] for r in rocks], np.float32).reshape(
+                    -1, 3
+                ),
+                labels=[f"#{r['id']} {100 * r['height_m']:.0f} cm" for r in rocks],
+            ),
+            static=True,
+        )
         if clouds:
-            self.rec.log("world/map/points", rr.Points3D(np.concatenate([c for _, c in clouds]).astype(np.float32),
-                                                        radii=0.002), static=True)
+            self.rec.log(
+                "world/map/points",
+                rr.Points3D(np.concatenate([c for _, c in clouds]).astype(np.float32), radii=0.002),
+                static=True,
+            )
 
     def _coloured(self, disparity_px: np.ndarray) -> np.ndarray:
         """(H, W, 3) uint8 RGB: the disparity on the turbo scale up to the search range, invalid black."""

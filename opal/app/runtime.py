@@ -63,8 +63,9 @@ class Runtime:
         self.state = RuntimeState()
         self.camera_x_m = float(calibration.mount.x_m)
 
-    def process(self, frame: int, t_s: float, pair: StereoPair | FrameError, frame_pose: FramePose
-                ) -> tuple[FrameReport, DetectionResult | None]:
+    def process(
+        self, frame: int, t_s: float, pair: StereoPair | FrameError, frame_pose: FramePose
+    ) -> tuple[FrameReport, DetectionResult | None]:
         """Detect, track, map and report one frame. Never raises for a bad frame."""
         start = time.perf_counter()
         result = None
@@ -86,8 +87,10 @@ class Runtime:
         bound = self.config.odometry.max_heading_sigma_rad
         if frame_pose.heading_sigma_rad > bound and code is StatusCode.OK:
             code = StatusCode.POSE_UNCERTAIN
-            message = (f"heading sigma {math.degrees(frame_pose.heading_sigma_rad):.1f} deg over its bound "
-                       f"{math.degrees(bound):.1f} deg: the pose is uncertain, margins widened")
+            message = (
+                f"heading sigma {math.degrees(frame_pose.heading_sigma_rad):.1f} deg over its bound "
+                f"{math.degrees(bound):.1f} deg: the pose is uncertain, margins widened"
+            )
         state = self.state
         state.last_frame = frame
         state.usable_frames += usable
@@ -100,10 +103,20 @@ class Runtime:
         state.zone = zone.value
         timings = {name: round(getattr(result.timings_ms, name), 2) for name in STAGES} if result else {}
         timings["total"] = round(1000.0 * (time.perf_counter() - start), 2)
-        report = make_report(frame=frame, t_s=t_s, status=status_word(code), code=int(code), message=message,
-                             closest=closest, zone=zone.value, detections=detections,
-                             track_ids=track_ids, tracks=self.tracker.tracks if self.tracking else (), pose=pose,
-                             timing_ms=timings)
+        report = make_report(
+            frame=frame,
+            t_s=t_s,
+            status=status_word(code),
+            code=int(code),
+            message=message,
+            closest=closest,
+            zone=zone.value,
+            detections=detections,
+            track_ids=track_ids,
+            tracks=self.tracker.tracks if self.tracking else (),
+            pose=pose,
+            timing_ms=timings,
+        )
         return report, result
 
     def save(self, path, **extra: Any) -> None:
@@ -126,13 +139,19 @@ class Runtime:
         from opal.status import InputError
 
         limits = self.config.limits
-        data = read_json(path, max_bytes=limits.max_checkpoint_bytes, max_depth=limits.max_nesting,
-                         max_elements=limits.max_json_elements, limit="limits.max_checkpoint_bytes")
+        data = read_json(
+            path,
+            max_bytes=limits.max_checkpoint_bytes,
+            max_depth=limits.max_nesting,
+            max_elements=limits.max_json_elements,
+            limit="limits.max_checkpoint_bytes",
+        )
         tracker = Tracker(self.tracker.config, self.tracker.sensor)
         try:
             extra = dict(restore_checkpoint(data, tracker))
-            state = RuntimeState(**{f.name: _state_field(f.name, extra.pop(f.name), f.default)
-                                    for f in dataclasses.fields(RuntimeState)})
+            state = RuntimeState(
+                **{f.name: _state_field(f.name, extra.pop(f.name), f.default) for f in dataclasses.fields(RuntimeState)}
+            )
         except KeyError as exc:
             raise InputError(path, f"not a whole checkpoint: it lacks the loop's {exc.args[0]}") from None
         except ValueError as exc:
@@ -158,11 +177,23 @@ def _detections_as_rocks(detections, pose: Pose) -> tuple:
     from mapping.rockmap import MapRock
 
     R, t = pose.T_world_rover[:3, :3], pose.T_world_rover[:3, 3]
-    return tuple(MapRock(id=0, state="detected", position_m=R @ d.position_rover_m + t,
-                         covariance_m2=R @ d.covariance_rover_m2 @ R.T, width_m=d.width_m, height_m=d.height_m,
-                         first_seen_t_s=0.0, last_seen_t_s=0.0, hits=1, misses=0, in_view=True,
-                         doubt=PoseDoubt.of(pose))
-                 for d in detections)
+    return tuple(
+        MapRock(
+            id=0,
+            state="detected",
+            position_m=R @ d.position_rover_m + t,
+            covariance_m2=R @ d.covariance_rover_m2 @ R.T,
+            width_m=d.width_m,
+            height_m=d.height_m,
+            first_seen_t_s=0.0,
+            last_seen_t_s=0.0,
+            hits=1,
+            misses=0,
+            in_view=True,
+            doubt=PoseDoubt.of(pose),
+        )
+        for d in detections
+    )
 
 
 def pose_unknown(note: str = NO_ODOMETRY) -> FramePose:
@@ -211,9 +242,12 @@ def open_odometry(clip, config: Config, *, log_offset_s: float = 0.0):
             raise InputError(clip.source_of(name), f"has {log_t.size} rows: at least two are needed")
         start, end = float(log_t[0]) + log_offset_s, float(log_t[-1]) + log_offset_s
         if start > last or end + config.odometry.max_gap_s < first:
-            raise InputError(clip.source_of(name), f"covers {start:.2f}-{end:.2f} s{offset}, none of the clip's "
-                             f"frames at {first:.2f}-{last:.2f} s: is its clock offset from the camera's "
-                             "(opal run --log-offset-s)?")
+            raise InputError(
+                clip.source_of(name),
+                f"covers {start:.2f}-{end:.2f} s{offset}, none of the clip's "
+                f"frames at {first:.2f}-{last:.2f} s: is its clock offset from the camera's "
+                "(opal run --log-offset-s)?",
+            )
     return Odometry.from_logs(legs, imu, config.odometry, t_world_s=first, log_offset_s=log_offset_s)
 
 
@@ -233,19 +267,36 @@ def resume_from(runtime: Runtime, state_path, clip) -> None:
     try:
         extra = runtime.load(state_path)
     except InputError as exc:
-        raise InputError(state_path, f"cannot resume from this checkpoint ({exc.problem}); "
-                                     "move it away or run without --resume") from None
+        raise InputError(
+            state_path, f"cannot resume from this checkpoint ({exc.problem}); move it away or run without --resume"
+        ) from None
     recorded, this = extra.get("clip"), clip_record(clip)
     if recorded != this:
-        whose = (f"the checkpoint of clip {recorded.get('name')!r} ({recorded.get('identity')})"
-                 if isinstance(recorded, dict) else "a checkpoint that records no clip")
-        raise InputError(state_path, f"is {whose}, not of {this['name']!r} ({this['identity']}): "
-                                     "run without --resume, or give this clip's checkpoint with --state")
+        whose = (
+            f"the checkpoint of clip {recorded.get('name')!r} ({recorded.get('identity')})"
+            if isinstance(recorded, dict)
+            else "a checkpoint that records no clip"
+        )
+        raise InputError(
+            state_path,
+            f"is {whose}, not of {this['name']!r} ({this['identity']}): "
+            "run without --resume, or give this clip's checkpoint with --state",
+        )
 
 
-def run_clip(clip_path, config: Config, report_path, *, resume: bool = False, state_path=None,
-             progress=None, on_frame=None, tracking: bool = True, calibration=None,
-             log_offset_s: float = 0.0) -> RunSummary:
+def run_clip(
+    clip_path,
+    config: Config,
+    report_path,
+    *,
+    resume: bool = False,
+    state_path=None,
+    progress=None,
+    on_frame=None,
+    tracking: bool = True,
+    calibration=None,
+    log_offset_s: float = 0.0,
+) -> RunSummary:
     """Stream a clip (or a ROS bag) through the runtime, a report line per frame, checkpointing the memory.
 
     Args:
@@ -302,8 +353,14 @@ def run_clip(clip_path, config: Config, report_path, *, resume: bool = False, st
                     on_frame(report, pair, result, frame_pose)
                 if progress is not None:
                     progress(done, total)
-    return RunSummary(frames=sum(codes.values()), resumed_from=resumed_from, codes=codes,
-                      report_path=str(report_path), zones=tuple(zones), odometry_note=note)
+    return RunSummary(
+        frames=sum(codes.values()),
+        resumed_from=resumed_from,
+        codes=codes,
+        report_path=str(report_path),
+        zones=tuple(zones),
+        odometry_note=note,
+    )
 
 
 MAX_REPORT_LINE_BYTES = 16 * 1024 * 1024  # a report line: 256 tracks at ~130 bytes each are ~35 KB
@@ -334,8 +391,11 @@ def keep_report_until(report_path, last_frame: int, clip_frames: np.ndarray) -> 
     def kept_lines():
         seen: set[int] = set()
         if os.path.lexists(report_path):
-            with open_text(report_path, max_bytes=(len(clip_frames) + 1) * MAX_REPORT_LINE_BYTES,
-                           limit=f"{MAX_REPORT_LINE_BYTES} bytes a line") as handle:
+            with open_text(
+                report_path,
+                max_bytes=(len(clip_frames) + 1) * MAX_REPORT_LINE_BYTES,
+                limit=f"{MAX_REPORT_LINE_BYTES} bytes a line",
+            ) as handle:
                 while True:
                     try:
                         line = handle.readline(MAX_REPORT_LINE_BYTES)
@@ -352,8 +412,11 @@ def keep_report_until(report_path, last_frame: int, clip_frames: np.ndarray) -> 
                         yield line.encode("utf-8")
         if seen != expected:
             missing = sorted(expected - seen)
-            raise InputError(report_path, f"lacks {len(missing)} of the {len(expected)} lines up to the "
-                                          f"checkpoint's frame {last_frame} (the first: frame {missing[0]}); "
-                                          "run without --resume")
+            raise InputError(
+                report_path,
+                f"lacks {len(missing)} of the {len(expected)} lines up to the "
+                f"checkpoint's frame {last_frame} (the first: frame {missing[0]}); "
+                "run without --resume",
+            )
 
     write_atomic(report_path, kept_lines())

@@ -48,9 +48,16 @@ def selftest(config: Config, clip: Path | None = None, *, workdir: Path, progres
         from opal.synth.generate import SynthSettings, synthesize_clip
 
         clip = workdir / "selftest-clip"
-        synthesize_clip(SELFTEST_SCENARIO, clip, SynthSettings(frames=12, faults=SELFTEST_FAULTS),
-                        camera=config.camera, synth=config.synth, zones=config.zones,
-                        obstacle_height_m=config.classify.obstacle_height_m, overwrite=True)
+        synthesize_clip(
+            SELFTEST_SCENARIO,
+            clip,
+            SynthSettings(frames=12, faults=SELFTEST_FAULTS),
+            camera=config.camera,
+            synth=config.synth,
+            zones=config.zones,
+            obstacle_height_m=config.classify.obstacle_height_m,
+            overwrite=True,
+        )
     report = workdir / "selftest-run.jsonl"
     run_clip(clip, config, report)
     expected = [json.loads(line) for line in report.read_text(encoding="utf-8").splitlines()]

@@ -75,8 +75,15 @@ class Service:
         reply, keep_open = service.handle(header, payload)
     """
 
-    def __init__(self, calibration: StereoCalibration, config: Config, *, state_path: Path | None,
-                 resume: bool = True, log_offset_s: float = 0.0) -> None:
+    def __init__(
+        self,
+        calibration: StereoCalibration,
+        config: Config,
+        *,
+        state_path: Path | None,
+        resume: bool = True,
+        log_offset_s: float = 0.0,
+    ) -> None:
         self.calibration = calibration
         self.config = config
         self.log_offset_s = log_offset_s  # added to the rows' times: the logs' clock on the camera's
@@ -103,13 +110,17 @@ class Service:
         limits = self.config.limits
         try:
             extra = self.runtime.load(self.state_path)
-            odometry = Odometry(self.config.odometry, OdometryState.from_dict(extra["odometry"]),
-                                log_offset_s=self.log_offset_s)
+            odometry = Odometry(
+                self.config.odometry, OdometryState.from_dict(extra["odometry"]), log_offset_s=self.log_offset_s
+            )
             frames, last_t_s = extra["frames"], extra["last_t_s"]
             if isinstance(frames, bool) or not isinstance(frames, int) or frames < 0:
                 raise ValueError("frames must be a whole number >= 0")
-            if last_t_s is not None and (isinstance(last_t_s, bool) or not isinstance(last_t_s, int | float)
-                                         or not abs(last_t_s) <= limits.max_clock_s):
+            if last_t_s is not None and (
+                isinstance(last_t_s, bool)
+                or not isinstance(last_t_s, int | float)
+                or not abs(last_t_s) <= limits.max_clock_s
+            ):
                 raise ValueError(f"last_t_s must be a time within the clock's {limits.max_clock_s:g} s")
             last_rows = {}
             for name in LOGS:
@@ -127,12 +138,16 @@ class Service:
                 last_rows[name] = row
         except InputError as exc:
             self._fresh()
-            raise ValueError(f"{self.state_path}: cannot resume from this checkpoint ({exc.problem}); "
-                             "move it away or start with --fresh") from None
+            raise ValueError(
+                f"{self.state_path}: cannot resume from this checkpoint ({exc.problem}); "
+                "move it away or start with --fresh"
+            ) from None
         except (ValueError, KeyError, TypeError, AttributeError) as exc:
             self._fresh()
-            raise ValueError(f"{self.state_path}: cannot resume from this checkpoint ({str(exc)[:200]}); "
-                             "move it away or start with --fresh") from None
+            raise ValueError(
+                f"{self.state_path}: cannot resume from this checkpoint ({str(exc)[:200]}); "
+                "move it away or start with --fresh"
+            ) from None
         self.odometry, self.frames, self.last_rows = odometry, frames, last_rows
         self.last_t_s = None if last_t_s is None else float(last_t_s)
         self.resumed_frames = self.frames
@@ -147,8 +162,13 @@ class Service:
         if self.state_path is None:
             return None
         rows = {name: None if row is None else row.tolist() for name, row in self.last_rows.items()}
-        self.runtime.save(self.state_path, odometry=self.odometry.state.to_dict(), frames=self.frames,
-                          last_t_s=self.last_t_s, last_rows=rows)
+        self.runtime.save(
+            self.state_path,
+            odometry=self.odometry.state.to_dict(),
+            frames=self.frames,
+            last_t_s=self.last_t_s,
+            last_rows=rows,
+        )
         return self.state_path
 
     def handle(self, header: dict[str, Any], payload: bytes) -> tuple[dict[str, Any], bool]:
@@ -173,8 +193,9 @@ class Service:
         except ProtocolError as exc:
             return error_reply(exc.code, str(exc)), False
         except Exception as exc:  # the master program must get an answer, not a dead socket
-            log.exception("internal error on a request of type %.20r", header.get("type") if isinstance(header, dict)
-                          else None)
+            log.exception(
+                "internal error on a request of type %.20r", header.get("type") if isinstance(header, dict) else None
+            )
             return internal_error_reply(exc), False
 
     def _reset(self) -> None:
@@ -231,8 +252,9 @@ class Service:
         limits = self.config.limits
         last_frame = self.runtime.state.last_frame
         previous = None if self.last_t_s is None or last_frame < 0 else (last_frame, self.last_t_s)
-        problem = frame_rows_problem(np.array([request.frame]), np.array([request.t_s]), previous=previous,
-                                     limits=limits)
+        problem = frame_rows_problem(
+            np.array([request.frame]), np.array([request.t_s]), previous=previous, limits=limits
+        )
         if problem is not None:
             hint = "; if the clock truly jumped, send reset" if "limits.max_frame_step_s" in problem[1] else ""
             raise ProtocolError(f"{problem[1]}{hint}")
@@ -241,16 +263,23 @@ class Service:
             if problem is not None:
                 raise ProtocolError(f"{name} row {problem[0]}: {problem[1]}")
             if rows.shape[0] and rows[-1, 0] + self.log_offset_s > request.t_s + limits.max_log_lead_s:
-                raise ProtocolError(f"{name} rows: t_s {rows[-1, 0]:.6g} (+ the log offset {self.log_offset_s:g} s) "
-                                    f"is more than {limits.max_log_lead_s:g} s after the frame's {request.t_s:.6g} "
-                                    "(limits.max_log_lead_s)")
+                raise ProtocolError(
+                    f"{name} rows: t_s {rows[-1, 0]:.6g} (+ the log offset {self.log_offset_s:g} s) "
+                    f"is more than {limits.max_log_lead_s:g} s after the frame's {request.t_s:.6g} "
+                    "(limits.max_log_lead_s)"
+                )
 
     def _remember(self) -> _Memory:
         runtime = self.runtime
-        return _Memory(tracker=snapshot_tracker(runtime.tracker), rocks=runtime.map.rocks,
-                       state=dataclasses.replace(runtime.state), odometry=copy.deepcopy(self.odometry),
-                       frames=self.frames, last_t_s=self.last_t_s,
-                       last_rows={k: None if v is None else v.copy() for k, v in self.last_rows.items()})
+        return _Memory(
+            tracker=snapshot_tracker(runtime.tracker),
+            rocks=runtime.map.rocks,
+            state=dataclasses.replace(runtime.state),
+            odometry=copy.deepcopy(self.odometry),
+            frames=self.frames,
+            last_t_s=self.last_t_s,
+            last_rows={k: None if v is None else v.copy() for k, v in self.last_rows.items()},
+        )
 
     def _restore(self, memory: _Memory) -> None:
         runtime = self.runtime
@@ -266,12 +295,19 @@ class Service:
         last frame the memory holds: the master program sends from the one after it.
         """
         tracks = self.runtime.tracker.tracks
-        return {"type": "status", "version": __version__, "frames": self.frames,
-                "resumed_frames": self.resumed_frames, "last_frame": self.runtime.state.last_frame,
-                "last_t_s": self.last_t_s, "zone": self.runtime.state.zone, "tracks": len(tracks),
-                "confirmed": sum(t.state.value != "tentative" for t in tracks),
-                "uptime_s": round(time.monotonic() - self.started, 1),
-                "state_path": None if self.state_path is None else str(self.state_path)}
+        return {
+            "type": "status",
+            "version": __version__,
+            "frames": self.frames,
+            "resumed_frames": self.resumed_frames,
+            "last_frame": self.runtime.state.last_frame,
+            "last_t_s": self.last_t_s,
+            "zone": self.runtime.state.zone,
+            "tracks": len(tracks),
+            "confirmed": sum(t.state.value != "tentative" for t in tracks),
+            "uptime_s": round(time.monotonic() - self.started, 1),
+            "state_path": None if self.state_path is None else str(self.state_path),
+        }
 
 
 def error_reply(code: StatusCode, message: str) -> dict[str, Any]:
@@ -332,10 +368,13 @@ def serve(service: Service, listener: socket.socket, *, stop: threading.Event | 
                     continue
                 conn = key.fileobj
                 try:
-                    header, payload = read_message(conn, max_header_bytes=config.max_header_bytes,
-                                                   max_message_bytes=config.max_message_bytes,
-                                                   timeout_s=config.read_timeout_s,
-                                                   max_depth=service.config.limits.max_nesting)
+                    header, payload = read_message(
+                        conn,
+                        max_header_bytes=config.max_header_bytes,
+                        max_message_bytes=config.max_message_bytes,
+                        timeout_s=config.read_timeout_s,
+                        max_depth=service.config.limits.max_nesting,
+                    )
                     reply, keep_open = service.handle(header, payload)
                 except ConnectionClosed:
                     drop(conn)

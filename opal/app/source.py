@@ -19,11 +19,18 @@ def add_bag_arguments(parser: argparse.ArgumentParser, *, calibration: bool = Tr
     group.add_argument("--right-topic", metavar="TOPIC", help="right camera")
     group.add_argument("--stereo-topic", metavar="TOPIC", help="one side-by-side (left|right) image topic instead")
     group.add_argument("--imu-topic", metavar="TOPIC", help="sensor_msgs/msg/Imu, rover frame")
-    group.add_argument("--legs-topic", metavar="TOPIC",
-                       help="sensor_msgs/msg/JointState with the tripods' shaft angles (bag.left_joint, bag.right_joint)")
+    group.add_argument(
+        "--legs-topic",
+        metavar="TOPIC",
+        help="sensor_msgs/msg/JointState with the tripods' shaft angles (bag.left_joint, bag.right_joint)",
+    )
     if calibration:
-        group.add_argument("--calibration", type=Path, metavar="FILE",
-                           help="calibration.yaml instead of the bag's CameraInfo topics (its mount counts too)")
+        group.add_argument(
+            "--calibration",
+            type=Path,
+            metavar="FILE",
+            help="calibration.yaml instead of the bag's CameraInfo topics (its mount counts too)",
+        )
 
 
 def with_bag_topics(config: Config, args: argparse.Namespace) -> Config:
@@ -47,9 +54,11 @@ def bag_options(config: Config, calibration: Path | None = None):
     from opal.calibration import Mount, load_calibration
 
     camera = config.camera
-    return BagOptions(config=config.bag,
-                      mount=Mount(height_m=camera.height_m, pitch_rad=camera.pitch_rad, roll_rad=camera.roll_rad),
-                      calibration=load_calibration(calibration) if calibration is not None else None)
+    return BagOptions(
+        config=config.bag,
+        mount=Mount(height_m=camera.height_m, pitch_rad=camera.pitch_rad, roll_rad=camera.roll_rad),
+        calibration=load_calibration(calibration) if calibration is not None else None,
+    )
 
 
 def open_source(path: str | Path, config: Config, *, calibration: Path | None = None):

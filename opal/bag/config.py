@@ -28,9 +28,15 @@ class BagConfig:
     pair_tolerance: float = 0.25
 
     def __post_init__(self) -> None:
-        require(0 < self.pair_tolerance < 0.5,
-                f"pair_tolerance: must be in (0, 0.5) of the frame interval, got {self.pair_tolerance}")
-        require(bool(self.left_joint) and bool(self.right_joint) and self.left_joint != self.right_joint,
-                "left_joint: the two joint names must be given and differ")
-        require(not (self.stereo_topic and (self.left_topic or self.right_topic)),
-                "stereo_topic: give either stereo_topic (side by side) or left_topic/right_topic")
+        require(
+            0 < self.pair_tolerance < 0.5,
+            f"pair_tolerance: must be in (0, 0.5) of the frame interval, got {self.pair_tolerance}",
+        )
+        require(
+            bool(self.left_joint) and bool(self.right_joint) and self.left_joint != self.right_joint,
+            "left_joint: the two joint names must be given and differ",
+        )
+        require(
+            not (self.stereo_topic and (self.left_topic or self.right_topic)),
+            "stereo_topic: give either stereo_topic (side by side) or left_topic/right_topic",
+        )

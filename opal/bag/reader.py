@@ -56,9 +56,16 @@ CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 IMU = "sensor_msgs/msg/Imu"
 JOINT_STATE = "sensor_msgs/msg/JointState"
 # raw Image encodings OPAL takes: channels in the message, conversion to gray or BGR
-ENCODINGS = {"mono8": (1, None), "8UC1": (1, None), "bgr8": (3, None), "8UC3": (3, None),
-             "rgb8": (3, cv2.COLOR_RGB2BGR), "bgra8": (4, cv2.COLOR_BGRA2BGR),
-             "8UC4": (4, cv2.COLOR_BGRA2BGR), "rgba8": (4, cv2.COLOR_RGBA2BGR)}
+ENCODINGS = {
+    "mono8": (1, None),
+    "8UC1": (1, None),
+    "bgr8": (3, None),
+    "8UC3": (3, None),
+    "rgb8": (3, cv2.COLOR_RGB2BGR),
+    "bgra8": (4, cv2.COLOR_BGRA2BGR),
+    "8UC4": (4, cv2.COLOR_BGRA2BGR),
+    "rgba8": (4, cv2.COLOR_RGBA2BGR),
+}
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -86,9 +93,15 @@ class TopicChoice:
 
     def roles(self) -> dict[str, str]:
         """Topic -> what it is used as."""
-        named = (("left", "left images"), ("right", "right images"), ("stereo", "side-by-side images"),
-                 ("left_info", "left calibration"), ("right_info", "right calibration"),
-                 ("imu", "IMU"), ("legs", "legs (odometry)"))
+        named = (
+            ("left", "left images"),
+            ("right", "right images"),
+            ("stereo", "side-by-side images"),
+            ("left_info", "left calibration"),
+            ("right_info", "right calibration"),
+            ("imu", "IMU"),
+            ("legs", "legs (odometry)"),
+        )
         return {getattr(self, name): role for name, role in named if getattr(self, name)}
 
 
@@ -157,8 +170,11 @@ def choose_topics(types: Mapping[str, str], config: BagConfig, *, where: Path) -
             stereo = images[0]  # one image topic, named for neither side: a side-by-side camera
         elif left is None or right is None:
             missing = "left" if left is None else "right"
-            raise InputError(where, f"no {missing} image topic found (image topics: {', '.join(images) or 'none'}): "
-                                    f"name it with --{missing}-topic, or --stereo-topic for a side-by-side one")
+            raise InputError(
+                where,
+                f"no {missing} image topic found (image topics: {', '.join(images) or 'none'}): "
+                f"name it with --{missing}-topic, or --stereo-topic for a side-by-side one",
+            )
         if left is not None and left == right:
             raise InputError(where, f"{left} is given as both the left and the right images")
     if stereo:
@@ -169,13 +185,20 @@ def choose_topics(types: Mapping[str, str], config: BagConfig, *, where: Path) -
     else:
         left_info, right_info = _info_for(left, infos, "left"), _info_for(right, infos, "right")
     imus = sorted(t for t, kind in types.items() if kind == IMU)
-    imu = (_named(config.imu_topic, types, (IMU,), where, "--imu-topic") if config.imu_topic
-           else _choose_one("IMU", imus, where, "--imu-topic"))
+    imu = (
+        _named(config.imu_topic, types, (IMU,), where, "--imu-topic")
+        if config.imu_topic
+        else _choose_one("IMU", imus, where, "--imu-topic")
+    )
     joints = sorted(t for t, kind in types.items() if kind == JOINT_STATE)
-    legs = (_named(config.legs_topic, types, (JOINT_STATE,), where, "--legs-topic") if config.legs_topic
-            else _choose_one("JointState", joints, where, "--legs-topic"))
-    return TopicChoice(left=left, right=right, stereo=stereo, left_info=left_info, right_info=right_info,
-                       imu=imu, legs=legs)
+    legs = (
+        _named(config.legs_topic, types, (JOINT_STATE,), where, "--legs-topic")
+        if config.legs_topic
+        else _choose_one("JointState", joints, where, "--legs-topic")
+    )
+    return TopicChoice(
+        left=left, right=right, stereo=stereo, left_info=left_info, right_info=right_info, imu=imu, legs=legs
+    )
 
 
 def pair_stamps(left_ns: np.ndarray, right_ns: np.ndarray, tolerance_ns: int) -> list[tuple[int | None, int | None]]:
@@ -247,8 +270,11 @@ def calibration_from_camera_info(left: Any, right: Any, mount: Mount, *, where: 
         elif model in ("plumb_bob", "rational_polynomial", "") and (d.size == 5 or (d.size == 8 and not np.any(d[5:]))):
             d = d[:5]
         else:
-            raise InputError(where, f"{name} camera_info: distortion model {model!r} with {d.size} coefficients is "
-                                    "not supported (plumb_bob: k1 k2 p1 p2 k3); give --calibration calibration.yaml")
+            raise InputError(
+                where,
+                f"{name} camera_info: distortion model {model!r} with {d.size} coefficients is "
+                "not supported (plumb_bob: k1 k2 p1 p2 k3); give --calibration calibration.yaml",
+            )
         K = np.asarray(_field(info, "k"), np.float64).reshape(3, 3)
         R = np.asarray(_field(info, "r"), np.float64).reshape(3, 3)
         P = np.asarray(_field(info, "p"), np.float64).reshape(3, 4)
@@ -257,12 +283,23 @@ def calibration_from_camera_info(left: Any, right: Any, mount: Mount, *, where: 
     if (wl, hl) != (wr, hr):
         raise InputError(where, f"the left camera_info is {wl}x{hl}, the right {wr}x{hr}")
     if P_r[0, 0] <= 0 or P_r[0, 3] == 0:
-        raise InputError(where, "the right camera_info's P has no baseline (P[0,3] = -f' B is 0): the stereo "
-                                "extrinsics are not in the bag; give --calibration calibration.yaml")
+        raise InputError(
+            where,
+            "the right camera_info's P has no baseline (P[0,3] = -f' B is 0): the stereo "
+            "extrinsics are not in the bag; give --calibration calibration.yaml",
+        )
     offset = np.array([(P_r[0, 3] - P_l[0, 3]) / P_r[0, 0], (P_r[1, 3] - P_l[1, 3]) / P_r[1, 1], 0.0])
     try:
-        return StereoCalibration(image_size=(wl, hl), K_left=K_l, dist_left=d_l, K_right=K_r, dist_right=d_r,
-                                 R=R_r.T @ R_l, T_m=R_r.T @ offset, mount=mount)
+        return StereoCalibration(
+            image_size=(wl, hl),
+            K_left=K_l,
+            dist_left=d_l,
+            K_right=K_r,
+            dist_right=d_r,
+            R=R_r.T @ R_l,
+            T_m=R_r.T @ offset,
+            mount=mount,
+        )
     except ValueError as exc:
         raise InputError(where, f"the camera_info messages make no calibration: {exc}") from None
 
@@ -290,8 +327,11 @@ def image_from_message(message: Any, msgtype: str, where: str, size: tuple[int, 
     h, w, step = int(message.height), int(message.width), int(message.step)
     data = np.asarray(message.data, np.uint8).ravel()
     if step < w * channels or data.size < step * h:
-        raise FrameError(where, f"image data is {data.size} bytes; {h} rows of {w} {encoding} pixels "
-                                f"(step {step}) need {max(step, w * channels) * h}")
+        raise FrameError(
+            where,
+            f"image data is {data.size} bytes; {h} rows of {w} {encoding} pixels "
+            f"(step {step}) need {max(step, w * channels) * h}",
+        )
     image = data[: step * h].reshape(h, step)[:, : w * channels].reshape((h, w, channels) if channels > 1 else (h, w))
     image = np.ascontiguousarray(image)
     if conversion is not None:
@@ -357,23 +397,35 @@ class BagClip:
         refs = {side: self._scan(getattr(self.choice, side)) for side in sides}
         scanned = {getattr(self.choice, side): [r.log_ns for r in refs[side]] for side in sides}
         self.topics = tuple(
-            TopicSummary(name=topic, msgtype=types[topic], count=sum(c.msgcount for c in conns),
-                         rate_hz=self._rate(topic, scanned.get(topic)) if topic in roles else None,
-                         role=roles.get(topic, ""))
-            for topic, conns in sorted(self._connections.items()))
-        first = {side: self._read_image(getattr(self.choice, side), refs[side][0], None) for side in sides if refs[side]}
+            TopicSummary(
+                name=topic,
+                msgtype=types[topic],
+                count=sum(c.msgcount for c in conns),
+                rate_hz=self._rate(topic, scanned.get(topic)) if topic in roles else None,
+                role=roles.get(topic, ""),
+            )
+            for topic, conns in sorted(self._connections.items())
+        )
+        first = {
+            side: self._read_image(getattr(self.choice, side), refs[side][0], None) for side in sides if refs[side]
+        }
         if not first:
             raise InputError(self.path, f"no image messages on {', '.join(getattr(self.choice, s) for s in sides)}")
         if self.choice.stereo:
             h, w2 = first["stereo"].shape[:2]
             size = (w2 // 2, h)
             if w2 % 2:
-                raise InputError(self.path, f"{self.choice.stereo}: side-by-side images are {w2} pixels wide, an odd number")
+                raise InputError(
+                    self.path, f"{self.choice.stereo}: side-by-side images are {w2} pixels wide, an odd number"
+                )
         else:
             shapes = {side: image.shape[:2] for side, image in first.items()}
             if len(set(shapes.values())) > 1:
-                raise InputError(self.path, f"the left images are {shapes['left'][1]}x{shapes['left'][0]}, "
-                                            f"the right {shapes['right'][1]}x{shapes['right'][0]}")
+                raise InputError(
+                    self.path,
+                    f"the left images are {shapes['left'][1]}x{shapes['left'][0]}, "
+                    f"the right {shapes['right'][1]}x{shapes['right'][0]}",
+                )
             h, w = next(iter(shapes.values()))
             size = (w, h)
         self._size = size
@@ -387,30 +439,45 @@ class BagClip:
         if self.choice.stereo:
             self._frames = [(r, None) for r in refs["stereo"]]
         else:
-            pairs = pair_stamps(np.array([r.stamp_ns for r in refs["left"]], np.int64),
-                                np.array([r.stamp_ns for r in refs["right"]], np.int64),
-                                int(round(self.tolerance_s * 1e9)))
-            self._frames = [(None if i is None else refs["left"][i], None if j is None else refs["right"][j])
-                            for i, j in pairs]
-        self.unpaired = {"left": sum(1 for a, b in self._frames if b is None and a is not None and not self.choice.stereo),
-                         "right": sum(1 for a, _ in self._frames if a is None)}
+            pairs = pair_stamps(
+                np.array([r.stamp_ns for r in refs["left"]], np.int64),
+                np.array([r.stamp_ns for r in refs["right"]], np.int64),
+                int(round(self.tolerance_s * 1e9)),
+            )
+            self._frames = [
+                (None if i is None else refs["left"][i], None if j is None else refs["right"][j]) for i, j in pairs
+            ]
+        self.unpaired = {
+            "left": sum(1 for a, b in self._frames if b is None and a is not None and not self.choice.stereo),
+            "right": sum(1 for a, _ in self._frames if a is None),
+        }
         t_ns = np.array([(a or b).stamp_ns for a, b in self._frames], np.int64)
         self.times = FrameTimes(frame=np.arange(t_ns.size, dtype=np.int64), t_s=t_ns / 1e9)
         self.calibration = self.options.calibration or self._calibration()
         if self.calibration.image_size != size:
-            raise InputError(self.path, f"the images are {size[0]}x{size[1]}, the calibration "
-                                        f"{self.calibration.image_size[0]}x{self.calibration.image_size[1]}")
-        self.info = ClipInfo(name=self._name(), fps=1.0 / self.interval_s,
-                             image_size=size,
-                             stereo=StereoLayout.SIDE_BY_SIDE if self.choice.stereo else StereoLayout.PAIRS)
+            raise InputError(
+                self.path,
+                f"the images are {size[0]}x{size[1]}, the calibration "
+                f"{self.calibration.image_size[0]}x{self.calibration.image_size[1]}",
+            )
+        self.info = ClipInfo(
+            name=self._name(),
+            fps=1.0 / self.interval_s,
+            image_size=size,
+            stereo=StereoLayout.SIDE_BY_SIDE if self.choice.stereo else StereoLayout.PAIRS,
+        )
 
     def _messages(self, topic: str, start: int | None = None, stop: int | None = None) -> Iterator[tuple[int, Any]]:
-        for connection, log_ns, raw in self._reader.messages(connections=self._connections[topic], start=start, stop=stop):
+        for connection, log_ns, raw in self._reader.messages(
+            connections=self._connections[topic], start=start, stop=stop
+        ):
             try:
                 message = self._reader.deserialize(raw, connection.msgtype)
             except Exception as exc:  # a torn message: rosbags raises its own kinds
-                raise FrameError(f"{self.path} {topic}", f"message at {log_ns / 1e9:.3f} s does not deserialize "
-                                                         f"({type(exc).__name__})") from None
+                raise FrameError(
+                    f"{self.path} {topic}",
+                    f"message at {log_ns / 1e9:.3f} s does not deserialize ({type(exc).__name__})",
+                ) from None
             yield log_ns, message
 
     def _scan(self, topic: str) -> list[_Ref]:
@@ -478,11 +545,17 @@ class BagClip:
 
     def _calibration(self) -> StereoCalibration:
         if not (self.choice.left_info and self.choice.right_info):
-            raise InputError(self.path, "no CameraInfo topics for the left and right cameras: give --calibration "
-                                        "calibration.yaml (or name them: --left-topic beside its camera_info)")
-        return calibration_from_camera_info(self._first(self.choice.left_info), self._first(self.choice.right_info),
-                                            self.options.mount,
-                                            where=f"{self.path} {self.choice.left_info} + {self.choice.right_info}")
+            raise InputError(
+                self.path,
+                "no CameraInfo topics for the left and right cameras: give --calibration "
+                "calibration.yaml (or name them: --left-topic beside its camera_info)",
+            )
+        return calibration_from_camera_info(
+            self._first(self.choice.left_info),
+            self._first(self.choice.right_info),
+            self.options.mount,
+            where=f"{self.path} {self.choice.left_info} + {self.choice.right_info}",
+        )
 
     # -- the Clip interface ------------------------------------------------------------------
 
@@ -520,9 +593,19 @@ class BagClip:
             InputError: When the topic has fewer than two messages or values that are not finite.
         """
         topic = self.choice.imu
-        rows = [(stamp_ns(m), log_ns, m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z,
-                 m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z)
-                for log_ns, m in self._log_messages(topic)]
+        rows = [
+            (
+                stamp_ns(m),
+                log_ns,
+                m.angular_velocity.x,
+                m.angular_velocity.y,
+                m.angular_velocity.z,
+                m.linear_acceleration.x,
+                m.linear_acceleration.y,
+                m.linear_acceleration.z,
+            )
+            for log_ns, m in self._log_messages(topic)
+        ]
         table = self._log_table(topic, rows)
         return ImuLog(t_s=table[:, 0], gyro_rad_s=table[:, 1:4], accel_m_s2=table[:, 4:7])
 
@@ -539,18 +622,28 @@ class BagClip:
             seen.update(names)
             if config.left_joint in names and config.right_joint in names:
                 position = np.asarray(m.position, np.float64)
-                rows.append((stamp_ns(m), log_ns, position[names.index(config.left_joint)],
-                             position[names.index(config.right_joint)]))
+                rows.append(
+                    (
+                        stamp_ns(m),
+                        log_ns,
+                        position[names.index(config.left_joint)],
+                        position[names.index(config.right_joint)],
+                    )
+                )
         if not rows:
-            raise InputError(self.source_of("odometry.csv"),
-                             f"no JointState names both {config.left_joint!r} and {config.right_joint!r} "
-                             f"(names seen: {', '.join(sorted(seen)) or 'none'}); set bag.left_joint and bag.right_joint")
+            raise InputError(
+                self.source_of("odometry.csv"),
+                f"no JointState names both {config.left_joint!r} and {config.right_joint!r} "
+                f"(names seen: {', '.join(sorted(seen)) or 'none'}); set bag.left_joint and bag.right_joint",
+            )
         table = self._log_table(topic, rows)
         angles = table[:, 1:3]
         if np.all(np.abs(angles) <= math.pi + 1e-9) and np.any(np.abs(np.diff(angles, axis=0)) > math.pi):
             angles = np.unwrap(angles, axis=0)  # published wrapped to +-pi: made cumulative
             self.notes.append(f"{topic}: the shaft angles are wrapped to +-pi: unwrapped")
-        return OdometryLog(t_s=table[:, 0], left_rev=angles[:, 0] / (2 * math.pi), right_rev=angles[:, 1] / (2 * math.pi))
+        return OdometryLog(
+            t_s=table[:, 0], left_rev=angles[:, 0] / (2 * math.pi), right_rev=angles[:, 1] / (2 * math.pi)
+        )
 
     def _log_messages(self, topic: str | None) -> Iterator[tuple[int, Any]]:
         if topic is None:
@@ -580,7 +673,9 @@ class BagClip:
             raise InputError(f"{self.path} {topic}", f"{table.shape[0]} usable messages; at least 2 are needed")
         if not np.all(np.isfinite(table)):
             bad = int(np.argmax(~np.all(np.isfinite(table), axis=1)))
-            raise InputError(f"{self.path} {topic}", f"the message at {table[bad, 0]:.3f} s has a value that is not finite")
+            raise InputError(
+                f"{self.path} {topic}", f"the message at {table[bad, 0]:.3f} s has a value that is not finite"
+            )
         return table
 
     def read_truth(self) -> Truth:
@@ -594,8 +689,16 @@ class BagClip:
     def identity(self) -> str:
         """A digest of what the bag gives OPAL: topics, frame stamps, pairing and calibration."""
         digest = hashlib.sha256()
-        digest.update(json.dumps([sorted(self.choice.roles().items()), [(t.name, t.count) for t in self.topics],
-                                  calibration_to_dict(self.calibration)], sort_keys=True).encode())
+        digest.update(
+            json.dumps(
+                [
+                    sorted(self.choice.roles().items()),
+                    [(t.name, t.count) for t in self.topics],
+                    calibration_to_dict(self.calibration),
+                ],
+                sort_keys=True,
+            ).encode()
+        )
         for left, right in self._frames:
             digest.update(f"{left and left.stamp_ns},{right and right.stamp_ns};".encode())
         return digest.hexdigest()[:16]
@@ -615,14 +718,24 @@ class BagClip:
             both = self._read_image(self.choice.stereo, left, (2 * self._size[0], self._size[1]))
             w = self._size[0]
             return StereoPair(frame=index, t_s=t_s, left=both[:, :w], right=both[:, w:])
-        tolerance = (f"within {1000 * self.tolerance_s:.1f} ms (bag.pair_tolerance {self.options.config.pair_tolerance:g} "
-                     f"of the {1000 * self.interval_s:.1f} ms frame interval)")
+        tolerance = (
+            f"within {1000 * self.tolerance_s:.1f} ms (bag.pair_tolerance {self.options.config.pair_tolerance:g} "
+            f"of the {1000 * self.interval_s:.1f} ms frame interval)"
+        )
         if right is None:
-            raise FrameError(f"{self.path} {self.choice.left}", f"the left image at {t_s:.3f} s has no right image {tolerance}")
+            raise FrameError(
+                f"{self.path} {self.choice.left}", f"the left image at {t_s:.3f} s has no right image {tolerance}"
+            )
         if left is None:
-            raise FrameError(f"{self.path} {self.choice.right}", f"the right image at {t_s:.3f} s has no left image {tolerance}")
-        return StereoPair(frame=index, t_s=t_s, left=self._read_image(self.choice.left, left, self._size),
-                          right=self._read_image(self.choice.right, right, self._size))
+            raise FrameError(
+                f"{self.path} {self.choice.right}", f"the right image at {t_s:.3f} s has no left image {tolerance}"
+            )
+        return StereoPair(
+            frame=index,
+            t_s=t_s,
+            left=self._read_image(self.choice.left, left, self._size),
+            right=self._read_image(self.choice.right, right, self._size),
+        )
 
     def iter_pairs(self) -> Iterator[tuple[int, float, StereoPair | FrameError]]:
         """Yield (frame, t_s, pair or the FrameError of that frame) for every frame, in order."""

@@ -33,9 +33,14 @@ from opal.calibration import build_rectification
 from opal.status import FrameError, InputError
 
 Storage = Literal["mcap", "sqlite3", "ros1"]
-TOPICS = {"left": "/camera/left/image_raw", "right": "/camera/right/image_raw",
-          "left_info": "/camera/left/camera_info", "right_info": "/camera/right/camera_info",
-          "imu": "/imu", "legs": "/joint_states"}
+TOPICS = {
+    "left": "/camera/left/image_raw",
+    "right": "/camera/right/image_raw",
+    "left_info": "/camera/left/camera_info",
+    "right_info": "/camera/right/camera_info",
+    "imu": "/imu",
+    "legs": "/joint_states",
+}
 FRAME_IDS = {"left": "camera_left_optical_frame", "right": "camera_right_optical_frame"}
 ROVER_FRAME_ID = "base_link"
 
@@ -85,21 +90,47 @@ class _Messages:
         h, w = image.shape[:2]
         channels = 1 if image.ndim == 2 else image.shape[2]
         return self.types["sensor_msgs/msg/Image"](
-            header=header, height=h, width=w, encoding="mono8" if channels == 1 else "bgr8", is_bigendian=0,
-            step=w * channels, data=np.ascontiguousarray(image).ravel())
+            header=header,
+            height=h,
+            width=w,
+            encoding="mono8" if channels == 1 else "bgr8",
+            is_bigendian=0,
+            step=w * channels,
+            data=np.ascontiguousarray(image).ravel(),
+        )
 
-    def camera_info(self, t_ns: int, frame_id: str, size: tuple[int, int], K: np.ndarray, d: np.ndarray,
-                    R: np.ndarray, P: np.ndarray) -> Any:
+    def camera_info(
+        self,
+        t_ns: int,
+        frame_id: str,
+        size: tuple[int, int],
+        K: np.ndarray,
+        d: np.ndarray,
+        R: np.ndarray,
+        P: np.ndarray,
+    ) -> Any:
         w, h = size
-        roi = self.types["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0,
-                                                             do_rectify=False)
-        matrices = {"d": np.asarray(d, np.float64).ravel(), "k": np.asarray(K, np.float64).ravel(),
-                    "r": np.asarray(R, np.float64).ravel(), "p": np.asarray(P, np.float64).ravel()}
+        roi = self.types["sensor_msgs/msg/RegionOfInterest"](
+            x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
+        )
+        matrices = {
+            "d": np.asarray(d, np.float64).ravel(),
+            "k": np.asarray(K, np.float64).ravel(),
+            "r": np.asarray(R, np.float64).ravel(),
+            "p": np.asarray(P, np.float64).ravel(),
+        }
         if self.ros1:
             matrices = {name.upper(): value for name, value in matrices.items()}
         return self.types["sensor_msgs/msg/CameraInfo"](
-            header=self.header(t_ns, frame_id), height=h, width=w, distortion_model="plumb_bob",
-            binning_x=0, binning_y=0, roi=roi, **matrices)
+            header=self.header(t_ns, frame_id),
+            height=h,
+            width=w,
+            distortion_model="plumb_bob",
+            binning_x=0,
+            binning_y=0,
+            roi=roi,
+            **matrices,
+        )
 
     def imu(self, t_ns: int, gyro: np.ndarray, accel: np.ndarray) -> Any:
         T = self.types
@@ -114,12 +145,17 @@ class _Messages:
             angular_velocity=vector(x=float(gyro[0]), y=float(gyro[1]), z=float(gyro[2])),
             angular_velocity_covariance=unknown,
             linear_acceleration=vector(x=float(accel[0]), y=float(accel[1]), z=float(accel[2])),
-            linear_acceleration_covariance=unknown)
+            linear_acceleration_covariance=unknown,
+        )
 
     def joint_state(self, t_ns: int, names: tuple[str, str], angles_rad: tuple[float, float]) -> Any:
         return self.types["sensor_msgs/msg/JointState"](
-            header=self.header(t_ns, ROVER_FRAME_ID), name=list(names), position=np.array(angles_rad, np.float64),
-            velocity=np.zeros(0), effort=np.zeros(0))
+            header=self.header(t_ns, ROVER_FRAME_ID),
+            name=list(names),
+            position=np.array(angles_rad, np.float64),
+            velocity=np.zeros(0),
+            effort=np.zeros(0),
+        )
 
 
 def _ns(t_s: float) -> int:
@@ -137,8 +173,16 @@ def _open_writer(out: Path, storage: Storage):
     return Writer(out, version=8, storage_plugin=plugin)
 
 
-def export_bag(clip, out: str | Path, *, config: BagConfig, storage: Storage = "mcap", compressed: bool = False,
-               overwrite: bool = False, progress=None) -> ExportSummary:
+def export_bag(
+    clip,
+    out: str | Path,
+    *,
+    config: BagConfig,
+    storage: Storage = "mcap",
+    compressed: bool = False,
+    overwrite: bool = False,
+    progress=None,
+) -> ExportSummary:
     """Write an opened clip (or bag) as a ROS bag.
 
     Args:
@@ -165,8 +209,10 @@ def export_bag(clip, out: str | Path, *, config: BagConfig, storage: Storage = "
     messages = _Messages(ros1=storage == "ros1")
     calibration = clip.calibration
     rectification = build_rectification(calibration)
-    cameras = {"left": (calibration.K_left, calibration.dist_left, rectification.R_left, rectification.P_left),
-               "right": (calibration.K_right, calibration.dist_right, rectification.R_right, rectification.P_right)}
+    cameras = {
+        "left": (calibration.K_left, calibration.dist_left, rectification.R_left, rectification.P_left),
+        "right": (calibration.K_right, calibration.dist_right, rectification.R_right, rectification.P_right),
+    }
     image_type = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
     image_topics = {side: TOPICS[side] + ("/compressed" if compressed else "") for side in ("left", "right")}
     skipped, imu_rows, legs_rows = [], 0, 0
@@ -180,8 +226,12 @@ def export_bag(clip, out: str | Path, *, config: BagConfig, storage: Storage = "
         connection = {
             "left": writer.add_connection(image_topics["left"], image_type, typestore=messages.store),
             "right": writer.add_connection(image_topics["right"], image_type, typestore=messages.store),
-            "left_info": writer.add_connection(TOPICS["left_info"], "sensor_msgs/msg/CameraInfo", typestore=messages.store),
-            "right_info": writer.add_connection(TOPICS["right_info"], "sensor_msgs/msg/CameraInfo", typestore=messages.store),
+            "left_info": writer.add_connection(
+                TOPICS["left_info"], "sensor_msgs/msg/CameraInfo", typestore=messages.store
+            ),
+            "right_info": writer.add_connection(
+                TOPICS["right_info"], "sensor_msgs/msg/CameraInfo", typestore=messages.store
+            ),
         }
         rows: list[tuple[int, str, int]] = []  # (t_ns, log, row): merged in time order with the frames
         imu = clip.read_imu() if clip.has("imu.csv") else None
@@ -191,8 +241,9 @@ def export_bag(clip, out: str | Path, *, config: BagConfig, storage: Storage = "
             rows += [(_ns(t_s), "imu", k) for k, t_s in enumerate(imu.t_s)]
             imu_rows = int(imu.t_s.size)
         if legs is not None:
-            connection["legs"] = writer.add_connection(TOPICS["legs"], "sensor_msgs/msg/JointState",
-                                                       typestore=messages.store)
+            connection["legs"] = writer.add_connection(
+                TOPICS["legs"], "sensor_msgs/msg/JointState", typestore=messages.store
+            )
             rows += [(_ns(t_s), "legs", k) for k, t_s in enumerate(legs.t_s)]
             legs_rows = int(legs.t_s.size)
         rows.sort()
@@ -202,8 +253,9 @@ def export_bag(clip, out: str | Path, *, config: BagConfig, storage: Storage = "
             if kind == "imu":
                 message = messages.imu(t_ns, imu.gyro_rad_s[k], imu.accel_m_s2[k])
             else:
-                message = messages.joint_state(t_ns, names, (2 * math.pi * float(legs.left_rev[k]),
-                                                             2 * math.pi * float(legs.right_rev[k])))
+                message = messages.joint_state(
+                    t_ns, names, (2 * math.pi * float(legs.left_rev[k]), 2 * math.pi * float(legs.right_rev[k]))
+                )
             writer.write(connection[kind], t_ns, messages.serialize(message))
 
         pending = iter(rows)
@@ -219,10 +271,18 @@ def export_bag(clip, out: str | Path, *, config: BagConfig, storage: Storage = "
             else:
                 for side, image in (("left", pair.left), ("right", pair.right)):
                     K, d, R, P = cameras[side]
-                    writer.write(connection[side], t_ns, messages.serialize(
-                        messages.image(t_ns, FRAME_IDS[side], image, compressed)))
-                    writer.write(connection[f"{side}_info"], t_ns, messages.serialize(
-                        messages.camera_info(t_ns, FRAME_IDS[side], calibration.image_size, K, d, R, P)))
+                    writer.write(
+                        connection[side],
+                        t_ns,
+                        messages.serialize(messages.image(t_ns, FRAME_IDS[side], image, compressed)),
+                    )
+                    writer.write(
+                        connection[f"{side}_info"],
+                        t_ns,
+                        messages.serialize(
+                            messages.camera_info(t_ns, FRAME_IDS[side], calibration.image_size, K, d, R, P)
+                        ),
+                    )
             if progress is not None:
                 progress(done, total)
         while next_log is not None:
@@ -232,8 +292,9 @@ def export_bag(clip, out: str | Path, *, config: BagConfig, storage: Storage = "
     except BaseException:
         _abort(writer, out)
         raise
-    return ExportSummary(path=out, frames=len(clip) - len(skipped), skipped_frames=tuple(skipped),
-                         imu_rows=imu_rows, legs_rows=legs_rows)
+    return ExportSummary(
+        path=out, frames=len(clip) - len(skipped), skipped_frames=tuple(skipped), imu_rows=imu_rows, legs_rows=legs_rows
+    )
 
 
 def _abort(writer, out: Path) -> None:
@@ -248,4 +309,3 @@ def _abort(writer, out: Path) -> None:
         shutil.rmtree(out, ignore_errors=True)
     elif out.exists():
         out.unlink()
-

@@ -32,8 +32,12 @@ def _pose(x=0.0, yaw=0.0, sigma=0.0):
 def _confirmed_tracker(points):
     tracker = Tracker(TrackerConfig(), SensorView())
     for i in range(3):
-        tracker.step(i, float(i), _pose(), [Measurement(position_m=p, covariance_m2=np.eye(3) * 1e-4,
-                                                        width_m=0.1, height_m=0.1) for p in points])
+        tracker.step(
+            i,
+            float(i),
+            _pose(),
+            [Measurement(position_m=p, covariance_m2=np.eye(3) * 1e-4, width_m=0.1, height_m=0.1) for p in points],
+        )
     return tracker
 
 
@@ -88,11 +92,14 @@ def test_checkpoint_round_trip_restores_the_tracks(tmp_path: Path):
     assert restored._next_id == tracker._next_id
 
 
-@pytest.mark.parametrize(("data", "match"), [
-    ({"format": "opal-checkpoint/1", "tracker": {"tracks": [{"id": 1}]}}, "malformed tracker state"),
-    ({"format": "opal-checkpoint/0", "tracker": {}}, "format must be"),
-    ({"format": "opal-checkpoint/1"}, "has no tracker"),
-])
+@pytest.mark.parametrize(
+    ("data", "match"),
+    [
+        ({"format": "opal-checkpoint/1", "tracker": {"tracks": [{"id": 1}]}}, "malformed tracker state"),
+        ({"format": "opal-checkpoint/0", "tracker": {}}, "format must be"),
+        ({"format": "opal-checkpoint/1"}, "has no tracker"),
+    ],
+)
 def test_restore_checkpoint_malformed_raises(data, match):
     with pytest.raises(ValueError, match=match):
         restore_checkpoint(data, Tracker(TrackerConfig(), SensorView()))

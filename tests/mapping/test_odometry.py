@@ -32,8 +32,11 @@ def _yaw(T):
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_three_metre_walk_with_a_30_degree_turn_within_5_percent_and_3_degrees(seed):
-    plan = [Segment(kind="walk", amount=1.5), Segment(kind="turn", amount=math.radians(30)),
-            Segment(kind="walk", amount=1.5)]
+    plan = [
+        Segment(kind="walk", amount=1.5),
+        Segment(kind="turn", amount=math.radians(30)),
+        Segment(kind="walk", amount=1.5),
+    ]
     trajectory, legs, imu = _walk(plan, seed)
     t0, t1 = float(trajectory.frame_t_s[0]), float(trajectory.frame_t_s[-1])
     odometry = Odometry.from_logs(legs, imu, OdometryConfig(), t_world_s=t0)
@@ -80,8 +83,11 @@ def test_too_short_logs_raise():
 
 
 def test_rows_streamed_in_pieces_give_the_poses_of_the_whole_logs_and_survive_a_checkpoint():
-    plan = [Segment(kind="walk", amount=0.8), Segment(kind="turn", amount=math.radians(20)),
-            Segment(kind="walk", amount=0.4)]
+    plan = [
+        Segment(kind="walk", amount=0.8),
+        Segment(kind="turn", amount=math.radians(20)),
+        Segment(kind="walk", amount=0.4),
+    ]
     trajectory, legs, imu = _walk(plan, 3)
     frames = trajectory.frame_t_s
     whole = Odometry.from_logs(legs, imu, OdometryConfig(), t_world_s=float(frames[0]))
@@ -91,8 +97,9 @@ def test_rows_streamed_in_pieces_give_the_poses_of_the_whole_logs_and_survive_a_
     got, previous = [], -np.inf
     for k, t in enumerate(frames):
         if k == len(frames) // 2:  # a checkpoint as JSON and a restart in the middle of the walk
-            streamed = Odometry(OdometryConfig(), OdometryState.from_dict(
-                json.loads(json.dumps(streamed.state.to_dict()))))
+            streamed = Odometry(
+                OdometryConfig(), OdometryState.from_dict(json.loads(json.dumps(streamed.state.to_dict())))
+            )
         # the rows a request carries: those since the last one, some newer than the frame
         horizon = float(t) + 0.07
         legs_rows = (legs.t_s > previous) & (legs.t_s <= horizon)
@@ -149,8 +156,11 @@ def _heading_errors(trajectory, odometry, times):
 def test_pose_at_walk_from_the_first_frame_with_a_biased_gyro_keeps_the_heading(seed):
     # the legs' differential sees the turn without the bias: fused, the heading holds and its
     # reported sigma covers the error (the old gyro-only heading drifted up to 0.5 deg/s x 70 s here)
-    plan = [Segment(kind="walk", amount=1.5, curvature_per_m=0.4), Segment(kind="turn", amount=math.radians(-40)),
-            Segment(kind="walk", amount=1.5, curvature_per_m=-0.3)]
+    plan = [
+        Segment(kind="walk", amount=1.5, curvature_per_m=0.4),
+        Segment(kind="turn", amount=math.radians(-40)),
+        Segment(kind="walk", amount=1.5, curvature_per_m=-0.3),
+    ]
     trajectory, legs, imu = _walk(plan, seed, **NO_STANDSTILL)
     times = trajectory.frame_t_s
     odometry = Odometry.from_logs(legs, imu, OdometryConfig(), t_world_s=float(times[0]))
@@ -173,8 +183,9 @@ def test_pose_at_one_side_slipping_alone_is_gated_and_barely_counts():
     plan = [Segment(kind="walk", amount=1.0)]
     trajectory, legs, imu = _walk(plan, 0, **NO_STANDSTILL)
     slipped = legs.left_rev + np.clip((legs.t_s - 8.0) * 0.5, 0.0, 0.15)  # the left legs spin 0.15 rev in 0.3 s
-    odometry = Odometry.from_logs(OdometryLog(t_s=legs.t_s, left_rev=slipped, right_rev=legs.right_rev), imu,
-                                  OdometryConfig(), t_world_s=0.0)
+    odometry = Odometry.from_logs(
+        OdometryLog(t_s=legs.t_s, left_rev=slipped, right_rev=legs.right_rev), imu, OdometryConfig(), t_world_s=0.0
+    )
     errors = _heading_errors(trajectory, odometry, trajectory.frame_t_s)
     assert odometry.state.gated_count >= 3
     assert np.max(np.abs(errors[:, 0])) < math.radians(2.0)  # the spin would have turned it 7 degrees
@@ -184,13 +195,16 @@ def test_odometry_log_offset_puts_the_logs_on_the_camera_clock():
     plan = [Segment(kind="walk", amount=0.5)]
     trajectory, legs, imu = _walk(plan, 0, **NO_STANDSTILL)
     late = 100.0  # the logs' clock runs 100 s behind the camera's
-    shifted = (OdometryLog(t_s=legs.t_s - late, left_rev=legs.left_rev, right_rev=legs.right_rev),
-               type(imu)(t_s=imu.t_s - late, gyro_rad_s=imu.gyro_rad_s, accel_m_s2=imu.accel_m_s2))
+    shifted = (
+        OdometryLog(t_s=legs.t_s - late, left_rev=legs.left_rev, right_rev=legs.right_rev),
+        type(imu)(t_s=imu.t_s - late, gyro_rad_s=imu.gyro_rad_s, accel_m_s2=imu.accel_m_s2),
+    )
     a = Odometry.from_logs(legs, imu, OdometryConfig(), t_world_s=0.0)
     b = Odometry.from_logs(*shifted, OdometryConfig(), t_world_s=0.0, log_offset_s=late)
     for t in trajectory.frame_t_s[1:]:
-        np.testing.assert_allclose(b.pose_at(float(t)).pose.T_world_rover, a.pose_at(float(t)).pose.T_world_rover,
-                                   atol=1e-9)
+        np.testing.assert_allclose(
+            b.pose_at(float(t)).pose.T_world_rover, a.pose_at(float(t)).pose.T_world_rover, atol=1e-9
+        )
 
 
 def test_pose_at_before_the_logs_is_held_and_stale():
@@ -204,8 +218,10 @@ def test_pose_at_before_the_logs_is_held_and_stale():
     assert not after.stale and 0.1 < after.distance_m < 0.3
 
 
-@pytest.mark.parametrize(("dof", "probability", "expected"), [
-    (1, 0.99, 6.6349), (2, 0.99, 9.2103), (3, 0.99, 11.3449), (3, 0.999, 16.2662), (1, 0.5, 0.4549)])
+@pytest.mark.parametrize(
+    ("dof", "probability", "expected"),
+    [(1, 0.99, 6.6349), (2, 0.99, 9.2103), (3, 0.99, 11.3449), (3, 0.999, 16.2662), (1, 0.5, 0.4549)],
+)
 def test_chi2_quantile_known_values(dof, probability, expected):
     assert chi2_quantile(probability, dof) == pytest.approx(expected, abs=1e-3)
 

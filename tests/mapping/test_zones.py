@@ -14,9 +14,20 @@ ORDER = [Zone.CLEAR, Zone.STOP, Zone.DANGER, Zone.BLIND]
 
 
 def _rock(x: float, y: float, doubt: PoseDoubt) -> MapRock:
-    return MapRock(id=1, state="confirmed", position_m=np.array([x, y, 0.05]), covariance_m2=np.eye(3) * 1e-4,
-                   width_m=0.1, height_m=0.1, first_seen_t_s=0.0, last_seen_t_s=0.0, hits=5, misses=0,
-                   in_view=False, doubt=doubt)
+    return MapRock(
+        id=1,
+        state="confirmed",
+        position_m=np.array([x, y, 0.05]),
+        covariance_m2=np.eye(3) * 1e-4,
+        width_m=0.1,
+        height_m=0.1,
+        first_seen_t_s=0.0,
+        last_seen_t_s=0.0,
+        hits=5,
+        misses=0,
+        in_view=False,
+        doubt=doubt,
+    )
 
 
 def _zone(rock: MapRock, yaw_sigma_rad: float) -> Zone:
@@ -36,8 +47,10 @@ def test_closest_in_corridor_heading_doubt_reaches_sideways_and_along_the_track(
     # a rock 0.8 m ahead, its inner edge 0.2 m aside: beside the corridor while the heading is sure;
     # 6 degrees of heading doubt since it was seen may swing it 8 cm in (2 sigma): in the corridor
     aside = _rock(0.8, 0.25, PoseDoubt())
-    assert _zone(aside, 0.0) is Zone.CLEAR and closest_in_corridor(
-        [aside], Pose(T_world_rover=np.eye(4)), camera_x_m=0.0, zones=ZonesConfig()) is None
+    assert (
+        _zone(aside, 0.0) is Zone.CLEAR
+        and closest_in_corridor([aside], Pose(T_world_rover=np.eye(4)), camera_x_m=0.0, zones=ZonesConfig()) is None
+    )
     pose = Pose(T_world_rover=np.eye(4), yaw_variance_rad2=0.1**2)
     swung = closest_in_corridor([aside], pose, camera_x_m=0.0, zones=ZonesConfig())
     assert swung is not None

@@ -29,8 +29,9 @@ IMAGE, COMPRESSED, INFO = "sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedIm
 MOUNT = make_calibration().mount
 
 
-@pytest.mark.parametrize(("storage", "compressed", "name"), [("mcap", False, "bag"), ("sqlite3", True, "bag"),
-                                                               ("ros1", False, "walk.bag")])
+@pytest.mark.parametrize(
+    ("storage", "compressed", "name"), [("mcap", False, "bag"), ("sqlite3", True, "bag"), ("ros1", False, "walk.bag")]
+)
 def test_export_bag_images_logs_and_calibration_read_back(tmp_path: Path, storage, compressed, name):
     clip_path = write_clip(tmp_path / "clip", n_frames=4)
     with open_clip(clip_path) as clip:
@@ -62,11 +63,15 @@ def test_export_bag_images_logs_and_calibration_read_back(tmp_path: Path, storag
 def test_calibration_from_camera_info_recovers_rotation_and_baseline():
     calibration = make_calibration()
     rect = build_rectification(calibration)
-    info = {side: SimpleNamespace(width=64, height=48, distortion_model="plumb_bob", d=d, k=K.ravel(), r=R.ravel(),
-                                  p=P.ravel())
-            for side, (K, d, R, P) in {"left": (calibration.K_left, calibration.dist_left, rect.R_left, rect.P_left),
-                                       "right": (calibration.K_right, calibration.dist_right, rect.R_right,
-                                                 rect.P_right)}.items()}
+    info = {
+        side: SimpleNamespace(
+            width=64, height=48, distortion_model="plumb_bob", d=d, k=K.ravel(), r=R.ravel(), p=P.ravel()
+        )
+        for side, (K, d, R, P) in {
+            "left": (calibration.K_left, calibration.dist_left, rect.R_left, rect.P_left),
+            "right": (calibration.K_right, calibration.dist_right, rect.R_right, rect.P_right),
+        }.items()
+    }
     got = calibration_from_camera_info(info["left"], info["right"], MOUNT, where="bag")
     np.testing.assert_allclose(got.R, calibration.R, atol=1e-12)
     np.testing.assert_allclose(got.T_m, calibration.T_m, atol=1e-12)  # 40 mm, to the right: T = [-0.04, ...]
@@ -88,10 +93,17 @@ def test_pair_stamps_pairs_within_tolerance_and_keeps_the_unpaired():
 
 
 def test_choose_topics_by_type_and_name():
-    types = {"/stereo/left/image_raw": IMAGE, "/stereo/left/image_raw/compressed": COMPRESSED,
-             "/stereo/left/image_rect": IMAGE, "/stereo/right/image_raw": IMAGE,
-             "/stereo/left/camera_info": INFO, "/stereo/right/camera_info": INFO,
-             "/imu/data": "sensor_msgs/msg/Imu", "/joint_states": "sensor_msgs/msg/JointState", "/tf": "tf2_msgs/msg/TFMessage"}
+    types = {
+        "/stereo/left/image_raw": IMAGE,
+        "/stereo/left/image_raw/compressed": COMPRESSED,
+        "/stereo/left/image_rect": IMAGE,
+        "/stereo/right/image_raw": IMAGE,
+        "/stereo/left/camera_info": INFO,
+        "/stereo/right/camera_info": INFO,
+        "/imu/data": "sensor_msgs/msg/Imu",
+        "/joint_states": "sensor_msgs/msg/JointState",
+        "/tf": "tf2_msgs/msg/TFMessage",
+    }
     choice = choose_topics(types, BagConfig(), where=Path("bag"))
     assert (choice.left, choice.right) == ("/stereo/left/image_raw", "/stereo/right/image_raw")
     assert (choice.left_info, choice.right_info) == ("/stereo/left/camera_info", "/stereo/right/camera_info")
@@ -104,8 +116,11 @@ def test_choose_topics_by_type_and_name():
 
 def test_choose_topics_ambiguous_or_wrong_names_are_one_line_errors():
     types = {"/a/left/image_raw": IMAGE, "/b/left/image_raw": IMAGE, "/right/image_raw": IMAGE}
-    with pytest.raises(InputError, match=r"several left image topics \(/a/left/image_raw, /b/left/image_raw\): "
-                                         r"choose one with --left-topic"):
+    with pytest.raises(
+        InputError,
+        match=r"several left image topics \(/a/left/image_raw, /b/left/image_raw\): "
+        r"choose one with --left-topic",
+    ):
         choose_topics(types, BagConfig(), where=Path("bag"))
     with pytest.raises(InputError, match="--left-topic /nope: no such topic"):
         choose_topics(types, BagConfig(left_topic="/nope"), where=Path("bag"))
@@ -113,9 +128,15 @@ def test_choose_topics_ambiguous_or_wrong_names_are_one_line_errors():
         choose_topics({"/left/image": IMAGE, "/other": IMAGE}, BagConfig(), where=Path("bag"))
 
 
-def _write_bag(path: Path, frames: list[tuple[int | None, int | None]], *, side_by_side: bool = False,
-               joints: tuple[str, str] = ("left_tripod", "right_tripod"), rate_rad_s: float = 0.5,
-               wrapped: bool = False) -> np.ndarray:
+def _write_bag(
+    path: Path,
+    frames: list[tuple[int | None, int | None]],
+    *,
+    side_by_side: bool = False,
+    joints: tuple[str, str] = ("left_tripod", "right_tripod"),
+    rate_rad_s: float = 0.5,
+    wrapped: bool = False,
+) -> np.ndarray:
     """A rosbag2 with left/right images at the given stamps (ns; None: no image), their camera
     infos, and legs; returns the (H, W) image every message carries."""
     from rosbags.rosbag2 import StoragePlugin, Writer
@@ -127,9 +148,12 @@ def _write_bag(path: Path, frames: list[tuple[int | None, int | None]], *, side_
     rect = build_rectification(calibration)
     with Writer(path, version=8, storage_plugin=StoragePlugin.MCAP) as writer:
         add = lambda topic, kind: writer.add_connection(topic, kind, typestore=messages.store)  # noqa: E731
-        topics = {"left": add("/cam/image" if side_by_side else TOPICS["left"], IMAGE),
-                  "left_info": add(TOPICS["left_info"], INFO), "right_info": add(TOPICS["right_info"], INFO),
-                  "legs": add(TOPICS["legs"], "sensor_msgs/msg/JointState")}
+        topics = {
+            "left": add("/cam/image" if side_by_side else TOPICS["left"], IMAGE),
+            "left_info": add(TOPICS["left_info"], INFO),
+            "right_info": add(TOPICS["right_info"], INFO),
+            "legs": add(TOPICS["legs"], "sensor_msgs/msg/JointState"),
+        }
         if not side_by_side:
             topics["right"] = add(TOPICS["right"], IMAGE)
         for t in range(0, 4_000_000_000, 100_000_000):
@@ -137,9 +161,10 @@ def _write_bag(path: Path, frames: list[tuple[int | None, int | None]], *, side_
             angle = math.remainder(angle, 2 * math.pi) if wrapped else angle  # as some drivers publish
             writer.write(topics["legs"], t, messages.serialize(messages.joint_state(t, joints, (angle, angle))))
         for k, (left, right) in enumerate(frames):
-            for side, stamp, K, d, R, P in (("left", left, calibration.K_left, calibration.dist_left, rect.R_left, rect.P_left),
-                                            ("right", right, calibration.K_right, calibration.dist_right, rect.R_right,
-                                             rect.P_right)):
+            for side, stamp, K, d, R, P in (
+                ("left", left, calibration.K_left, calibration.dist_left, rect.R_left, rect.P_left),
+                ("right", right, calibration.K_right, calibration.dist_right, rect.R_right, rect.P_right),
+            ):
                 if k == 0:
                     info = messages.camera_info(0, side, SMALL_SIZE, K, d, R, P)
                     writer.write(topics[f"{side}_info"], 0, messages.serialize(info))
@@ -156,7 +181,9 @@ def test_open_bag_unpaired_images_are_frames_of_code_20(tmp_path: Path):
         assert len(bag) == 5 and bag.unpaired == {"left": 1, "right": 1}
         results = [pair for _, _, pair in bag.iter_pairs()]
         assert [isinstance(p, FrameError) for p in results] == [False, True, False, True, False]
-        assert results[1].code == 20 and "the left image at 1.000 s has no right image within 250.0 ms" in str(results[1])
+        assert results[1].code == 20 and "the left image at 1.000 s has no right image within 250.0 ms" in str(
+            results[1]
+        )
         assert "the right image at 3.500 s has no left image" in str(results[3])
         assert not bag.has("imu.csv") and bag.has("odometry.csv")
         legs = bag.read_odometry()
@@ -168,18 +195,22 @@ def test_open_bag_side_by_side_topic_splits_each_image(tmp_path: Path):
     with open_bag(tmp_path / "bag", BagOptions(mount=MOUNT)) as bag:
         assert bag.info.stereo is StereoLayout.SIDE_BY_SIDE and bag.info.image_size == SMALL_SIZE
         pair = bag.read_pair(1)
-        np.testing.assert_array_equal(pair.left, image[:, :SMALL_SIZE[0]])
-        np.testing.assert_array_equal(pair.right, image[:, SMALL_SIZE[0]:])
+        np.testing.assert_array_equal(pair.left, image[:, : SMALL_SIZE[0]])
+        np.testing.assert_array_equal(pair.right, image[:, SMALL_SIZE[0] :])
 
 
 def test_read_odometry_wrapped_angles_unwrapped_and_missing_joints_named(tmp_path: Path):
     _write_bag(tmp_path / "bag", [(0, 0)], joints=("hip_l", "hip_r"))
     with open_bag(tmp_path / "bag", BagOptions(mount=MOUNT)) as bag:
-        with pytest.raises(InputError, match=r"/joint_states: no JointState names both 'left_tripod' and "
-                                             r"'right_tripod' \(names seen: hip_l, hip_r\)"):
+        with pytest.raises(
+            InputError,
+            match=r"/joint_states: no JointState names both 'left_tripod' and "
+            r"'right_tripod' \(names seen: hip_l, hip_r\)",
+        ):
             bag.read_odometry()
-    with open_bag(tmp_path / "bag", BagOptions(config=BagConfig(left_joint="hip_l", right_joint="hip_r"),
-                                               mount=MOUNT)) as bag:
+    with open_bag(
+        tmp_path / "bag", BagOptions(config=BagConfig(left_joint="hip_l", right_joint="hip_r"), mount=MOUNT)
+    ) as bag:
         assert bag.read_odometry().t_s.size == 40
     _write_bag(tmp_path / "wrapped", [(0, 0)], rate_rad_s=3.0, wrapped=True)  # 0.3 rad a message, 11.7 in all
     with open_bag(tmp_path / "wrapped", BagOptions(mount=MOUNT)) as bag:

@@ -27,8 +27,21 @@ def boards(tmp_path_factory) -> Path:
 
 def test_calibrate_recovers_focal_within_1_percent_and_baseline_within_1_mm(boards: Path, tmp_path: Path, capsys):
     out = tmp_path / "calibration.yaml"
-    code = main(["calibrate", "--left", str(boards / "left/*.png"), "--right", str(boards / "right/*.png"),
-                 "--board", "9x6", "--square-m", "0.025", "--out", str(out)])
+    code = main(
+        [
+            "calibrate",
+            "--left",
+            str(boards / "left/*.png"),
+            "--right",
+            str(boards / "right/*.png"),
+            "--board",
+            "9x6",
+            "--square-m",
+            "0.025",
+            "--out",
+            str(out),
+        ]
+    )
     printed = capsys.readouterr().out
     assert code == 0, printed
     found = load_calibration(out)
@@ -50,18 +63,47 @@ def test_calibrate_refuses_rms_above_limit_unless_forced(tmp_path: Path):
         right = cv2.warpAffine(right, shift, (right.shape[1], right.shape[0]), borderMode=cv2.BORDER_REPLICATE)
         cv2.imwrite(str(tmp_path / "left" / f"{i:02d}.png"), left)
         cv2.imwrite(str(tmp_path / "right" / f"{i:02d}.png"), right)
-    args = ["calibrate", "--left", str(tmp_path / "left/*.png"), "--right", str(tmp_path / "right/*.png"),
-            "--board", "9x6", "--square-m", "0.025", "--out", str(tmp_path / "cal.yaml")]
+    args = [
+        "calibrate",
+        "--left",
+        str(tmp_path / "left/*.png"),
+        "--right",
+        str(tmp_path / "right/*.png"),
+        "--board",
+        "9x6",
+        "--square-m",
+        "0.025",
+        "--out",
+        str(tmp_path / "cal.yaml"),
+    ]
     assert main(args) == 1 and not (tmp_path / "cal.yaml").exists()
     assert main([*args, "--force"]) == 0 and (tmp_path / "cal.yaml").exists()
 
 
 def test_calibrate_bad_inputs_are_clear_errors(tmp_path: Path, capsys):
-    assert main(["calibrate", "--left", str(tmp_path / "none*.png"), "--right", "x", "--board", "9x6",
-                 "--square-m", "0.025", "--out", str(tmp_path / "c.yaml")]) == 2
+    assert (
+        main(
+            [
+                "calibrate",
+                "--left",
+                str(tmp_path / "none*.png"),
+                "--right",
+                "x",
+                "--board",
+                "9x6",
+                "--square-m",
+                "0.025",
+                "--out",
+                str(tmp_path / "c.yaml"),
+            ]
+        )
+        == 2
+    )
     assert "no file matches" in capsys.readouterr().err
-    assert main(["calibrate", "--left", "a", "--right", "b", "--board", "nine", "--square-m", "0.025",
-                 "--out", "c.yaml"]) == 2
+    assert (
+        main(["calibrate", "--left", "a", "--right", "b", "--board", "nine", "--square-m", "0.025", "--out", "c.yaml"])
+        == 2
+    )
     assert "COLSxROWS" in capsys.readouterr().err
 
 

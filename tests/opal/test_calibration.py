@@ -56,8 +56,7 @@ def test_rectify_pair_aligns_rows_of_misaligned_pair():
     rvec, _ = cv2.Rodrigues(calibration.R)
     right_px, _ = cv2.projectPoints(point, rvec, calibration.T_m, calibration.K_right, calibration.dist_right)
     rl = cv2.undistortPoints(left_px, calibration.K_left, calibration.dist_left, R=rect.R_left, P=rect.P_left)
-    rr = cv2.undistortPoints(right_px, calibration.K_right, calibration.dist_right, R=rect.R_right,
-                             P=rect.P_right)
+    rr = cv2.undistortPoints(right_px, calibration.K_right, calibration.dist_right, R=rect.R_right, P=rect.P_right)
     assert rl[0, 0, 1] == pytest.approx(rr[0, 0, 1], abs=0.01)
     disparity = rl[0, 0, 0] - rr[0, 0, 0]
     assert disparity == pytest.approx(rect.focal_px * rect.baseline_m / 1.0, rel=0.02)

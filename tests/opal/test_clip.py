@@ -48,8 +48,7 @@ def _write_side_by_side(path: Path, codec: str) -> list[np.ndarray]:
     w, h = SMALL_SIZE
     info = ClipInfo(name="sbs", fps=10.0, image_size=(w, h), stereo=StereoLayout.SIDE_BY_SIDE)
     yy, xx = np.mgrid[0:h, 0:w]
-    images = [np.clip(128 + 60 * np.sin(xx / (5 + k)) * np.cos(yy / 7), 0, 255).astype(np.uint8)
-              for k in range(6)]
+    images = [np.clip(128 + 60 * np.sin(xx / (5 + k)) * np.cos(yy / 7), 0, 255).astype(np.uint8) for k in range(6)]
     with ClipWriter(path, info, make_calibration(), video_codec=codec) as writer:
         for i in range(3):
             writer.write_pair(i, 0.1 * i, images[2 * i], images[2 * i + 1])
@@ -124,11 +123,18 @@ def test_open_clip_missing_folder(tmp_path: Path):
     [
         ("clip.yaml", None, r"clip\.yaml: not found"),
         ("clip.yaml", "format: opal-clip/0\n", r"clip\.yaml: format must be 'opal-clip/1'"),
-        ("clip.yaml", "format: opal-clip/1\nname: x\nfps: 2\nimage_size: [64, 48]\nstereo: mono\n",
-         r"clip\.yaml: stereo must be one of \['pairs', 'side_by_side'\], got a string of 4 characters"),
+        (
+            "clip.yaml",
+            "format: opal-clip/1\nname: x\nfps: 2\nimage_size: [64, 48]\nstereo: mono\n",
+            r"clip\.yaml: stereo must be one of \['pairs', 'side_by_side'\], got a string of 4 characters",
+        ),
         ("calibration.yaml", None, r"calibration\.yaml: calibration file not found"),
         ("frames.csv", None, r"frames\.csv: file not found"),
-        ("frames.csv", "frame,t_s\n0,0.0\n1,0.5\n2,0.4\n", r"frames\.csv: line 4: t_s 0\.4 does not follow the last frame's 0\.5"),
+        (
+            "frames.csv",
+            "frame,t_s\n0,0.0\n1,0.5\n2,0.4\n",
+            r"frames\.csv: line 4: t_s 0\.4 does not follow the last frame's 0\.5",
+        ),
         ("frames.csv", "frame,t_s\n0,0.0\n1,nan\n", r"frames\.csv: line 3: t_s is not finite"),
         ("frames.csv", "frame,time\n0,0.0\n", r"frames\.csv: line 1: the header must be frame,t_s$"),
         ("frames.csv", "frame,t_s\n0,0.0,1\n", r"frames\.csv: line 2: expected 2 fields, got 3"),
@@ -189,11 +195,16 @@ def test_read_frame_times_header_only_gives_empty(tmp_path: Path):
 @pytest.mark.parametrize(
     ("data", "match"),
     [
-        ({"format": "opal-truth/2", "rocks": [], "frames": []}, r"format must be 'opal-truth/1', got a string of 12 characters"),
+        (
+            {"format": "opal-truth/2", "rocks": [], "frames": []},
+            r"format must be 'opal-truth/1', got a string of 12 characters",
+        ),
         ({"rocks": []}, r"format must be 'opal-truth/1', got None"),
         ({"format": "opal-truth/1", "rocks": [{"id": 1}]}, r"missing key 'center_m'"),
-        ({"format": "opal-truth/1", "rocks": [{"id": 1, "center_m": [0, 0], "size_m": [1, 1, 1], "yaw_rad": 0}]},
-         r"rocks\[0\]\.center_m must be a list of 3 numbers"),
+        (
+            {"format": "opal-truth/1", "rocks": [{"id": 1, "center_m": [0, 0], "size_m": [1, 1, 1], "yaw_rad": 0}]},
+            r"rocks\[0\]\.center_m must be a list of 3 numbers",
+        ),
         ([1, 2], r"truth must be a JSON object"),
     ],
 )
@@ -243,13 +254,16 @@ def test_clip_writer_dropped_frame_row_without_images(tmp_path: Path):
             clip.read_pair(1)
 
 
-csv_cell = st.one_of(st.floats(allow_nan=True, allow_infinity=True).map(repr), st.text(max_size=6),
-                     st.integers(-5, 5).map(str))
+csv_cell = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True).map(repr), st.text(max_size=6), st.integers(-5, 5).map(str)
+)
 
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(rows=st.lists(st.lists(csv_cell, min_size=0, max_size=5), max_size=8),
-       header=st.sampled_from(["t_s,left_rev,right_rev", "t_s,left_rev", "frame,t_s", ""]))
+@given(
+    rows=st.lists(st.lists(csv_cell, min_size=0, max_size=5), max_size=8),
+    header=st.sampled_from(["t_s,left_rev,right_rev", "t_s,left_rev", "frame,t_s", ""]),
+)
 def test_read_odometry_fuzzed_gives_log_or_input_error(tmp_path: Path, rows, header):
     path = tmp_path / "odometry.csv"
     path.write_text(header + "\n" + "\n".join(",".join(r) for r in rows) + "\n", encoding="utf-8")

@@ -125,17 +125,24 @@ def test_load_config_arbitrary_text_gives_config_or_config_error(tmp_path_factor
 
 
 yaml_values = st.recursive(
-    st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats(allow_nan=True) | st.text(max_size=8),
+    st.none() | st.booleans() | st.integers(-(10**6), 10**6) | st.floats(allow_nan=True) | st.text(max_size=8),
     lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=8), children, max_size=4),
     max_leaves=10,
 )
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.dictionaries(st.sampled_from(["stereo", "camera", "zones", "roi"]),
-                       st.dictionaries(st.sampled_from(["block_size", "mode", "baseline_m", "stop_m",
-                                                        "horizon_margin_px", "bogus"]), yaml_values,
-                                       max_size=3), max_size=3))
+@given(
+    st.dictionaries(
+        st.sampled_from(["stereo", "camera", "zones", "roi"]),
+        st.dictionaries(
+            st.sampled_from(["block_size", "mode", "baseline_m", "stop_m", "horizon_margin_px", "bogus"]),
+            yaml_values,
+            max_size=3,
+        ),
+        max_size=3,
+    )
+)
 def test_load_config_fuzzed_sections_only_raise_config_error(tmp_path_factory, data):
     path = tmp_path_factory.mktemp("cfg") / "fuzz.yaml"
     path.write_text(yaml.safe_dump(data), encoding="utf-8")

@@ -42,7 +42,7 @@ def jpeg_header(width: int, height: int) -> bytes:
 
 def deep_json(depth: int, *, key: str = "x", kind: str = "status") -> bytes:
     """A JSON object whose ``key`` holds lists nested ``depth`` deep."""
-    return (f'{{"type":"{kind}","{key}":'.encode() + b"[" * depth + b"]" * depth + b"}")
+    return f'{{"type":"{kind}","{key}":'.encode() + b"[" * depth + b"]" * depth + b"}"
 
 
 BILLION_LAUGHS = """\

@@ -14,8 +14,7 @@ from opal.app.runtime import run_clip
 from opal.clip import read_truth
 
 CONFIG = load_config()
-ALL_FAULTS = ("sky_glitch@6", "drop@9", "corrupt@12", "exposure_jump@15", "lens_flare@18", "dust@20",
-              "odometry_gap@24")
+ALL_FAULTS = ("sky_glitch@6", "drop@9", "corrupt@12", "exposure_jump@15", "lens_flare@18", "dust@20", "odometry_gap@24")
 
 
 def _confirmed_rocks(report: Path) -> list[np.ndarray]:

@@ -23,10 +23,12 @@ from tests.helpers import make_calibration, write_clip
 RUNTIME = Runtime(make_calibration(), load_config())
 FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 text = st.text(alphabet=st.characters(blacklist_categories=("Cs",)), max_size=400)
-json_values = st.recursive(st.none() | st.booleans() | st.floats(allow_nan=True) | st.integers() | st.text(max_size=20),
-                           lambda inner: st.lists(inner, max_size=5) | st.dictionaries(st.text(max_size=10), inner, max_size=5),
-                           max_leaves=30)
-numbers = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**6, 10**6), st.text(max_size=6))
+json_values = st.recursive(
+    st.none() | st.booleans() | st.floats(allow_nan=True) | st.integers() | st.text(max_size=20),
+    lambda inner: st.lists(inner, max_size=5) | st.dictionaries(st.text(max_size=10), inner, max_size=5),
+    max_leaves=30,
+)
+numbers = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-(10**6), 10**6), st.text(max_size=6))
 
 
 def _csv_text(header: str, rows: list[list]) -> str:
@@ -34,8 +36,10 @@ def _csv_text(header: str, rows: list[list]) -> str:
 
 
 @FUZZ
-@given(rows=st.lists(st.lists(numbers, min_size=0, max_size=4), max_size=12), header=st.sampled_from(
-    ["t_s,left_rev,right_rev", "t_s,left_rev", "x,y,z", ""]))
+@given(
+    rows=st.lists(st.lists(numbers, min_size=0, max_size=4), max_size=12),
+    header=st.sampled_from(["t_s,left_rev,right_rev", "t_s,left_rev", "x,y,z", ""]),
+)
 def test_odometry_csv(tmp_path: Path, rows, header):
     path = tmp_path / "odometry.csv"
     path.write_text(_csv_text(header, rows))

@@ -34,8 +34,7 @@ from tests.robustness.attacks import (
 
 CONFIG = load_config()
 SECRET = "root:x:0:0:THE-SECRET-LINE:/root:/bin/bash"
-CLIP_FILES = ("clip.yaml", "calibration.yaml", "frames.csv", "odometry.csv", "imu.csv", "truth.json",
-              "left/000000.png")
+CLIP_FILES = ("clip.yaml", "calibration.yaml", "frames.csv", "odometry.csv", "imu.csv", "truth.json", "left/000000.png")
 MEMORY_MARGIN_KB = 50 * 1024
 
 
@@ -65,7 +64,8 @@ def _inspect(clip: Path, capsys, *extra: str) -> tuple[int, str]:
 @pytest.mark.parametrize("name", CLIP_FILES)
 @pytest.mark.parametrize("kind", ["fifo", "dev_zero", "link_to_a_secret", "folder"])
 def test_inspect_a_clip_file_that_is_no_regular_file_or_another_file_says_so_in_one_line(
-        small_clip: Path, tmp_path: Path, capsys, name: str, kind: str):
+    small_clip: Path, tmp_path: Path, capsys, name: str, kind: str
+):
     target = small_clip / name
     target.unlink()
     if kind == "fifo":
@@ -80,8 +80,11 @@ def test_inspect_a_clip_file_that_is_no_regular_file_or_another_file_says_so_in_
         target.mkdir()
     code, printed = _inspect(small_clip, capsys)
     assert code in (1, 2), printed
-    problem = next(line for line in printed.splitlines() if name in line and ("error" in line or "UNUSABLE" in line
-                                                                             or "code 20" in line))
+    problem = next(
+        line
+        for line in printed.splitlines()
+        if name in line and ("error" in line or "UNUSABLE" in line or "code 20" in line)
+    )
     assert "THE-SECRET-LINE" not in printed and "Traceback" not in printed
     if kind in ("fifo", "dev_zero", "folder"):
         assert "not a regular file" in problem or "is a folder" in problem, problem
@@ -116,11 +119,14 @@ def test_a_clip_over_its_row_limit_is_refused_naming_the_limit(small_clip: Path,
     assert code == 2 and "over the limit of 880 (limits.max_clip_frames: 10 rows)" in printed, printed
 
 
-@pytest.mark.parametrize(("text", "match"), [
-    ("[" * 100_000 + "]" * 100_000, r"JSON nested 100000 deep, the limit is 32"),
-    ('{"format": "opal-truth/1", "rocks": [], "frames": [], "x": NaN}', r"NaN is not a number JSON may hold"),
-    ('{"format": "opal-truth/1", "rocks": [], "frames": [], "x": 1e999}', r"number 1e999 is beyond a float"),
-])
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("[" * 100_000 + "]" * 100_000, r"JSON nested 100000 deep, the limit is 32"),
+        ('{"format": "opal-truth/1", "rocks": [], "frames": [], "x": NaN}', r"NaN is not a number JSON may hold"),
+        ('{"format": "opal-truth/1", "rocks": [], "frames": [], "x": 1e999}', r"number 1e999 is beyond a float"),
+    ],
+)
 def test_read_truth_deep_or_unstorable_json_names_the_file(tmp_path: Path, text: str, match: str):
     path = tmp_path / "truth.json"
     path.write_text(text)
@@ -129,18 +135,22 @@ def test_read_truth_deep_or_unstorable_json_names_the_file(tmp_path: Path, text:
     assert str(info.value).startswith(str(path))
 
 
-@pytest.mark.parametrize(("name", "reader", "rows", "match"), [
-    ("odometry.csv", read_odometry, "0,0,0\n0.05,1e300,0\n", r"line 3: 1e\+300 leg revolutions are beyond"),
-    ("odometry.csv", read_odometry, "0,0,0\n0.05,3,0\n", r"line 3: the legs turned 3 revolutions in 0.05 s"),
-    ("odometry.csv", read_odometry, "1e300,0,0\n", r"line 2: t_s 1e\+300 is beyond any clock"),
-    ("imu.csv", read_imu, "0,100,0,0,0,0,1.62\n", r"line 2: a gyro rate of 100 rad/s is beyond its full scale"),
-    ("imu.csv", read_imu, "0,0,0,0,0,0,1e4\n", r"line 2: an acceleration of 10000 m/s2 is beyond"),
-    ("frames.csv", read_frame_times, "0,0.0\n1000000,1.0\n", r"line 3: frame 1000000 is 1000000 frames after"),
-    ("frames.csv", read_frame_times, "0,0.0\n1,100000.0\n", r"line 3: t_s 100000 is 100000 s after the last"),
-])
+@pytest.mark.parametrize(
+    ("name", "reader", "rows", "match"),
+    [
+        ("odometry.csv", read_odometry, "0,0,0\n0.05,1e300,0\n", r"line 3: 1e\+300 leg revolutions are beyond"),
+        ("odometry.csv", read_odometry, "0,0,0\n0.05,3,0\n", r"line 3: the legs turned 3 revolutions in 0.05 s"),
+        ("odometry.csv", read_odometry, "1e300,0,0\n", r"line 2: t_s 1e\+300 is beyond any clock"),
+        ("imu.csv", read_imu, "0,100,0,0,0,0,1.62\n", r"line 2: a gyro rate of 100 rad/s is beyond its full scale"),
+        ("imu.csv", read_imu, "0,0,0,0,0,0,1e4\n", r"line 2: an acceleration of 10000 m/s2 is beyond"),
+        ("frames.csv", read_frame_times, "0,0.0\n1000000,1.0\n", r"line 3: frame 1000000 is 1000000 frames after"),
+        ("frames.csv", read_frame_times, "0,0.0\n1,100000.0\n", r"line 3: t_s 100000 is 100000 s after the last"),
+    ],
+)
 def test_log_readers_refuse_rows_no_sensor_gives(tmp_path: Path, name: str, reader, rows: str, match: str):
-    header = {"odometry.csv": "t_s,left_rev,right_rev", "imu.csv": "t_s,gx,gy,gz,ax,ay,az",
-              "frames.csv": "frame,t_s"}[name]
+    header = {"odometry.csv": "t_s,left_rev,right_rev", "imu.csv": "t_s,gx,gy,gz,ax,ay,az", "frames.csv": "frame,t_s"}[
+        name
+    ]
     path = tmp_path / name
     path.write_text(f"{header}\n{rows}")
     with pytest.raises(InputError, match=match):
@@ -150,7 +160,9 @@ def test_log_readers_refuse_rows_no_sensor_gives(tmp_path: Path, name: str, read
 def test_decode_image_refuses_a_bomb_from_its_header_without_decoding_it():
     bomb = png_bomb(8000, 8000, level=1)  # 64 MB decoded
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    with pytest.raises(FrameError, match=r"image is 8000x8000, expected 64x48 \(read from its header; not decoded\)") as info:
+    with pytest.raises(
+        FrameError, match=r"image is 8000x8000, expected 64x48 \(read from its header; not decoded\)"
+    ) as info:
         decode_image(bomb, "bomb.png", SMALL_SIZE)
     assert info.value.code == 20
     assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 32 * 1024
@@ -166,10 +178,15 @@ def test_a_frame_error_keeps_no_decoded_array_alive(small_clip: Path):
 
 
 FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-json_values = st.recursive(st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False, allow_infinity=False)
-                           | st.text(alphabet='[]{}",\\ab', max_size=6),
-                           lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=4), inner, max_size=4),
-                           max_leaves=40)
+json_values = st.recursive(
+    st.none()
+    | st.booleans()
+    | st.integers()
+    | st.floats(allow_nan=False, allow_infinity=False)
+    | st.text(alphabet='[]{}",\\ab', max_size=6),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=4), inner, max_size=4),
+    max_leaves=40,
+)
 
 
 def _depth(value) -> int:
@@ -199,8 +216,10 @@ def test_json_shape_is_the_true_depth_and_bounds_the_values(value):
 @FUZZ
 @given(data=st.binary(max_size=300))
 def test_loaders_of_any_bytes_give_a_value_or_one_clear_error(data):
-    for load in (lambda d: loads_json(d, source="x.json", max_depth=32, max_elements=1000),
-                 lambda d: loads_yaml(d, source="x.yaml", max_depth=32, max_nodes=1000)):
+    for load in (
+        lambda d: loads_json(d, source="x.json", max_depth=32, max_elements=1000),
+        lambda d: loads_yaml(d, source="x.yaml", max_depth=32, max_nodes=1000),
+    ):
         try:
             load(data)
         except InputError as exc:
@@ -240,8 +259,21 @@ def test_resume_killed_while_it_rewrites_the_report_loses_no_line(finished_run: 
     killer = tmp_path / "kill_at_first_write.py"
     killer.write_text(KILL_AT_FIRST_WRITE)
     report = finished_run["report"]
-    killed = subprocess.run([sys.executable, str(killer), str(finished_run["out"]), "run", str(finished_run["clip"]),
-                             "--report", str(report), "--quiet", "--resume"], capture_output=True, timeout=120)
+    killed = subprocess.run(
+        [
+            sys.executable,
+            str(killer),
+            str(finished_run["out"]),
+            "run",
+            str(finished_run["clip"]),
+            "--report",
+            str(report),
+            "--quiet",
+            "--resume",
+        ],
+        capture_output=True,
+        timeout=120,
+    )
     assert killed.returncode == -signal.SIGKILL  # killed at its first write beside the report
     assert report.read_text().splitlines() == finished_run["lines"]  # the old report, whole
     run_clip(finished_run["clip"], CONFIG, report, resume=True)
@@ -261,8 +293,11 @@ def test_resume_with_a_torn_checkpoint_gives_one_clear_line(finished_run: dict, 
 def test_resume_refuses_a_report_missing_lines_the_checkpoint_counts(finished_run: dict):
     report = finished_run["report"]
     report.write_text("\n".join(finished_run["lines"][1:]) + "\n")  # frame 0's line lost
-    with pytest.raises(InputError, match=r"report\.jsonl: lacks 1 of the 12 lines up to the checkpoint's frame 11 "
-                                         r"\(the first: frame 0\); run without --resume"):
+    with pytest.raises(
+        InputError,
+        match=r"report\.jsonl: lacks 1 of the 12 lines up to the checkpoint's frame 11 "
+        r"\(the first: frame 0\); run without --resume",
+    ):
         run_clip(finished_run["clip"], CONFIG, report, resume=True)
     assert report.read_text().splitlines() == finished_run["lines"][1:]  # left as it was
 
@@ -274,10 +309,13 @@ def test_load_config_that_is_a_fifo_is_one_clear_error(tmp_path: Path):
         load_config(path)
 
 
-@pytest.mark.parametrize(("old", "new", "match"), [
-    ("- 64\n- 48", "- 30000\n- 30000", r"clip\.yaml: image_size 30000x30000 is more than 8388608 pixels"),
-    ("fps: 2.0", "fps: 1000000.0", r"clip\.yaml: fps 1e\+06 is more than the camera's 120"),
-])
+@pytest.mark.parametrize(
+    ("old", "new", "match"),
+    [
+        ("- 64\n- 48", "- 30000\n- 30000", r"clip\.yaml: image_size 30000x30000 is more than 8388608 pixels"),
+        ("fps: 2.0", "fps: 1000000.0", r"clip\.yaml: fps 1e\+06 is more than the camera's 120"),
+    ],
+)
 def test_open_clip_metadata_no_camera_has_names_the_limit(small_clip: Path, old: str, new: str, match: str):
     path = small_clip / "clip.yaml"
     assert old in path.read_text()

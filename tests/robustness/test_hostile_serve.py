@@ -51,11 +51,24 @@ class ServeProcess:
 
     def __init__(self, workdir: Path, calibration: Path, logs: Path, *, fresh: bool) -> None:
         self.workdir = workdir
-        args = [sys.executable, "-m", "opal.app.cli", "serve", "--calibration", str(calibration), "--port", "0",
-                "--state", "serve.state.json", "--set", f"serve.read_timeout_s={MESSAGE_TIMEOUT_S}"]
+        args = [
+            sys.executable,
+            "-m",
+            "opal.app.cli",
+            "serve",
+            "--calibration",
+            str(calibration),
+            "--port",
+            "0",
+            "--state",
+            "serve.state.json",
+            "--set",
+            f"serve.read_timeout_s={MESSAGE_TIMEOUT_S}",
+        ]
         self.stderr = open(logs / f"serve-{time.monotonic_ns()}.err", "w")  # noqa: SIM115
-        self.process = subprocess.Popen(args + (["--fresh"] if fresh else []), cwd=workdir,
-                                        stdout=subprocess.PIPE, stderr=self.stderr, text=True)
+        self.process = subprocess.Popen(
+            args + (["--fresh"] if fresh else []), cwd=workdir, stdout=subprocess.PIPE, stderr=self.stderr, text=True
+        )
         line = self.process.stdout.readline()
         assert "listening on" in line, line
         self.port = int(line.split("listening on ")[1].split(";")[0].split(",")[0].rsplit(":", 1)[1])
@@ -108,7 +121,7 @@ def walk(tmp_path_factory) -> dict:
 
 def _split(message: bytes) -> tuple[dict, bytes]:
     header_bytes, _ = struct.unpack("!II", message[:8])
-    return json.loads(message[8:8 + header_bytes]), message[8 + header_bytes:]
+    return json.loads(message[8 : 8 + header_bytes]), message[8 + header_bytes :]
 
 
 def _with(message: bytes, **changes) -> bytes:
@@ -146,7 +159,8 @@ def hostile_messages(next_frame: bytes) -> dict[str, bytes]:
         "a gyro at 10,000 rad/s": _with(next_frame, imu=[[r[0], 1e4, *r[2:]] for r in imu]),
         "an accelerometer at 1e6 m/s2": _with(next_frame, imu=[[*r[:4], 1e6, *r[5:]] for r in imu]),
         "rows 1000 s after their frame": _with(next_frame, odometry=legs + late),
-        "rows going back in time": _with(next_frame, odometry=list(reversed(legs))) if len(legs) > 1
+        "rows going back in time": _with(next_frame, odometry=list(reversed(legs)))
+        if len(legs) > 1
         else _with(next_frame, odometry=[[-1.0, 0.0, 0.0]]),
         "a raw image of 10^10 pixels": _with(next_frame, encoding="raw", shape=[100000, 100000]),
         "sizes that do not add up": _with(next_frame, left_bytes=len(payload) + 5),
@@ -173,7 +187,7 @@ def _drip(server: ServeProcess, message: bytes) -> tuple[dict, float]:
             except TimeoutError:
                 continue
             header_bytes, _ = struct.unpack("!II", data[:8])
-            return json.loads(data[8:8 + header_bytes]), time.monotonic() - start
+            return json.loads(data[8 : 8 + header_bytes]), time.monotonic() - start
     return {"type": "none"}, time.monotonic() - start
 
 
@@ -275,11 +289,28 @@ def test_serve_refuses_fuzzed_messages_and_then_answers_as_opal_run(walk, tmp_pa
 def test_a_torn_or_poisoned_checkpoint_stops_serve_with_one_line(walk, tmp_path: Path):
     calibration = walk["clip"] / "calibration.yaml"
     state = tmp_path / "serve.state.json"
-    for text in ('{"format": "opal-checkpoint/1", "tracker": {', '{"format": "opal-checkpoint/1", "extra": {"last_t_s": NaN}}'):
+    for text in (
+        '{"format": "opal-checkpoint/1", "tracker": {',
+        '{"format": "opal-checkpoint/1", "extra": {"last_t_s": NaN}}',
+    ):
         state.write_text(text)
-        result = subprocess.run([sys.executable, "-m", "opal.app.cli", "serve", "--calibration", str(calibration),
-                                 "--port", "0", "--state", str(state)], capture_output=True, text=True, timeout=60)
+        result = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "opal.app.cli",
+                "serve",
+                "--calibration",
+                str(calibration),
+                "--port",
+                "0",
+                "--state",
+                str(state),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         lines = result.stderr.strip().splitlines()
         assert result.returncode == 2 and len(lines) == 1, result.stderr
         assert "serve.state.json: cannot resume from this checkpoint" in lines[0] and "Traceback" not in result.stderr
-

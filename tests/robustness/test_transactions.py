@@ -43,7 +43,7 @@ def requests(tmp_path_factory) -> list[tuple[dict, bytes]]:
     split = []
     for _, message in clip_requests(clip):
         header_bytes, _ = struct.unpack("!II", message[:8])
-        split.append((json.loads(message[8:8 + header_bytes]), message[8 + header_bytes:]))
+        split.append((json.loads(message[8 : 8 + header_bytes]), message[8 + header_bytes :]))
     return split
 
 
@@ -52,12 +52,32 @@ def _service(tmp_path: Path, requests, frames: int) -> Service:
     state = tmp_path / "serve.state.json"
     state.unlink(missing_ok=True)
     service = Service(make_calibration((160, 120)), CONFIG, state_path=state, resume=False)
-    tracks = [{"id": i + 1, "state": "confirmed", "x": [0.6 + 0.3 * i, 0.05 * i, 0.05],
-               "P": (np.eye(3) * 1e-3).tolist(), "born_frame": 0, "window": [True, True], "misses": 0,
-               "height_m": 0.06, "width_m": 0.1, "box_px": [10, 10, 20, 20], "in_view": True, "pending_s": 0.0,
-               "view_xy": [1.0, 0.0], "stats": {"born_t_s": 0.0, "last_hit_t_s": 0.0, "hits": 3,
-                                                "expected_misses": 0, "unseen_frames": 0, "nis": [1.0, 2.5]}}
-              for i in range(3)]
+    tracks = [
+        {
+            "id": i + 1,
+            "state": "confirmed",
+            "x": [0.6 + 0.3 * i, 0.05 * i, 0.05],
+            "P": (np.eye(3) * 1e-3).tolist(),
+            "born_frame": 0,
+            "window": [True, True],
+            "misses": 0,
+            "height_m": 0.06,
+            "width_m": 0.1,
+            "box_px": [10, 10, 20, 20],
+            "in_view": True,
+            "pending_s": 0.0,
+            "view_xy": [1.0, 0.0],
+            "stats": {
+                "born_t_s": 0.0,
+                "last_hit_t_s": 0.0,
+                "hits": 3,
+                "expected_misses": 0,
+                "unseen_frames": 0,
+                "nis": [1.0, 2.5],
+            },
+        }
+        for i in range(3)
+    ]
     tracker_from_dict(service.runtime.tracker, {"next_id": 4, "t_s": None, "tracks": tracks})
     for header, payload in requests[:frames]:
         reply, _ = service.handle(header, payload)
@@ -68,16 +88,28 @@ def _service(tmp_path: Path, requests, frames: int) -> Service:
 def _memory(service: Service) -> dict:
     """Everything a request may change, as plain data (every field of every track)."""
     runtime = service.runtime
-    tracks = [{**{f.name: getattr(t, f.name) for f in dataclasses.fields(t) if f.name not in ("kf", "stats")},
-               "x": t.kf.x.tolist(), "P": t.kf.P.tolist(), "stats": dataclasses.asdict(t.stats)}
-              for t in runtime.tracker.tracks]
+    tracks = [
+        {
+            **{f.name: getattr(t, f.name) for f in dataclasses.fields(t) if f.name not in ("kf", "stats")},
+            "x": t.kf.x.tolist(),
+            "P": t.kf.P.tolist(),
+            "stats": dataclasses.asdict(t.stats),
+        }
+        for t in runtime.tracker.tracks
+    ]
     state_file = service.state_path.read_bytes() if service.state_path.exists() else None
-    return {"tracks": tracks, "next_id": runtime.tracker._next_id, "t_s": runtime.tracker._t_s,
-            "rocks": [(r.id, r.position_m.tolist(), r.state) for r in runtime.map.rocks],
-            "state": dataclasses.asdict(runtime.state), "odometry": json.dumps(service.odometry.state.to_dict()),
-            "frames": service.frames, "last_t_s": service.last_t_s,
-            "last_rows": {k: None if v is None else v.tolist() for k, v in service.last_rows.items()},
-            "checkpoint": state_file}
+    return {
+        "tracks": tracks,
+        "next_id": runtime.tracker._next_id,
+        "t_s": runtime.tracker._t_s,
+        "rocks": [(r.id, r.position_m.tolist(), r.state) for r in runtime.map.rocks],
+        "state": dataclasses.asdict(runtime.state),
+        "odometry": json.dumps(service.odometry.state.to_dict()),
+        "frames": service.frames,
+        "last_t_s": service.last_t_s,
+        "last_rows": {k: None if v is None else v.tolist() for k, v in service.last_rows.items()},
+        "checkpoint": state_file,
+    }
 
 
 SETTINGS = settings(max_examples=24, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -86,7 +118,8 @@ SETTINGS = settings(max_examples=24, deadline=None, suppress_health_check=[Healt
 @SETTINGS
 @given(where=st.sampled_from(sorted(FAIL_AT)), error=st.sampled_from(ERRORS), frames=st.integers(1, 3))
 def test_a_frame_failing_anywhere_changes_nothing_and_is_answered_as_before_when_sent_again(
-        tmp_path: Path, requests, monkeypatch, where: str, error: type, frames: int):
+    tmp_path: Path, requests, monkeypatch, where: str, error: type, frames: int
+):
     control = _service(tmp_path / "control", requests, frames)
     expected = control.handle(*requests[frames])[0]["report"]  # the same frame, nothing failing
     service = _service(tmp_path / "failing", requests, frames)

@@ -31,8 +31,13 @@ def track_clip(path):
                 tracker.step(frame, t_s, pose, [], frame_usable=False)
             else:
                 result = detector.detect(pair.left, pair.right)
-                tracker.step(frame, t_s, pose, [measurement_of(d) for d in result.detections],
-                             frame_usable=result.status is StatusCode.OK)
+                tracker.step(
+                    frame,
+                    t_s,
+                    pose,
+                    [measurement_of(d) for d in result.detections],
+                    frame_usable=result.status is StatusCode.OK,
+                )
             for track in tracker.tracks:
                 births.setdefault(track.id, frame)
             believed.append({t.id: t.position_m for t in tracker.tracks if t.believed})

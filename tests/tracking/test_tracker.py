@@ -73,8 +73,11 @@ def test_implausible_floating_and_buried_points():
 
 def test_world_measurements_rotate_the_stereo_covariance_and_add_no_pose_doubt():
     m = Measurement(position_m=[2.0, 0.0, 0.05], covariance_m2=np.diag([4e-4, 1e-6, 1e-6]))
-    pose = Pose(T_world_rover=pose_at(0.0, yaw=np.pi / 2).T_world_rover, position_covariance_m2=np.eye(3) * 0.01,
-                yaw_variance_rad2=0.01**2)
+    pose = Pose(
+        T_world_rover=pose_at(0.0, yaw=np.pi / 2).T_world_rover,
+        position_covariance_m2=np.eye(3) * 0.01,
+        yaw_variance_rad2=0.01**2,
+    )
     (position,), (cov,) = world_measurements([m], pose)
     np.testing.assert_allclose(position, [0.0, 2.0, 0.05], atol=1e-12)
     np.testing.assert_allclose(cov, np.diag([1e-6, 4e-4, 1e-6]), atol=1e-15)  # depth now along world y
@@ -82,8 +85,11 @@ def test_world_measurements_rotate_the_stereo_covariance_and_add_no_pose_doubt()
 
 def test_doubt_grown_puts_the_heading_growth_through_the_lever_arm_and_is_never_negative():
     mark = PoseDoubt(position_covariance_m2=np.eye(3) * 1e-4, yaw_variance_rad2=0.01**2)
-    pose = Pose(T_world_rover=pose_at(1.0).T_world_rover, position_covariance_m2=np.diag([4e-4, 1e-4, 1e-4]),
-                yaw_variance_rad2=0.02**2)
+    pose = Pose(
+        T_world_rover=pose_at(1.0).T_world_rover,
+        position_covariance_m2=np.diag([4e-4, 1e-4, 1e-4]),
+        yaw_variance_rad2=0.02**2,
+    )
     ahead, aside = doubt_grown([mark, mark], pose, np.array([[3.0, 0.0, 0.05], [1.0, 1.0, 0.05]]))
     grown_yaw = 0.02**2 - 0.01**2
     assert ahead[0, 0] == pytest.approx(3e-4) and ahead[1, 1] == pytest.approx(grown_yaw * 2.0**2)  # sideways
@@ -105,8 +111,9 @@ def test_tracker_follows_a_drifting_heading_while_the_rock_is_in_view():
         x = 0.05 * i
         drift = -np.radians(0.3) * i
         true_pose = pose_at(x)
-        estimated = Pose(T_world_rover=pose_at(x, yaw=drift).T_world_rover,
-                         yaw_variance_rad2=(1.5 * drift) ** 2)  # the odometry's reported doubt
+        estimated = Pose(
+            T_world_rover=pose_at(x, yaw=drift).T_world_rover, yaw_variance_rad2=(1.5 * drift) ** 2
+        )  # the odometry's reported doubt
         p = true_pose.to_rover(rock[None])[0]
         m = Measurement(position_m=p, covariance_m2=stereo_cov(p, 1.0), height_m=0.1, width_m=0.1)
         tracker.step(i, float(i), estimated, [m])
@@ -115,6 +122,8 @@ def test_tracker_follows_a_drifting_heading_while_the_rock_is_in_view():
         errors.append(told[1] - p[1])
     errors = np.abs(errors)
     assert np.median(errors[5:]) <= 0.005 and errors.max() <= 0.01, errors  # issue 23: it lagged 11 cm
+
+
 def _run(tracker: Tracker, frames: int, make, start: float = 0.0, step_m: float = 0.05):
     """Walk forward ``step_m`` a frame; ``make(i, pose)`` returns that frame's measurements."""
     results = []
@@ -164,7 +173,10 @@ def test_two_rocks_in_line_reported_alternately_stay_two_tracks():
     assert len(tracker.tracks) == 2 and all(t.state is TrackState.CONFIRMED for t in tracker.tracks)
     near_id = min(tracker.tracks, key=lambda t: t.position_m[0]).id
     far_id = max(tracker.tracks, key=lambda t: t.position_m[0]).id
-    assert np.linalg.norm(tracker.tracks[0].position_m - near) < 0.1 or np.linalg.norm(tracker.tracks[1].position_m - near) < 0.1
+    assert (
+        np.linalg.norm(tracker.tracks[0].position_m - near) < 0.1
+        or np.linalg.norm(tracker.tracks[1].position_m - near) < 0.1
+    )
     assert results[3].track_ids == (near_id, far_id)
     for i, r in enumerate(results[4:], start=4):
         expected = near_id if i % 2 else far_id
@@ -214,12 +226,15 @@ def test_rock_behind_a_nearer_one_counts_no_miss():
 
 def test_duplicate_tracks_on_one_rock_merge_into_the_older():
     tracker = Tracker(TrackerConfig(), SensorView())
+
     # two detections of one rock in a frame, offset by a centimetre
     def make(i, pose):
         a = seen(ROCK, pose)
-        b = Measurement(position_m=a.position_m + [0.0, 0.01, 0.0], covariance_m2=a.covariance_m2,
-                        height_m=0.12, width_m=0.2)
+        b = Measurement(
+            position_m=a.position_m + [0.0, 0.01, 0.0], covariance_m2=a.covariance_m2, height_m=0.12, width_m=0.2
+        )
         return [a, b] if i == 0 else [a]
+
     _run(tracker, 6, make)
     assert [t.id for t in tracker.tracks] == [1]
 

@@ -15,4 +15,17 @@ from opal.app.commands import (
     synth_cmd,
 )
 
-ALL = (demo_cmd, synth_cmd, run_cmd, reconstruct_cmd, analyze_cmd, batch_cmd, calibrate_cmd, label_cmd, serve_cmd, inspect_cmd, export_cmd, config_cmd)
+ALL = (
+    demo_cmd,
+    synth_cmd,
+    run_cmd,
+    reconstruct_cmd,
+    analyze_cmd,
+    batch_cmd,
+    calibrate_cmd,
+    label_cmd,
+    serve_cmd,
+    inspect_cmd,
+    export_cmd,
+    config_cmd,
+)

@@ -23,12 +23,15 @@ example:
 def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentParser]) -> None:
     """Register the subcommand."""
     parser = sub.add_parser(
-        "analyze", parents=parents, help="score a run against the truth: detection, distance, tracking, safety",
+        "analyze",
+        parents=parents,
+        help="score a run against the truth: detection, distance, tracking, safety",
         description="Score a run (a report.jsonl or a reconstruct folder) against truth.json: per-frame "
-                    "precision/recall at IoU 0.5 by distance band, distance errors against the stereo "
-                    "error curve, MOTA/MOTP/IDF1/HOTA (TrackEval), the zone confusion, unsafe frames, "
-                    "false stops and glitch rejection. Writes metrics.json, report.html and the PNGs.",
-        epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter,
+        "precision/recall at IoU 0.5 by distance band, distance errors against the stereo "
+        "error curve, MOTA/MOTP/IDF1/HOTA (TrackEval), the zone confusion, unsafe frames, "
+        "false stops and glitch rejection. Writes metrics.json, report.html and the PNGs.",
+        epilog=EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("run_path", metavar="RUN", type=Path, help="report.jsonl or a reconstruct folder")
     parser.add_argument("--truth", type=Path, required=True, help="truth.json (opal-truth/1)")
@@ -60,7 +63,9 @@ def run(args: argparse.Namespace, config: Config) -> int:
     other_reports = read_reports(args.compare) if args.compare else None
     for path, lines in ((args.run_path, reports), (args.compare, other_reports)):
         if lines is not None:
-            problem = check_truth_of_run(lines, truth, run_clip=run_clip_name(path), truth_clip=truth_clip_name(args.truth))
+            problem = check_truth_of_run(
+                lines, truth, run_clip=run_clip_name(path), truth_clip=truth_clip_name(args.truth)
+            )
             if problem:
                 raise InputError(args.truth, f"is not the truth of the run {path}: {problem}")
     metrics = analyze(reports, truth, config)
@@ -71,12 +76,24 @@ def run(args: argparse.Namespace, config: Config) -> int:
             result["map"] = score_map(mapped, truth, obstacle_height_m=config.classify.obstacle_height_m)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "metrics.json").write_text(json.dumps({"run": metrics, "compare": other}, indent=1))
-    map_png = Path(args.run_path) / "map.png" if Path(args.run_path).is_dir() else Path(args.run_path).with_name("map.png")
-    write_html(args.out / "report.html", metrics, reports, truth, config, other,
-               sources={"run": str(args.run_path), "truth": str(args.truth),
-                        "clip": run_clip_name(args.run_path) or truth_clip_name(args.truth) or "not recorded",
-                        "compare": str(args.compare) if args.compare else None},
-               map_png=map_png if map_png.is_file() else None)
+    map_png = (
+        Path(args.run_path) / "map.png" if Path(args.run_path).is_dir() else Path(args.run_path).with_name("map.png")
+    )
+    write_html(
+        args.out / "report.html",
+        metrics,
+        reports,
+        truth,
+        config,
+        other,
+        sources={
+            "run": str(args.run_path),
+            "truth": str(args.truth),
+            "clip": run_clip_name(args.run_path) or truth_clip_name(args.truth) or "not recorded",
+            "compare": str(args.compare) if args.compare else None,
+        },
+        map_png=map_png if map_png.is_file() else None,
+    )
     print(summary_table(metrics, other))
     print(f"\n{args.out / 'metrics.json'}\n{args.out / 'report.html'}")
     return 0

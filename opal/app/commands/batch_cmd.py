@@ -21,20 +21,35 @@ Needs the optional extra: pip install 'opal-rover[batch]'. Re-running skips fini
 def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentParser]) -> None:
     """Register the subcommand."""
     parser = sub.add_parser(
-        "batch", parents=parents, help="reconstruct + analyze many clips and parameter sweeps on Dask",
+        "batch",
+        parents=parents,
+        help="reconstruct + analyze many clips and parameter sweeps on Dask",
         description="Run opal reconstruct and opal analyze for every clip (and synthesized clip) at every "
-                    "point of the sweeps, as dask.distributed tasks (a local cluster unless --scheduler is "
-                    "given). Writes OUT/results.csv, a plot of each metric against each swept parameter, and "
-                    "each task's outputs under OUT/runs/KEY (keyed by clip, parameters and code version).",
-        epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter,
+        "point of the sweeps, as dask.distributed tasks (a local cluster unless --scheduler is "
+        "given). Writes OUT/results.csv, a plot of each metric against each swept parameter, and "
+        "each task's outputs under OUT/runs/KEY (keyed by clip, parameters and code version).",
+        epilog=EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("clips", nargs="*", type=Path, help="clip folders with truth.json")
     parser.add_argument("--out", type=Path, required=True, help="results folder")
-    parser.add_argument("--sweep", action="append", default=[], metavar="SECTION.KEY=V1,V2,...",
-                        help="a parameter and its values (repeatable: every combination is run)")
-    parser.add_argument("--synth", action="append", default=[], metavar="SCENARIO:SEEDS",
-                        help="synthesize clips as part of the batch, e.g. rock_field:0-3 (repeatable)")
-    parser.add_argument("--synth-frames", type=int, help="length of the synthesized clips (default: the scenario's walk)")
+    parser.add_argument(
+        "--sweep",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=V1,V2,...",
+        help="a parameter and its values (repeatable: every combination is run)",
+    )
+    parser.add_argument(
+        "--synth",
+        action="append",
+        default=[],
+        metavar="SCENARIO:SEEDS",
+        help="synthesize clips as part of the batch, e.g. rock_field:0-3 (repeatable)",
+    )
+    parser.add_argument(
+        "--synth-frames", type=int, help="length of the synthesized clips (default: the scenario's walk)"
+    )
     parser.add_argument("--scheduler", help="address of a running Dask scheduler (default: a local cluster)")
     parser.add_argument("--workers", type=int, default=2, help="local cluster workers (default 2)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -25,13 +25,16 @@ MAX_RMS_PX = 0.2  # OPAL-FUN-01
 def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentParser]) -> None:
     """Register the subcommand."""
     parser = sub.add_parser(
-        "calibrate", parents=parents, help="calibrate the stereo pair from chessboard views",
+        "calibrate",
+        parents=parents,
+        help="calibrate the stereo pair from chessboard views",
         description="Find a chessboard's inner corners in matching left/right views (sorted by "
-                    "file name), calibrate each camera and then the pair with OpenCV, and write "
-                    f"calibration.yaml. Refuses when the RMS reprojection error exceeds {MAX_RMS_PX} px "
-                    "(OPAL-FUN-01) unless --force. The mount (height, pitch, roll) comes from the "
-                    "config's camera section.",
-        epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter,
+        "file name), calibrate each camera and then the pair with OpenCV, and write "
+        f"calibration.yaml. Refuses when the RMS reprojection error exceeds {MAX_RMS_PX} px "
+        "(OPAL-FUN-01) unless --force. The mount (height, pitch, roll) comes from the "
+        "config's camera section.",
+        epilog=EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--left", required=True, metavar="GLOB", help="left views, e.g. 'left/*.png'")
     parser.add_argument("--right", required=True, metavar="GLOB", help="right views, same count and order")
@@ -84,8 +87,10 @@ def run(args: argparse.Namespace, config: Config) -> int:
     print(f"baseline  {1000 * c.baseline_m:.2f} mm")
     print(f"RMS       {result.rms_px:.3f} px (limit {MAX_RMS_PX})")
     if result.rms_px > MAX_RMS_PX and not args.force:
-        print(f"opal calibrate: refused: RMS reprojection error {result.rms_px:.3f} px exceeds {MAX_RMS_PX} px "
-              "(OPAL-FUN-01); retake blurred or badly lit views, or pass --force")
+        print(
+            f"opal calibrate: refused: RMS reprojection error {result.rms_px:.3f} px exceeds {MAX_RMS_PX} px "
+            "(OPAL-FUN-01); retake blurred or badly lit views, or pass --force"
+        )
         return 1
     args.out.parent.mkdir(parents=True, exist_ok=True)
     save_calibration(c, args.out)

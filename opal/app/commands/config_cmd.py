@@ -17,10 +17,12 @@ example:
 def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentParser]) -> None:
     """Register the subcommand."""
     parser = sub.add_parser(
-        "config", parents=parents, help="print the effective configuration as YAML",
-        description="Print the configuration after --config and --set, as YAML; "
-                    "errors name the bad key and file.",
-        epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter,
+        "config",
+        parents=parents,
+        help="print the effective configuration as YAML",
+        description="Print the configuration after --config and --set, as YAML; errors name the bad key and file.",
+        epilog=EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.set_defaults(run=run)
 

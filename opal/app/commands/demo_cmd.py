@@ -23,11 +23,14 @@ example:
 def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentParser]) -> None:
     """Register the subcommand."""
     parser = sub.add_parser(
-        "demo", parents=parents, help="synthesize two rocks in line with sky glitches and map them",
+        "demo",
+        parents=parents,
+        help="synthesize two rocks in line with sky glitches and map them",
         description=f"Render the thesis' case 3 ({SCENARIO}, with sky glitches at frames 10 and 25) into "
-                    "a cache folder (reused when present), reconstruct it, and print what was found "
-                    "against the truth.",
-        epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter,
+        "a cache folder (reused when present), reconstruct it, and print what was found "
+        "against the truth.",
+        epilog=EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--out", type=Path, default=Path("out/demo"), help="results folder (default out/demo)")
     parser.add_argument("--fresh", action="store_true", help="render the clip again even when cached")
@@ -52,9 +55,17 @@ def run(args: argparse.Namespace, config: Config) -> int:
     if args.fresh or not (clip / "truth.json").is_file():
         bar, progress = progress_bar("rendering the demo clip", args.quiet)
         with bar:
-            synthesize_clip(SCENARIO, clip, SynthSettings(faults=FAULTS), camera=config.camera, synth=config.synth,
-                            zones=config.zones, obstacle_height_m=config.classify.obstacle_height_m,
-                            overwrite=True, progress=progress)
+            synthesize_clip(
+                SCENARIO,
+                clip,
+                SynthSettings(faults=FAULTS),
+                camera=config.camera,
+                synth=config.synth,
+                zones=config.zones,
+                obstacle_height_m=config.classify.obstacle_height_m,
+                overwrite=True,
+                progress=progress,
+            )
     bar, progress = progress_bar("mapping", args.quiet)
     with bar:
         data = reconstruct(clip, args.out, config, progress=progress)

@@ -20,12 +20,15 @@ example:
 def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentParser]) -> None:
     """Register the subcommand."""
     parser = sub.add_parser(
-        "inspect", parents=parents, help="check a clip (opal-clip/1) or a ROS bag and summarise it",
+        "inspect",
+        parents=parents,
+        help="check a clip (opal-clip/1) or a ROS bag and summarise it",
         description="Read a clip's metadata, calibration and logs, and with --frames every frame; list "
-                    "what is wrong (images that frames.csv does not list, too). For a ROS bag: its topics "
-                    "with types, counts and rates, the ones OPAL would use, and the left/right images "
-                    "left unpaired. Exit 1 when any part is unusable.",
-        epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter,
+        "what is wrong (images that frames.csv does not list, too). For a ROS bag: its topics "
+        "with types, counts and rates, the ones OPAL would use, and the left/right images "
+        "left unpaired. Exit 1 when any part is unusable.",
+        epilog=EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("clip", help=f"clip folder, or {BAG_HELP}")
     parser.add_argument("--frames", action="store_true", help="also decode every frame")
@@ -59,7 +62,9 @@ def unlisted_images(clip) -> str | None:
     if not extra:
         return None
     shown = ", ".join(map(str, extra[:8])) + (", ..." if len(extra) > 8 else "")
-    return f"frames.csv lists {len(listed)} frames; {len(extra)} more {kind} are not in it ({shown}): they are never read"
+    return (
+        f"frames.csv lists {len(listed)} frames; {len(extra)} more {kind} are not in it ({shown}): they are never read"
+    )
 
 
 def _print_bag(bag) -> None:
@@ -68,14 +73,19 @@ def _print_bag(bag) -> None:
         rate = f"{topic.rate_hz:.2f} Hz" if topic.rate_hz is not None else "-"
         print(f"{topic.name:<36} {topic.msgtype:<33} {topic.count:>6} {rate:>9}   {topic.role or '-'}")
     if not bag.choice.stereo:
-        print(f"pairs     {len(bag) - bag.unpaired['left'] - bag.unpaired['right']} left/right pairs by header stamp "
-              f"within {1000 * bag.tolerance_s:.1f} ms (bag.pair_tolerance {bag.options.config.pair_tolerance:g} of the "
-              f"{1000 * bag.interval_s:.1f} ms frame interval); unpaired: {bag.unpaired['left']} left, "
-              f"{bag.unpaired['right']} right (each a frame of code 20)")
-    source = ("--calibration" if bag.options.calibration is not None
-              else f"{bag.choice.left_info} + {bag.choice.right_info}")
-    print(f"calibration from {source}; mount from "
-          f"{'--calibration' if bag.options.calibration is not None else 'the config (camera.height_m, pitch_rad, roll_rad)'}")
+        print(
+            f"pairs     {len(bag) - bag.unpaired['left'] - bag.unpaired['right']} left/right pairs by header stamp "
+            f"within {1000 * bag.tolerance_s:.1f} ms (bag.pair_tolerance {bag.options.config.pair_tolerance:g} of the "
+            f"{1000 * bag.interval_s:.1f} ms frame interval); unpaired: {bag.unpaired['left']} left, "
+            f"{bag.unpaired['right']} right (each a frame of code 20)"
+        )
+    source = (
+        "--calibration" if bag.options.calibration is not None else f"{bag.choice.left_info} + {bag.choice.right_info}"
+    )
+    print(
+        f"calibration from {source}; mount from "
+        f"{'--calibration' if bag.options.calibration is not None else 'the config (camera.height_m, pitch_rad, roll_rad)'}"
+    )
     for note in bag.notes:
         print(f"note      {note}")
 
@@ -91,8 +101,7 @@ def run(args: argparse.Namespace, config: Config) -> int:
         info = clip.info
         w, h = info.image_size
         kind = "bag " if is_bag else "clip"
-        print(f"{kind}      {info.name}: {len(clip)} frames at {info.fps:g} fps, {w}x{h}, "
-              f"{info.stereo.value}")
+        print(f"{kind}      {info.name}: {len(clip)} frames at {info.fps:g} fps, {w}x{h}, {info.stereo.value}")
         if is_bag:
             _print_bag(clip)
             problems += clip.unpaired["left"] + clip.unpaired["right"] > 0
@@ -105,10 +114,15 @@ def run(args: argparse.Namespace, config: Config) -> int:
         print(f"time      {duration:.2f} s")
         cal = clip.calibration
         error = "" if cal.reprojection_error_px is None else f", RMS {cal.reprojection_error_px:.3f} px"
-        print(f"camera    f = {cal.K_left[0, 0]:.1f} px, baseline {cal.baseline_m * 1000:.1f} mm, "
-              f"height {cal.mount.height_m:.3f} m{error}")
-        for name, reader in (("odometry.csv", clip.read_odometry), ("imu.csv", clip.read_imu),
-                             ("truth.json", clip.read_truth)):
+        print(
+            f"camera    f = {cal.K_left[0, 0]:.1f} px, baseline {cal.baseline_m * 1000:.1f} mm, "
+            f"height {cal.mount.height_m:.3f} m{error}"
+        )
+        for name, reader in (
+            ("odometry.csv", clip.read_odometry),
+            ("imu.csv", clip.read_imu),
+            ("truth.json", clip.read_truth),
+        ):
             label = {"odometry.csv": "legs", "imu.csv": "imu", "truth.json": "truth"}[name] if is_bag else name
             if not clip.has(name):
                 print(f"{label:<13} absent")

@@ -27,12 +27,15 @@ seeds.yaml:                                   tape.csv:
 def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentParser]) -> None:
     """Register the subcommand."""
     parser = sub.add_parser(
-        "label", parents=parents, help="make truth.json for a real clip: CSRT boxes from keyframes, tape distances",
+        "label",
+        parents=parents,
+        help="make truth.json for a real clip: CSRT boxes from keyframes, tape distances",
         description="Carry hand-placed boxes (seeds.yaml keyframes) through the clip with OpenCV's CSRT "
-                    "tracker, forward and backward, blending between keyframes; interpolate tape-measured "
-                    "distances (by the odometry's walked distance when the clip has logs, else at constant "
-                    "speed); write an opal-truth/1 truth.json that opal analyze takes as is.",
-        epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter,
+        "tracker, forward and backward, blending between keyframes; interpolate tape-measured "
+        "distances (by the odometry's walked distance when the clip has logs, else at constant "
+        "speed); write an opal-truth/1 truth.json that opal analyze takes as is.",
+        epilog=EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("clip", type=Path, help="clip folder (opal-clip/1)")
     parser.add_argument("--seeds", type=Path, required=True, help="seeds.yaml: rocks with keyframe boxes")
@@ -57,10 +60,12 @@ def run(args: argparse.Namespace, config: Config) -> int:
     write_truth(truth, args.out)
     boxed = sum(r.box_px is not None for f in truth.frames for r in f.rocks)
     measured = sum(r.distance_m is not None for f in truth.frames for r in f.rocks)
-    print(f"{len(truth.rocks)} rocks over {len(truth.frames)} frames: {boxed} boxes, {measured} distances "
-          f"-> {args.out}")
+    print(
+        f"{len(truth.rocks)} rocks over {len(truth.frames)} frames: {boxed} boxes, {measured} distances -> {args.out}"
+    )
     if args.preview:
-        sheet = write_preview(args.clip, truth, args.preview, every=args.every,
-                              obstacle_height_m=config.classify.obstacle_height_m)
+        sheet = write_preview(
+            args.clip, truth, args.preview, every=args.every, obstacle_height_m=config.classify.obstacle_height_m
+        )
         print(f"preview {sheet}")
     return 0

@@ -25,24 +25,41 @@ payload; requests frame | status | reset | save (see README, "opal serve").
 def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentParser]) -> None:
     """Register the subcommand."""
     parser = sub.add_parser(
-        "serve", parents=parents, help="serve frames over a TCP socket (the rover's master program)",
+        "serve",
+        parents=parents,
+        help="serve frames over a TCP socket (the rover's master program)",
         description="Listen on a TCP socket (loopback by default) for stereo frames with the odometry "
-                    "and IMU rows since the last one; answer each with its report, as opal run does. "
-                    "One client at a time. The memory is checkpointed to --state and reloaded at start.",
-        epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter,
+        "and IMU rows since the last one; answer each with its report, as opal run does. "
+        "One client at a time. The memory is checkpointed to --state and reloaded at start.",
+        epilog=EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--calibration", type=Path, help="calibration.yaml of the rover's cameras")
     parser.add_argument("--host", help="address to listen on (default serve.host: 127.0.0.1)")
     parser.add_argument("--port", type=int, help="port (default serve.port: 7460; 0: any free one)")
-    parser.add_argument("--state", type=Path, default=Path("opal-serve.state.json"),
-                        help="checkpoint of the memory (default ./opal-serve.state.json)")
+    parser.add_argument(
+        "--state",
+        type=Path,
+        default=Path("opal-serve.state.json"),
+        help="checkpoint of the memory (default ./opal-serve.state.json)",
+    )
     parser.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint; start empty")
-    parser.add_argument("--log-offset-s", type=float, default=0.0, metavar="S",
-                        help="seconds added to every odometry and IMU row's time to put it on the camera's clock "
-                             "(as opal run --log-offset-s; default 0)")
-    parser.add_argument("--selftest", action="store_true",
-                        help="stream a clip through a real socket on loopback and compare with opal run")
-    parser.add_argument("--clip", type=Path, help="for --selftest: the clip (default: a 12-frame synth clip with faults)")
+    parser.add_argument(
+        "--log-offset-s",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="seconds added to every odometry and IMU row's time to put it on the camera's clock "
+        "(as opal run --log-offset-s; default 0)",
+    )
+    parser.add_argument(
+        "--selftest",
+        action="store_true",
+        help="stream a clip through a real socket on loopback and compare with opal run",
+    )
+    parser.add_argument(
+        "--clip", type=Path, help="for --selftest: the clip (default: a 12-frame synth clip with faults)"
+    )
     parser.set_defaults(run=run)
 
 
@@ -61,8 +78,9 @@ def run(args: argparse.Namespace, config: Config) -> int:
 
     calibration = load_calibration(args.calibration)
     try:
-        service = Service(calibration, config, state_path=args.state, resume=not args.fresh,
-                          log_offset_s=args.log_offset_s)
+        service = Service(
+            calibration, config, state_path=args.state, resume=not args.fresh, log_offset_s=args.log_offset_s
+        )
     except ValueError as exc:
         raise InputError(args.state, str(exc).removeprefix(f"{args.state}: ")) from None
     host = args.host or config.serve.host
@@ -81,8 +99,9 @@ def run(args: argparse.Namespace, config: Config) -> int:
         try:
             serve(service, listener, stop=stop)
         except (OSError, ValueError) as exc:  # the last save failed; the checkpoint before it is whole
-            raise InputError(args.state, f"memory not saved at shutdown ({str(exc)[:200]}); "
-                                         "the previous checkpoint is kept") from None
+            raise InputError(
+                args.state, f"memory not saved at shutdown ({str(exc)[:200]}); the previous checkpoint is kept"
+            ) from None
     print(f"opal serve: stopped after {service.frames} frames; memory saved to {args.state}")
     return 0
 
@@ -102,6 +121,5 @@ def _selftest(args: argparse.Namespace, config: Config) -> int:
         for line in problems[:20]:
             print(f"  {line}")
         return 1
-    print("opal serve --selftest: passed: every reply equals opal run's report for the same clip "
-          "(timings aside)")
+    print("opal serve --selftest: passed: every reply equals opal run's report for the same clip (timings aside)")
     return 0

@@ -29,22 +29,36 @@ more:
 def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentParser]) -> None:
     """Register the subcommand."""
     parser = sub.add_parser(
-        "synth", parents=parents, help="render synthetic stereo clips with ground truth",
+        "synth",
+        parents=parents,
+        help="render synthetic stereo clips with ground truth",
         description="Render a scenario of regolith and rocks seen by the rover's low stereo camera "
-                    "into an opal-clip/1 folder, with odometry, IMU and exact truth.json.",
-        epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter,
+        "into an opal-clip/1 folder, with odometry, IMU and exact truth.json.",
+        epilog=EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("scenario", nargs="?",
-                        help="scenario name, 'randomized' (a scene drawn from --seed), 'all' (the 8 named "
-                             "scenarios), or 'chessboard' (calibration views for opal calibrate)")
+    parser.add_argument(
+        "scenario",
+        nargs="?",
+        help="scenario name, 'randomized' (a scene drawn from --seed), 'all' (the 8 named "
+        "scenarios), or 'chessboard' (calibration views for opal calibrate)",
+    )
     parser.add_argument("--out", type=Path, help="output folder (for 'all': one sub-folder a scenario)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--frames", type=int, help="number of frames (default: the scenario's walk)")
-    parser.add_argument("--faults", nargs="+", default=[], metavar="FAULT[@FRAME]",
-                        help="inject faults, e.g. sky_glitch@12 drop corrupt@5 (see --list)")
+    parser.add_argument(
+        "--faults",
+        nargs="+",
+        default=[],
+        metavar="FAULT[@FRAME]",
+        help="inject faults, e.g. sky_glitch@12 drop corrupt@5 (see --list)",
+    )
     parser.add_argument("--depth", action="store_true", help="also write exact depth maps (depth/*.npy)")
-    parser.add_argument("--video-rate", action="store_true",
-                        help="film continuous walking at synth.video_fps instead of a photo every 5 cm")
+    parser.add_argument(
+        "--video-rate",
+        action="store_true",
+        help="film continuous walking at synth.video_fps instead of a photo every 5 cm",
+    )
     parser.add_argument("--side-by-side", action="store_true", help="write stereo.mp4 instead of PNG pairs")
     parser.add_argument("--sky", choices=["black", "cloudy"], help="override synth.sky")
     parser.add_argument("--preview", action="store_true", help="write a contact sheet preview.png")
@@ -85,7 +99,10 @@ def run(args: argparse.Namespace, config: Config) -> int:
 
         synth = replace(synth, sky=args.sky)
     settings = SynthSettings(
-        seed=args.seed, frames=args.frames, faults=tuple(args.faults), depth=args.depth,
+        seed=args.seed,
+        frames=args.frames,
+        faults=tuple(args.faults),
+        depth=args.depth,
         video_rate=args.video_rate,
         layout=StereoLayout.SIDE_BY_SIDE if args.side_by_side else StereoLayout.PAIRS,
     )
@@ -100,16 +117,24 @@ def run(args: argparse.Namespace, config: Config) -> int:
         with bar:
             try:
                 summary = synthesize_clip(
-                    name, out, settings, camera=config.camera, synth=synth, zones=config.zones,
-                    obstacle_height_m=config.classify.obstacle_height_m, overwrite=args.force,
+                    name,
+                    out,
+                    settings,
+                    camera=config.camera,
+                    synth=synth,
+                    zones=config.zones,
+                    obstacle_height_m=config.classify.obstacle_height_m,
+                    overwrite=args.force,
                     progress=progress,
                 )
             except ValueError as exc:
                 raise InputError(f"opal synth {name}", str(exc)) from None
         elapsed = time.perf_counter() - start
         faults = ", ".join(f"{f}@{i}" for f, i in summary.faults) or "none"
-        print(f"{name}: {summary.frames} frames, {summary.obstacles} obstacles + "
-              f"{summary.rocks - summary.obstacles} pebbles, faults {faults}, {elapsed:.1f} s -> {out}")
+        print(
+            f"{name}: {summary.frames} frames, {summary.obstacles} obstacles + "
+            f"{summary.rocks - summary.obstacles} pebbles, faults {faults}, {elapsed:.1f} s -> {out}"
+        )
         written.append(out)
     if args.preview:
         sheet_path = args.out / "preview.png"
@@ -137,8 +162,10 @@ def _chessboard(args: argparse.Namespace, config: Config) -> int:
         cv2.imwrite(str(args.out / "left" / f"{index:03d}.png"), left)
         cv2.imwrite(str(args.out / "right" / f"{index:03d}.png"), right)
     save_calibration(calibration, args.out / "true-calibration.yaml")
-    print(f"chessboard: {len(pairs)} views of a 9x6 board, 25 mm squares -> {args.out} "
-          "(the calibration they were rendered with: true-calibration.yaml)")
+    print(
+        f"chessboard: {len(pairs)} views of a 9x6 board, 25 mm squares -> {args.out} "
+        "(the calibration they were rendered with: true-calibration.yaml)"
+    )
     return 0
 
 
@@ -160,11 +187,24 @@ def preview_sheet(clips: list[Path], per_clip: int, config: Config) -> np.ndarra
                     image = clip.read_pair(int(index)).left
                 except InputError as exc:  # a dropped or corrupt frame shows as such
                     image = np.zeros((clip.info.image_size[1], clip.info.image_size[0]), np.uint8)
-                    cv2.putText(image, f"unreadable: code {getattr(exc, 'code', 20)}", (40, 240),
-                                cv2.FONT_HERSHEY_SIMPLEX, 1.0, 255, 2)
-                tiles.append(Tile(f"{clip.info.name}  #{frame.frame}",
-                                  draw_truth(image, frame, heights,
-                                             obstacle_height_m=config.classify.obstacle_height_m)))
+                    cv2.putText(
+                        image,
+                        f"unreadable: code {getattr(exc, 'code', 20)}",
+                        (40, 240),
+                        cv2.FONT_HERSHEY_SIMPLEX,
+                        1.0,
+                        255,
+                        2,
+                    )
+                tiles.append(
+                    Tile(
+                        f"{clip.info.name}  #{frame.frame}",
+                        draw_truth(image, frame, heights, obstacle_height_m=config.classify.obstacle_height_m),
+                    )
+                )
     columns = per_clip if len(clips) > 1 else 4
-    return make_contact_sheet(tiles, columns=columns, title="opal synth: left frames with truth boxes "
-                              "(green: obstacles > 3 cm, grey: pebbles)")
+    return make_contact_sheet(
+        tiles,
+        columns=columns,
+        title="opal synth: left frames with truth boxes (green: obstacles > 3 cm, grey: pebbles)",
+    )

@@ -81,22 +81,37 @@ def score_map(mapped: dict[str, Any], truth: Truth, *, obstacle_height_m: float)
     for rock in obstacles:
         if not mapped["rocks"]:
             break
-        found = min(mapped["rocks"], key=lambda r: np.hypot(r["center_m"][0] - rock.center_m[0], r["center_m"][1] - rock.center_m[1]))
+        found = min(
+            mapped["rocks"],
+            key=lambda r: np.hypot(r["center_m"][0] - rock.center_m[0], r["center_m"][1] - rock.center_m[1]),
+        )
         error = float(np.hypot(found["center_m"][0] - rock.center_m[0], found["center_m"][1] - rock.center_m[1]))
         if error <= 0.5:
-            rocks.append({"id": rock.id, "track_id": found["id"], "centre_error_m": error,
-                          "height_error_m": float(found["height_m"] - rock.size_m[2])})
-    return {"cell_m": CELL_M, "rock_cells_true": int(t.sum()), "rock_cells_mapped": int(m.sum()),
-            "rock_cell_f1": 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else 1.0,
-            "height_ok_share": float((np.abs(true_h - mapped_h)[either] < HEIGHT_OK_M).mean()) if either.any() else 1.0,
-            "rocks": rocks}
+            rocks.append(
+                {
+                    "id": rock.id,
+                    "track_id": found["id"],
+                    "centre_error_m": error,
+                    "height_error_m": float(found["height_m"] - rock.size_m[2]),
+                }
+            )
+    return {
+        "cell_m": CELL_M,
+        "rock_cells_true": int(t.sum()),
+        "rock_cells_mapped": int(m.sum()),
+        "rock_cell_f1": 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else 1.0,
+        "height_ok_share": float((np.abs(true_h - mapped_h)[either] < HEIGHT_OK_M).mean()) if either.any() else 1.0,
+        "rocks": rocks,
+    }
 
 
 def run_clip_name(path: str | Path) -> str | None:
     """The name of the clip a run was made of, as its checkpoint (or map.json) records it."""
     report = report_file(path)
-    for source, get in ((report.with_name(report.name + ".state.json"), lambda d: d["extra"]["clip"]["name"]),
-                        (report.with_name("map.json"), lambda d: d["clip_name"])):
+    for source, get in (
+        (report.with_name(report.name + ".state.json"), lambda d: d["extra"]["clip"]["name"]),
+        (report.with_name("map.json"), lambda d: d["clip_name"]),
+    ):
         try:
             return str(get(json.loads(source.read_text(encoding="utf-8"))))
         except (OSError, ValueError, KeyError, TypeError):
@@ -114,8 +129,9 @@ def truth_clip_name(truth_path: str | Path) -> str | None:
         return None
 
 
-def check_truth_of_run(reports: list[FrameReport], truth: Truth, *, run_clip: str | None,
-                       truth_clip: str | None) -> str | None:
+def check_truth_of_run(
+    reports: list[FrameReport], truth: Truth, *, run_clip: str | None, truth_clip: str | None
+) -> str | None:
     """Why the truth is not of this run, or None when it is: the clips' names (where both are
     known), the number of frames, and each frame's time.
     """
@@ -174,15 +190,21 @@ def analyze(reports: list[FrameReport], truth: Truth, config: Config) -> dict[st
         believed = {t.id for t in report.tracks if t.state != "tentative"}
         tracked = [d for d in report.detections if d.track_id in believed]
         if tracked and counted:
-            overlap = box_iou(np.array([d.box_px for d in tracked], float), np.array([r.box_px for r in counted], float))
+            overlap = box_iou(
+                np.array([d.box_px for d in tracked], float), np.array([r.box_px for r in counted], float)
+            )
         for i, d in enumerate(tracked):
             best = int(np.argmax(overlap[i])) if counted else -1
             rock = counted[best].id if counted and overlap[i, best] >= rule.iou else None
             timeline.append([report.frame, d.track_id, rock])
-        frames_boxes.append(FrameBoxes(np.array([r.id for r in counted], int),
-                                       np.array([r.box_px for r in counted], float).reshape(-1, 4),
-                                       np.array([d.track_id for d in tracked], int),
-                                       np.array([d.box_px for d in tracked], float).reshape(-1, 4)))
+        frames_boxes.append(
+            FrameBoxes(
+                np.array([r.id for r in counted], int),
+                np.array([r.box_px for r in counted], float).reshape(-1, 4),
+                np.array([d.track_id for d in tracked], int),
+                np.array([d.box_px for d in tracked], float).reshape(-1, 4),
+            )
+        )
         reported_zone = report.zone
         confusion[SEVERITY[frame.zone], SEVERITY.get(reported_zone, len(ZONES))] += 1
         if frame.closest is not None and report.closest is not None:
@@ -195,9 +217,11 @@ def analyze(reports: list[FrameReport], truth: Truth, config: Config) -> dict[st
         "tracking": tracking_metrics(frames_boxes) if any(len(f.tracker_ids) for f in frames_boxes) else {},
         "safety": _safety_metrics(confusion),
         "timeline": timeline,  # [frame, track id, matched true rock id or None]
-        "glitches": {"frames": [f.frame for f in truth.frames if "sky_glitch" in f.faults],
-                     "false_detections": glitch_false,
-                     "reached_the_report": glitch_reported},  # frames whose reported closest was no rock
+        "glitches": {
+            "frames": [f.frame for f in truth.frames if "sky_glitch" in f.faults],
+            "false_detections": glitch_false,
+            "reached_the_report": glitch_reported,
+        },  # frames whose reported closest was no rock
     }
 
 
@@ -205,12 +229,21 @@ def _detection_metrics(counts: dict[tuple[float, float], list[int]]) -> dict[str
     """Precision and recall, all and by distance band, of [tp, fp, fn] counts by band."""
     tp, fp, fn = (sum(c[i] for c in counts.values()) for i in range(3))
     return {
-        "precision": tp / (tp + fp) if tp + fp else 1.0, "recall": tp / (tp + fn) if tp + fn else 1.0,
-        "tp": tp, "fp": fp, "fn": fn,
-        "by_band": {f"{lo}-{hi} m": {"tp": c[0], "fp": c[1], "fn": c[2],
-                                     "precision": c[0] / (c[0] + c[1]) if c[0] + c[1] else None,
-                                     "recall": c[0] / (c[0] + c[2]) if c[0] + c[2] else None}
-                    for (lo, hi), c in counts.items()},
+        "precision": tp / (tp + fp) if tp + fp else 1.0,
+        "recall": tp / (tp + fn) if tp + fn else 1.0,
+        "tp": tp,
+        "fp": fp,
+        "fn": fn,
+        "by_band": {
+            f"{lo}-{hi} m": {
+                "tp": c[0],
+                "fp": c[1],
+                "fn": c[2],
+                "precision": c[0] / (c[0] + c[1]) if c[0] + c[1] else None,
+                "recall": c[0] / (c[0] + c[2]) if c[0] + c[2] else None,
+            }
+            for (lo, hi), c in counts.items()
+        },
     }
 
 
@@ -230,12 +263,21 @@ def _distance_metrics(errors: list[tuple[float, float, bool]], closest_errors: l
 def _safety_metrics(confusion: np.ndarray) -> dict[str, Any]:
     """The zone confusion (truth x reported, unknown last) and its unsafe and false-stop frames."""
     labels = [*ZONES, Zone.UNKNOWN.value]
-    unsafe = int(sum(confusion[t, r] for t in range(len(ZONES)) for r in range(len(labels))
-                     if is_unsafe(ZONES[t], labels[r])))
-    false_stops = int(sum(confusion[t, r] for t in range(len(ZONES)) for r in range(len(labels))
-                          if is_false_stop(ZONES[t], labels[r])))
-    return {"zones": list(ZONES), "confusion_truth_by_reported": confusion.tolist(),
-            "reported_labels": labels, "unsafe_frames": unsafe, "false_stops": false_stops}
+    unsafe = int(
+        sum(confusion[t, r] for t in range(len(ZONES)) for r in range(len(labels)) if is_unsafe(ZONES[t], labels[r]))
+    )
+    false_stops = int(
+        sum(
+            confusion[t, r] for t in range(len(ZONES)) for r in range(len(labels)) if is_false_stop(ZONES[t], labels[r])
+        )
+    )
+    return {
+        "zones": list(ZONES),
+        "confusion_truth_by_reported": confusion.tolist(),
+        "reported_labels": labels,
+        "unsafe_frames": unsafe,
+        "false_stops": false_stops,
+    }
 
 
 def _closest_is_no_rock(report: FrameReport, frame, heights: dict[int, float]) -> bool:
@@ -244,9 +286,11 @@ def _closest_is_no_rock(report: FrameReport, frame, heights: dict[int, float]) -
     if closest is None:
         return False
     tolerance = max(0.1, 3 * closest.distance_sigma_m)
-    return not any(abs(r.distance_m - closest.distance_m) <= tolerance and abs(r.lateral_m - closest.lateral_m) <= 0.25
-                   for r in frame.rocks if heights.get(r.id, 0) > 0.03 and r.distance_m is not None
-                   and r.lateral_m is not None)
+    return not any(
+        abs(r.distance_m - closest.distance_m) <= tolerance and abs(r.lateral_m - closest.lateral_m) <= 0.25
+        for r in frame.rocks
+        if heights.get(r.id, 0) > 0.03 and r.distance_m is not None and r.lateral_m is not None
+    )
 
 
 def _error_band(errors: np.ndarray, lo: float, hi: float) -> dict[str, Any]:
@@ -254,4 +298,8 @@ def _error_band(errors: np.ndarray, lo: float, hi: float) -> dict[str, Any]:
     if not sel.any():
         return {"n": 0}
     e = errors[sel]
-    return {"n": int(sel.sum()), "rms_m": float(np.sqrt(np.mean(e[:, 1] ** 2))), "inside_2_sigma": float(e[:, 2].mean())}
+    return {
+        "n": int(sel.sum()),
+        "rms_m": float(np.sqrt(np.mean(e[:, 1] ** 2))),
+        "inside_2_sigma": float(e[:, 2].mean()),
+    }

@@ -14,9 +14,13 @@ import numpy as np
 RUN_DISTANCE_BANDS = ((0.3, 0.7), (0.7, 1.2), (1.2, 2.0))
 
 
-def _named_bands(bounds: tuple[tuple[float, float], ...], scale: float, unit: str) -> tuple[tuple[str, float, float], ...]:
-    return tuple((f">={lo * scale:g} {unit}" if hi == np.inf else f"{lo * scale:g}-{hi * scale:g} {unit}", lo, hi)
-                 for lo, hi in bounds)
+def _named_bands(
+    bounds: tuple[tuple[float, float], ...], scale: float, unit: str
+) -> tuple[tuple[str, float, float], ...]:
+    return tuple(
+        (f">={lo * scale:g} {unit}" if hi == np.inf else f"{lo * scale:g}-{hi * scale:g} {unit}", lo, hi)
+        for lo, hi in bounds
+    )
 
 
 # recall is reported per band of true rock height and of distance: (name, lower bound inclusive,

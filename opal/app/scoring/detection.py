@@ -79,8 +79,10 @@ class DetectorScore:
 
     def count(self, height_m: float, distance_m: float, *, found: bool) -> None:
         """Tally one counted rock of a frame in its height and distance bands."""
-        for tallies, value, bands in ((self.by_height, height_m, RECALL_HEIGHT_BANDS),
-                                      (self.by_distance, distance_m, RECALL_DISTANCE_BANDS)):
+        for tallies, value, bands in (
+            (self.by_height, height_m, RECALL_HEIGHT_BANDS),
+            (self.by_distance, distance_m, RECALL_DISTANCE_BANDS),
+        ):
             last = bands[-1][2]
             for name, lo, hi in bands:
                 if lo <= value < hi or value == hi == last:
@@ -91,16 +93,23 @@ class DetectorScore:
 
     def bands(self) -> str:
         """Recall per band of true height and of distance, e.g. 'recall by height: 3-5 cm 0.35 (38/110), ...'."""
+
         def line(tallies: dict[str, list[int]], bands: tuple[tuple[str, float, float], ...]) -> str:
-            return ", ".join(f"{name} {tallies[name][0] / tallies[name][1]:.2f} ({tallies[name][0]}/{tallies[name][1]})"
-                             for name, _, _ in bands if name in tallies)
+            return ", ".join(
+                f"{name} {tallies[name][0] / tallies[name][1]:.2f} ({tallies[name][0]}/{tallies[name][1]})"
+                for name, _, _ in bands
+                if name in tallies
+            )
+
         return f"recall by height: {line(self.by_height, RECALL_HEIGHT_BANDS)}; by distance: {line(self.by_distance, RECALL_DISTANCE_BANDS)}"
 
     def summary(self) -> str:
         """One line: precision, recall, counts, distances within 2 sigma, frames with detections."""
-        return (f"P {self.precision:.3f} R {self.recall:.3f} (TP {self.true_positives} FP {self.false_positives} "
-                f"FN {self.missed}) within 2 sigma {self.within_2_sigma:.3f} "
-                f"frames with detections {self.frames_with_detections}/{self.frames}")
+        return (
+            f"P {self.precision:.3f} R {self.recall:.3f} (TP {self.true_positives} FP {self.false_positives} "
+            f"FN {self.missed}) within 2 sigma {self.within_2_sigma:.3f} "
+            f"frames with detections {self.frames_with_detections}/{self.frames}"
+        )
 
 
 def exact_disparity(depth_m: np.ndarray, rectification: Rectification) -> np.ndarray:
@@ -117,8 +126,14 @@ def exact_disparity(depth_m: np.ndarray, rectification: Rectification) -> np.nda
     """
     h, w = depth_m.shape
     map_x, map_y = cv2.convertMaps(*rectification.map_left, cv2.CV_32FC1)
-    raw_z = cv2.remap(depth_m.astype(np.float32), map_x, map_y, cv2.INTER_NEAREST,
-                      borderMode=cv2.BORDER_CONSTANT, borderValue=float("nan"))
+    raw_z = cv2.remap(
+        depth_m.astype(np.float32),
+        map_x,
+        map_y,
+        cv2.INTER_NEAREST,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=float("nan"),
+    )
     u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
     f, cx, cy = rectification.focal_px, rectification.cx_px, rectification.cy_px
     rays = np.stack([(u - cx) / f, (v - cy) / f, np.ones_like(u)], axis=-1)
@@ -136,14 +151,21 @@ class _ExactMatcher:
 
     def compute(self, left: np.ndarray, right: np.ndarray) -> Disparity:
         if self.disparity_px is None or self.disparity_px.shape != left.shape:
-            raise ValueError(f"exact disparity {None if self.disparity_px is None else self.disparity_px.shape} "
-                             f"does not cover the pair {left.shape}")
+            raise ValueError(
+                f"exact disparity {None if self.disparity_px is None else self.disparity_px.shape} "
+                f"does not cover the pair {left.shape}"
+            )
         return Disparity(disparity_px=self.disparity_px.copy(), confidence=np.ones_like(self.disparity_px))
 
 
-def score_detector(clip_path: str | Path, settings: DetectorSettings, *, rule: CountRule = CountRule(),
-                   exact_disparity_maps: bool = False,
-                   progress: Callable[[int, int], None] | None = None) -> DetectorScore:
+def score_detector(
+    clip_path: str | Path,
+    settings: DetectorSettings,
+    *,
+    rule: CountRule = CountRule(),
+    exact_disparity_maps: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> DetectorScore:
     """Detect every frame of a clip (no tracking) and match the boxes to the truth at ``rule.iou``.
 
     Args:
@@ -181,8 +203,9 @@ def score_detector(clip_path: str | Path, settings: DetectorSettings, *, rule: C
             score.stereo_ms.append(result.timings_ms.stereo)
             score.total_ms.append(result.timings_ms.total)
             score.frames_with_detections += bool(result.detections)
-            match = match_frame(np.array([d.box_px for d in result.detections], float).reshape(-1, 4),
-                                by_frame[frame], heights, rule)
+            match = match_frame(
+                np.array([d.box_px for d in result.detections], float).reshape(-1, 4), by_frame[frame], heights, rule
+            )
             score.true_positives += len(match.true_positives)
             score.false_positives += len(match.false_positives)
             score.missed += len(match.missed)

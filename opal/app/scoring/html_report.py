@@ -20,30 +20,68 @@ from opal.cloud import stereo_sigma_m
 
 # (name, value of the metrics, what it means): the terminal summary and the HTML report's table
 METRICS = (
-    ("precision", lambda m: m["detection"]["precision"],
-     "share of the per-frame detections that lie on a counted rock (box IoU >= 0.5)"),
-    ("recall", lambda m: m["detection"]["recall"],
-     "share of the counted rocks (> 3 cm, 0.3-2 m ahead, at least half visible) detected in each frame"),
-    ("distance rms (m)", lambda m: m["distance"]["rms_error_m"],
-     "root mean square of the true positives' forward-distance errors"),
-    ("inside 2 sigma", lambda m: m["distance"]["inside_2_sigma"],
-     "share of those errors within twice the stereo error model's sigma at their distance"),
-    ("MOTA", lambda m: m["tracking"].get("MOTA"),
-     "multi-object tracking accuracy of the believed tracks: 1 - (misses + false tracks + id switches) / rocks"),
+    (
+        "precision",
+        lambda m: m["detection"]["precision"],
+        "share of the per-frame detections that lie on a counted rock (box IoU >= 0.5)",
+    ),
+    (
+        "recall",
+        lambda m: m["detection"]["recall"],
+        "share of the counted rocks (> 3 cm, 0.3-2 m ahead, at least half visible) detected in each frame",
+    ),
+    (
+        "distance rms (m)",
+        lambda m: m["distance"]["rms_error_m"],
+        "root mean square of the true positives' forward-distance errors",
+    ),
+    (
+        "inside 2 sigma",
+        lambda m: m["distance"]["inside_2_sigma"],
+        "share of those errors within twice the stereo error model's sigma at their distance",
+    ),
+    (
+        "MOTA",
+        lambda m: m["tracking"].get("MOTA"),
+        "multi-object tracking accuracy of the believed tracks: 1 - (misses + false tracks + id switches) / rocks",
+    ),
     ("IDF1", lambda m: m["tracking"].get("IDF1"), "how long each rock keeps one track id (identity F1)"),
-    ("HOTA", lambda m: m["tracking"].get("HOTA"), "detection and association accuracy together (higher-order tracking)"),
+    (
+        "HOTA",
+        lambda m: m["tracking"].get("HOTA"),
+        "detection and association accuracy together (higher-order tracking)",
+    ),
     ("ID switches", lambda m: m["tracking"].get("IDSW"), "times a rock's track id changed"),
-    ("unsafe frames", lambda m: m["safety"]["unsafe_frames"],
-     "frames whose reported zone is less severe than the true one (the rover would be bolder than it may)"),
-    ("false stops", lambda m: m["safety"]["false_stops"], "frames reported stop, danger or blind where the path was clear"),
-    ("glitch detections", lambda m: m["glitches"]["false_detections"],
-     "false detections in the frames with an injected sky glitch"),
-    ("glitches reported", lambda m: m["glitches"]["reached_the_report"],
-     "glitch frames whose reported closest obstacle is no rock: a glitch that reached the rover"),
-    ("map rock-cell F1", lambda m: (m.get("map") or {}).get("rock_cell_f1"),
-     "15 cm cells within 1.5 m of the path: agreement of mapped and true rock cells (reconstruct runs)"),
-    ("map height ok", lambda m: (m.get("map") or {}).get("height_ok_share"),
-     "share of those rock cells whose mapped height is within 5 cm of the truth"),
+    (
+        "unsafe frames",
+        lambda m: m["safety"]["unsafe_frames"],
+        "frames whose reported zone is less severe than the true one (the rover would be bolder than it may)",
+    ),
+    (
+        "false stops",
+        lambda m: m["safety"]["false_stops"],
+        "frames reported stop, danger or blind where the path was clear",
+    ),
+    (
+        "glitch detections",
+        lambda m: m["glitches"]["false_detections"],
+        "false detections in the frames with an injected sky glitch",
+    ),
+    (
+        "glitches reported",
+        lambda m: m["glitches"]["reached_the_report"],
+        "glitch frames whose reported closest obstacle is no rock: a glitch that reached the rover",
+    ),
+    (
+        "map rock-cell F1",
+        lambda m: (m.get("map") or {}).get("rock_cell_f1"),
+        "15 cm cells within 1.5 m of the path: agreement of mapped and true rock cells (reconstruct runs)",
+    ),
+    (
+        "map height ok",
+        lambda m: (m.get("map") or {}).get("height_ok_share"),
+        "share of those rock cells whose mapped height is within 5 cm of the truth",
+    ),
 )
 
 
@@ -63,9 +101,17 @@ def _fmt(value) -> str:
     return f"{value:.3f}" if isinstance(value, float) else str(value)
 
 
-def write_html(path: Path, metrics: dict[str, Any], reports: list[FrameReport], truth: Truth, config: Config,
-               other: dict[str, Any] | None = None, *, sources: dict[str, str | None] | None = None,
-               map_png: Path | None = None) -> list[Path]:
+def write_html(
+    path: Path,
+    metrics: dict[str, Any],
+    reports: list[FrameReport],
+    truth: Truth,
+    config: Config,
+    other: dict[str, Any] | None = None,
+    *,
+    sources: dict[str, str | None] | None = None,
+    map_png: Path | None = None,
+) -> list[Path]:
     """report.html with its pictures embedded; the pictures also as PNG beside it.
 
     Args:
@@ -84,31 +130,39 @@ def write_html(path: Path, metrics: dict[str, Any], reports: list[FrameReport], 
         _track_timeline_plot(plt, path.with_name("track_timeline.png"), metrics),
     ]
     shown = ([map_png] if map_png is not None else []) + pictures
-    images = "".join(f'<figure><img alt="{p.stem}" src="data:image/png;base64,'
-                     f'{base64.b64encode(p.read_bytes()).decode()}"><figcaption>{p.stem}</figcaption></figure>'
-                     for p in shown)
-    named = "".join(f"<tr><th>{key}</th><td>{html.escape(str(value))}</td></tr>"
-                    for key, value in (sources or {}).items() if value)
-    rows = "".join(f"<tr><td>{name}</td><td class=n>{_fmt(get(metrics))}</td>"
-                   + (f"<td class=n>{_fmt(get(other))}</td>" if other else "") + f"<td>{html.escape(meaning)}</td></tr>"
-                   for name, get, meaning in METRICS)
+    images = "".join(
+        f'<figure><img alt="{p.stem}" src="data:image/png;base64,'
+        f'{base64.b64encode(p.read_bytes()).decode()}"><figcaption>{p.stem}</figcaption></figure>'
+        for p in shown
+    )
+    named = "".join(
+        f"<tr><th>{key}</th><td>{html.escape(str(value))}</td></tr>" for key, value in (sources or {}).items() if value
+    )
+    rows = "".join(
+        f"<tr><td>{name}</td><td class=n>{_fmt(get(metrics))}</td>"
+        + (f"<td class=n>{_fmt(get(other))}</td>" if other else "")
+        + f"<td>{html.escape(meaning)}</td></tr>"
+        for name, get, meaning in METRICS
+    )
     head = "<tr><th>metric</th><th>run</th>" + ("<th>compare</th>" if other else "") + "<th>what it measures</th></tr>"
-    path.write_text(f"""<!doctype html><html><head><meta charset="utf-8"><title>OPAL analysis</title>
+    path.write_text(
+        f"""<!doctype html><html><head><meta charset="utf-8"><title>OPAL analysis</title>
 <style>body{{font-family:sans-serif;max-width:960px;margin:2em auto}}pre{{background:#f4f4f4;padding:1em}}
 table{{border-collapse:collapse;margin:1em 0}}td,th{{border-bottom:1px solid #ddd;padding:3px 8px;text-align:left;
 vertical-align:top}}td.n{{text-align:right;font-variant-numeric:tabular-nums}}
 figure{{display:inline-block;margin:0.5em}}img{{max-width:100%}}</style></head><body>
-<h1>OPAL run analysis</h1><table>{named}<tr><th>frames</th><td>{metrics['frames']}</td></tr></table>
+<h1>OPAL run analysis</h1><table>{named}<tr><th>frames</th><td>{metrics["frames"]}</td></tr></table>
 <table>{head}{rows}</table>{images}
-<h2>metrics.json</h2><pre>{json.dumps({k: v for k, v in metrics.items() if k not in ('distance', 'timeline')}, indent=1)}</pre>
-</body></html>""", encoding="utf-8")
+<h2>metrics.json</h2><pre>{json.dumps({k: v for k, v in metrics.items() if k not in ("distance", "timeline")}, indent=1)}</pre>
+</body></html>""",
+        encoding="utf-8",
+    )
     return pictures
 
 
-
-
-def _result_graph(plt, path: Path, metrics: dict[str, Any], reports: list[FrameReport], truth: Truth,
-                  config: Config) -> Path:
+def _result_graph(
+    plt, path: Path, metrics: dict[str, Any], reports: list[FrameReport], truth: Truth, config: Config
+) -> Path:
     """Per-frame detections coloured by their scoring, the reported closest rock and the zone lines."""
     fig, ax = plt.subplots(figsize=(9, 4), dpi=100)
     by_frame = {f.frame: f for f in truth.frames}
@@ -128,22 +182,32 @@ def _result_graph(plt, path: Path, metrics: dict[str, Any], reports: list[FrameR
             ax.plot(report.frame, d.distance_m, "o", ms=3, color=colour)
         if report.closest:
             c = report.closest
-            ax.errorbar(report.frame, c.distance_m, yerr=2 * c.distance_sigma_m, fmt="_", color="tab:blue",
-                        lw=0.8, alpha=0.7)
-    for name, value, colour in (("stop", config.zones.stop_m, "goldenrod"), ("danger", config.zones.danger_m, "tab:orange"),
-                                ("blind", config.zones.blind_m, "tab:red")):
+            ax.errorbar(
+                report.frame, c.distance_m, yerr=2 * c.distance_sigma_m, fmt="_", color="tab:blue", lw=0.8, alpha=0.7
+            )
+    for name, value, colour in (
+        ("stop", config.zones.stop_m, "goldenrod"),
+        ("danger", config.zones.danger_m, "tab:orange"),
+        ("blind", config.zones.blind_m, "tab:red"),
+    ):
         ax.axhline(value, color=colour, lw=0.8, ls="--")
         ax.annotate(name, (0, value), fontsize=7, color=colour)
     d = metrics["detection"]
     rule = CountRule()
-    for label, colour in (("detection on a counted rock (true positive)", "tab:green"),
-                          ("detection on no rock (false positive)", "tab:red"),
-                          (f"not scored: on a rock outside {rule.min_distance_m:g}-{rule.max_distance_m:g} m "
-                           f"or under {rule.min_visible_fraction:.0%} visible", UNSCORED_COLOUR)):
+    for label, colour in (
+        ("detection on a counted rock (true positive)", "tab:green"),
+        ("detection on no rock (false positive)", "tab:red"),
+        (
+            f"not scored: on a rock outside {rule.min_distance_m:g}-{rule.max_distance_m:g} m "
+            f"or under {rule.min_visible_fraction:.0%} visible",
+            UNSCORED_COLOUR,
+        ),
+    ):
         ax.plot([], [], "o", ms=4, color=colour, label=label)
     ax.plot([], [], "_", ms=8, color="tab:blue", label="reported closest +-2 sigma")
-    ax.set_title(f"per-frame detections and the reported closest rock; P {d['precision']:.2f} R {d['recall']:.2f}",
-                 fontsize=9)
+    ax.set_title(
+        f"per-frame detections and the reported closest rock; P {d['precision']:.2f} R {d['recall']:.2f}", fontsize=9
+    )
     ax.set_xlabel("frame")
     ax.set_ylabel("forward distance (m)")
     ax.set_ylim(-0.4, 2.6)
@@ -180,8 +244,10 @@ def _zone_confusion_plot(plt, path: Path, metrics: dict[str, Any]) -> Path:
     ax.set_yticks(range(len(ZONES)), ZONES, fontsize=7)
     ax.set_xlabel("reported zone")
     ax.set_ylabel("true zone")
-    ax.set_title(f"zones: {metrics['safety']['unsafe_frames']} unsafe (red), "
-                 f"{metrics['safety']['false_stops']} false stops", fontsize=9)
+    ax.set_title(
+        f"zones: {metrics['safety']['unsafe_frames']} unsafe (red), {metrics['safety']['false_stops']} false stops",
+        fontsize=9,
+    )
     return _save(fig, path)
 
 
@@ -197,8 +263,9 @@ def _track_timeline_plot(plt, path: Path, metrics: dict[str, Any]) -> Path:
         ax.plot(frame, tracks.index(track), "s", ms=5, color=colour)
     ax.set_yticks(range(len(tracks)), [f"#{t}" for t in tracks], fontsize=7)
     ax.set_xlabel("frame")
-    ax.set_title("track timeline: a row per confirmed track, coloured by the true rock it covers "
-                 "(grey: none)", fontsize=9)
+    ax.set_title(
+        "track timeline: a row per confirmed track, coloured by the true rock it covers (grey: none)", fontsize=9
+    )
     for k, rock in enumerate(rocks):
         ax.plot([], [], "s", color=palette(k % 10), label=f"rock {rock}")
     if rocks:

@@ -38,18 +38,21 @@ class FrameMatch:
     missed: tuple[int, ...]
 
 
-def counted_rocks(frame: TruthFrame, heights_m: dict[int, float], rule: CountRule, *,
-                  hidden_too: bool = False) -> list:
+def counted_rocks(frame: TruthFrame, heights_m: dict[int, float], rule: CountRule, *, hidden_too: bool = False) -> list:
     """The frame's true rocks that ``rule`` counts: visible obstacles in its distance band and height class.
 
     Args:
         hidden_too: Count rocks under ``rule.min_visible_fraction`` visible too (the tracking
             metrics follow a rock however little of it shows).
     """
-    return [r for r in _visible_obstacles(frame, heights_m, rule)
-            if r.distance_m is not None and rule.min_distance_m <= r.distance_m <= rule.max_distance_m
-            and (hidden_too or r.visible_fraction >= rule.min_visible_fraction)
-            and rule.min_height_m <= heights_m[r.id] < rule.max_height_m]
+    return [
+        r
+        for r in _visible_obstacles(frame, heights_m, rule)
+        if r.distance_m is not None
+        and rule.min_distance_m <= r.distance_m <= rule.max_distance_m
+        and (hidden_too or r.visible_fraction >= rule.min_visible_fraction)
+        and rule.min_height_m <= heights_m[r.id] < rule.max_height_m
+    ]
 
 
 def _visible_obstacles(frame: TruthFrame, heights_m: dict[int, float], rule: CountRule) -> list:
@@ -67,8 +70,9 @@ def match_frame(boxes_px: np.ndarray, frame: TruthFrame, heights_m: dict[int, fl
     visible = _visible_obstacles(frame, heights_m, rule)
     counted = counted_rocks(frame, heights_m, rule)
     if boxes_px.shape[0] == 0 or not visible:
-        return FrameMatch(true_positives=(), false_positives=tuple(range(boxes_px.shape[0])),
-                          missed=tuple(r.id for r in counted))
+        return FrameMatch(
+            true_positives=(), false_positives=tuple(range(boxes_px.shape[0])), missed=tuple(r.id for r in counted)
+        )
     iou = box_iou(boxes_px, np.array([r.box_px for r in visible], dtype=np.float64))
     rows, cols = linear_sum_assignment(-iou)
     counted_ids = {r.id for r in counted}

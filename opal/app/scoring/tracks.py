@@ -33,7 +33,9 @@ def tracking_metrics(frames: Sequence[FrameBoxes], *, iou: float = 0.5) -> dict[
     gt_map = {g: i for i, g in enumerate(sorted({int(v) for f in frames for v in f.gt_ids}))}
     tr_map = {t: i for i, t in enumerate(sorted({int(v) for f in frames for v in f.tracker_ids}))}
     data = {
-        "num_timesteps": len(frames), "num_gt_ids": len(gt_map), "num_tracker_ids": len(tr_map),
+        "num_timesteps": len(frames),
+        "num_gt_ids": len(gt_map),
+        "num_tracker_ids": len(tr_map),
         "num_gt_dets": int(sum(len(f.gt_ids) for f in frames)),
         "num_tracker_dets": int(sum(len(f.tracker_ids) for f in frames)),
         "gt_ids": [np.array([gt_map[int(v)] for v in f.gt_ids], dtype=int) for f in frames],
@@ -51,9 +53,15 @@ def tracking_metrics(frames: Sequence[FrameBoxes], *, iou: float = 0.5) -> dict[
         "MOTP_iou": float(clear["MOTP"]),
         "IDF1": float(identity["IDF1"]),
         "HOTA": float(np.mean(hota["HOTA"])),
-        "TP": int(matches), "FP": int(clear["CLR_FP"]), "FN": int(clear["CLR_FN"]), "IDSW": int(clear["IDSW"]),
-        "Frag": int(clear["Frag"]), "MT": int(clear["MT"]), "ML": int(clear["ML"]),
-        "gt_ids": len(gt_map), "tracker_ids": len(tr_map),
+        "TP": int(matches),
+        "FP": int(clear["CLR_FP"]),
+        "FN": int(clear["CLR_FN"]),
+        "IDSW": int(clear["IDSW"]),
+        "Frag": int(clear["Frag"]),
+        "MT": int(clear["MT"]),
+        "ML": int(clear["ML"]),
+        "gt_ids": len(gt_map),
+        "tracker_ids": len(tr_map),
     }
 
 

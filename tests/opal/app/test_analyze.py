@@ -19,8 +19,21 @@ def test_analyze_scores_a_glitched_run_and_writes_the_report(rendered_clip, tmp_
     clip = rendered_clip("two_rocks_in_line", ("sky_glitch@10", "sky_glitch@25"))
     run_clip(clip, CONFIG, tmp_path / "report.jsonl")
     out = tmp_path / "analysis"
-    assert main(["analyze", str(tmp_path / "report.jsonl"), "--truth", str(clip / "truth.json"),
-                 "--out", str(out), "--compare", str(tmp_path / "report.jsonl")]) == 0
+    assert (
+        main(
+            [
+                "analyze",
+                str(tmp_path / "report.jsonl"),
+                "--truth",
+                str(clip / "truth.json"),
+                "--out",
+                str(out),
+                "--compare",
+                str(tmp_path / "report.jsonl"),
+            ]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
     metrics = json.loads((out / "metrics.json").read_text())["run"]
     assert metrics["frames"] == 42
@@ -51,9 +64,20 @@ def _renders_in_chromium(html: Path, screenshot: Path) -> None:
 
     import cv2
 
-    subprocess.run([chromium_or_skip(), "--headless", "--no-sandbox", "--disable-gpu", "--window-size=1000,3200",
-                    f"--screenshot={screenshot}", html.resolve().as_uri()],
-                   check=True, capture_output=True, timeout=120)
+    subprocess.run(
+        [
+            chromium_or_skip(),
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--window-size=1000,3200",
+            f"--screenshot={screenshot}",
+            html.resolve().as_uri(),
+        ],
+        check=True,
+        capture_output=True,
+        timeout=120,
+    )
     image = cv2.imread(str(screenshot))
     hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV)
     coloured = (hsv[..., 1] > 100) & (hsv[..., 2] > 80)
@@ -79,10 +103,13 @@ def test_score_map_cells_and_rock_errors():
     from opal.app.scoring.analysis import score_map
     from opal.clip import Truth, TruthFrame, TruthRock
 
-    frames = tuple(TruthFrame(frame=i, t_s=float(i), T_world_rover=np.eye(4), rocks=(), closest=None, zone="clear")
-                   for i in range(2))
-    truth = Truth(rocks=(TruthRock(id=1, center_m=(1.0, 0.0, 0.1), size_m=(0.3, 0.3, 0.2), yaw_rad=0.0),),
-                  frames=frames)
+    frames = tuple(
+        TruthFrame(frame=i, t_s=float(i), T_world_rover=np.eye(4), rocks=(), closest=None, zone="clear")
+        for i in range(2)
+    )
+    truth = Truth(
+        rocks=(TruthRock(id=1, center_m=(1.0, 0.0, 0.1), size_m=(0.3, 0.3, 0.2), yaw_rad=0.0),), frames=frames
+    )
     exact = {"rocks": [{"id": 4, "center_m": [1.0, 0.0, 0.1], "size_m": [0.3, 0.3, 0.2], "height_m": 0.21}]}
     scored = score_map(exact, truth, obstacle_height_m=0.03)
     assert scored["rock_cell_f1"] == 1.0 and scored["height_ok_share"] == 1.0
@@ -97,7 +124,9 @@ def test_analyze_without_trackeval_is_one_line_with_the_install_command(tmp_path
 
     monkeypatch.setitem(sys.modules, "trackeval", None)
     monkeypatch.setitem(sys.modules, "trackeval.metrics", None)
-    assert main(["analyze", str(tmp_path / "r.jsonl"), "--truth", str(tmp_path / "t.json"), "--out", str(tmp_path)]) == 2
+    assert (
+        main(["analyze", str(tmp_path / "r.jsonl"), "--truth", str(tmp_path / "t.json"), "--out", str(tmp_path)]) == 2
+    )
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "needs TrackEval" in err
     assert "pip install 'opal-rover[analyze]' && pip install --no-deps trackeval==1.3.0" in err
@@ -116,12 +145,16 @@ def test_analyze_refuses_the_truth_of_another_clip(small_clip: Path, small_run: 
     from opal.clip import write_truth
     from tests.helpers import make_truth
 
-    assert main(["analyze", str(small_run), "--truth", str(small_clip / "truth.json"), "--out", str(tmp_path / "a")]) == 0
+    assert (
+        main(["analyze", str(small_run), "--truth", str(small_clip / "truth.json"), "--out", str(tmp_path / "a")]) == 0
+    )
     capsys.readouterr()
     longer = tmp_path / "longer.json"
     write_truth(make_truth(6), longer)
     assert main(["analyze", str(small_run), "--truth", str(longer), "--out", str(tmp_path / "b")]) == 2
-    assert "is not the truth of the run" in (err := capsys.readouterr().err) and "the run has 4 frames, the truth 6" in err
+    assert (
+        "is not the truth of the run" in (err := capsys.readouterr().err) and "the run has 4 frames, the truth 6" in err
+    )
     other = tmp_path / "other"
     shutil.copytree(small_clip, other)
     (other / "clip.yaml").write_text((other / "clip.yaml").read_text().replace("name: small", "name: elsewhere"))
@@ -139,25 +172,58 @@ def test_write_html_names_its_inputs_shows_the_map_explains_metrics_and_greys_ou
     from opal.clip import Truth, TruthFrame, TruthFrameRock, TruthRock
 
     rock = TruthRock(id=1, center_m=(2.6, 0.0, 0.1), size_m=(0.3, 0.3, 0.2), yaw_rad=0.0)
-    frames = tuple(TruthFrame(frame=i, t_s=float(i), T_world_rover=np.eye(4), closest=None, zone="clear",
-                              rocks=(TruthFrameRock(id=1, box_px=(300, 200, 340, 240), visible_fraction=1.0,
-                                                    distance_m=2.5, lateral_m=0.0),))  # beyond 2 m: not scored
-                   for i in range(3))
+    frames = tuple(
+        TruthFrame(
+            frame=i,
+            t_s=float(i),
+            T_world_rover=np.eye(4),
+            closest=None,
+            zone="clear",
+            rocks=(
+                TruthFrameRock(id=1, box_px=(300, 200, 340, 240), visible_fraction=1.0, distance_m=2.5, lateral_m=0.0),
+            ),
+        )  # beyond 2 m: not scored
+        for i in range(3)
+    )
     truth = Truth(rocks=(rock,), frames=frames)
     pose = ReportedPose(x_m=0.0, y_m=0.0, yaw_rad=0.0, x_sigma_m=0.0, y_sigma_m=0.0, yaw_sigma_rad=0.0)
     far = ReportedDetection(box_px=(300, 200, 340, 240), distance_m=2.5, lateral_m=0.0, height_m=0.2, track_id=None)
-    reports = [FrameReport(frame=i, t_s=float(i), status="ok", code=0, message="", closest=None, zone="clear",
-                           detections=(far,), tracks=(), pose=pose, timing_ms=())
-               for i in range(3)]
+    reports = [
+        FrameReport(
+            frame=i,
+            t_s=float(i),
+            status="ok",
+            code=0,
+            message="",
+            closest=None,
+            zone="clear",
+            detections=(far,),
+            tracks=(),
+            pose=pose,
+            timing_ms=(),
+        )
+        for i in range(3)
+    ]
     metrics = analyze(reports, truth, CONFIG)
     assert metrics["detection"]["fp"] == 0 and metrics["detection"]["tp"] == 0
     map_png = tmp_path / "map.png"
     cv2.imwrite(str(map_png), np.full((50, 50, 3), 200, np.uint8))
-    write_html(tmp_path / "report.html", metrics, reports, truth, CONFIG,
-               sources={"run": "out/run", "truth": "clips/a/truth.json", "clip": "a"}, map_png=map_png)
+    write_html(
+        tmp_path / "report.html",
+        metrics,
+        reports,
+        truth,
+        CONFIG,
+        sources={"run": "out/run", "truth": "clips/a/truth.json", "clip": "a"},
+        map_png=map_png,
+    )
     html = (tmp_path / "report.html").read_text()
-    for text in ("<th>run</th><td>out/run</td>", "<th>truth</th><td>clips/a/truth.json</td>", "<th>clip</th><td>a</td>",
-                 'alt="map"'):
+    for text in (
+        "<th>run</th><td>out/run</td>",
+        "<th>truth</th><td>clips/a/truth.json</td>",
+        "<th>clip</th><td>a</td>",
+        'alt="map"',
+    ):
         assert text in html, text
     from html import escape
 

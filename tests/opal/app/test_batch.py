@@ -16,17 +16,25 @@ from opal.status import InputError
 def test_sweeps_make_every_combination():
     sweeps = parse_sweeps(["tracking.confirm_hits=2,3", "stereo.mode=SGBM,SGBM_3WAY"])
     assert sweeps == [("tracking.confirm_hits", ["2", "3"]), ("stereo.mode", ["SGBM", "SGBM_3WAY"])]
-    assert sweep_points(sweeps) == [("tracking.confirm_hits=2", "stereo.mode=SGBM"),
-                                    ("tracking.confirm_hits=2", "stereo.mode=SGBM_3WAY"),
-                                    ("tracking.confirm_hits=3", "stereo.mode=SGBM"),
-                                    ("tracking.confirm_hits=3", "stereo.mode=SGBM_3WAY")]
+    assert sweep_points(sweeps) == [
+        ("tracking.confirm_hits=2", "stereo.mode=SGBM"),
+        ("tracking.confirm_hits=2", "stereo.mode=SGBM_3WAY"),
+        ("tracking.confirm_hits=3", "stereo.mode=SGBM"),
+        ("tracking.confirm_hits=3", "stereo.mode=SGBM_3WAY"),
+    ]
     assert sweep_points([]) == [()]
-    assert parse_synth(["rock_field:0-2", "pass_rock:5,7"]) == [("rock_field", 0), ("rock_field", 1), ("rock_field", 2),
-                                                              ("pass_rock", 5), ("pass_rock", 7)]
+    assert parse_synth(["rock_field:0-2", "pass_rock:5,7"]) == [
+        ("rock_field", 0),
+        ("rock_field", 1),
+        ("rock_field", 2),
+        ("pass_rock", 5),
+        ("pass_rock", 7),
+    ]
 
 
-@pytest.mark.parametrize("sweep, message", [("confirm_hits=2", "expected section.key"), ("a.b=", "expected"),
-                                            ("a.b", "expected")])
+@pytest.mark.parametrize(
+    "sweep, message", [("confirm_hits=2", "expected section.key"), ("a.b=", "expected"), ("a.b", "expected")]
+)
 def test_bad_sweeps_are_clear_errors(sweep, message):
     with pytest.raises(InputError, match=message):
         parse_sweeps([sweep])
@@ -42,8 +50,18 @@ def test_bad_synth_specs_are_clear_errors():
 def test_results_are_keyed_by_clip_parameters_and_code():
     base = task_key("clip", ("a.b=1",), "v1", "")
     assert base == task_key("clip", ("a.b=1",), "v1", "")
-    assert len({base, task_key("clip2", ("a.b=1",), "v1", ""), task_key("clip", ("a.b=2",), "v1", ""),
-                task_key("clip", ("a.b=1",), "v2", ""), task_key("clip", ("a.b=1",), "v1", "stereo: {}")}) == 5
+    assert (
+        len(
+            {
+                base,
+                task_key("clip2", ("a.b=1",), "v1", ""),
+                task_key("clip", ("a.b=2",), "v1", ""),
+                task_key("clip", ("a.b=1",), "v2", ""),
+                task_key("clip", ("a.b=1",), "v1", "stereo: {}"),
+            }
+        )
+        == 5
+    )
 
 
 def _rows(path: Path) -> list[dict[str, str]]:
@@ -52,14 +70,30 @@ def _rows(path: Path) -> list[dict[str, str]]:
 
 
 @pytest.mark.slow
-def test_a_batch_runs_on_a_local_cluster_reports_failures_and_skips_finished_tasks(rendered_clip, tmp_path: Path, capsys):
+def test_a_batch_runs_on_a_local_cluster_reports_failures_and_skips_finished_tasks(
+    rendered_clip, tmp_path: Path, capsys
+):
     good = rendered_clip("walkable_only", (), 5)
     broken = tmp_path / "broken"
     shutil.copytree(good, broken)
     (broken / "truth.json").write_text('{"format": "opal-truth/1", "rocks": [{"id": "x"}]}')
     out = tmp_path / "batch"
-    args = ["batch", str(good), str(broken), "--synth", "two_rocks_in_line:3", "--synth-frames", "5",
-            "--sweep", "tracking.confirm_hits=2,3", "--out", str(out), "--workers", "2", "--quiet"]
+    args = [
+        "batch",
+        str(good),
+        str(broken),
+        "--synth",
+        "two_rocks_in_line:3",
+        "--synth-frames",
+        "5",
+        "--sweep",
+        "tracking.confirm_hits=2,3",
+        "--out",
+        str(out),
+        "--workers",
+        "2",
+        "--quiet",
+    ]
     assert main(args) == 1  # a task failed
     printed = capsys.readouterr().out
     assert "6 tasks (0 already done)" in printed

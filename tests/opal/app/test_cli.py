@@ -100,12 +100,15 @@ def test_synth_writes_clip_and_preview(capsys, tmp_path: Path):
     assert "exists and is not empty (use --force" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize(("argv", "message"), [
-    (["synth", "moonscape", "--out", "x"], "unknown scenario"),
-    (["synth", "pass_rock"], "--out DIR is required"),
-    (["synth", "pass_rock", "--out", "{tmp}/y", "--faults", "rain"], "unknown fault 'rain'"),
-    (["synth", "pass_rock", "--out", "{tmp}/z", "--frames", "0"], "must be >= 1"),
-])
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["synth", "moonscape", "--out", "x"], "unknown scenario"),
+        (["synth", "pass_rock"], "--out DIR is required"),
+        (["synth", "pass_rock", "--out", "{tmp}/y", "--faults", "rain"], "unknown fault 'rain'"),
+        (["synth", "pass_rock", "--out", "{tmp}/z", "--frames", "0"], "must be >= 1"),
+    ],
+)
 def test_synth_bad_arguments_one_line_exit_2(capsys, tmp_path: Path, argv, message):
     argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
     assert main(argv) == 2

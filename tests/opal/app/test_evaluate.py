@@ -29,8 +29,9 @@ def test_exact_disparity_of_a_plane_facing_the_rectified_camera():
     z_m = 1.5
     # the raw left camera's depth of the plane z = 1.5 m of the rectified frame
     u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-    rays = cv2.undistortPoints(np.stack([u.ravel(), v.ravel()], 1).reshape(-1, 1, 2), calibration.K_left,
-                               calibration.dist_left).reshape(-1, 2)
+    rays = cv2.undistortPoints(
+        np.stack([u.ravel(), v.ravel()], 1).reshape(-1, 1, 2), calibration.K_left, calibration.dist_left
+    ).reshape(-1, 2)
     rays = np.column_stack([rays, np.ones(len(rays))])
     depth = (z_m / (rays @ rectification.R_left[2])).reshape(h, w).astype(np.float32)
     depth[:10, :10] = np.nan  # nothing hit (sky)
@@ -53,8 +54,10 @@ def test_score_counts_recall_by_height_and_distance_band():
     score.merge(other)
     assert score.by_height == {"3-5 cm": [1, 2], "5-10 cm": [1, 1], ">=10 cm": [1, 1]}
     assert score.by_distance == {"1-1.5 m": [1, 1], "1.5-2 m": [1, 2], "0.3-1 m": [1, 1]}
-    assert score.bands() == ("recall by height: 3-5 cm 0.50 (1/2), 5-10 cm 1.00 (1/1), >=10 cm 1.00 (1/1); "
-                             "by distance: 0.3-1 m 1.00 (1/1), 1-1.5 m 1.00 (1/1), 1.5-2 m 0.50 (1/2)")
+    assert score.bands() == (
+        "recall by height: 3-5 cm 0.50 (1/2), 5-10 cm 1.00 (1/1), >=10 cm 1.00 (1/1); "
+        "by distance: 0.3-1 m 1.00 (1/1), 1-1.5 m 1.00 (1/1), 1.5-2 m 0.50 (1/2)"
+    )
 
 
 def test_exact_disparity_needs_the_clips_depth_maps(tmp_path: Path):

@@ -50,8 +50,24 @@ def _seeds_from_truth(clip: Path, folder: Path, *, keyframes=(0,)) -> tuple[Path
 def test_label_a_video_rate_clip_from_first_frame_boxes_and_two_tape_points(rendered_clip, tmp_path: Path):
     clip = rendered_clip("two_rocks_in_line", (), 40, video_rate=True)
     seeds, tape, ids = _seeds_from_truth(clip, tmp_path)
-    assert main(["label", str(clip), "--seeds", str(seeds), "--tape", str(tape), "--out", str(tmp_path / "truth.json"),
-                 "--preview", str(tmp_path / "preview"), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "label",
+                str(clip),
+                "--seeds",
+                str(seeds),
+                "--tape",
+                str(tape),
+                "--out",
+                str(tmp_path / "truth.json"),
+                "--preview",
+                str(tmp_path / "preview"),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     labelled, exact = read_truth(tmp_path / "truth.json"), read_truth(clip / "truth.json")
     assert labelled.source == "labelled" and "CSRT" in labelled.extra["labelled"]["method"]
     assert (tmp_path / "preview" / "labels.png").stat().st_size > 10_000
@@ -62,8 +78,11 @@ def test_label_a_video_rate_clip_from_first_frame_boxes_and_two_tape_points(rend
             got = next((r for r in lab.rocks if r.id == rock_id), None)
             if true.box_px is not None and true.visible_fraction >= 0.99:
                 boxed = got is not None and got.box_px is not None
-                ious.append(float(box_iou(np.array([true.box_px], float), np.array([got.box_px], float))[0, 0])
-                            if boxed else 0.0)
+                ious.append(
+                    float(box_iou(np.array([true.box_px], float), np.array([got.box_px], float))[0, 0])
+                    if boxed
+                    else 0.0
+                )
             if got is not None and got.distance_m is not None:
                 errors.append(abs(got.distance_m - true.distance_m))
         assert np.mean(np.array(ious) >= 0.7) >= 0.9, (rock_id, ious)
@@ -98,19 +117,22 @@ def test_tape_distances_at_constant_speed_and_by_the_odometry_through_a_turn():
     linear = interpolate_distances([(0, 1.0), (4, 0.6)], index_of, times)
     assert linear == pytest.approx({0: 1.0, 1: 0.9, 2: 0.8, 3: 0.7, 4: 0.6})
     assert interpolate_distances([(2, 0.5)], index_of, times) == {2: 0.5}  # outside the span: none
+
     # the rover walks 0.2 m, stands, then turns 30 degrees on the spot: a rock 1 m ahead
     def pose(x, yaw):
         T = np.eye(4)
         T[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
         T[0, 3] = x
         return T
+
     poses = [pose(0.0, 0), pose(0.1, 0), pose(0.2, 0), pose(0.2, np.radians(15)), pose(0.2, np.radians(30))]
     camera = _Camera(make_calibration())
     forward = lambda T: float((np.linalg.inv(T) @ [1.0 + camera.x_m, 0, 0, 1])[0] - camera.x_m)  # noqa: E731
     truth = [forward(T) for T in poses]
+
     def box_at(T):  # the rock's box: its point projected by the calibration, 20 px wide
         local = np.linalg.inv(camera.T_rover_camera) @ np.linalg.inv(T) @ [1.0 + camera.x_m, 0, 0, 1]
-        (u, v), = cv2.projectPoints(local[None, :3], np.zeros(3), np.zeros(3), camera.K, camera.dist)[0][:, 0]
+        ((u, v),) = cv2.projectPoints(local[None, :3], np.zeros(3), np.zeros(3), camera.K, camera.dist)[0][:, 0]
         return (int(round(u)) - 10, int(round(v)) - 10, int(round(u)) + 10, int(round(v)) + 10)
 
     predict = pose_prediction(poses, camera, {0: box_at(poses[0]), 4: box_at(poses[4])})
@@ -119,16 +141,33 @@ def test_tape_distances_at_constant_speed_and_by_the_odometry_through_a_turn():
     assert abs(linear[3] - 0.7) < 1e-9 and abs(truth[3] - got[3]) < 0.01  # constant speed would be off here
 
 
-@pytest.mark.parametrize("seeds, tape, message", [
-    ({"rocks": [{"id": 1, "keyframes": [{"frame": 0, "box_px": [60, 10, 80, 30]}]}]}, None, r"not a box inside the 64x48"),
-    ({"rocks": [{"id": 1, "keyframes": [{"frame": 99, "box_px": [1, 1, 20, 20]}]}]}, None, r"99 is no frame"),
-    ({"rocks": [{"id": 1, "keyframes": []}]}, None, r"keyframes: must be a non-empty list"),
-    ({"rocks": [{"id": 1, "height_m": 0.1, "keyframes": [{"frame": 0, "box_px": [1, 1, 20, 20]}]}]},
-     "frame,rock_id,distance_m\n0,7,1.0\n", r"tape.csv: line 2: rock 7 is not in the seeds"),
-    ({"rocks": [{"id": 1, "keyframes": [{"frame": 0, "box_px": [1, 1, 20, 20]}]}]}, None, r"no tape distance and no height_m"),
-    ({"rocks": [{"id": 1, "height_m": 0.1, "keyframes": [{"frame": 0, "box_px": [1, 1, 20, 20]}]}]},
-     "frame,rock,d\n", r"tape.csv: line 1: header"),
-])
+@pytest.mark.parametrize(
+    "seeds, tape, message",
+    [
+        (
+            {"rocks": [{"id": 1, "keyframes": [{"frame": 0, "box_px": [60, 10, 80, 30]}]}]},
+            None,
+            r"not a box inside the 64x48",
+        ),
+        ({"rocks": [{"id": 1, "keyframes": [{"frame": 99, "box_px": [1, 1, 20, 20]}]}]}, None, r"99 is no frame"),
+        ({"rocks": [{"id": 1, "keyframes": []}]}, None, r"keyframes: must be a non-empty list"),
+        (
+            {"rocks": [{"id": 1, "height_m": 0.1, "keyframes": [{"frame": 0, "box_px": [1, 1, 20, 20]}]}]},
+            "frame,rock_id,distance_m\n0,7,1.0\n",
+            r"tape.csv: line 2: rock 7 is not in the seeds",
+        ),
+        (
+            {"rocks": [{"id": 1, "keyframes": [{"frame": 0, "box_px": [1, 1, 20, 20]}]}]},
+            None,
+            r"no tape distance and no height_m",
+        ),
+        (
+            {"rocks": [{"id": 1, "height_m": 0.1, "keyframes": [{"frame": 0, "box_px": [1, 1, 20, 20]}]}]},
+            "frame,rock,d\n",
+            r"tape.csv: line 1: header",
+        ),
+    ],
+)
 def test_bad_seeds_and_tape_are_clear_errors(tmp_path: Path, seeds, tape, message):
     clip = write_clip(tmp_path / "clip")
     (tmp_path / "seeds.yaml").write_text(yaml.safe_dump(seeds))

@@ -54,8 +54,9 @@ def test_reconstruct_rock_centres_and_heights(mapped):
 
 
 @pytest.mark.slow
-def test_demo_reuses_its_cached_clip_and_reports_the_glitches_rejected(rendered_clip, tmp_path: Path,
-                                                                       monkeypatch, capsys):
+def test_demo_reuses_its_cached_clip_and_reports_the_glitches_rejected(
+    rendered_clip, tmp_path: Path, monkeypatch, capsys
+):
     cache = tmp_path / "cache"
     shutil.copytree(rendered_clip("two_rocks_in_line", GLITCHES), cache / "opal" / "demo-two_rocks_in_line")
     monkeypatch.setenv("XDG_CACHE_HOME", str(cache))
@@ -87,9 +88,22 @@ def test_reconstruct_annotated_video_plays_in_a_browser(mapped):
     clip, out = mapped
     page = out / "video.html"
     page.write_text(VIDEO_PAGE)
-    dom = subprocess.run([chromium_or_skip(), "--headless", "--no-sandbox", "--disable-gpu",
-                          "--autoplay-policy=no-user-gesture-required", "--virtual-time-budget=5000", "--dump-dom",
-                          page.as_uri()], check=True, capture_output=True, text=True, timeout=120).stdout
+    dom = subprocess.run(
+        [
+            chromium_or_skip(),
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--autoplay-policy=no-user-gesture-required",
+            "--virtual-time-budget=5000",
+            "--dump-dom",
+            page.as_uri(),
+        ],
+        check=True,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    ).stdout
     state = json.loads(dom.split('<pre id="out">', 1)[1].split("</pre>", 1)[0])
     frames = len(read_truth(clip / "truth.json").frames)
     assert "error" not in state, state
@@ -104,8 +118,12 @@ def test_draw_map_of_a_straight_walk_has_equal_axes_and_room_round_it(tmp_path: 
 
     walk = [[0.05 * i, 0.0, 0.0] for i in range(40)]  # 2 m straight ahead
     rock = {"id": 1, "center_m": [2.4, 0.02, 0.1], "size_m": [0.2, 0.2, 0.2], "height_m": 0.2}
-    data = {"trajectory": walk, "rocks": [rock], "frames": 40,
-            "tracks": [{"id": 1, "state": "confirmed", "position_m": [2.3, 0.02, 0.1], "sigma_m": [0.02, 0.02, 0.02]}]}
+    data = {
+        "trajectory": walk,
+        "rocks": [rock],
+        "frames": 40,
+        "tracks": [{"id": 1, "state": "confirmed", "position_m": [2.3, 0.02, 0.1], "sigma_m": [0.02, 0.02, 0.02]}],
+    }
     layout = draw_map(tmp_path / "map.png", data, load_config())
     (x_lo, x_hi), (y_lo, y_hi) = layout["world_x_m"], layout["world_y_m"]
     assert x_lo < 0 and x_hi > 2.5  # the walk and the rock inside, with a margin

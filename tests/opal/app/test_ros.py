@@ -43,16 +43,24 @@ def test_reconstruct_bag_writes_a_rerun_recording_with_every_entity(exported):
 
     clip, out = exported
     recording = out / "map" / "map.rrd"
-    assert main(["reconstruct", str(out / "walk"), "--out", str(out / "map"), "--rerun", str(recording), "--quiet"]) == 0
+    assert (
+        main(["reconstruct", str(out / "walk"), "--out", str(out / "map"), "--rerun", str(recording), "--quiet"]) == 0
+    )
     assert _lines(out / "map" / "report.jsonl") == _lines(out / "clip.jsonl")
     store = RrdReader(recording).store()  # Rerun's own reader
     schema = store.schema()
     found = {path.lstrip("/") for path in schema.entity_paths()}
     assert set(ENTITIES) | {"world/map", "world/map/points"} <= found, sorted(set(ENTITIES) - found)
     columns = " ".join(schema.column_names())
-    for entity, archetype in (("camera/left", "EncodedImage"), ("camera/left/detections", "Boxes2D"),
-                              ("world/rocks", "Ellipsoids3D"), ("world/trajectory", "LineStrips3D"),
-                              ("plots/zone", "Scalars"), ("plots/closest_m", "Scalars"), ("world/map", "Boxes3D")):
+    for entity, archetype in (
+        ("camera/left", "EncodedImage"),
+        ("camera/left/detections", "Boxes2D"),
+        ("world/rocks", "Ellipsoids3D"),
+        ("world/trajectory", "LineStrips3D"),
+        ("plots/zone", "Scalars"),
+        ("plots/closest_m", "Scalars"),
+        ("world/map", "Boxes3D"),
+    ):
         assert f"/{entity}:{archetype}:" in columns, (entity, archetype)
     rows = {str(chunk.entity_path): 0 for chunk in store.stream()}
     for chunk in store.stream():
@@ -64,9 +72,13 @@ def test_inspect_bag_lists_its_topics_and_the_ones_it_uses(exported, capsys):
     _, out = exported
     assert main(["inspect", str(out / "walk")]) == 0
     printed = capsys.readouterr().out
-    for topic, role in (("/camera/left/image_raw", "left images"), ("/camera/right/image_raw", "right images"),
-                        ("/camera/left/camera_info", "left calibration"), ("/imu", "IMU"),
-                        ("/joint_states", "legs (odometry)")):
+    for topic, role in (
+        ("/camera/left/image_raw", "left images"),
+        ("/camera/right/image_raw", "right images"),
+        ("/camera/left/camera_info", "left calibration"),
+        ("/imu", "IMU"),
+        ("/joint_states", "legs (odometry)"),
+    ):
         line = next(line for line in printed.splitlines() if line.startswith(topic + " "))
         assert line.rstrip().endswith(role), line
     assert "16 left/right pairs" in printed and "unpaired: 0 left, 0 right" in printed

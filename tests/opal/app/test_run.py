@@ -19,8 +19,19 @@ from opal.app.runtime import run_clip
 from opal.clip import read_truth
 
 CONFIG = load_config()
-REPORT_KEYS = {"frame", "t_s", "status", "code", "message", "closest", "zone", "detections", "tracks",
-               "pose", "timing_ms"}
+REPORT_KEYS = {
+    "frame",
+    "t_s",
+    "status",
+    "code",
+    "message",
+    "closest",
+    "zone",
+    "detections",
+    "tracks",
+    "pose",
+    "timing_ms",
+}
 SEVERITY = {"clear": 0, "stop": 1, "danger": 2, "blind": 3}
 POSE_KEYS = {"x_m", "y_m", "yaw_rad", "x_sigma_m", "y_sigma_m", "yaw_sigma_rad"}
 
@@ -63,10 +74,12 @@ def test_run_zone_is_unknown_until_a_usable_frame(tmp_path: Path, faulty):
 
 
 def test_run_imports_none_of_the_offline_libraries(faulty, tmp_path: Path):
-    code = ("import sys; from opal.app.cli import main; "
-            f"main(['run', {str(faulty)!r}, '--report', {str(tmp_path / 'r.jsonl')!r}, '--quiet']); "
-            "print(sorted(m for m in sys.modules if m.split('.')[0] in "
-            "('open3d', 'matplotlib', 'av', 'rosbags', 'rerun', 'sklearn')))")
+    code = (
+        "import sys; from opal.app.cli import main; "
+        f"main(['run', {str(faulty)!r}, '--report', {str(tmp_path / 'r.jsonl')!r}, '--quiet']); "
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in "
+        "('open3d', 'matplotlib', 'av', 'rosbags', 'rerun', 'sklearn')))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip().splitlines()[-1] == "[]"
 
@@ -77,22 +90,40 @@ def test_run_killed_mid_clip_resumes_with_the_same_confirmed_rocks(rendered_clip
     whole = tmp_path / "whole.jsonl"
     run_clip(clip, CONFIG, whole)
     report = tmp_path / "killed.jsonl"
-    args = [sys.executable, "-m", "opal.app.cli", "run", str(clip), "--report", str(report), "--quiet",
-            "--set", "map.checkpoint_every_frames=3"]
+    args = [
+        sys.executable,
+        "-m",
+        "opal.app.cli",
+        "run",
+        str(clip),
+        "--report",
+        str(report),
+        "--quiet",
+        "--set",
+        "map.checkpoint_every_frames=3",
+    ]
     process = subprocess.Popen(args)
     deadline = time.time() + 300
     while time.time() < deadline and (not report.exists() or len(report.read_text().splitlines()) < 20):
         time.sleep(0.2)
     os.kill(process.pid, signal.SIGKILL)
     process.wait()
-    assert main(["run", str(clip), "--report", str(report), "--resume", "--quiet",
-                 "--set", "map.checkpoint_every_frames=3"]) == 0
+    assert (
+        main(
+            ["run", str(clip), "--report", str(report), "--resume", "--quiet", "--set", "map.checkpoint_every_frames=3"]
+        )
+        == 0
+    )
     resumed, reference = _lines(report), _lines(whole)
     assert [r["frame"] for r in resumed] == [r["frame"] for r in reference]
 
     def confirmed(lines):
-        return [sorted((t["id"], tuple(round(v, 2) for v in t["position_m"])) for t in r["tracks"]
-                       if t["state"] != "tentative") for r in lines]
+        return [
+            sorted(
+                (t["id"], tuple(round(v, 2) for v in t["position_m"])) for t in r["tracks"] if t["state"] != "tentative"
+            )
+            for r in lines
+        ]
 
     assert confirmed(resumed)[-1] == confirmed(reference)[-1]
 
@@ -115,8 +146,24 @@ def test_run_a_side_by_side_video_with_its_calibration_and_logs(rendered_clip, t
     clip = rendered_clip("two_rocks_in_line", frames=4, side_by_side=True)
     video, calibration = clip / "stereo.mp4", clip / "calibration.yaml"
     report = tmp_path / "video.jsonl"
-    assert main(["run", str(video), "--calibration", str(calibration), "--odometry", str(clip / "odometry.csv"),
-                 "--imu", str(clip / "imu.csv"), "--report", str(report), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "run",
+                str(video),
+                "--calibration",
+                str(calibration),
+                "--odometry",
+                str(clip / "odometry.csv"),
+                "--imu",
+                str(clip / "imu.csv"),
+                "--report",
+                str(report),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     assert [r["code"] for r in _lines(report)] == [0, 0, 0, 0]
     bare = tmp_path / "bare.jsonl"
     assert main(["run", str(video), "--calibration", str(calibration), "--report", str(bare), "--quiet"]) == 0
@@ -170,14 +217,19 @@ def _shift_logs(clip: Path, by_s: float, *, after_s: float = -float("inf")) -> N
 
     legs, imu = read_odometry(clip / "odometry.csv"), read_imu(clip / "imu.csv")
     keep, keep_imu = legs.t_s >= after_s, imu.t_s >= after_s
-    write_odometry(OdometryLog(t_s=legs.t_s[keep] + by_s, left_rev=legs.left_rev[keep],
-                               right_rev=legs.right_rev[keep]), clip / "odometry.csv")
-    write_imu(ImuLog(t_s=imu.t_s[keep_imu] + by_s, gyro_rad_s=imu.gyro_rad_s[keep_imu],
-                     accel_m_s2=imu.accel_m_s2[keep_imu]), clip / "imu.csv")
+    write_odometry(
+        OdometryLog(t_s=legs.t_s[keep] + by_s, left_rev=legs.left_rev[keep], right_rev=legs.right_rev[keep]),
+        clip / "odometry.csv",
+    )
+    write_imu(
+        ImuLog(t_s=imu.t_s[keep_imu] + by_s, gyro_rad_s=imu.gyro_rad_s[keep_imu], accel_m_s2=imu.accel_m_s2[keep_imu]),
+        clip / "imu.csv",
+    )
 
 
 def test_run_log_offset_puts_the_logs_on_the_camera_clock_and_an_uncertain_heading_says_13(
-        faulty, tmp_path: Path, capsys):
+    faulty, tmp_path: Path, capsys
+):
     import shutil
     from dataclasses import asdict
 
@@ -193,17 +245,35 @@ def test_run_log_offset_puts_the_logs_on_the_camera_clock_and_an_uncertain_headi
     _shift_logs(clip, 1000.0)  # stamped from the rover's boot, 1000 s before the camera's 0
     report = tmp_path / "r.jsonl"
     assert main(["run", str(clip), "--report", str(report), "--quiet"]) == 2
-    assert re.search(r"odometry.csv: covers 1000.00-10\d\d.\d\d s, none of the clip's frames at 2.00-15.00 s"
-                     r".*--log-offset-s", capsys.readouterr().err)
+    assert re.search(
+        r"odometry.csv: covers 1000.00-10\d\d.\d\d s, none of the clip's frames at 2.00-15.00 s"
+        r".*--log-offset-s",
+        capsys.readouterr().err,
+    )
     bound = 0.002  # rad: the walk's heading sigma passes it after a few frames
-    assert main(["run", str(clip), "--report", str(report), "--quiet", "--log-offset-s", "-1000",
-                 "--set", f"odometry.max_heading_sigma_rad={bound}"]) == 0
+    assert (
+        main(
+            [
+                "run",
+                str(clip),
+                "--report",
+                str(report),
+                "--quiet",
+                "--log-offset-s",
+                "-1000",
+                "--set",
+                f"odometry.max_heading_sigma_rad={bound}",
+            ]
+        )
+        == 0
+    )
     lines = _lines(report)
     for r, pose in zip(lines, expected):
         assert r["pose"] == pytest.approx(pose, abs=2e-4)
     uncertain = [r for r in lines if r["pose"]["yaw_sigma_rad"] > bound and r["code"] in (0, 13)]
-    assert uncertain and all(r["code"] == 13 and r["status"] == "degraded" and "heading sigma" in r["message"]
-                             for r in uncertain)
+    assert uncertain and all(
+        r["code"] == 13 and r["status"] == "degraded" and "heading sigma" in r["message"] for r in uncertain
+    )
     assert all(r["code"] != 13 for r in lines if r["pose"]["yaw_sigma_rad"] <= bound)
 
 

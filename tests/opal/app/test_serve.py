@@ -91,8 +91,11 @@ def _png_pair(seed: int = 0) -> tuple[bytes, bytes]:
 
 def test_garbage_gets_an_error_and_a_clean_close_and_the_server_keeps_serving(tmp_path: Path):
     with Running(_small_service(tmp_path)) as server:
-        for garbage in (struct.pack("!II", 11, 0) + b"not json!!!", struct.pack("!II", 2, 0) + b"[]",
-                        encode({"type": "teleport"})):
+        for garbage in (
+            struct.pack("!II", 11, 0) + b"not json!!!",
+            struct.pack("!II", 2, 0) + b"[]",
+            encode({"type": "teleport"}),
+        ):
             with server.connect() as sock:
                 sock.sendall(garbage)
                 reply = _reply(sock)
@@ -103,7 +106,10 @@ def test_garbage_gets_an_error_and_a_clean_close_and_the_server_keeps_serving(tm
 
 
 def test_an_oversized_message_is_refused_from_its_prefix_alone(tmp_path: Path):
-    with Running(_small_service(tmp_path, max_message_bytes=10_000, max_header_bytes=1_000)) as server, server.connect() as sock:
+    with (
+        Running(_small_service(tmp_path, max_message_bytes=10_000, max_header_bytes=1_000)) as server,
+        server.connect() as sock,
+    ):
         sock.sendall(struct.pack("!II", 100, 50_000))  # announces too much; nothing else is sent
         reply = _reply(sock)
         assert reply["code"] == 20 and "limit is 10000" in reply["message"]
@@ -139,8 +145,12 @@ def test_frames_bad_images_and_bad_order(tmp_path: Path):
         missing = client.frame(2, 3.0, b"", b"")["report"]
         assert missing["code"] == 20 and "missing" in missing["message"]
         raw = random_images(2, SMALL_SIZE, 3)
-        assert client.frame(3, 4.0, raw[0].tobytes(), raw[1].tobytes(), encoding="raw",
-                            shape=raw[0].shape)["report"]["code"] != 20
+        assert (
+            client.frame(3, 4.0, raw[0].tobytes(), raw[1].tobytes(), encoding="raw", shape=raw[0].shape)["report"][
+                "code"
+            ]
+            != 20
+        )
         status = client.status()
         assert status["frames"] == 4 and status["last_frame"] == 3
         # a frame from the past breaks the protocol: error, then the close
@@ -156,8 +166,9 @@ def test_bad_odometry_rows_leave_the_odometry_as_it_was(tmp_path: Path):
     imu = [[0.5, 0, 0, 0, 0, 0, 1.62], [1.0, 0, 0, 0, 0, 0, 1.62]]
     header, payload = _split(frame_message(0, 1.0, left, right, legs_rows=rows, imu_rows=imu))
     assert service.handle(header, payload)[0]["type"] == "report"
-    header, payload = _split(frame_message(1, 2.0, left, right, legs_rows=[[1.5, 0, 0]],
-                                           imu_rows=[[0.9, 0, 0, 0, 0, 0, 1.62]]))  # imu goes back
+    header, payload = _split(
+        frame_message(1, 2.0, left, right, legs_rows=[[1.5, 0, 0]], imu_rows=[[0.9, 0, 0, 0, 0, 0, 1.62]])
+    )  # imu goes back
     reply, keep_open = service.handle(header, payload)
     assert reply["type"] == "error" and not keep_open and "imu row 0: t_s 0.9 does not follow" in reply["message"]
     assert service.odometry.state.legs_rows.shape == (0, 3)  # the legs row of the bad request is gone too
@@ -165,7 +176,7 @@ def test_bad_odometry_rows_leave_the_odometry_as_it_was(tmp_path: Path):
 
 def _split(message: bytes) -> tuple[dict, bytes]:
     header_bytes, _ = struct.unpack("!II", message[:8])
-    return json.loads(message[8:8 + header_bytes]), message[8 + header_bytes:]
+    return json.loads(message[8 : 8 + header_bytes]), message[8 + header_bytes :]
 
 
 def test_save_reset_and_resume(tmp_path: Path):
@@ -191,15 +202,24 @@ def test_a_torn_checkpoint_is_a_clear_error(tmp_path: Path):
 
 
 FUZZ = settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-json_values = st.recursive(st.none() | st.booleans() | st.floats(allow_nan=False) | st.integers() | st.text(max_size=10),
-                           lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=6),
-                           max_leaves=25)
-frame_headers = st.fixed_dictionaries({"type": st.just("frame")}, optional={
-    "frame": json_values | st.integers(-5, 5), "t_s": json_values | st.floats(-10, 10),
-    "encoding": st.sampled_from(["png", "raw", "jpeg"]) | json_values, "shape": json_values | st.just([48, 64]),
-    "left_bytes": st.integers(-1, 40) | json_values, "right_bytes": st.integers(-1, 40) | json_values,
-    "odometry": json_values | st.lists(st.lists(st.floats(allow_nan=True), min_size=3, max_size=3), max_size=3),
-    "imu": json_values})
+json_values = st.recursive(
+    st.none() | st.booleans() | st.floats(allow_nan=False) | st.integers() | st.text(max_size=10),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=6),
+    max_leaves=25,
+)
+frame_headers = st.fixed_dictionaries(
+    {"type": st.just("frame")},
+    optional={
+        "frame": json_values | st.integers(-5, 5),
+        "t_s": json_values | st.floats(-10, 10),
+        "encoding": st.sampled_from(["png", "raw", "jpeg"]) | json_values,
+        "shape": json_values | st.just([48, 64]),
+        "left_bytes": st.integers(-1, 40) | json_values,
+        "right_bytes": st.integers(-1, 40) | json_values,
+        "odometry": json_values | st.lists(st.lists(st.floats(allow_nan=True), min_size=3, max_size=3), max_size=3),
+        "imu": json_values,
+    },
+)
 
 
 @FUZZ
@@ -216,16 +236,17 @@ def test_fuzzed_bytes_on_the_wire_give_only_protocol_errors(data):
         except (ProtocolError, ConnectionClosed):
             return  # refused: the only outcome for bytes that are not one whole message
     # accepted: the bytes began with one whole message within the caps, read exactly
-    header_bytes, payload_bytes = PREFIX.unpack(data[:PREFIX.size])
+    header_bytes, payload_bytes = PREFIX.unpack(data[: PREFIX.size])
     assert 0 < header_bytes <= 200 and PREFIX.size + header_bytes + payload_bytes <= 250
     assert header["type"] in REQUESTS
     start = PREFIX.size + header_bytes
-    assert payload == data[start:start + payload_bytes]
+    assert payload == data[start : start + payload_bytes]
 
 
 @FUZZ
-@given(header=frame_headers | st.dictionaries(st.text(max_size=8), json_values, max_size=5),
-       payload=st.binary(max_size=40))
+@given(
+    header=frame_headers | st.dictionaries(st.text(max_size=8), json_values, max_size=5), payload=st.binary(max_size=40)
+)
 def test_fuzzed_requests_get_a_reply_never_an_exception(tmp_path: Path, header, payload):
     service = _small_service(tmp_path)
     reply, keep_open = service.handle(header, payload)
@@ -244,8 +265,20 @@ def test_serve_killed_mid_walk_resumes_with_the_memory_opal_run_has(rendered_cli
     clip = rendered_clip("two_rocks_in_line")
     run_clip(clip, CONFIG, tmp_path / "run.jsonl")
     expected = [json.loads(line) for line in (tmp_path / "run.jsonl").read_text().splitlines()]
-    args = [sys.executable, "-m", "opal.app.cli", "serve", "--calibration", str(clip / "calibration.yaml"),
-            "--port", "0", "--state", str(tmp_path / "serve.state.json"), "--set", "map.checkpoint_every_frames=1"]
+    args = [
+        sys.executable,
+        "-m",
+        "opal.app.cli",
+        "serve",
+        "--calibration",
+        str(clip / "calibration.yaml"),
+        "--port",
+        "0",
+        "--state",
+        str(tmp_path / "serve.state.json"),
+        "--set",
+        "map.checkpoint_every_frames=1",
+    ]
 
     def start() -> tuple[subprocess.Popen, int]:
         process = subprocess.Popen(args, stdout=subprocess.PIPE, text=True)

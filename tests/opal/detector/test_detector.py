@@ -42,8 +42,10 @@ def detector_and_pair(approach):
 SPEED_OPTIONS = {  # option: settings, the box overlap it must reach (half resolution: coarser boxes;
     # measured 0.80 here, 0.39 before clusters were split at depth gaps)
     "default": (SETTINGS, 0.5),
-    "match whole pair": (dataclasses.replace(SETTINGS, roi=dataclasses.replace(SETTINGS.roi, crop_before_matching=False)),
-                         0.5),
+    "match whole pair": (
+        dataclasses.replace(SETTINGS, roi=dataclasses.replace(SETTINGS.roi, crop_before_matching=False)),
+        0.5,
+    ),
     "half resolution": (dataclasses.replace(SETTINGS, stereo=dataclasses.replace(SETTINGS.stereo, downscale=2)), 0.5),
 }
 
@@ -72,11 +74,15 @@ def test_detect_wrong_size_is_a_bad_frame(detector_and_pair):
     assert result.status is StatusCode.BAD_FRAME and "640x480" in result.message and not result.detections
 
 
-@pytest.mark.parametrize("make", [
-    lambda p: (np.zeros((0, 0), np.uint8), p.right),
-    lambda p: (p.left.astype(np.float32), p.right),
-    lambda p: (None, p.right),
-], ids=["empty", "float", "none"])
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda p: (np.zeros((0, 0), np.uint8), p.right),
+        lambda p: (p.left.astype(np.float32), p.right),
+        lambda p: (None, p.right),
+    ],
+    ids=["empty", "float", "none"],
+)
 def test_detect_malformed_images_are_bad_frames(detector_and_pair, make):
     detector, pair, _ = detector_and_pair
     left, right = make(pair)
@@ -163,25 +169,35 @@ def test_a_rocks_far_rim_cut_off_its_silhouette_still_counts_for_its_width(detec
     roi = Roi(top=200, bottom=470, left=10, right=630, horizon_row=230)
 
     def detect(silhouette_min_share):
-        settings = dataclasses.replace(SETTINGS, cluster=dataclasses.replace(
-            SETTINGS.cluster, silhouette_min_share=silhouette_min_share))
+        settings = dataclasses.replace(
+            SETTINGS, cluster=dataclasses.replace(SETTINGS.cluster, silhouette_min_share=silhouette_min_share)
+        )
         detector = Detector(calibration, settings)
         g = detector.geometry
         alpha, beta, gamma, _ = expected_plane(AttitudePrior(), g)
-        v, u = np.mgrid[0:g.image_size[1], 0:g.image_size[0]].astype(np.float64)
+        v, u = np.mgrid[0 : g.image_size[1], 0 : g.image_size[0]].astype(np.float64)
         d = (alpha * (u - g.cx_px) + beta * (v - g.cy_px) + gamma).astype(np.float32)
         d[d < 1] = np.nan
-        ground = fit_ground(Disparity(disparity_px=d.copy(), confidence=np.ones_like(d)), roi, g,
-                            prior=AttitudePrior(), nominal_height_m=0.1, min_confidence=0.5,
-                            config=settings.ground).model
+        ground = fit_ground(
+            Disparity(disparity_px=d.copy(), confidence=np.ones_like(d)),
+            roi,
+            g,
+            prior=AttitudePrior(),
+            nominal_height_m=0.1,
+            min_confidence=0.5,
+            config=settings.ground,
+        ).model
         d_rock = g.focal_baseline / 1.0
         contact = int(ground.plane_row(320.0, d_rock))
         rows = slice(contact - 60, contact)
         d[rows, 300:340] = d_rock  # the lit face
         d[rows, 340:349] = np.nan  # the shaded face
         d[rows, 349:352] = d_rock  # the far rim
-        stereo = StereoMatch(disparity=Disparity(disparity_px=d, confidence=np.ones_like(d)),
-                             obstacle_textured=np.ones(d.shape, bool), matched_share=1.0)
+        stereo = StereoMatch(
+            disparity=Disparity(disparity_px=d, confidence=np.ones_like(d)),
+            obstacle_textured=np.ones(d.shape, bool),
+            matched_share=1.0,
+        )
         detections = detector._find_obstacles(stereo, ground, roi, _Clock()).detections
         assert len(detections) == 1
         return detections[0], g

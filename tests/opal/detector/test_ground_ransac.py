@@ -71,8 +71,7 @@ def test_fit_plane_ransac_skips_implausible_hypotheses_for_a_plausible_minority(
 
 def test_fit_plane_ransac_nothing_plausible_is_none():
     X, d = _plane_points(TRUE_PLANE, 500, np.random.default_rng(4))
-    nothing = fit_plane_ransac(X, d, lambda a, b, g: np.zeros(np.shape(a), dtype=bool), residual_px=0.8,
-                               max_trials=50)
+    nothing = fit_plane_ransac(X, d, lambda a, b, g: np.zeros(np.shape(a), dtype=bool), residual_px=0.8, max_trials=50)
     assert nothing is None
 
 
@@ -97,4 +96,3 @@ def test_fit_plane_ransac_stops_early_on_a_clean_plane():
 def test_fit_plane_ransac_rejects_too_few_points():
     with pytest.raises(ValueError, match=r"N >= 3, got \(2, 2\) and \(2,\)"):
         fit_plane_ransac(np.zeros((2, 2)), np.zeros(2), _everything, residual_px=0.8, max_trials=10)
-

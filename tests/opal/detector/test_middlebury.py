@@ -29,8 +29,10 @@ def test_matching_stage_no_worse_than_plain_sgbm_on_middlebury_motorcycle():
     ours = matcher.compute(gray_left, gray_right).disparity_px
     plain_bad, plain_density = bad2_and_density(plain, truth, config.num_disparities)
     ours_bad, ours_density = bad2_and_density(ours, truth, config.num_disparities)
-    print(f"plain SGBM: bad-2.0 {plain_bad:.3f} density {plain_density:.3f}; "
-          f"SGBM+WLS: bad-2.0 {ours_bad:.3f} density {ours_density:.3f}")
+    print(
+        f"plain SGBM: bad-2.0 {plain_bad:.3f} density {plain_density:.3f}; "
+        f"SGBM+WLS: bad-2.0 {ours_bad:.3f} density {ours_density:.3f}"
+    )
     assert ours_bad <= plain_bad
     assert ours_density >= plain_density - 1e-9
     assert plain_density > 0.5  # the comparison means something: both matched most of the scene

@@ -17,8 +17,14 @@ from opal.roi import Roi
 from opal.stereo import Disparity, StereoMatch, match_stereo
 
 H, W = 480, 640
-GEOMETRY = StereoGeometry(focal_px=502.0, cx_px=319.5, cy_px=239.5, baseline_m=0.04,
-                          T_rover_camera=rover_camera_transform(height_m=0.10), image_size=(W, H))
+GEOMETRY = StereoGeometry(
+    focal_px=502.0,
+    cx_px=319.5,
+    cy_px=239.5,
+    baseline_m=0.04,
+    T_rover_camera=rover_camera_transform(height_m=0.10),
+    image_size=(W, H),
+)
 ROI = Roi(top=200, bottom=470, left=10, right=630, horizon_row=230)
 ROCK_D_PX = GEOMETRY.focal_baseline / 1.0  # a face 1 m ahead
 
@@ -29,22 +35,43 @@ def _scene() -> tuple[StereoMatch, object, slice, slice]:
     v, u = np.mgrid[0:H, 0:W].astype(np.float64)
     d = (alpha * (u - GEOMETRY.cx_px) + beta * (v - GEOMETRY.cy_px) + gamma).astype(np.float32)
     d[d < 1] = np.nan
-    ground = fit_ground(Disparity(disparity_px=d.copy(), confidence=np.ones_like(d)), ROI, GEOMETRY,
-                        prior=AttitudePrior(), nominal_height_m=0.1, min_confidence=0.5, config=GroundConfig()).model
+    ground = fit_ground(
+        Disparity(disparity_px=d.copy(), confidence=np.ones_like(d)),
+        ROI,
+        GEOMETRY,
+        prior=AttitudePrior(),
+        nominal_height_m=0.1,
+        min_confidence=0.5,
+        config=GroundConfig(),
+    ).model
     contact = int(ground.plane_row(320.0, ROCK_D_PX))
     rows, columns = slice(contact - 50, contact), slice(300, 340)
     d[rows, columns] = ROCK_D_PX
-    stereo = StereoMatch(disparity=Disparity(disparity_px=d, confidence=np.ones_like(d)),
-                         obstacle_textured=np.ones(d.shape, bool), matched_share=1.0)
+    stereo = StereoMatch(
+        disparity=Disparity(disparity_px=d, confidence=np.ones_like(d)),
+        obstacle_textured=np.ones(d.shape, bool),
+        matched_share=1.0,
+    )
     return stereo, ground, rows, columns
 
 
 def _obstacle_points() -> tuple[ClusterPoints, slice, slice]:
     stereo, ground, rows, columns = _scene()
-    points = measure_points(stereo, ground, GEOMETRY, stereo_config=StereoConfig(), classify=ClassifyConfig(),
-                            ground_config=GroundConfig())
-    return select_obstacle_points(points, stereo.disparity.disparity_px, GEOMETRY, classify=ClassifyConfig(),
-                                  cluster=ClusterConfig(), ground_config=GroundConfig()), rows, columns
+    points = measure_points(
+        stereo, ground, GEOMETRY, stereo_config=StereoConfig(), classify=ClassifyConfig(), ground_config=GroundConfig()
+    )
+    return (
+        select_obstacle_points(
+            points,
+            stereo.disparity.disparity_px,
+            GEOMETRY,
+            classify=ClassifyConfig(),
+            cluster=ClusterConfig(),
+            ground_config=GroundConfig(),
+        ),
+        rows,
+        columns,
+    )
 
 
 def test_pixel_box_is_exclusive_at_the_far_edges():
@@ -72,17 +99,32 @@ def test_match_stereo_keeps_the_roi_and_drops_untextured_pixels():
 
 def test_measure_points_puts_the_rock_face_above_the_ground_and_the_ground_on_it():
     stereo, ground, rows, columns = _scene()
-    points = measure_points(stereo, ground, GEOMETRY, stereo_config=StereoConfig(), classify=ClassifyConfig(),
-                            ground_config=GroundConfig())
+    points = measure_points(
+        stereo, ground, GEOMETRY, stereo_config=StereoConfig(), classify=ClassifyConfig(), ground_config=GroundConfig()
+    )
     assert isinstance(points, FramePoints) and points.points_rover_m.shape == (points.u_px.size, 3)
-    face = (points.v_px >= rows.start + 5) & (points.v_px < rows.stop - 15) & (points.u_px >= columns.start) \
+    face = (
+        (points.v_px >= rows.start + 5)
+        & (points.v_px < rows.stop - 15)
+        & (points.u_px >= columns.start)
         & (points.u_px < columns.stop)
+    )
     assert face.any() and points.candidate[face].all()
     far_ground = points.u_px < 250
     assert np.abs(points.height_m[far_ground]).max() < 0.01 and not points.candidate[far_ground].any()
     # nothing untrusted: no row to restore, the same points back
-    assert restore_tops(points, stereo, ground, GEOMETRY, stereo_config=StereoConfig(), classify=ClassifyConfig(),
-                        ground_config=GroundConfig()) is points
+    assert (
+        restore_tops(
+            points,
+            stereo,
+            ground,
+            GEOMETRY,
+            stereo_config=StereoConfig(),
+            classify=ClassifyConfig(),
+            ground_config=GroundConfig(),
+        )
+        is points
+    )
 
 
 def test_select_obstacle_points_keeps_the_face_above_the_obstacle_line():
@@ -99,16 +141,29 @@ def test_cluster_obstacles_finds_one_rock_and_none_in_an_empty_frame():
     assert len(clusters) == 1
     box = pixel_box(obstacle_points.u_px[clusters[0].silhouette], obstacle_points.v_px[clusters[0].silhouette])
     assert box[0] == columns.start and box[2] == columns.stop
-    empty = ClusterPoints(u_px=np.zeros(0, int), v_px=np.zeros(0, int), disparity_px=np.zeros(0),
-                          points_camera_m=np.zeros((0, 3)), points_rover_m=np.zeros((0, 3)), height_m=np.zeros(0),
-                          obstacle=np.zeros(0, bool))
+    empty = ClusterPoints(
+        u_px=np.zeros(0, int),
+        v_px=np.zeros(0, int),
+        disparity_px=np.zeros(0),
+        points_camera_m=np.zeros((0, 3)),
+        points_rover_m=np.zeros((0, 3)),
+        height_m=np.zeros(0),
+        obstacle=np.zeros(0, bool),
+    )
     assert cluster_obstacles(empty, baseline_m=GEOMETRY.baseline_m, config=ClusterConfig()) == ()
 
 
 def test_select_obstacle_points_rejects_a_disparity_of_another_size():
     stereo, ground, _, _ = _scene()
-    points = measure_points(stereo, ground, GEOMETRY, stereo_config=StereoConfig(), classify=ClassifyConfig(),
-                            ground_config=GroundConfig())
+    points = measure_points(
+        stereo, ground, GEOMETRY, stereo_config=StereoConfig(), classify=ClassifyConfig(), ground_config=GroundConfig()
+    )
     with pytest.raises(ValueError, match="disparity_px .* and candidates .* differ"):
-        select_obstacle_points(points, stereo.disparity.disparity_px[:10], GEOMETRY, classify=ClassifyConfig(),
-                               cluster=ClusterConfig(), ground_config=GroundConfig())
+        select_obstacle_points(
+            points,
+            stereo.disparity.disparity_px[:10],
+            GEOMETRY,
+            classify=ClassifyConfig(),
+            cluster=ClusterConfig(),
+            ground_config=GroundConfig(),
+        )

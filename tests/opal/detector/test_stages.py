@@ -46,9 +46,14 @@ from opal.stereo import (
 )
 
 H, W = 480, 640
-GEOMETRY = StereoGeometry(focal_px=502.0, cx_px=319.5, cy_px=239.5, baseline_m=0.04,
-                          T_rover_camera=rover_camera_transform(height_m=0.10, pitch_rad=0.0, roll_rad=0.0),
-                          image_size=(W, H))
+GEOMETRY = StereoGeometry(
+    focal_px=502.0,
+    cx_px=319.5,
+    cy_px=239.5,
+    baseline_m=0.04,
+    T_rover_camera=rover_camera_transform(height_m=0.10, pitch_rad=0.0, roll_rad=0.0),
+    image_size=(W, H),
+)
 
 
 def _texture(shape, seed=0, blur=1.0):
@@ -69,6 +74,7 @@ def _ground_disparity(prior=AttitudePrior(), geometry=GEOMETRY, height_scale=1.0
 
 # --- preprocess -----------------------------------------------------------------------------
 
+
 def test_preprocess_image_gray_uint8_and_stretches_low_contrast():
     low = (100 + 10 * (_texture((H, W)) / 255.0)).astype(np.uint8)
     out = preprocess_image(np.dstack([low] * 3), config=PreprocessConfig())
@@ -82,6 +88,7 @@ def test_to_gray_rejects_other_shapes():
 
 
 # --- ROI ------------------------------------------------------------------------------------
+
 
 def test_find_horizon_row_at_the_sky_line():
     image = _texture((H, W))
@@ -105,12 +112,13 @@ def test_select_roi_horizon_at_the_bottom_keeps_a_strip():
 
 # --- matching -------------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize(("left_right", "downscale"), [("wls", 1), ("sgbm", 1), ("wls", 2)])
 def test_stereo_matcher_recovers_a_known_shift_subpixel(left_right, downscale):
     right = _texture((H, W + 20), seed=1)
     shift = 12
     left = right[:, :W]
-    right = right[:, shift:shift + W]
+    right = right[:, shift : shift + W]
     matcher = StereoMatcher(StereoConfig(left_right=left_right, downscale=downscale))
     disparity = matcher.compute(left, right)
     assert disparity.disparity_px.shape == (H, W)  # full resolution whatever the matching scale
@@ -143,10 +151,15 @@ def test_stereo_matcher_rejects_mismatched_pair():
 
 # --- 3D -------------------------------------------------------------------------------------
 
+
 def test_reproject_points_known_point_and_invalid_is_nan():
     f, b = GEOMETRY.focal_px, GEOMETRY.baseline_m
-    points = reproject_points(np.array([GEOMETRY.cx_px + 50.0, 10.0]), np.array([GEOMETRY.cy_px, 10.0]),
-                              np.array([f * b / 2.0, 0.0]), GEOMETRY)
+    points = reproject_points(
+        np.array([GEOMETRY.cx_px + 50.0, 10.0]),
+        np.array([GEOMETRY.cy_px, 10.0]),
+        np.array([f * b / 2.0, 0.0]),
+        GEOMETRY,
+    )
     np.testing.assert_allclose(points[0], [50 * 2.0 / f, 0.0, 2.0])
     assert np.isnan(points[1]).all()
 
@@ -164,6 +177,7 @@ def test_stereo_covariance_depth_error_grows_as_z_squared():
 
 # --- ground ---------------------------------------------------------------------------------
 
+
 def _disparity(d):
     return Disparity(disparity_px=d, confidence=np.where(np.isfinite(d), 1.0, 0.0).astype(np.float32))
 
@@ -177,8 +191,15 @@ def test_fit_ground_recovers_height_and_attitude(pitch_deg, roll_deg):
     prior = AttitudePrior(pitch_rad=np.radians(pitch_deg), roll_rad=np.radians(roll_deg))
     rng = np.random.default_rng(0)
     d = _ground_disparity(prior) + rng.normal(0, 0.2, (H, W)).astype(np.float32)
-    fit = fit_ground(_disparity(d), _roi(), GEOMETRY, prior=AttitudePrior(), nominal_height_m=0.10,
-                     min_confidence=0.5, config=GroundConfig())
+    fit = fit_ground(
+        _disparity(d),
+        _roi(),
+        GEOMETRY,
+        prior=AttitudePrior(),
+        nominal_height_m=0.10,
+        min_confidence=0.5,
+        config=GroundConfig(),
+    )
     assert fit.model is not None, fit.reason
     assert fit.model.height_m == pytest.approx(0.10, abs=0.004)
     assert np.degrees(fit.model.pitch_rad) == pytest.approx(pitch_deg, abs=0.5)
@@ -187,31 +208,59 @@ def test_fit_ground_recovers_height_and_attitude(pitch_deg, roll_deg):
 
 def test_fit_ground_rejects_a_ground_at_the_wrong_height():
     d = _ground_disparity(height_scale=3.0)  # a camera 30 cm up: not our rover on its ground
-    fit = fit_ground(_disparity(d), _roi(), GEOMETRY, prior=AttitudePrior(), nominal_height_m=0.10,
-                     min_confidence=0.5, config=GroundConfig())
+    fit = fit_ground(
+        _disparity(d),
+        _roi(),
+        GEOMETRY,
+        prior=AttitudePrior(),
+        nominal_height_m=0.10,
+        min_confidence=0.5,
+        config=GroundConfig(),
+    )
     assert fit.model is None and "expected 0.100 m" in fit.reason
 
 
 def test_fit_ground_rejects_attitude_far_from_the_imu():
     d = _ground_disparity(AttitudePrior(roll_rad=np.radians(11.0)))
-    fit = fit_ground(_disparity(d), _roi(), GEOMETRY, prior=AttitudePrior(measured=True),
-                     nominal_height_m=0.10, min_confidence=0.5, config=GroundConfig())
+    fit = fit_ground(
+        _disparity(d),
+        _roi(),
+        GEOMETRY,
+        prior=AttitudePrior(measured=True),
+        nominal_height_m=0.10,
+        min_confidence=0.5,
+        config=GroundConfig(),
+    )
     assert fit.model is None and "roll" in fit.reason
 
 
 def test_fit_ground_too_few_points_has_no_model():
     d = np.full((H, W), np.nan, np.float32)
     d[400, 300:350] = 10.0
-    fit = fit_ground(_disparity(d), _roi(), GEOMETRY, prior=AttitudePrior(), nominal_height_m=0.10,
-                     min_confidence=0.5, config=GroundConfig())
+    fit = fit_ground(
+        _disparity(d),
+        _roi(),
+        GEOMETRY,
+        prior=AttitudePrior(),
+        nominal_height_m=0.10,
+        min_confidence=0.5,
+        config=GroundConfig(),
+    )
     assert fit.model is None and "usable" in fit.reason
 
 
 def test_fit_ground_with_a_rock_measures_the_rock_not_the_ground():
     d = _ground_disparity()
     d[250:290, 300:360] = 20.0  # a face 1 m away standing 7 cm up from the ground
-    fit = fit_ground(_disparity(d), _roi(), GEOMETRY, prior=AttitudePrior(), nominal_height_m=0.10,
-                     min_confidence=0.5, config=GroundConfig())
+    fit = fit_ground(
+        _disparity(d),
+        _roi(),
+        GEOMETRY,
+        prior=AttitudePrior(),
+        nominal_height_m=0.10,
+        min_confidence=0.5,
+        config=GroundConfig(),
+    )
     v, u = np.mgrid[250:290, 300:360]
     points = reproject_points(u.ravel().astype(float), v.ravel().astype(float), np.full(u.size, 20.0), GEOMETRY)
     heights = fit.model.height_of(points)
@@ -226,8 +275,15 @@ def test_fit_ground_profile_of_a_plane_is_flat_however_its_pixels_fall_in_the_ba
     rows = np.arange(H)
     upper = ((rows - roi.horizon_row) % GroundConfig().profile_bin_px) < 4
     d[np.ix_(upper, np.arange(W) % 5 != 0)] = np.nan  # a band's upper rows matched in 1 column of 5
-    fit = fit_ground(_disparity(d), roi, GEOMETRY, prior=AttitudePrior(), nominal_height_m=0.10,
-                     min_confidence=0.5, config=GroundConfig())
+    fit = fit_ground(
+        _disparity(d),
+        roi,
+        GEOMETRY,
+        prior=AttitudePrior(),
+        nominal_height_m=0.10,
+        min_confidence=0.5,
+        config=GroundConfig(),
+    )
     near = fit.model.profile_forward_m <= 2.0
     assert near.sum() >= 10
     assert np.abs(fit.model.profile_height_m[near]).max() < 0.001
@@ -239,8 +295,15 @@ def test_fit_ground_under_a_near_rock_filling_the_view():
     rng = np.random.default_rng(0)
     d = _ground_disparity() + rng.normal(0, 0.2, (H, W)).astype(np.float32)
     d[150:410, 80:560] = 57.0 + rng.normal(0, 0.3, (260, 480))  # the rock's face, 0.35 m away: 20% ground left
-    fit = fit_ground(_disparity(d), _roi(), GEOMETRY, prior=AttitudePrior(), nominal_height_m=0.10,
-                     min_confidence=0.5, config=GroundConfig())
+    fit = fit_ground(
+        _disparity(d),
+        _roi(),
+        GEOMETRY,
+        prior=AttitudePrior(),
+        nominal_height_m=0.10,
+        min_confidence=0.5,
+        config=GroundConfig(),
+    )
     assert fit.model is not None, fit.reason
     assert fit.model.inlier_fraction < GroundConfig().suspect_inlier_fraction
     assert fit.model.height_m == pytest.approx(0.10, abs=0.005)
@@ -255,8 +318,9 @@ def test_local_ground_offset_follows_broad_slope_not_rocks():
     offset = local_ground_offset(x, y, heights, ground_band_m=0.015, config=GroundConfig())
     assert np.all(np.abs(offset[~rock] - ground[~rock]) < 0.012)
     assert np.all(heights[rock] - offset[rock] > 0.06)
-    assert local_ground_offset(np.zeros(0), np.zeros(0), np.zeros(0), ground_band_m=0.015,
-                               config=GroundConfig()).size == 0
+    assert (
+        local_ground_offset(np.zeros(0), np.zeros(0), np.zeros(0), ground_band_m=0.015, config=GroundConfig()).size == 0
+    )
 
 
 def test_local_ground_at_the_edge_of_the_view_is_no_rock_top():
@@ -305,6 +369,7 @@ def test_recover_obstacles_keeps_a_face_and_drops_scattered_pixels():
 
 
 # --- clusters -------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("method", ["grid", "dbscan"])
 def test_cluster_top_view_separates_two_rocks(method):
@@ -375,23 +440,30 @@ def test_image_silhouette_drops_stray_pixels_the_top_view_joined_to_a_rock():
     us = np.concatenate([face_u, stray_u, neighbour_u])
     vs = np.concatenate([face_v, stray_v, neighbour_v])
     kept = image_silhouette(us, vs, min_share=0.1)
-    assert kept[:face_u.size].all() and kept[-neighbour_u.size:].all()
-    assert not kept[face_u.size:face_u.size + 3].any()
+    assert kept[: face_u.size].all() and kept[-neighbour_u.size :].all()
+    assert not kept[face_u.size : face_u.size + 3].any()
     assert image_silhouette(us, vs, min_share=0.0).all()
     assert image_silhouette(stray_u, stray_v, min_share=0.5).sum() == 1  # the largest piece stays
     assert image_silhouette(np.zeros(0, int), np.zeros(0, int), min_share=0.1).size == 0
 
 
 def test_base_of_a_backlit_rock_is_its_face_going_on_to_the_ground_not_a_float():
-    ground = fit_ground(_disparity(_ground_disparity()), _roi(), GEOMETRY, prior=AttitudePrior(),
-                        nominal_height_m=0.10, min_confidence=0.5, config=GroundConfig()).model
+    ground = fit_ground(
+        _disparity(_ground_disparity()),
+        _roi(),
+        GEOMETRY,
+        prior=AttitudePrior(),
+        nominal_height_m=0.10,
+        min_confidence=0.5,
+        config=GroundConfig(),
+    ).model
     v, u = (a.ravel() for a in np.mgrid[240:250, 300:340])  # trusted pixels 10 cm up a rock 1 m away
     contact = int(np.ceil(ground.plane_row(320.0, 20.0)))  # where it meets the ground: row 290
 
     def base(below, rows=np.s_[250:contact]):
         d = _ground_disparity()
         d[rows, 300:340] = np.nan
-        d[rows.start:rows.stop:2, 300:340] = below  # sparse matches under the trusted pixels
+        d[rows.start : rows.stop : 2, 300:340] = below  # sparse matches under the trusted pixels
         return base_visibility(u, v, np.full(u.size, 20.0), d, ground, bottom_row=400)
 
     assert base(20.0) == "unmatched"  # a backlit rock: its untrusted face goes on to the ground
@@ -424,6 +496,7 @@ def test_merge_split_clusters_joins_a_rock_split_in_two_only():
 
 # --- classification -------------------------------------------------------------------------
 
+
 def test_first_dense_bin_skips_sparse_outliers():
     values = np.concatenate([[0.2, 0.25], np.full(150, 1.0) + np.linspace(0, 0.02, 150)])
     assert first_dense_bin(values, bin_m=0.02, min_points=100) == pytest.approx(1.0, abs=0.021)
@@ -436,21 +509,51 @@ def _cluster(heights, forward=1.0):
     n = heights.size
     rng = np.random.default_rng(0)
     rover = np.stack([forward + rng.uniform(0, 0.05, n), rng.uniform(-0.05, 0.05, n), heights], axis=1)
-    return ClusterPoints(u_px=rng.integers(300, 340, n), v_px=rng.integers(200, 260, n),
-                         disparity_px=np.full(n, 20.0), points_camera_m=rover[:, [1, 2, 0]],
-                         points_rover_m=rover, height_m=heights, obstacle=heights >= 0.03)
+    return ClusterPoints(
+        u_px=rng.integers(300, 340, n),
+        v_px=rng.integers(200, 260, n),
+        disparity_px=np.full(n, 20.0),
+        points_camera_m=rover[:, [1, 2, 0]],
+        points_rover_m=rover,
+        height_m=heights,
+        obstacle=heights >= 0.03,
+    )
 
 
 def test_measure_cluster_rock_walkable_and_floating():
     config = ClassifyConfig()
-    rock = measure_cluster(_cluster(np.linspace(0.0, 0.08, 400)), box_rectified_px=(0, 0, 1, 1), camera_x_m=0.0, base_hidden=False, config=config)
+    rock = measure_cluster(
+        _cluster(np.linspace(0.0, 0.08, 400)),
+        box_rectified_px=(0, 0, 1, 1),
+        camera_x_m=0.0,
+        base_hidden=False,
+        config=config,
+    )
     assert rock.reason == "" and rock.height_m == pytest.approx(0.08, abs=0.005)
     assert rock.distance_m == pytest.approx(1.0, abs=0.03)
-    pebble = measure_cluster(_cluster(np.linspace(0.0, 0.02, 400)), box_rectified_px=(0, 0, 1, 1), camera_x_m=0.0, base_hidden=False, config=config)
+    pebble = measure_cluster(
+        _cluster(np.linspace(0.0, 0.02, 400)),
+        box_rectified_px=(0, 0, 1, 1),
+        camera_x_m=0.0,
+        base_hidden=False,
+        config=config,
+    )
     assert "walkable" in pebble.reason
-    cloud = measure_cluster(_cluster(np.linspace(0.2, 0.3, 400)), box_rectified_px=(0, 0, 1, 1), camera_x_m=0.0, base_hidden=False, config=config)
+    cloud = measure_cluster(
+        _cluster(np.linspace(0.2, 0.3, 400)),
+        box_rectified_px=(0, 0, 1, 1),
+        camera_x_m=0.0,
+        base_hidden=False,
+        config=config,
+    )
     assert "floats" in cloud.reason
-    hidden = measure_cluster(_cluster(np.linspace(0.2, 0.3, 400)), box_rectified_px=(0, 0, 1, 1), camera_x_m=0.0, base_hidden=True, config=config)
+    hidden = measure_cluster(
+        _cluster(np.linspace(0.2, 0.3, 400)),
+        box_rectified_px=(0, 0, 1, 1),
+        camera_x_m=0.0,
+        base_hidden=True,
+        config=config,
+    )
     assert hidden.reason == ""
 
 
@@ -458,9 +561,17 @@ def test_a_tall_rock_resting_on_the_ground_does_not_float():
     # the cluster's points start at the base line; a 30 cm face spreads them so thin that its
     # lowest 2 % span 6 mm: a percentile of all points called this deviating_path rock floating
     heights = np.linspace(0.015, 0.30, 6000)
-    tall = measure_cluster(_cluster(heights), box_rectified_px=(0, 0, 1, 1), camera_x_m=0.0, base_hidden=False, config=ClassifyConfig())
+    tall = measure_cluster(
+        _cluster(heights), box_rectified_px=(0, 0, 1, 1), camera_x_m=0.0, base_hidden=False, config=ClassifyConfig()
+    )
     assert np.percentile(heights, 2) > ClassifyConfig().max_float_m and tall.reason == ""
-    lifted = measure_cluster(_cluster(heights + 0.03), box_rectified_px=(0, 0, 1, 1), camera_x_m=0.0, base_hidden=False, config=ClassifyConfig())
+    lifted = measure_cluster(
+        _cluster(heights + 0.03),
+        box_rectified_px=(0, 0, 1, 1),
+        camera_x_m=0.0,
+        base_hidden=False,
+        config=ClassifyConfig(),
+    )
     assert "floats" in lifted.reason
 
 
@@ -470,8 +581,9 @@ def test_a_rock_cut_by_what_stereo_cannot_see_reaches_the_image_edge():
     def box_of(u0, u1, d):
         u = np.arange(u0, u1)
         cluster = _cluster(np.linspace(0.0, 0.2, u.size))
-        return box_to_view_edges((u0, 150, u1, 300), dataclasses.replace(cluster, u_px=u, disparity_px=np.full(u.size, d)),
-                                  roi, width=640)
+        return box_to_view_edges(
+            (u0, 150, u1, 300), dataclasses.replace(cluster, u_px=u, disparity_px=np.full(u.size, d)), roi, width=640
+        )
 
     # left of column d a point at disparity d has no match: the rock goes on beyond it
     assert box_of(31, 120, 30.0)[0] == 0
@@ -481,12 +593,19 @@ def test_a_rock_cut_by_what_stereo_cannot_see_reaches_the_image_edge():
 
 def test_box_over_shaded_face_takes_the_unmatched_face_not_a_cast_shadow_or_the_sky():
     roi = _roi()
-    ground = fit_ground(_disparity(_ground_disparity()), roi, GEOMETRY, prior=AttitudePrior(), nominal_height_m=0.10,
-                        min_confidence=0.5, config=GroundConfig()).model
+    ground = fit_ground(
+        _disparity(_ground_disparity()),
+        roi,
+        GEOMETRY,
+        prior=AttitudePrior(),
+        nominal_height_m=0.10,
+        min_confidence=0.5,
+        config=GroundConfig(),
+    ).model
 
     def grown(box, unmatched):
         d = _ground_disparity()
-        d[box[1]:box[3], box[0]:box[2]] = 20.0  # the rock's lit half, matched
+        d[box[1] : box[3], box[0] : box[2]] = 20.0  # the rock's lit half, matched
         d[unmatched] = np.nan
         return box_over_shaded_face(box, d, ground, roi, unmatched_share=0.8)
 
@@ -524,19 +643,19 @@ def test_discontinuity_radius_is_the_wls_filters_own(block):
 
 def test_restore_rock_tops_continues_the_face_upward_only():
     disparity = np.full((12, 6), 5.0, np.float32)  # the ground behind: 5 px
-    disparity[4:12, 1:4] = 12.0                    # a rock's face, rows 4-11, columns 1-3
-    disparity[4:7, 3] = 5.0                        # column 3: the face's top is row 7, the ground over it
-    disparity[8:12, 3] = 12.6                      # and it leans (0.6 px a row is a face still)
+    disparity[4:12, 1:4] = 12.0  # a rock's face, rows 4-11, columns 1-3
+    disparity[4:7, 3] = 5.0  # column 3: the face's top is row 7, the ground over it
+    disparity[8:12, 3] = 12.6  # and it leans (0.6 px a row is a face still)
     seed = np.zeros(disparity.shape, bool)
-    seed[8:12, 1:4] = True                         # trusted below row 8; rows 4-7 untrusted
+    seed[8:12, 1:4] = True  # trusted below row 8; rows 4-7 untrusted
     restorable = ~seed
-    restorable[6, 2] = False                       # a pixel the matcher did not match
+    restorable[6, 2] = False  # a pixel the matcher did not match
     restored = restore_rock_tops(disparity, seed, restorable, rows=3)
     assert np.array_equal(np.flatnonzero(restored[:, 1]), [5, 6, 7])  # at most 3 rows above the seed
-    assert np.array_equal(np.flatnonzero(restored[:, 2]), [7])        # a gap stops the column
-    assert np.array_equal(np.flatnonzero(restored[:, 3]), [7])        # 12.6 -> 12 is taken, 12 -> 5 is not
+    assert np.array_equal(np.flatnonzero(restored[:, 2]), [7])  # a gap stops the column
+    assert np.array_equal(np.flatnonzero(restored[:, 3]), [7])  # 12.6 -> 12 is taken, 12 -> 5 is not
     assert not restored[:, [0, 4, 5]].any() and not (restored & seed).any()  # never sideways, never the seed
-    disparity[7, 1] = 10.5                         # a 1.5 px step: the ground seen over the top
+    disparity[7, 1] = 10.5  # a 1.5 px step: the ground seen over the top
     assert not restore_rock_tops(disparity, seed, restorable, rows=3)[:, 1].any()
     with pytest.raises(ValueError, match="must be alike"):
         restore_rock_tops(disparity, seed[:-1], restorable, rows=3)

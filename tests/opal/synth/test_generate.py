@@ -24,8 +24,15 @@ CONFIG = load_config()
 
 def _synth(name: str, out: Path, *, size=(640, 480), synth=None, **settings) -> Path:
     camera = dataclasses.replace(CONFIG.camera, image_width_px=size[0], image_height_px=size[1])
-    synthesize_clip(name, out, SynthSettings(**settings), camera=camera, synth=synth or CONFIG.synth,
-                    zones=CONFIG.zones, obstacle_height_m=CONFIG.classify.obstacle_height_m)
+    synthesize_clip(
+        name,
+        out,
+        SynthSettings(**settings),
+        camera=camera,
+        synth=synth or CONFIG.synth,
+        zones=CONFIG.zones,
+        obstacle_height_m=CONFIG.classify.obstacle_height_m,
+    )
     return out
 
 
@@ -42,8 +49,7 @@ def test_synthesize_clip_every_scenario_renders(tmp_path: Path, name: str):
 
 
 def test_synthesize_clip_every_fault_renders_and_is_named(tmp_path: Path):
-    faults = ("sky_glitch@2", "drop@3", "corrupt@4", "exposure_jump@5", "lens_flare@6", "dust@6",
-              "odometry_gap@7")
+    faults = ("sky_glitch@2", "drop@3", "corrupt@4", "exposure_jump@5", "lens_flare@6", "dust@6", "odometry_gap@7")
     path = _synth("two_rocks_in_line", tmp_path / "faults", size=(160, 120), frames=10, faults=faults)
     with open_clip(path) as clip:
         truth = clip.read_truth()
@@ -63,8 +69,9 @@ def test_synthesize_clip_every_fault_renders_and_is_named(tmp_path: Path):
 
 
 def test_synthesize_clip_side_by_side_with_drop_keeps_video_slots(tmp_path: Path):
-    path = _synth("pass_rock", tmp_path / "sbs", size=(160, 120), frames=4, faults=("drop@1",),
-                  layout=StereoLayout.SIDE_BY_SIDE)
+    path = _synth(
+        "pass_rock", tmp_path / "sbs", size=(160, 120), frames=4, faults=("drop@1",), layout=StereoLayout.SIDE_BY_SIDE
+    )
     with open_clip(path) as clip:
         assert clip.info.stereo is StereoLayout.SIDE_BY_SIDE
         pairs = [clip.read_pair(i) for i in range(4)]
@@ -81,8 +88,12 @@ def test_synthesize_clip_is_deterministic_for_a_seed(tmp_path: Path):
     # and the images as they were rendered before the randomized family came (2026-12-17): the
     # named scenarios' figures stay comparable; a deliberate change of their rendering updates
     # these hashes (the IMU and truth's: the per-clip gyro bias, drawn and recorded, issue 23)
-    before = {"truth.json": "d64c6f06991a395f", "left/000001.png": "6fd34cba2a7c31f2",
-              "right/000001.png": "50d54cb3d3d4f11c", "imu.csv": "79f9c774e46b18c4"}
+    before = {
+        "truth.json": "d64c6f06991a395f",
+        "left/000001.png": "6fd34cba2a7c31f2",
+        "right/000001.png": "50d54cb3d3d4f11c",
+        "imu.csv": "79f9c774e46b18c4",
+    }
     assert {name: hashlib.sha256((a / name).read_bytes()).hexdigest()[:16] for name in before} == before
 
 
@@ -90,8 +101,14 @@ def test_supersampled_clip_is_the_same_scene_with_each_pixel_integrated(tmp_path
     # the truth is of the pixel's centre either way; the images are the same scene, a little
     # smoother where one ray a pixel samples finer detail than the pixel
     point = _synth("rock_field", tmp_path / "point", size=(160, 120), frames=2, seed=5)
-    area = _synth("rock_field", tmp_path / "area", size=(160, 120), frames=2, seed=5,
-                  synth=dataclasses.replace(CONFIG.synth, supersample=2))
+    area = _synth(
+        "rock_field",
+        tmp_path / "area",
+        size=(160, 120),
+        frames=2,
+        seed=5,
+        synth=dataclasses.replace(CONFIG.synth, supersample=2),
+    )
     assert (point / "truth.json").read_bytes() == (area / "truth.json").read_bytes()
     with open_clip(point) as a, open_clip(area) as b:
         for side in ("left", "right"):
@@ -119,10 +136,12 @@ def _rover_points(clip_path: Path, index: int, truth_frame) -> tuple[np.ndarray,
     depth = np.load(clip_path / "depth" / f"{index:06d}.npy")
     h, w = depth.shape
     u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-    normalized = cv2.undistortPoints(np.stack([u.ravel(), v.ravel()], 1).reshape(-1, 1, 2),
-                                     calibration.K_left, calibration.dist_left,
-                                     criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10)
-                                     ).reshape(-1, 2)
+    normalized = cv2.undistortPoints(
+        np.stack([u.ravel(), v.ravel()], 1).reshape(-1, 1, 2),
+        calibration.K_left,
+        calibration.dist_left,
+        criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10),
+    ).reshape(-1, 2)
     z = depth.ravel().astype(np.float64)
     points_camera = np.stack([normalized[:, 0] * z, normalized[:, 1] * z, z], axis=1)
     mount = calibration.mount
@@ -146,8 +165,7 @@ def test_truth_box_contains_projected_centre(approach_clip: Path):
         calibration = clip.calibration
     centres = {r.id: np.array(r.center_m) for r in truth.rocks}
     mount = calibration.mount
-    T_rover_camera = rover_camera_transform(height_m=mount.height_m, pitch_rad=mount.pitch_rad,
-                                            roll_rad=mount.roll_rad)
+    T_rover_camera = rover_camera_transform(height_m=mount.height_m, pitch_rad=mount.pitch_rad, roll_rad=mount.roll_rad)
     checked = 0
     for frame in truth.frames:
         T_camera_world = invert_transform(frame.T_world_rover @ T_rover_camera)
@@ -155,8 +173,9 @@ def test_truth_box_contains_projected_centre(approach_clip: Path):
             if rock.box_px is None or rock.visible_fraction < 0.95:
                 continue
             p = transform_points(T_camera_world, centres[rock.id][None, :])
-            (u, v), = cv2.projectPoints(p, np.zeros(3), np.zeros(3), calibration.K_left,
-                                        calibration.dist_left)[0].reshape(-1, 2)
+            ((u, v),) = cv2.projectPoints(p, np.zeros(3), np.zeros(3), calibration.K_left, calibration.dist_left)[
+                0
+            ].reshape(-1, 2)
             x0, y0, x1, y1 = rock.box_px
             assert x0 - 1 <= u <= x1 + 1 and y0 - 1 <= v <= y1 + 1, (frame.frame, rock.id)
             checked += 1
@@ -207,11 +226,17 @@ def test_sgbm_thesis_parameters_on_rendered_pair_meet_accuracy(tmp_path: Path):
     stereo = CONFIG.stereo
     bs = stereo.block_size
     matcher = cv2.StereoSGBM_create(
-        minDisparity=stereo.min_disparity, numDisparities=stereo.num_disparities, blockSize=bs,
-        P1=stereo.p1_per_block_area * bs * bs, P2=stereo.p2_per_block_area * bs * bs,
-        disp12MaxDiff=stereo.disp12_max_diff, uniquenessRatio=stereo.uniqueness_ratio,
-        speckleWindowSize=stereo.speckle_window_size, speckleRange=stereo.speckle_range,
-        preFilterCap=stereo.pre_filter_cap, mode=cv2.STEREO_SGBM_MODE_HH,
+        minDisparity=stereo.min_disparity,
+        numDisparities=stereo.num_disparities,
+        blockSize=bs,
+        P1=stereo.p1_per_block_area * bs * bs,
+        P2=stereo.p2_per_block_area * bs * bs,
+        disp12MaxDiff=stereo.disp12_max_diff,
+        uniquenessRatio=stereo.uniqueness_ratio,
+        speckleWindowSize=stereo.speckle_window_size,
+        speckleRange=stereo.speckle_range,
+        preFilterCap=stereo.pre_filter_cap,
+        mode=cv2.STEREO_SGBM_MODE_HH,
     )
     f_b = CONFIG.camera.focal_px * CONFIG.camera.baseline_m
     for name in ("two_rocks_in_line", "walkable_only"):
@@ -232,8 +257,11 @@ def test_deviating_path_rock_leaves_view_while_in_corridor(tmp_path: Path):
     path = _synth("deviating_path", tmp_path / "dev", size=(320, 240))
     with open_clip(path) as clip:
         truth = clip.read_truth()
-    unseen_in_corridor = [f for f in truth.frames if f.closest is not None and f.closest.id == 1
-                          and next(r for r in f.rocks if r.id == 1).box_px is None]
+    unseen_in_corridor = [
+        f
+        for f in truth.frames
+        if f.closest is not None and f.closest.id == 1 and next(r for r in f.rocks if r.id == 1).box_px is None
+    ]
     assert unseen_in_corridor, "the rock never leaves the view while in the corridor"
     assert all(f.zone in ("danger", "blind") for f in unseen_in_corridor)
 

@@ -95,8 +95,9 @@ def test_make_rock_shape_rejects_non_positive_size():
 
 def test_place_rock_sits_on_terrain_with_its_height():
     terrain = make_terrain(SMALL_TERRAIN, np.random.default_rng(0))
-    rock = place_rock(7, RockSpec(center_xy_m=(1.2, 0.1), size_m=(0.2, 0.25, 0.15), yaw_rad=0.4), terrain,
-                      np.random.default_rng(1))
+    rock = place_rock(
+        7, RockSpec(center_xy_m=(1.2, 0.1), size_m=(0.2, 0.25, 0.15), yaw_rad=0.4), terrain, np.random.default_rng(1)
+    )
     ground = float(terrain.height_at(np.array(1.2), np.array(0.1)))
     assert rock.id == 7
     assert rock.vertices_m[:, 2].max() - ground == pytest.approx(rock.size_m[2])
@@ -203,10 +204,14 @@ def test_parse_faults_named_frames_and_random_frames():
     assert "dust" in plan.active(9, 9.0, times) and "dust" not in plan.active(1, 1.0, times)
 
 
-@pytest.mark.parametrize(("spec", "match"), [
-    ("cloud", "unknown fault 'cloud'"), ("drop@20", "outside the clip's 10 frames"),
-    ("drop@x", "must be an integer"),
-])
+@pytest.mark.parametrize(
+    ("spec", "match"),
+    [
+        ("cloud", "unknown fault 'cloud'"),
+        ("drop@20", "outside the clip's 10 frames"),
+        ("drop@x", "must be an integer"),
+    ],
+)
 def test_parse_faults_bad_spec(spec, match):
     with pytest.raises(ValueError, match=match):
         parse_faults([spec], 10, np.random.default_rng(0))

@@ -23,8 +23,15 @@ SEEDS = range(40)
 
 def _synth(name: str, out: Path, size=(160, 120), **settings) -> Path:
     camera = dataclasses.replace(CONFIG.camera, image_width_px=size[0], image_height_px=size[1])
-    synthesize_clip(name, out, SynthSettings(**settings), camera=camera, synth=CONFIG.synth, zones=CONFIG.zones,
-                    obstacle_height_m=CONFIG.classify.obstacle_height_m)
+    synthesize_clip(
+        name,
+        out,
+        SynthSettings(**settings),
+        camera=camera,
+        synth=CONFIG.synth,
+        zones=CONFIG.zones,
+        obstacle_height_m=CONFIG.classify.obstacle_height_m,
+    )
     return out
 
 
@@ -64,7 +71,7 @@ def test_randomized_factors_are_drawn_inside_their_ranges():
             assert _inside(r["texture_contrast"], family.ROCK_TEXTURE_CONTRAST)
             assert (r["placement"] == "pebble") == (rock not in obstacles)
         assert all(0.03 < r.size_m[2] <= 0.5 and max(r.size_m[:2]) <= family.MAX_FOOTPRINT_M for r in obstacles)
-        assert all(r.size_m[2] <= PEBBLE_MAX_HEIGHT_M for r in scenario.rocks[f["obstacles"]:])
+        assert all(r.size_m[2] <= PEBBLE_MAX_HEIGHT_M for r in scenario.rocks[f["obstacles"] :])
     # the family spans its ranges: both skies, all lightings, every shape, both kinds of corridor
     scene = [s.factors["scene"] for s in scenes]
     assert {f["sky"] for f in scene} == {"black", "cloudy"}
@@ -138,8 +145,7 @@ def test_compress_jpeg_leaves_block_artefacts_and_rejects_bad_quality():
 
 
 @pytest.mark.parametrize(("seed", "darker"), [(196, True), (83, False)])
-def test_synthesize_clip_randomized_images_show_the_drawn_rock_and_exposure(tmp_path: Path, seed: int,
-                                                                            darker: bool):
+def test_synthesize_clip_randomized_images_show_the_drawn_rock_and_exposure(tmp_path: Path, seed: int, darker: bool):
     # seed 196: a dark rock of little texture (albedo 0.19, contrast 0.07) on bright regolith (0.36)
     # across the walk, through a JPEG camera; seed 83: a bright one (0.71 on 0.17)
     path = _synth("randomized", tmp_path / "r", size=(320, 240), seed=seed, frames=1)
@@ -160,10 +166,10 @@ def test_synthesize_clip_randomized_images_show_the_drawn_rock_and_exposure(tmp_
     ground[: left.shape[0] // 2] = False
     for r in truth.frames[0].rocks:
         if r.box_px is not None:
-            ground[r.box_px[1]:r.box_px[3], r.box_px[0]:r.box_px[2]] = False
+            ground[r.box_px[1] : r.box_px[3], r.box_px[0] : r.box_px[2]] = False
     rock_grey, ground_grey = np.median(left[y0:y1, x0:x1]), np.median(left[ground])
     assert (rock_grey < ground_grey - 10) if darker else (rock_grey > ground_grey + 10)
     # the automatic exposure put the lower half's mean near its target, the drawn stops on it
-    linear = ((left[left.shape[0] // 2:] / 255.0) ** 1.4).mean()
+    linear = ((left[left.shape[0] // 2 :] / 255.0) ** 1.4).mean()
     expected = CONFIG.synth.auto_exposure_target * 2 ** scene["exposure_stops"]
     assert linear == pytest.approx(expected, rel=0.35)
