@@ -37,11 +37,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from statistics import NormalDist
 
 import cv2
 import numpy as np
 
+from mapping.chi2 import chi2_quantile
 from mapping.config import OdometryConfig
 from mapping.odometry_state import N_ERROR, OdometryState
 from tracking.models import Pose
@@ -402,28 +402,6 @@ class Odometry:
         s.bias = s.bias + dx[BIAS]
         s.turn_scale += float(dx[K])
         return inside
-
-
-def chi2_quantile(probability: float, dof: int) -> float:
-    """The chi-square quantile for 1, 2 or 3 degrees of freedom (closed forms; no scipy.stats).
-
-    Raises:
-        ValueError: For another number of degrees of freedom or a probability outside (0, 1).
-    """
-    if not 0 < probability < 1:
-        raise ValueError(f"probability must be in (0, 1), got {probability}")
-    if dof == 1:
-        return NormalDist().inv_cdf(0.5 + probability / 2) ** 2
-    if dof == 2:
-        return -2.0 * math.log1p(-probability)
-    if dof != 3:
-        raise ValueError(f"dof must be 1, 2 or 3, got {dof}")
-    lo, hi = 0.0, 100.0  # P(chi2_3 <= x) = erf(sqrt(x/2)) - sqrt(2x/pi) exp(-x/2), increasing
-    for _ in range(100):
-        mid = 0.5 * (lo + hi)
-        cdf = math.erf(math.sqrt(mid / 2)) - math.sqrt(2 * mid / math.pi) * math.exp(-mid / 2)
-        lo, hi = (mid, hi) if cdf < probability else (lo, mid)
-    return 0.5 * (lo + hi)
 
 
 def _append(pending: np.ndarray, rows: np.ndarray, last_t: float | None, name: str, limit: int | None) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""The ground: V-disparity Hough estimate, RANSAC plane, curved profile, and the local ground.
+"""The ground: V-disparity Hough estimate, RANSAC plane and curved profile.
 
 Thesis 6.6 fits one line in V-disparity. That line is a flat-world, zero-roll model: the gait
 rolls the camera 1-2 degrees, which tilts the ground's disparity across each row by several
@@ -400,59 +400,3 @@ def _fit_profile(
         limited[k] = np.clip(limited[k], limited[k - 1] - step, limited[k - 1] + step)
     limited = np.clip(limited, -config.profile_max_offset_m, config.profile_max_offset_m)
     return forward_m, limited
-
-
-def local_ground_offset(
-    forward_m: np.ndarray, lateral_m: np.ndarray, heights_m: np.ndarray, *, ground_band_m: float, config: GroundConfig
-) -> np.ndarray:
-    """The local ground's height around each point, from a morphological opening of the top view.
-
-    Mean height per top-view cell, then a grey opening (erosion, then dilation) with a window
-    wider than any rock: it removes what stands up narrower than the window (rocks) and keeps
-    the ground's broad undulations, so a point's height is judged against the ground around
-    it, not against a plane (the progressive morphological filter of LiDAR ground filtering).
-    Only windows with enough cells seen count: at the edge of the view a window can hold
-    nothing but a rock, whose top would become the ground.
-
-    The opening is a lower envelope: on noisy ground it runs under the ground's middle (the
-    maximum of minima of noisy cells), which lifts every height above it. So the cells within
-    ``ground_band_m`` of the envelope are taken as the ground, and the local ground is their
-    mean over the window (a normalised box filter): the envelope picks the ground, the mean
-    measures it.
-
-    Args:
-        forward_m, lateral_m: (N,) top-view coordinates of the points (rover x, y), metres.
-        heights_m: (N,) their heights above the plane and profile.
-        ground_band_m: A cell no higher than this above the envelope is ground (the detector's
-            base line: what is lower is no obstacle).
-
-    Returns:
-        (N,) the local ground under each point, within +-``local_max_offset_m``.
-    """
-    from scipy import ndimage
-
-    if heights_m.size == 0:
-        return np.zeros(0)
-    cell = config.local_cell_m
-    ix = np.floor((forward_m - forward_m.min()) / cell).astype(np.int64)
-    iy = np.floor((lateral_m - lateral_m.min()) / cell).astype(np.int64)
-    shape = (int(ix.max()) + 1, int(iy.max()) + 1)
-    flat = ix * shape[1] + iy
-    count = np.bincount(flat, minlength=shape[0] * shape[1])
-    total = np.bincount(flat, weights=heights_m, minlength=shape[0] * shape[1])
-    seen_cell = (count > 0).reshape(shape)
-    mean = np.where(seen_cell, total.reshape(shape) / np.maximum(count, 1).reshape(shape), np.inf)
-    size = max(int(round(config.local_window_m / cell)) | 1, 3)
-    eroded = ndimage.grey_erosion(mean, size=(size, size), mode="nearest")
-    # a window that saw little (at the edge of the view, in a rock's shadow) may hold nothing but
-    # the rock: its minimum is no ground, and the dilation must fill it from its neighbours
-    support = ndimage.uniform_filter(seen_cell.astype(np.float64), size=size, mode="constant")
-    eroded[~np.isfinite(eroded) | (support < config.local_min_support)] = -np.inf
-    envelope = ndimage.grey_dilation(eroded, size=(size, size), mode="nearest")
-    envelope[~np.isfinite(envelope)] = 0.0
-    ground = seen_cell & (mean - envelope <= ground_band_m)
-    share = ndimage.uniform_filter(ground.astype(np.float64), size=size, mode="constant")
-    ground_sum = ndimage.uniform_filter(np.where(ground, mean, 0.0), size=size, mode="constant")
-    has_ground = share > 0.5 / size**2  # at least one ground cell in the window (not filter round-off)
-    level = np.where(has_ground, ground_sum / np.where(has_ground, share, 1.0), envelope)
-    return np.clip(level[ix, iy], -config.local_max_offset_m, config.local_max_offset_m)

@@ -22,6 +22,11 @@ def test_ruff_check_finds_nothing():
     assert result.returncode == 0, result.stdout + result.stderr
 
 
+def test_ruff_format_leaves_the_tree_as_it_is():
+    result = _run("ruff", "format", "--check", "--no-cache", ".")
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
 def test_import_contracts_are_kept():
     result = _run("lint-imports", "--no-cache")
     assert result.returncode == 0, result.stdout + result.stderr

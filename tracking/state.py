@@ -25,8 +25,8 @@ MAX_NIS_KEPT = 200  # per track, the most recent: enough for consistency statist
 def tracker_to_dict(tracker: Tracker) -> dict[str, Any]:
     """The tracker's full state as JSON-ready data."""
     return {
-        "next_id": tracker._next_id,
-        "t_s": tracker._t_s,
+        "next_id": tracker.next_id,
+        "t_s": tracker.last_t_s,
         "tracks": [
             {
                 "id": t.id,
@@ -182,8 +182,8 @@ def tracker_from_dict(tracker: Tracker, data: dict[str, Any]) -> None:
     except (KeyError, TypeError) as exc:
         raise ValueError(f"malformed tracker state ({type(exc).__name__}: {str(exc)[:80]})") from None
     tracker.tracks = tracks
-    tracker._next_id = next_id
-    tracker._t_s = t_s
+    tracker.next_id = next_id
+    tracker.last_t_s = t_s
 
 
 @dataclass(frozen=True, slots=True)
@@ -205,12 +205,12 @@ def _copy_track(track: Track) -> Track:
 def snapshot_tracker(tracker: Tracker) -> TrackerSnapshot:
     """A copy of the tracker's state that later steps cannot change (7 ms for 256 tracks)."""
     return TrackerSnapshot(
-        tracks=tuple(_copy_track(t) for t in tracker.tracks), next_id=tracker._next_id, t_s=tracker._t_s
+        tracks=tuple(_copy_track(t) for t in tracker.tracks), next_id=tracker.next_id, t_s=tracker.last_t_s
     )
 
 
 def restore_tracker(tracker: Tracker, snapshot: TrackerSnapshot) -> None:
     """Put the tracker back as it was at :func:`snapshot_tracker` (the snapshot stays usable)."""
     tracker.tracks = [_copy_track(t) for t in snapshot.tracks]
-    tracker._next_id = snapshot.next_id
-    tracker._t_s = snapshot.t_s
+    tracker.next_id = snapshot.next_id
+    tracker.last_t_s = snapshot.t_s

@@ -114,8 +114,8 @@ class Tracker:
         self.config = config
         self.sensor = sensor
         self.tracks: list[Track] = []
-        self._next_id = 1
-        self._t_s: float | None = None
+        self.next_id = 1  # the id the next new track gets
+        self.last_t_s: float | None = None  # the last frame's time (None before the first)
         self._gate = chi2_bound(config.gate_probability)
         self._merge_gate = chi2_bound(config.merge_probability)
 
@@ -129,8 +129,8 @@ class Tracker:
             frame_usable: False when the detector could not judge the frame (bad frame, no
                 ground): tracks coast, and nobody's miss counts.
         """
-        dt = 0.0 if self._t_s is None else t_s - self._t_s
-        self._t_s = t_s
+        dt = 0.0 if self.last_t_s is None else t_s - self.last_t_s
+        self.last_t_s = t_s
         # prediction is deferred: a static rock's predict only adds Q, so a track is predicted
         # (filterpy, over the whole elapsed time) when it is updated; gating adds the pending Q
         for track in self.tracks:
@@ -217,7 +217,7 @@ class Tracker:
 
     def _new_track(self, frame: int, m: Measurement, z: np.ndarray, R: np.ndarray, t_s: float, pose: Pose) -> Track:
         track = Track(
-            id=self._next_id,
+            id=self.next_id,
             kf=landmark_filter(z, R),
             state=TrackState.TENTATIVE,
             stats=TrackStats(born_t_s=t_s, last_hit_t_s=t_s),
@@ -229,7 +229,7 @@ class Tracker:
             process_noise=self.config.process_noise_m_per_sqrt_s,
             doubt=PoseDoubt.of(pose),
         )
-        self._next_id += 1
+        self.next_id += 1
         if self.config.confirm_hits <= 1:
             track.state = TrackState.CONFIRMED
         self.tracks.append(track)

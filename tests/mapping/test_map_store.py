@@ -89,7 +89,7 @@ def test_checkpoint_round_trip_restores_the_tracks(tmp_path: Path):
     assert extra == {"frame": 7}
     assert [(t.id, t.state) for t in restored.tracks] == [(t.id, t.state) for t in tracker.tracks]
     np.testing.assert_allclose(restored.tracks[0].covariance_m2, tracker.tracks[0].covariance_m2)
-    assert restored._next_id == tracker._next_id
+    assert restored.next_id == tracker.next_id
 
 
 @pytest.mark.parametrize(

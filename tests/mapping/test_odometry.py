@@ -9,8 +9,9 @@ import math
 import numpy as np
 import pytest
 
+from mapping.chi2 import chi2_quantile
 from mapping.config import OdometryConfig
-from mapping.odometry import Odometry, OdometryState, chi2_quantile
+from mapping.odometry import Odometry, OdometryState
 from opal.clip import OdometryLog
 from opal.synth.config import SynthConfig
 from opal.synth.motion import Segment, make_imu, make_odometry, make_trajectory, plan_length_frames

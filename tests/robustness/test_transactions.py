@@ -100,8 +100,8 @@ def _memory(service: Service) -> dict:
     state_file = service.state_path.read_bytes() if service.state_path.exists() else None
     return {
         "tracks": tracks,
-        "next_id": runtime.tracker._next_id,
-        "t_s": runtime.tracker._t_s,
+        "next_id": runtime.tracker.next_id,
+        "t_s": runtime.tracker.last_t_s,
         "rocks": [(r.id, r.position_m.tolist(), r.state) for r in runtime.map.rocks],
         "state": dataclasses.asdict(runtime.state),
         "odometry": json.dumps(service.odometry.state.to_dict()),

@@ -31,9 +31,8 @@ from opal.ground import (
     AttitudePrior,
     expected_plane,
     fit_ground,
-    local_ground_offset,
 )
-from opal.obstacles import recover_obstacles
+from opal.obstacles import local_ground_offset, recover_obstacles
 from opal.preprocess import preprocess_image, to_gray
 from opal.roi import Roi, find_horizon_row, select_roi
 from opal.stereo import (
