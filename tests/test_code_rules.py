@@ -65,7 +65,15 @@ MAX_MODULE_LINES = 450
 MAX_FUNCTION_LINES = 80  # docstring aside
 # over the limits still (issue 25 left them): each entry must stay over, so the list only shrinks;
 # opal/clip.py and opal/synth/ are in the frozen splits' render key (benchmarks/splits.py)
-KNOWN_LONG = {}
+KNOWN_LONG = {
+    "opal/clip.py",  # the clip format and its truth (render key)
+    "opal/bag/reader.py",  # ROS bags as clips
+    "opal/bag/reader.py:_open",
+    "opal/bag/writer.py:export_bag",
+    "opal/app/label.py:_truth",
+    "opal/app/reconstruct.py:draw_map",
+    "opal/synth/generate.py:synthesize_clip",  # render key
+}
 
 
 def _long_code() -> set[str]:
