@@ -70,8 +70,6 @@ KNOWN_LONG = {
     "opal/bag/reader.py",  # ROS bags as clips
     "opal/bag/reader.py:_open",
     "opal/bag/writer.py:export_bag",
-    "opal/app/label.py:_truth",
-    "opal/app/reconstruct.py:draw_map",
     "opal/synth/generate.py:synthesize_clip",  # render key
 }
 

@@ -252,22 +252,9 @@ def _truth(
     tape_path,
     odometry: bool,
 ) -> Truth:
-    at_distance, focal = camera.at_distance, camera.focal_px
+    at_distance = camera.at_distance
     w, h = size
-    heights: dict[int, float] = {}
-    widths: dict[int, float] = {}
-    centres: dict[int, np.ndarray] = {}
-    for seed in seeds:  # the rock's size and place from the frames with both a box and a distance
-        both = [(i, boxes[seed.id][i], distances[seed.id][i]) for i in boxes[seed.id] if i in distances[seed.id]]
-        if not both:  # never both boxed and measured: its place is unknown, its height is the seed's
-            heights[seed.id] = widths[seed.id] = seed.height_m
-            continue
-        i, box, d = min(both, key=lambda item: item[2])  # the nearest view measures best
-        lateral, width = at_distance(box, d)
-        heights[seed.id] = seed.height_m if seed.height_m is not None else (box[3] - box[1]) * d / focal
-        widths[seed.id] = width
-        centre_rover = np.array([camera.x_m + d + width / 2, lateral, heights[seed.id] / 2, 1.0])
-        centres[seed.id] = (poses[i] @ centre_rover)[:3]
+    heights, widths, centres = _rock_sizes(seeds, boxes, distances, poses, camera)
     truth_frames = []
     for index, (frame, t_s) in enumerate(zip(frames, times)):
         listed, closest = [], None
@@ -313,7 +300,36 @@ def _truth(
         )
         for s in seeds
     )
-    extra: dict[str, Any] = {
+    return Truth(
+        rocks=rocks,
+        frames=tuple(truth_frames),
+        source="labelled",
+        extra=_labelled_extra(seeds, centres, seeds_path=seeds_path, tape_path=tape_path, odometry=odometry),
+    )
+
+
+def _rock_sizes(seeds, boxes, distances, poses, camera: _Camera) -> tuple[dict, dict, dict]:
+    """Each rock's height, width and world centre from the frame with both a box and a distance, nearest."""
+    heights: dict[int, float] = {}
+    widths: dict[int, float] = {}
+    centres: dict[int, np.ndarray] = {}
+    for seed in seeds:
+        both = [(i, boxes[seed.id][i], distances[seed.id][i]) for i in boxes[seed.id] if i in distances[seed.id]]
+        if not both:  # never both boxed and measured: its place is unknown, its height is the seed's
+            heights[seed.id] = widths[seed.id] = seed.height_m
+            continue
+        i, box, d = min(both, key=lambda item: item[2])  # the nearest view measures best
+        lateral, width = camera.at_distance(box, d)
+        heights[seed.id] = seed.height_m if seed.height_m is not None else (box[3] - box[1]) * d / camera.focal_px
+        widths[seed.id] = width
+        centre_rover = np.array([camera.x_m + d + width / 2, lateral, heights[seed.id] / 2, 1.0])
+        centres[seed.id] = (poses[i] @ centre_rover)[:3]
+    return heights, widths, centres
+
+
+def _labelled_extra(seeds, centres: dict, *, seeds_path, tape_path, odometry: bool) -> dict[str, Any]:
+    """truth.json's ``labelled`` block: how it was made and from what."""
+    return {
         "labelled": {
             "method": "opal label: CSRT boxes from hand keyframes, tape distances interpolated "
             + (
@@ -329,7 +345,6 @@ def _truth(
             "height from the seeds' height_m, else from the box",
         }
     }
-    return Truth(rocks=rocks, frames=tuple(truth_frames), source="labelled", extra=extra)
 
 
 def write_preview(

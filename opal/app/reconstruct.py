@@ -336,7 +336,6 @@ def draw_map(path: Path, data: dict[str, Any], config: Config) -> dict[str, Any]
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Ellipse
 
     fig, ax = plt.subplots(figsize=(7, 7), dpi=110)
     trajectory = np.array(data["trajectory"]) if data["trajectory"] else np.zeros((1, 3))
@@ -349,42 +348,8 @@ def draw_map(path: Path, data: dict[str, Any], config: Config) -> dict[str, Any]
         xytext=(end_y, end_x),
         arrowprops={"arrowstyle": "->", "color": "black", "lw": 1.5},
     )
-    half = config.zones.corridor_half_width_m
-    x, y, yaw = trajectory[-1]
-    forward, left = np.array([math.cos(yaw), math.sin(yaw)]), np.array([-math.sin(yaw), math.cos(yaw)])
-    for sign in (-1, 1):
-        a = np.array([x, y]) + sign * half * left
-        b = a + 1.5 * forward
-        ax.plot([a[1], b[1]], [a[0], b[0]], "--", color="tab:blue", lw=0.8, label="corridor" if sign < 0 else None)
-    for name, distance, colour in (
-        ("blind", config.zones.blind_m, "tab:red"),
-        ("danger", config.zones.danger_m, "tab:orange"),
-        ("stop", config.zones.stop_m, "goldenrod"),
-    ):
-        centre = np.array([x, y]) + distance * forward
-        a, b = centre - half * left, centre + half * left
-        ax.plot([a[1], b[1]], [a[0], b[0]], "-", color=colour, lw=1.2, label=f"{name} line")
-    heights = [t for t in data["tracks"] if t["state"] != "tentative"]
-    cmap = plt.get_cmap("viridis")
-    by_id = {r["id"]: r for r in data["rocks"]}
-    for track in heights:
-        rock = by_id.get(track["id"])
-        height = rock["height_m"] if rock else 0.05
-        px, py = rock["center_m"][:2] if rock else track["position_m"][:2]
-        sx, sy = track["sigma_m"][:2]
-        colour = cmap(min(height / 0.35, 1.0))
-        ax.add_patch(
-            Ellipse(
-                (py, px),
-                width=4 * sy + (rock["size_m"][0] if rock else 0.05),
-                height=4 * sx + (rock["size_m"][1] if rock else 0.05),
-                color=colour,
-                alpha=0.6,
-            )
-        )
-        ax.annotate(f"#{track['id']} {100 * height:.0f} cm", (py, px), fontsize=7, ha="center")
-    sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, 0.35))
-    fig.colorbar(sm, ax=ax, shrink=0.7, label="rock height (m)")
+    _draw_corridor(ax, trajectory[-1], config)
+    _draw_rocks(fig, ax, data)
     ax.set_xlabel("world y (m, left +)")
     ax.set_ylabel("world x (m, forward at start)")
     # limits round everything drawn (at least MAP_MIN_SPAN_M a side), equal metres on both axes: the
@@ -424,3 +389,50 @@ def draw_map(path: Path, data: dict[str, Any], config: Config) -> dict[str, Any]
     }
     plt.close(fig)
     return layout
+
+
+def _draw_corridor(ax, pose: np.ndarray, config: Config) -> None:
+    """The walking corridor ahead of the last pose (x, y, yaw) and the zone lines across it."""
+    half = config.zones.corridor_half_width_m
+    x, y, yaw = pose
+    forward, left = np.array([math.cos(yaw), math.sin(yaw)]), np.array([-math.sin(yaw), math.cos(yaw)])
+    for sign in (-1, 1):
+        a = np.array([x, y]) + sign * half * left
+        b = a + 1.5 * forward
+        ax.plot([a[1], b[1]], [a[0], b[0]], "--", color="tab:blue", lw=0.8, label="corridor" if sign < 0 else None)
+    for name, distance, colour in (
+        ("blind", config.zones.blind_m, "tab:red"),
+        ("danger", config.zones.danger_m, "tab:orange"),
+        ("stop", config.zones.stop_m, "goldenrod"),
+    ):
+        centre = np.array([x, y]) + distance * forward
+        a, b = centre - half * left, centre + half * left
+        ax.plot([a[1], b[1]], [a[0], b[0]], "-", color=colour, lw=1.2, label=f"{name} line")
+
+
+def _draw_rocks(fig, ax, data: dict[str, Any]) -> None:
+    """The believed tracks as ellipses of their rock's size plus 2 sigma, coloured by height."""
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Ellipse
+
+    heights = [t for t in data["tracks"] if t["state"] != "tentative"]
+    cmap = plt.get_cmap("viridis")
+    by_id = {r["id"]: r for r in data["rocks"]}
+    for track in heights:
+        rock = by_id.get(track["id"])
+        height = rock["height_m"] if rock else 0.05
+        px, py = rock["center_m"][:2] if rock else track["position_m"][:2]
+        sx, sy = track["sigma_m"][:2]
+        colour = cmap(min(height / 0.35, 1.0))
+        ax.add_patch(
+            Ellipse(
+                (py, px),
+                width=4 * sy + (rock["size_m"][0] if rock else 0.05),
+                height=4 * sx + (rock["size_m"][1] if rock else 0.05),
+                color=colour,
+                alpha=0.6,
+            )
+        )
+        ax.annotate(f"#{track['id']} {100 * height:.0f} cm", (py, px), fontsize=7, ha="center")
+    sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, 0.35))
+    fig.colorbar(sm, ax=ax, shrink=0.7, label="rock height (m)")
