@@ -36,7 +36,9 @@ class ZonesConfig:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class OdometryConfig:
-    """Leg and IMU odometry: the error-state Kalman filter's model (SHRIMP-class rover; the synth's
+    """Leg and IMU odometry: the error-state Kalman filter's model.
+
+    Leg and IMU odometry: the error-state Kalman filter's model (SHRIMP-class rover; the synth's
     defaults measured alike). Physical meaning and the reason for each value: configs/default.yaml.
     """
 

@@ -165,7 +165,9 @@ class Odometry:
     # -- output --------------------------------------------------------------------------------
 
     def pose_at(self, t_s: float) -> FramePose:
-        """The world pose at ``t_s`` from the rows up to ``t_s``; stale when a log's last row is
+        """The world pose at ``t_s`` from the rows up to ``t_s``.
+
+        The world pose at ``t_s`` from the rows up to ``t_s``; stale when a log's last row is
         older than ``max_gap_s`` (the pose then holds the last position, its doubt growing).
 
         Times must not go back: rows up to ``t_s`` are integrated and dropped.
@@ -342,7 +344,9 @@ class Odometry:
         s.distance += abs(step)
 
     def _update_legs_yaw(self, rate: float, travel: float, dt: float, *, on_spot: bool) -> None:
-        """The legs' yaw rate measures e_z . R (gyro - b), the turn about the vertical; (1 + k)
+        """Update on the legs' yaw rate, a measurement of e_z . R (gyro - b).
+
+        The legs' yaw rate measures e_z . R (gyro - b), the turn about the vertical; (1 + k)
         times it when turning on the spot (the two sides' legs moving oppositely scuff).
 
         k is only for turns on the spot: on a curve of constant radius a scale error and the
@@ -373,7 +377,9 @@ class Odometry:
         self._update(np.array([rate - predicted]), H, slice(0, N_ERROR), np.array([[R]]), self._gate1)
 
     def _update(self, y: np.ndarray, H: np.ndarray, columns: slice, R: np.ndarray, gate: float) -> bool:
-        """Kalman update of the error state on innovation y (m,), H (m, columns), noise R (m, m);
+        """Kalman update of the error state, injected into the nominal state.
+
+        Kalman update of the error state on innovation y (m,), H (m, columns), noise R (m, m);
         inject the correction into the nominal state.
 
         Over the chi-square gate the measurement is not thrown away but taken as that much less

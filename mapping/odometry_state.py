@@ -14,7 +14,9 @@ N_ERROR = 10  # the error state: attitude (3), position (3), gyro bias (3), the 
 
 @dataclass(slots=True)
 class OdometryState:
-    """Everything the filter remembers: the same size whatever the length of the walk, plus the
+    """Everything the filter remembers, and the rows not integrated yet.
+
+    Everything the filter remembers: the same size whatever the length of the walk, plus the
     rows added but not integrated yet (newer than the last pose asked for).
     """
 

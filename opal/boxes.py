@@ -132,7 +132,9 @@ def base_visibility(
     bottom_row: int,
     face_margin_px: float = 2.0,
 ) -> BaseView:
-    """How a cluster's base shows: "seen", or why not: "cut" by the ROI's bottom, "occluded" by
+    """How a cluster's base shows: seen, or why not.
+
+    How a cluster's base shows: "seen", or why not: "cut" by the ROI's bottom, "occluded" by
     something nearer, "unmatched" (the rock's foot in dark shade, or its face going on down to
     the ground without trusted points).
 

@@ -148,7 +148,9 @@ def measure_cluster(
 
 
 def _bottom_height(u_px: np.ndarray, heights_m: np.ndarray) -> float:
-    """How high a cluster's silhouette ends above the ground: the 10th percentile, over its image
+    """How high a cluster's silhouette ends above the ground.
+
+    How high a cluster's silhouette ends above the ground: the 10th percentile, over its image
     columns, of each column's lowest point.
 
     A rock resting on the ground reaches down to it in the columns under its middle, however

@@ -859,7 +859,9 @@ class Clip:
 
 
 def open_clip(path: str | Path, *, bag: Any = None, limits: LimitsConfig = DEFAULT_LIMITS) -> Clip:
-    """Open a clip folder, checking its metadata, calibration and frames.csv; or a ROS bag,
+    """Open a clip folder, or a ROS bag read as a clip.
+
+    Open a clip folder, checking its metadata, calibration and frames.csv; or a ROS bag,
     read as a clip (:mod:`opal.bag`; ``bag``: its :class:`~opal.bag.reader.BagOptions`).
 
     Args:

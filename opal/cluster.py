@@ -40,7 +40,9 @@ class TopViewLabels:
         return ix, idd
 
     def label_of(self, lateral_m: np.ndarray, disparity_px: np.ndarray, *, grow_cells: int = 0) -> np.ndarray:
-        """(N,) label of each point's cell (0: none, and outside the grid); ``grow_cells`` widens
+        """(N,) label of each point's cell.
+
+        (N,) label of each point's cell (0: none, and outside the grid); ``grow_cells`` widens
         every cluster first.
         """
         grid = self.grid

@@ -79,7 +79,9 @@ class Track:
 
     @property
     def covariance_m2(self) -> np.ndarray:
-        """The position covariance now (the pending random walk included; the pose's doubt grown
+        """The position covariance now, the pending random walk included.
+
+        The position covariance now (the pending random walk included; the pose's doubt grown
         since the last measurement is added where it is judged: :func:`tracking.models.doubt_grown`).
         """
         return self.kf.P + random_walk_noise(self.pending_s, self.process_noise)
@@ -92,7 +94,9 @@ class Track:
 
 @dataclass(frozen=True, slots=True)
 class StepResult:
-    """A frame's outcome: the track id each measurement went to (None: rejected or new-tentative
+    """A frame's outcome for the tracks.
+
+    A frame's outcome: the track id each measurement went to (None: rejected or new-tentative
     ids included), why rejected measurements were, and the tracks deleted this frame.
     """
 
@@ -297,7 +301,9 @@ class Tracker:
         return in_view
 
     def _merge_duplicates(self, touched: set[int], pose: Pose) -> list[int]:
-        """Merge tracks on one rock: their footprints (``rock_footprint``) overlap (two rocks
+        """Merge tracks on one rock.
+
+        Merge tracks on one rock: their footprints (``rock_footprint``) overlap (two rocks
         cannot), or they are statistically one and closer than half a rock's width.
 
         Only a track updated or born this frame can have converged onto another, so only those

@@ -162,7 +162,9 @@ class _Camera:
 
 
 def pose_prediction(poses: list[np.ndarray], camera: _Camera, boxes: dict[int, Box]):
-    """``predict(a, d_a, i)`` by the odometry: the rock measured at index a (its box gives the
+    """``predict(a, d_a, i)`` by the odometry: the rock stays put in the world.
+
+    ``predict(a, d_a, i)`` by the odometry: the rock measured at index a (its box gives the
     bearing) stays put in the world; its forward distance at i follows the rover's motion,
     turns included.
     """

@@ -6,7 +6,9 @@ from tqdm import tqdm
 
 
 class LazyBar:
-    """A tqdm bar made at the first progress call, when the total is known, so it never shows
+    """A tqdm bar made at the first progress call, when the total is known.
+
+    A tqdm bar made at the first progress call, when the total is known, so it never shows
     an empty ``0frame [00:00, ?frame/s]``. A context manager (closes the bar).
     """
 

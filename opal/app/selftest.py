@@ -16,7 +16,9 @@ IGNORED = ("timing_ms",)  # differs run to run
 
 
 def compare_reports(served: list[dict[str, Any]], run: list[dict[str, Any]]) -> list[str]:
-    """Where the served reports differ from ``opal run``'s (timings aside; for a bad frame the
+    """Where the served reports differ from ``opal run``'s.
+
+    Where the served reports differ from ``opal run``'s (timings aside; for a bad frame the
     message names a file in one and the request in the other, so only its code is compared).
     """
     problems = []

@@ -291,7 +291,9 @@ class Service:
         self.last_rows = {k: None if v is None else v.copy() for k, v in memory.last_rows.items()}
 
     def status(self) -> dict[str, Any]:
-        """The service's state, for a ``status`` request. After a restart ``last_frame`` is the
+        """The service's state, for a ``status`` request.
+
+        The service's state, for a ``status`` request. After a restart ``last_frame`` is the
         last frame the memory holds: the master program sends from the one after it.
         """
         tracks = self.runtime.tracker.tracks

@@ -47,7 +47,9 @@ def with_bag_topics(config: Config, args: argparse.Namespace) -> Config:
 
 
 def bag_options(config: Config, calibration: Path | None = None):
-    """How a bag is read under ``config``: its ``bag`` section, the mount of ``camera``, and a
+    """How a bag is read under ``config``.
+
+    How a bag is read under ``config``: its ``bag`` section, the mount of ``camera``, and a
     calibration file that replaces the bag's CameraInfo.
     """
     from opal.bag.reader import BagOptions

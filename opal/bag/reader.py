@@ -70,7 +70,9 @@ ENCODINGS = {
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class BagOptions:
-    """How to read a bag: the config's ``bag`` section, the camera mount, and a calibration
+    """How to read a bag.
+
+    How to read a bag: the config's ``bag`` section, the camera mount, and a calibration
     that replaces the bag's CameraInfo (``--calibration``; its own mount then counts).
     """
 
@@ -120,7 +122,9 @@ def _named(topic: str, types: Mapping[str, str], allowed: Sequence[str], where: 
 
 
 def _camera_candidates(images: Sequence[str], types: Mapping[str, str], side: str) -> list[str]:
-    """Image topics of one side: named ``side``; a compressed copy (X/compressed beside X) and
+    """Image topics of one side.
+
+    Image topics of one side: named ``side``; a compressed copy (X/compressed beside X) and
     processed images (when some are ``raw``: OPAL rectifies itself) left out.
     """
     found = [t for t in images if side in t.lower()]
@@ -130,7 +134,9 @@ def _camera_candidates(images: Sequence[str], types: Mapping[str, str], side: st
 
 
 def _info_for(image_topic: str, infos: Sequence[str], side: str) -> str | None:
-    """The CameraInfo beside an image topic: the one of the longest namespace the image's
+    """The CameraInfo beside an image topic.
+
+    The CameraInfo beside an image topic: the one of the longest namespace the image's
     topic is in (``/stereo/left/camera_info`` for ``/stereo/left/image_raw``).
     """
     inside = [t for t in infos if image_topic.startswith(t.rsplit("/", 1)[0] + "/")]
@@ -202,7 +208,9 @@ def choose_topics(types: Mapping[str, str], config: BagConfig, *, where: Path) -
 
 
 def pair_stamps(left_ns: np.ndarray, right_ns: np.ndarray, tolerance_ns: int) -> list[tuple[int | None, int | None]]:
-    """Pair left and right images by header stamp: each with the other side's nearest, when
+    """Pair left and right images by header stamp.
+
+    Pair left and right images by header stamp: each with the other side's nearest, when
     that one's nearest is it too and they are at most ``tolerance_ns`` apart.
 
     Args:
@@ -305,7 +313,9 @@ def calibration_from_camera_info(left: Any, right: Any, mount: Mount, *, where: 
 
 
 def image_from_message(message: Any, msgtype: str, where: str, size: tuple[int, int] | None) -> np.ndarray:
-    """Decode an Image or CompressedImage message to 8-bit gray or BGR, checked against ``size``
+    """Decode an Image or CompressedImage message to 8-bit gray or BGR.
+
+    Decode an Image or CompressedImage message to 8-bit gray or BGR, checked against ``size``
     (w, h; None: any size).
 
     Raises:
@@ -341,7 +351,9 @@ def image_from_message(message: Any, msgtype: str, where: str, size: tuple[int, 
 
 @dataclass(frozen=True, slots=True)
 class _Ref:
-    """Where an image message is: its bag timestamp, its rank among the topic's messages at that
+    """Where an image message is in the bag.
+
+    Where an image message is: its bag timestamp, its rank among the topic's messages at that
     timestamp, and its header stamp.
     """
 
@@ -521,7 +533,9 @@ class BagClip:
         return self.path.stem if self.path.is_file() else self.path.name
 
     def _rate(self, topic: str, times: list[int] | None) -> float | None:
-        """Messages a second over the topic's own span (the bag's timestamps; no decoding; the
+        """Messages a second over the topic's own span.
+
+        Messages a second over the topic's own span (the bag's timestamps; no decoding; the
         image topics' from their scan, so their data is read once).
         """
         if times is None:
@@ -575,7 +589,9 @@ class BagClip:
             reader.close()
 
     def has(self, name: str) -> bool:
-        """Whether the bag has what the clip file ``name`` would hold (odometry.csv: the legs'
+        """Whether the bag has what the clip file ``name`` would hold.
+
+        Whether the bag has what the clip file ``name`` would hold (odometry.csv: the legs'
         JointState topic, imu.csv: an Imu topic; never truth.json).
         """
         return {"odometry.csv": self.choice.legs, "imu.csv": self.choice.imu}.get(name) is not None
@@ -654,7 +670,9 @@ class BagClip:
             raise InputError(exc.path, exc.problem) from None
 
     def _log_table(self, topic: str, rows: list[tuple]) -> np.ndarray:
-        """(stamp ns, bag time ns, values...) rows as (t_s, values...), sorted by stamp (the bag's
+        """Log rows as (t_s, values...), sorted by stamp and checked.
+
+        (stamp ns, bag time ns, values...) rows as (t_s, values...), sorted by stamp (the bag's
         time when no message is stamped), repeated stamps left out, checked finite.
         """
         stamps = np.array([r[0] for r in rows], np.int64)

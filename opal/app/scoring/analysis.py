@@ -132,7 +132,9 @@ def truth_clip_name(truth_path: str | Path) -> str | None:
 def check_truth_of_run(
     reports: list[FrameReport], truth: Truth, *, run_clip: str | None, truth_clip: str | None
 ) -> str | None:
-    """Why the truth is not of this run, or None when it is: the clips' names (where both are
+    """Why the truth is not of this run, or None when it is.
+
+    Why the truth is not of this run, or None when it is: the clips' names (where both are
     known), the number of frames, and each frame's time.
     """
     if run_clip is not None and truth_clip is not None and run_clip != truth_clip:
