@@ -83,7 +83,7 @@ def test_reconstruct_annotated_video_plays_in_a_browser(mapped):
     loads it, knows its length and plays it (an mp4v video fails here with error 4)."""
     import subprocess
 
-    from tests.opal.app.test_analyze import chromium_or_skip
+    from tests.opal.app.scoring.test_analysis import chromium_or_skip
 
     clip, out = mapped
     page = out / "video.html"

@@ -21,7 +21,7 @@ def _lines(path: Path) -> list[dict]:
 
 @pytest.fixture(scope="module")
 def exported(rendered_clip, tmp_path_factory):
-    clip = rendered_clip("two_rocks_in_line", frames=16, depth=True)  # shared with test_evaluate
+    clip = rendered_clip("two_rocks_in_line", frames=16, depth=True)  # shared with scoring/test_detection
     out = tmp_path_factory.mktemp("ros")
     assert main(["export", str(clip), "--bag", str(out / "walk"), "--quiet"]) == 0
     assert main(["run", str(clip), "--report", str(out / "clip.jsonl"), "--quiet"]) == 0

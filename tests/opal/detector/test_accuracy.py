@@ -6,7 +6,7 @@ precision 0.951, recall 0.907; walkable_only clean in 96% of frames. Rendering a
 about 3 minutes, so these tests guard the scenarios that carry the risk: rock_field (most
 of the misses: small rocks far off), turn_on_spot (a backlit rock), two_rocks_in_line and
 walkable_only. With exact disparities the stages after matching reach precision 0.963 and
-recall 0.981 (tests/opal/app/test_evaluate.py): what recall is lost, is lost in matching.
+recall 0.981 (tests/opal/app/scoring/test_detection.py): what recall is lost, is lost in matching.
 """
 
 from __future__ import annotations
