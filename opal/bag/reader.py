@@ -1,17 +1,15 @@
 """Read a ROS bag as a clip: stereo pairs, calibration, IMU and leg logs.
 
-The topics are chosen by message type and, for the cameras, by ``left``/``right`` in their
-names (:func:`choose_topics`; the ``bag`` config section or ``--left-topic`` etc. choose
-instead). Opening the bag reads every image message's header stamp once and pairs left and
-right by stamp (:func:`pair_stamps`); an image without a partner is a frame of its own that
-reads as code 20, so nothing is dropped unseen. Images are decoded only when a frame is read.
+Topics are chosen by :mod:`opal.bag.topics` (message type, ``left``/``right`` in the names, or
+the ``bag`` section); every image's stamp is read once and left and right paired by stamp (an
+image without a partner is a frame that reads as code 20). Images are decoded when read.
 
 Conventions taken from ROS: header stamps are the time of the data (the bag's receive time where
 a stamp is zero); the IMU message is in the rover frame (REP 103: x forward, y left, z up, the
 acceleration with gravity); a tripod's ``JointState`` position is its shaft angle in radians,
 cumulative (an angle wrapped to +-pi is unwrapped), so revolutions = angle / 2 pi. The
 calibration comes from the two ``CameraInfo`` topics (K, D, R, P: see
-:func:`calibration_from_camera_info`), the mount from the config, unless a calibration.yaml is
+:func:`opal.bag.messages.calibration_from_camera_info`), the mount from the config, unless a calibration.yaml is
 given.
 """
 
@@ -21,16 +19,21 @@ import hashlib
 import json
 import logging
 import math
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from opal.bag import require_rosbags
 from opal.bag.config import BagConfig
+from opal.bag.messages import (
+    calibration_from_camera_info,
+    image_from_message,
+    stamp_ns,
+)
+from opal.bag.topics import TopicSummary, choose_topics, frames_of, image_size
 from opal.calibration import Mount, StereoCalibration, calibration_to_dict
 from opal.clip import (
     ClipInfo,
@@ -40,8 +43,6 @@ from opal.clip import (
     StereoLayout,
     StereoPair,
     Truth,
-    check_image,
-    decode_image,
 )
 from opal.config import CameraConfig
 from opal.status import FrameError, InputError
@@ -49,23 +50,6 @@ from opal.status import FrameError, InputError
 log = logging.getLogger(__name__)
 
 CLIP_NAME_KEY = "opal_clip"  # a rosbag2's metadata custom_data: the clip opal export wrote it from
-IMAGE = "sensor_msgs/msg/Image"
-COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
-IMAGE_TYPES = (IMAGE, COMPRESSED_IMAGE)
-CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
-IMU = "sensor_msgs/msg/Imu"
-JOINT_STATE = "sensor_msgs/msg/JointState"
-# raw Image encodings OPAL takes: channels in the message, conversion to gray or BGR
-ENCODINGS = {
-    "mono8": (1, None),
-    "8UC1": (1, None),
-    "bgr8": (3, None),
-    "8UC3": (3, None),
-    "rgb8": (3, cv2.COLOR_RGB2BGR),
-    "bgra8": (4, cv2.COLOR_BGRA2BGR),
-    "8UC4": (4, cv2.COLOR_BGRA2BGR),
-    "rgba8": (4, cv2.COLOR_RGBA2BGR),
-}
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -81,274 +65,6 @@ class BagOptions:
     calibration: StereoCalibration | None = None
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
-class TopicChoice:
-    """The topics a bag is read from; None where the bag has none (and it was not named)."""
-
-    left: str | None = None
-    right: str | None = None
-    stereo: str | None = None  # one side-by-side image topic instead of left and right
-    left_info: str | None = None
-    right_info: str | None = None
-    imu: str | None = None
-    legs: str | None = None
-
-    def roles(self) -> dict[str, str]:
-        """Topic -> what it is used as."""
-        named = (
-            ("left", "left images"),
-            ("right", "right images"),
-            ("stereo", "side-by-side images"),
-            ("left_info", "left calibration"),
-            ("right_info", "right calibration"),
-            ("imu", "IMU"),
-            ("legs", "legs (odometry)"),
-        )
-        return {getattr(self, name): role for name, role in named if getattr(self, name)}
-
-
-def _choose_one(role: str, candidates: Sequence[str], where: Path, option: str) -> str | None:
-    if len(candidates) > 1:
-        raise InputError(where, f"several {role} topics ({', '.join(candidates)}): choose one with {option}")
-    return candidates[0] if candidates else None
-
-
-def _named(topic: str, types: Mapping[str, str], allowed: Sequence[str], where: Path, option: str) -> str:
-    if topic not in types:
-        raise InputError(where, f"{option} {topic}: no such topic (topics: {', '.join(sorted(types))})")
-    if types[topic] not in allowed:
-        raise InputError(where, f"{option} {topic}: is {types[topic]}, expected {' or '.join(allowed)}")
-    return topic
-
-
-def _camera_candidates(images: Sequence[str], types: Mapping[str, str], side: str) -> list[str]:
-    """Image topics of one side.
-
-    Image topics of one side: named ``side``; a compressed copy (X/compressed beside X) and
-    processed images (when some are ``raw``: OPAL rectifies itself) left out.
-    """
-    found = [t for t in images if side in t.lower()]
-    found = [t for t in found if not (types[t] == COMPRESSED_IMAGE and t.rsplit("/", 1)[0] in found)]
-    raw = [t for t in found if "raw" in t.lower()]
-    return raw or found
-
-
-def _info_for(image_topic: str, infos: Sequence[str], side: str) -> str | None:
-    """The CameraInfo beside an image topic.
-
-    The CameraInfo beside an image topic: the one of the longest namespace the image's
-    topic is in (``/stereo/left/camera_info`` for ``/stereo/left/image_raw``).
-    """
-    inside = [t for t in infos if image_topic.startswith(t.rsplit("/", 1)[0] + "/")]
-    if inside:
-        return max(inside, key=len)
-    named = [t for t in infos if side in t.lower()]
-    return named[0] if len(named) == 1 else None
-
-
-def choose_topics(types: Mapping[str, str], config: BagConfig, *, where: Path) -> TopicChoice:
-    """Choose the topics of the cameras, their calibration, the IMU and the legs.
-
-    Args:
-        types: Topic -> message type, as in the bag.
-        config: Topics named there are taken as they are (and checked); the rest are found.
-        where: The bag, for error messages.
-
-    Raises:
-        InputError: A named topic is missing or of the wrong type, no camera topics are found,
-            or a role has several candidates (the message lists them and the option to choose).
-    """
-    images = sorted(t for t, kind in types.items() if kind in IMAGE_TYPES)
-    infos = sorted(t for t, kind in types.items() if kind == CAMERA_INFO)
-    left = right = stereo = None
-    if config.stereo_topic:
-        stereo = _named(config.stereo_topic, types, IMAGE_TYPES, where, "--stereo-topic")
-    else:
-        if config.left_topic:
-            left = _named(config.left_topic, types, IMAGE_TYPES, where, "--left-topic")
-        else:
-            left = _choose_one("left image", _camera_candidates(images, types, "left"), where, "--left-topic")
-        if config.right_topic:
-            right = _named(config.right_topic, types, IMAGE_TYPES, where, "--right-topic")
-        else:
-            right = _choose_one("right image", _camera_candidates(images, types, "right"), where, "--right-topic")
-        if left is None and right is None and len(images) == 1:
-            stereo = images[0]  # one image topic, named for neither side: a side-by-side camera
-        elif left is None or right is None:
-            missing = "left" if left is None else "right"
-            raise InputError(
-                where,
-                f"no {missing} image topic found (image topics: {', '.join(images) or 'none'}): "
-                f"name it with --{missing}-topic, or --stereo-topic for a side-by-side one",
-            )
-        if left is not None and left == right:
-            raise InputError(where, f"{left} is given as both the left and the right images")
-    if stereo:
-        left_info = _info_for(stereo, [t for t in infos if "right" not in t.lower()], "left")
-        right_info = _info_for(stereo, [t for t in infos if "left" not in t.lower()], "right")
-        if left_info == right_info:
-            left_info = right_info = None  # one CameraInfo cannot describe a pair
-    else:
-        left_info, right_info = _info_for(left, infos, "left"), _info_for(right, infos, "right")
-    imus = sorted(t for t, kind in types.items() if kind == IMU)
-    imu = (
-        _named(config.imu_topic, types, (IMU,), where, "--imu-topic")
-        if config.imu_topic
-        else _choose_one("IMU", imus, where, "--imu-topic")
-    )
-    joints = sorted(t for t, kind in types.items() if kind == JOINT_STATE)
-    legs = (
-        _named(config.legs_topic, types, (JOINT_STATE,), where, "--legs-topic")
-        if config.legs_topic
-        else _choose_one("JointState", joints, where, "--legs-topic")
-    )
-    return TopicChoice(
-        left=left, right=right, stereo=stereo, left_info=left_info, right_info=right_info, imu=imu, legs=legs
-    )
-
-
-def pair_stamps(left_ns: np.ndarray, right_ns: np.ndarray, tolerance_ns: int) -> list[tuple[int | None, int | None]]:
-    """Pair left and right images by header stamp.
-
-    Pair left and right images by header stamp: each with the other side's nearest, when
-    that one's nearest is it too and they are at most ``tolerance_ns`` apart.
-
-    Args:
-        left_ns, right_ns: (N,) and (M,) int64 stamps, each increasing.
-
-    Returns:
-        (left index or None, right index or None) for every image, in time order (a pair at the
-        left's stamp); an image without a partner comes with None for the other side.
-    """
-    left_ns, right_ns = np.asarray(left_ns, np.int64), np.asarray(right_ns, np.int64)
-
-    def nearest(of: np.ndarray, among: np.ndarray) -> np.ndarray:
-        if among.size == 0:
-            return np.full(of.size, -1)
-        j = np.clip(np.searchsorted(among, of), 1, max(among.size - 1, 1))
-        before = np.clip(j - 1, 0, among.size - 1)
-        after = np.clip(j, 0, among.size - 1)
-        return np.where(np.abs(of - among[before]) <= np.abs(among[after] - of), before, after)
-
-    to_right, to_left = nearest(left_ns, right_ns), nearest(right_ns, left_ns)
-    paired_right: set[int] = set()
-    items: list[tuple[int, int | None, int | None]] = []
-    for i, j in enumerate(to_right):
-        if j >= 0 and to_left[j] == i and abs(int(left_ns[i]) - int(right_ns[j])) <= tolerance_ns:
-            items.append((int(left_ns[i]), i, int(j)))
-            paired_right.add(int(j))
-        else:
-            items.append((int(left_ns[i]), i, None))
-    items += [(int(right_ns[j]), None, j) for j in range(right_ns.size) if j not in paired_right]
-    items.sort(key=lambda item: (item[0], item[1] is None))
-    return [(i, j) for _, i, j in items]
-
-
-def _field(message: Any, name: str) -> Any:
-    """A message field by its ROS 2 name, or its ROS 1 one (CameraInfo's K, D, R, P)."""
-    return getattr(message, name) if hasattr(message, name) else getattr(message, name.upper())
-
-
-def stamp_ns(message: Any) -> int:
-    """A message's header stamp in nanoseconds."""
-    stamp = message.header.stamp
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
-def calibration_from_camera_info(left: Any, right: Any, mount: Mount, *, where: str) -> StereoCalibration:
-    """The stereo calibration that two CameraInfo messages describe.
-
-    ROS gives each camera its raw intrinsics K and distortion D, the rotation R from its raw
-    frame to the common rectified frame, and the rectified projection P, whose right
-    P[0, 3] = -f' B (Tx; the baseline B). OpenCV's stereo convention (calibration.yaml) maps
-    left camera points into the right camera, x_r = R x_l + T: with t = (Tx / f', Ty / f', 0)
-    the right rectified camera's offset, R = R_r^T R_l and T = R_r^T t.
-
-    Raises:
-        InputError: Naming ``where``: a distortion model other than plumb_bob (or
-            rational_polynomial without its k4-k6), sizes that differ, no baseline in the right
-            P, or values that make no calibration.
-    """
-    sides = []
-    for name, info in (("left", left), ("right", right)):
-        model = str(info.distortion_model)
-        d = np.asarray(_field(info, "d"), np.float64).ravel()
-        if d.size == 0:
-            d = np.zeros(5)
-        elif model in ("plumb_bob", "rational_polynomial", "") and (d.size == 5 or (d.size == 8 and not np.any(d[5:]))):
-            d = d[:5]
-        else:
-            raise InputError(
-                where,
-                f"{name} camera_info: distortion model {model!r} with {d.size} coefficients is "
-                "not supported (plumb_bob: k1 k2 p1 p2 k3); give --calibration calibration.yaml",
-            )
-        K = np.asarray(_field(info, "k"), np.float64).reshape(3, 3)
-        R = np.asarray(_field(info, "r"), np.float64).reshape(3, 3)
-        P = np.asarray(_field(info, "p"), np.float64).reshape(3, 4)
-        sides.append((int(info.width), int(info.height), K, d, R, P))
-    (wl, hl, K_l, d_l, R_l, P_l), (wr, hr, K_r, d_r, R_r, P_r) = sides
-    if (wl, hl) != (wr, hr):
-        raise InputError(where, f"the left camera_info is {wl}x{hl}, the right {wr}x{hr}")
-    if P_r[0, 0] <= 0 or P_r[0, 3] == 0:
-        raise InputError(
-            where,
-            "the right camera_info's P has no baseline (P[0,3] = -f' B is 0): the stereo "
-            "extrinsics are not in the bag; give --calibration calibration.yaml",
-        )
-    offset = np.array([(P_r[0, 3] - P_l[0, 3]) / P_r[0, 0], (P_r[1, 3] - P_l[1, 3]) / P_r[1, 1], 0.0])
-    try:
-        return StereoCalibration(
-            image_size=(wl, hl),
-            K_left=K_l,
-            dist_left=d_l,
-            K_right=K_r,
-            dist_right=d_r,
-            R=R_r.T @ R_l,
-            T_m=R_r.T @ offset,
-            mount=mount,
-        )
-    except ValueError as exc:
-        raise InputError(where, f"the camera_info messages make no calibration: {exc}") from None
-
-
-def image_from_message(message: Any, msgtype: str, where: str, size: tuple[int, int] | None) -> np.ndarray:
-    """Decode an Image or CompressedImage message to 8-bit gray or BGR.
-
-    Decode an Image or CompressedImage message to 8-bit gray or BGR, checked against ``size``
-    (w, h; None: any size).
-
-    Raises:
-        FrameError: Code 20, naming ``where``: an unsupported encoding, data too short for its
-            rows, an image that does not decode, or the wrong size.
-    """
-    if msgtype == COMPRESSED_IMAGE:
-        data = np.asarray(message.data, np.uint8)
-        if size is None:
-            probe = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-            if probe is None:
-                raise FrameError(where, f"compressed image ({message.format!r}) does not decode")
-            size = (probe.shape[1], probe.shape[0])
-        return decode_image(data, where, size)
-    encoding = str(message.encoding)
-    if encoding not in ENCODINGS:
-        raise FrameError(where, f"image encoding {encoding!r} is not supported (8-bit: {', '.join(ENCODINGS)})")
-    channels, conversion = ENCODINGS[encoding]
-    h, w, step = int(message.height), int(message.width), int(message.step)
-    data = np.asarray(message.data, np.uint8).ravel()
-    if step < w * channels or data.size < step * h:
-        raise FrameError(
-            where,
-            f"image data is {data.size} bytes; {h} rows of {w} {encoding} pixels "
-            f"(step {step}) need {max(step, w * channels) * h}",
-        )
-    image = data[: step * h].reshape(h, step)[:, : w * channels].reshape((h, w, channels) if channels > 1 else (h, w))
-    image = np.ascontiguousarray(image)
-    if conversion is not None:
-        image = cv2.cvtColor(image, conversion)
-    return check_image(image, where, size or (w, h))
-
-
 @dataclass(frozen=True, slots=True)
 class _Ref:
     """Where an image message is in the bag.
@@ -360,17 +76,6 @@ class _Ref:
     log_ns: int
     rank: int
     stamp_ns: int
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class TopicSummary:
-    """One topic of the bag, for ``opal inspect``."""
-
-    name: str
-    msgtype: str
-    count: int
-    rate_hz: float | None  # messages a second over the bag's span
-    role: str  # what OPAL uses it as, "" when unused
 
 
 class BagClip:
@@ -421,25 +126,7 @@ class BagClip:
         first = {
             side: self._read_image(getattr(self.choice, side), refs[side][0], None) for side in sides if refs[side]
         }
-        if not first:
-            raise InputError(self.path, f"no image messages on {', '.join(getattr(self.choice, s) for s in sides)}")
-        if self.choice.stereo:
-            h, w2 = first["stereo"].shape[:2]
-            size = (w2 // 2, h)
-            if w2 % 2:
-                raise InputError(
-                    self.path, f"{self.choice.stereo}: side-by-side images are {w2} pixels wide, an odd number"
-                )
-        else:
-            shapes = {side: image.shape[:2] for side, image in first.items()}
-            if len(set(shapes.values())) > 1:
-                raise InputError(
-                    self.path,
-                    f"the left images are {shapes['left'][1]}x{shapes['left'][0]}, "
-                    f"the right {shapes['right'][1]}x{shapes['right'][0]}",
-                )
-            h, w = next(iter(shapes.values()))
-            size = (w, h)
+        size = image_size(first, self.choice, where=self.path)
         self._size = size
         main = refs["stereo" if self.choice.stereo else "left"] or refs.get("right", [])
         stamps = np.array([r.stamp_ns for r in main], np.int64)
@@ -448,17 +135,7 @@ class BagClip:
             raise InputError(self.path, "the image stamps do not advance (median interval 0)")
         self.interval_s = interval_ns / 1e9
         self.tolerance_s = config.pair_tolerance * self.interval_s
-        if self.choice.stereo:
-            self._frames = [(r, None) for r in refs["stereo"]]
-        else:
-            pairs = pair_stamps(
-                np.array([r.stamp_ns for r in refs["left"]], np.int64),
-                np.array([r.stamp_ns for r in refs["right"]], np.int64),
-                int(round(self.tolerance_s * 1e9)),
-            )
-            self._frames = [
-                (None if i is None else refs["left"][i], None if j is None else refs["right"][j]) for i, j in pairs
-            ]
+        self._frames = frames_of(refs, stereo=bool(self.choice.stereo), tolerance_ns=int(round(self.tolerance_s * 1e9)))
         self.unpaired = {
             "left": sum(1 for a, b in self._frames if b is None and a is not None and not self.choice.stereo),
             "right": sum(1 for a, _ in self._frames if a is None),

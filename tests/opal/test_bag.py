@@ -12,13 +12,9 @@ import pytest
 
 from opal.bag import is_bag
 from opal.bag.config import BagConfig
-from opal.bag.reader import (
-    BagOptions,
-    calibration_from_camera_info,
-    choose_topics,
-    open_bag,
-    pair_stamps,
-)
+from opal.bag.messages import calibration_from_camera_info
+from opal.bag.reader import BagOptions, open_bag
+from opal.bag.topics import choose_topics, pair_stamps
 from opal.bag.writer import TOPICS, _Messages, export_bag
 from opal.calibration import build_rectification
 from opal.clip import StereoLayout, open_clip
