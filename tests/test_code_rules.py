@@ -67,7 +67,6 @@ MAX_FUNCTION_LINES = 80  # docstring aside
 # opal/clip.py and opal/synth/ are in the frozen splits' render key (benchmarks/splits.py)
 KNOWN_LONG = {
     "opal/clip.py",  # the clip format and its truth (render key)
-    "opal/bag/writer.py:export_bag",
     "opal/synth/generate.py:synthesize_clip",  # render key
 }
 

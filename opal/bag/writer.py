@@ -198,14 +198,7 @@ def export_bag(
         InputError: ``out`` exists (without ``overwrite``), or a ROS 1 bag not named ``.bag``.
     """
     require_rosbags(out)
-    out = Path(out)
-    if storage == "ros1" and out.suffix != ".bag":
-        raise InputError(out, "a ROS 1 bag is one file named *.bag")
-    if out.exists():
-        if not overwrite:
-            raise InputError(out, "exists (use --force to overwrite)")
-        shutil.rmtree(out) if out.is_dir() else out.unlink()
-    out.parent.mkdir(parents=True, exist_ok=True)
+    out = _clear_output(Path(out), storage, overwrite=overwrite)
     messages = _Messages(ros1=storage == "ros1")
     calibration = clip.calibration
     rectification = build_rectification(calibration)
@@ -213,8 +206,6 @@ def export_bag(
         "left": (calibration.K_left, calibration.dist_left, rectification.R_left, rectification.P_left),
         "right": (calibration.K_right, calibration.dist_right, rectification.R_right, rectification.P_right),
     }
-    image_type = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
-    image_topics = {side: TOPICS[side] + ("/compressed" if compressed else "") for side in ("left", "right")}
     skipped, imu_rows, legs_rows = [], 0, 0
     writer = _open_writer(out, storage)
     if storage != "ros1":
@@ -223,16 +214,7 @@ def export_bag(
         writer.set_custom_data(CLIP_NAME_KEY, clip.info.name)  # so a run of the bag names the clip
     try:
         writer.open()
-        connection = {
-            "left": writer.add_connection(image_topics["left"], image_type, typestore=messages.store),
-            "right": writer.add_connection(image_topics["right"], image_type, typestore=messages.store),
-            "left_info": writer.add_connection(
-                TOPICS["left_info"], "sensor_msgs/msg/CameraInfo", typestore=messages.store
-            ),
-            "right_info": writer.add_connection(
-                TOPICS["right_info"], "sensor_msgs/msg/CameraInfo", typestore=messages.store
-            ),
-        }
+        connection = _camera_connections(writer, messages, compressed=compressed)
         rows: list[tuple[int, str, int]] = []  # (t_ns, log, row): merged in time order with the frames
         imu = clip.read_imu() if clip.has("imu.csv") else None
         legs = clip.read_odometry() if clip.has("odometry.csv") else None
@@ -269,20 +251,7 @@ def export_bag(
             if isinstance(pair, FrameError):
                 skipped.append(frame)
             else:
-                for side, image in (("left", pair.left), ("right", pair.right)):
-                    K, d, R, P = cameras[side]
-                    writer.write(
-                        connection[side],
-                        t_ns,
-                        messages.serialize(messages.image(t_ns, FRAME_IDS[side], image, compressed)),
-                    )
-                    writer.write(
-                        connection[f"{side}_info"],
-                        t_ns,
-                        messages.serialize(
-                            messages.camera_info(t_ns, FRAME_IDS[side], calibration.image_size, K, d, R, P)
-                        ),
-                    )
+                _write_pair(writer, connection, messages, pair, t_ns, cameras, calibration.image_size, compressed)
             if progress is not None:
                 progress(done, total)
         while next_log is not None:
@@ -295,6 +264,46 @@ def export_bag(
     return ExportSummary(
         path=out, frames=len(clip) - len(skipped), skipped_frames=tuple(skipped), imu_rows=imu_rows, legs_rows=legs_rows
     )
+
+
+def _camera_connections(writer, messages, *, compressed: bool) -> dict:
+    """The writer's connections of the two cameras' images and CameraInfo topics, by role."""
+    image_type = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
+    image_topics = {side: TOPICS[side] + ("/compressed" if compressed else "") for side in ("left", "right")}
+    return {
+        "left": writer.add_connection(image_topics["left"], image_type, typestore=messages.store),
+        "right": writer.add_connection(image_topics["right"], image_type, typestore=messages.store),
+        "left_info": writer.add_connection(TOPICS["left_info"], "sensor_msgs/msg/CameraInfo", typestore=messages.store),
+        "right_info": writer.add_connection(
+            TOPICS["right_info"], "sensor_msgs/msg/CameraInfo", typestore=messages.store
+        ),
+    }
+
+
+def _clear_output(out: Path, storage: Storage, *, overwrite: bool) -> Path:
+    """``out``, checked for ``storage`` and made free (replaced with ``overwrite``), its folder made."""
+    if storage == "ros1" and out.suffix != ".bag":
+        raise InputError(out, "a ROS 1 bag is one file named *.bag")
+    if out.exists():
+        if not overwrite:
+            raise InputError(out, "exists (use --force to overwrite)")
+        shutil.rmtree(out) if out.is_dir() else out.unlink()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def _write_pair(writer, connection, messages, pair, t_ns: int, cameras, image_size, compressed: bool) -> None:
+    """A frame's two images and their CameraInfo messages, all stamped ``t_ns``."""
+    for side, image in (("left", pair.left), ("right", pair.right)):
+        K, d, R, P = cameras[side]
+        writer.write(
+            connection[side], t_ns, messages.serialize(messages.image(t_ns, FRAME_IDS[side], image, compressed))
+        )
+        writer.write(
+            connection[f"{side}_info"],
+            t_ns,
+            messages.serialize(messages.camera_info(t_ns, FRAME_IDS[side], image_size, K, d, R, P)),
+        )
 
 
 def _abort(writer, out: Path) -> None:
