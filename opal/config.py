@@ -260,10 +260,9 @@ class ClusterConfig:
 class StereoErrorConfig:
     """The detector's distance error: sigma^2 = (k z^2 / (f b))^2 + point_sigma^2 (thesis eq. 7.3).
 
-    The thesis fitted k = 4.08 px to its own pipeline on real footage. This detector, measured
-    on the rendered scenarios (README), errs by 1.2-1.8 cm rms to 1.5 m and 7.6 cm at 1.5-2 m:
-    k 0.5 px over a floor of 1.5 cm, the measured point wandering over the rock's face from
-    frame to frame. The default is twice that k; re-measure it on real clips (opal analyze).
+    The thesis fitted k = 4.08 px to its own pipeline; this detector's k and floor are measured
+    (the point wanders over the rock's face from frame to frame; figures: benchmarks/RESULTS.md).
+    The default is twice the measured k; re-measure it on real clips (opal analyze).
     """
 
     k_px: float = 1.0

@@ -80,7 +80,7 @@ def _finite_list(value: Any, n: int | None, where: str) -> list[float]:
 
 
 def _pose_doubt(value: Any, where: str) -> PoseDoubt:
-    """A track's pose doubt; absent (a checkpoint written before issue 23): none."""
+    """A track's pose doubt; absent (an older checkpoint, written before tracks kept it): none."""
     if value is None:
         return PoseDoubt()
     if (
