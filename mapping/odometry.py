@@ -35,16 +35,15 @@ poses however they are split into calls.
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from dataclasses import dataclass, field
-from statistics import NormalDist
-from typing import Any
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
+from mapping.chi2 import chi2_quantile
 from mapping.config import OdometryConfig
+from mapping.odometry_state import N_ERROR, OdometryState
 from tracking.models import Pose
 
 NO_ODOMETRY = "no odometry: tracking in the rover frame, the pose held at the start"
@@ -56,7 +55,6 @@ TIME_TOLERANCE_S = 1e-6
 # error-state indices
 TH, POS, BIAS, K = slice(0, 3), slice(3, 6), slice(6, 9), 9
 YAW = 2  # dtheta's z: the heading error about the odometry frame's vertical
-N_ERROR = 10
 _E_Z_CROSS = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # [e_z]x
 _EYE3 = np.eye(3)
 for _constant in (_E_Z_CROSS, _EYE3):
@@ -74,78 +72,8 @@ class FramePose:
 
     @property
     def heading_sigma_rad(self) -> float:
+        """The heading's standard deviation, radians."""
         return math.sqrt(self.pose.yaw_variance_rad2)
-
-
-@dataclass(slots=True)
-class OdometryState:
-    """Everything the filter remembers: the same size whatever the length of the walk, plus the
-    rows added but not integrated yet (newer than the last pose asked for)."""
-
-    imu_t: float | None = None  # the last IMU reading integrated
-    R: np.ndarray = field(default_factory=lambda: np.eye(3))  # rover -> odometry frame
-    position: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    bias: np.ndarray = field(default_factory=lambda: np.zeros(3))  # gyro bias, rad/s, rover axes
-    turn_scale: float = 0.0  # k: the legs' differential reads a turn (1 + k) times
-    P: np.ndarray = field(default_factory=lambda: np.zeros((N_ERROR, N_ERROR)))  # error-state covariance
-    pending_sum: np.ndarray = field(default_factory=lambda: np.zeros(3))  # gyro since the last legs row
-    pending_up_sum: np.ndarray = field(default_factory=lambda: np.zeros(3))  # R^T e_z at those readings
-    pending_vertical: float = 0.0  # their sum of e_z . R gyro: the gyro's rate about the vertical
-    pending_count: int = 0
-    gravity_sum: np.ndarray = field(default_factory=lambda: np.zeros(2))  # measured up's x, y since gravity_t
-    gravity_count: int = 0
-    gravity_t: float | None = None  # the start of the accelerometer's window
-    legs_t: float | None = None  # the last legs row integrated
-    legs_left: float = 0.0
-    legs_right: float = 0.0
-    forward: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0]))  # R's x at the last legs row
-    distance: float = 0.0
-    gated_count: int = 0  # updates over the chi-square gate, down-weighted (slip, jolts); jolted accelerometer readings left out
-    T_world_odo: np.ndarray | None = None  # fixed by the first pose asked for after the first IMU row
-    legs_rows: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))  # added, not yet integrated
-    imu_rows: np.ndarray = field(default_factory=lambda: np.empty((0, 7)))  # t, gyro xyz, accel xyz
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready (arrays as nested lists)."""
-        return {f.name: _plain(getattr(self, f.name)) for f in dataclasses.fields(self)}
-
-    @staticmethod
-    def from_dict(data: dict[str, Any]) -> OdometryState:
-        """The state of :meth:`to_dict`.
-
-        Raises:
-            ValueError: When a field is missing, unknown or malformed.
-        """
-        names = {f.name for f in dataclasses.fields(OdometryState)}
-        if not isinstance(data, dict) or set(data) != names:
-            raise ValueError(f"odometry state must have exactly the fields {sorted(names)}")
-        defaults = OdometryState()
-        values = {}
-        for name in names:
-            value, default = data[name], getattr(defaults, name)
-            if name in _OPTIONAL and value is None:
-                values[name] = None
-            elif isinstance(default, np.ndarray) or name == "T_world_odo":
-                try:
-                    array = np.array(value, dtype=np.float64)
-                except (TypeError, ValueError):
-                    raise ValueError(f"odometry state {name}: must be an array of numbers") from None
-                shape = (4, 4) if name == "T_world_odo" else default.shape
-                if name.endswith("_rows") and array.size == 0:
-                    array = array.reshape(default.shape)
-                if name.endswith("_rows") and array.ndim == 2 and array.shape[1] == default.shape[1]:
-                    shape = array.shape  # any number of rows
-                if array.shape != shape or not np.all(np.isfinite(array)):
-                    raise ValueError(f"odometry state {name}: must be {shape} finite numbers")
-                values[name] = array
-            elif isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
-                values[name] = int(value) if name.endswith("count") else float(value)
-            else:
-                raise ValueError(f"odometry state {name}: must be a finite number, got {value!r}")
-        return OdometryState(**values)
-
-
-_OPTIONAL = ("imu_t", "legs_t", "gravity_t", "T_world_odo")
 
 
 class Odometry:
@@ -160,8 +88,14 @@ class Odometry:
         frame_pose = odometry.pose_at(t_s)
     """
 
-    def __init__(self, config: OdometryConfig, state: OdometryState | None = None, *,
-                 max_pending_rows: int | None = MAX_PENDING_ROWS, log_offset_s: float = 0.0) -> None:
+    def __init__(
+        self,
+        config: OdometryConfig,
+        state: OdometryState | None = None,
+        *,
+        max_pending_rows: int | None = MAX_PENDING_ROWS,
+        log_offset_s: float = 0.0,
+    ) -> None:
         if not math.isfinite(log_offset_s):
             raise ValueError(f"log_offset_s must be a finite number, got {log_offset_s}")
         self.config = config
@@ -196,12 +130,17 @@ class Odometry:
             ValueError: Rows not finite, not increasing in time, older than rows already
                 integrated, or more than MAX_PENDING_ROWS waiting.
         """
-        rows = np.column_stack([np.asarray(t_s, dtype=np.float64).ravel() + self.log_offset_s,
-                                np.asarray(left_rev, dtype=np.float64).ravel(),
-                                np.asarray(right_rev, dtype=np.float64).ravel()])
+        rows = np.column_stack(
+            [
+                np.asarray(t_s, dtype=np.float64).ravel() + self.log_offset_s,
+                np.asarray(left_rev, dtype=np.float64).ravel(),
+                np.asarray(right_rev, dtype=np.float64).ravel(),
+            ]
+        )
         s = self.state
-        s.legs_rows = _append(s.legs_rows, rows, s.legs_rows[-1, 0] if len(s.legs_rows) else s.legs_t, "odometry",
-                              self.max_pending_rows)
+        s.legs_rows = _append(
+            s.legs_rows, rows, s.legs_rows[-1, 0] if len(s.legs_rows) else s.legs_t, "odometry", self.max_pending_rows
+        )
 
     def add_imu(self, t_s, gyro_rad_s, accel_m_s2) -> None:
         """Append IMU rows (gyro rad/s and accelerometer m/s², rover frame; (N, 3) each).
@@ -215,14 +154,20 @@ class Odometry:
         if not t.shape[0] == gyro.shape[0] == accel.shape[0]:
             raise ValueError(f"imu rows: {t.shape[0]} times, {gyro.shape[0]} gyro, {accel.shape[0]} accel")
         s = self.state
-        s.imu_rows = _append(s.imu_rows, np.hstack([t, gyro, accel]),
-                             s.imu_rows[-1, 0] if len(s.imu_rows) else s.imu_t, "imu",
-                             self.max_pending_rows)
+        s.imu_rows = _append(
+            s.imu_rows,
+            np.hstack([t, gyro, accel]),
+            s.imu_rows[-1, 0] if len(s.imu_rows) else s.imu_t,
+            "imu",
+            self.max_pending_rows,
+        )
 
     # -- output --------------------------------------------------------------------------------
 
     def pose_at(self, t_s: float) -> FramePose:
-        """The world pose at ``t_s`` from the rows up to ``t_s``; stale when a log's last row is
+        """The world pose at ``t_s`` from the rows up to ``t_s``.
+
+        The world pose at ``t_s`` from the rows up to ``t_s``; stale when a log's last row is
         older than ``max_gap_s`` (the pose then holds the last position, its doubt growing).
 
         Times must not go back: rows up to ``t_s`` are integrated and dropped.
@@ -255,9 +200,12 @@ class Odometry:
                 if name == "odometry" and last is not None:  # unknown motion: a stride of doubt a second
                     cov = cov + np.eye(3) * (c.stride_m * gap) ** 2
         note = "; ".join(notes) + ": the pose is predicted" if notes else ""
-        return FramePose(pose=Pose(T_world_rover=s.T_world_odo @ T, position_covariance_m2=cov,
-                                   yaw_variance_rad2=yaw_var),
-                         stale=bool(notes), distance_m=float(s.distance), note=note)
+        return FramePose(
+            pose=Pose(T_world_rover=s.T_world_odo @ T, position_covariance_m2=cov, yaw_variance_rad2=yaw_var),
+            stale=bool(notes),
+            distance_m=float(s.distance),
+            note=note,
+        )
 
     # -- integration ---------------------------------------------------------------------------
 
@@ -370,8 +318,9 @@ class Odometry:
                 self._walk(0.5 * (step_left + step_right))
                 if gyro_mean is not None and s.imu_t is not None:
                     travel = 0.5 * (abs(step_left) + abs(step_right))
-                    self._update_legs_yaw((step_right - step_left) / c.track_width_m / dt, travel, dt,
-                                          on_spot=step_left * step_right < 0)
+                    self._update_legs_yaw(
+                        (step_right - step_left) / c.track_width_m / dt, travel, dt, on_spot=step_left * step_right < 0
+                    )
         s.pending_sum, s.pending_up_sum, s.pending_vertical, s.pending_count = np.zeros(3), np.zeros(3), 0.0, 0
         s.legs_t, s.legs_left, s.legs_right = t, left, right
         s.forward = s.R[:, 0].copy()
@@ -395,7 +344,9 @@ class Odometry:
         s.distance += abs(step)
 
     def _update_legs_yaw(self, rate: float, travel: float, dt: float, *, on_spot: bool) -> None:
-        """The legs' yaw rate measures e_z . R (gyro - b), the turn about the vertical; (1 + k)
+        """Update on the legs' yaw rate, a measurement of e_z . R (gyro - b).
+
+        The legs' yaw rate measures e_z . R (gyro - b), the turn about the vertical; (1 + k)
         times it when turning on the spot (the two sides' legs moving oppositely scuff).
 
         k is only for turns on the spot: on a curve of constant radius a scale error and the
@@ -418,13 +369,17 @@ class Odometry:
         # the legs' random walk over this interval's travel; the slip's spread scaling the turn
         # read (correlated over a stride, as along the track: slip_sigma^2 (rate dt)^2 stride / travel);
         # and the gyro readings' noise
-        R = (c.legs_yaw_noise_rad_per_sqrt_m**2 * travel / dt**2
-             + c.slip_sigma**2 * rate**2 * c.stride_m / travel
-             + scale**2 * c.gyro_noise_rad_s**2 / readings)
+        R = (
+            c.legs_yaw_noise_rad_per_sqrt_m**2 * travel / dt**2
+            + c.slip_sigma**2 * rate**2 * c.stride_m / travel
+            + scale**2 * c.gyro_noise_rad_s**2 / readings
+        )
         self._update(np.array([rate - predicted]), H, slice(0, N_ERROR), np.array([[R]]), self._gate1)
 
     def _update(self, y: np.ndarray, H: np.ndarray, columns: slice, R: np.ndarray, gate: float) -> bool:
-        """Kalman update of the error state on innovation y (m,), H (m, columns), noise R (m, m);
+        """Kalman update of the error state, injected into the nominal state.
+
+        Kalman update of the error state on innovation y (m,), H (m, columns), noise R (m, m);
         inject the correction into the nominal state.
 
         Over the chi-square gate the measurement is not thrown away but taken as that much less
@@ -455,30 +410,7 @@ class Odometry:
         return inside
 
 
-def chi2_quantile(probability: float, dof: int) -> float:
-    """The chi-square quantile for 1, 2 or 3 degrees of freedom (closed forms; no scipy.stats).
-
-    Raises:
-        ValueError: For another number of degrees of freedom or a probability outside (0, 1).
-    """
-    if not 0 < probability < 1:
-        raise ValueError(f"probability must be in (0, 1), got {probability}")
-    if dof == 1:
-        return NormalDist().inv_cdf(0.5 + probability / 2) ** 2
-    if dof == 2:
-        return -2.0 * math.log1p(-probability)
-    if dof != 3:
-        raise ValueError(f"dof must be 1, 2 or 3, got {dof}")
-    lo, hi = 0.0, 100.0  # P(chi2_3 <= x) = erf(sqrt(x/2)) - sqrt(2x/pi) exp(-x/2), increasing
-    for _ in range(100):
-        mid = 0.5 * (lo + hi)
-        cdf = math.erf(math.sqrt(mid / 2)) - math.sqrt(2 * mid / math.pi) * math.exp(-mid / 2)
-        lo, hi = (mid, hi) if cdf < probability else (lo, mid)
-    return 0.5 * (lo + hi)
-
-
-def _append(pending: np.ndarray, rows: np.ndarray, last_t: float | None, name: str,
-            limit: int | None) -> np.ndarray:
+def _append(pending: np.ndarray, rows: np.ndarray, last_t: float | None, name: str, limit: int | None) -> np.ndarray:
     if rows.shape[0] == 0:
         return pending
     if not np.all(np.isfinite(rows)):
@@ -489,10 +421,6 @@ def _append(pending: np.ndarray, rows: np.ndarray, last_t: float | None, name: s
     if limit is not None and pending.shape[0] + rows.shape[0] > limit:
         raise ValueError(f"{name} rows: more than {limit} waiting to be integrated; ask for a pose first")
     return np.concatenate([pending, rows]) if pending.shape[0] else rows
-
-
-def _plain(value: Any) -> Any:
-    return value.tolist() if isinstance(value, np.ndarray) else value
 
 
 def _cross_matrix(v: np.ndarray) -> np.ndarray:

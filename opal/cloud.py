@@ -33,12 +33,13 @@ class StereoGeometry:
 
     @property
     def focal_baseline(self) -> float:
-        """f * b, pixel-metres: depth z = f b / d."""
+        """F * b, pixel-metres: depth z = f b / d."""
         return self.focal_px * self.baseline_m
 
 
-def reproject_points(u_px: np.ndarray, v_px: np.ndarray, disparity_px: np.ndarray,
-                     geometry: StereoGeometry) -> np.ndarray:
+def reproject_points(
+    u_px: np.ndarray, v_px: np.ndarray, disparity_px: np.ndarray, geometry: StereoGeometry
+) -> np.ndarray:
     """Triangulate rectified pixels: (N,) u, v, disparity -> (N, 3) float64 camera-frame metres.
 
     A disparity <= 0 has no finite depth: its point is NaN (never a huge fake depth).
@@ -53,8 +54,14 @@ def reproject_points(u_px: np.ndarray, v_px: np.ndarray, disparity_px: np.ndarra
     return np.stack([x, y, z], axis=1)
 
 
-def stereo_covariance(point_camera_m: np.ndarray, geometry: StereoGeometry, *, k_px: float,
-                      point_sigma_m: float = 0.0, pixel_sigma_px: float = 0.5) -> np.ndarray:
+def stereo_covariance(
+    point_camera_m: np.ndarray,
+    geometry: StereoGeometry,
+    *,
+    k_px: float,
+    point_sigma_m: float = 0.0,
+    pixel_sigma_px: float = 0.5,
+) -> np.ndarray:
     """Covariance (3, 3) of a measured point: the Jacobian of (u, v, d) -> (x, y, z), plus a floor.
 
     The disparity error is ``k_px`` (thesis eq. 7.3: sigma_z = k z^2 / (f b)); the image
@@ -76,6 +83,16 @@ def stereo_covariance(point_camera_m: np.ndarray, geometry: StereoGeometry, *, k
     return J @ S @ J.T + point_sigma_m**2 * np.eye(3)
 
 
+def stereo_sigma_m(distance_m, focal_baseline: float, *, k_px: float, point_sigma_m: float = 0.0):
+    """The stereo error curve: sqrt((k z^2 / (f b))^2 + point_sigma^2) (thesis eq. 7.3 plus a floor).
+
+    Args:
+        distance_m: Depth z, metres: a float or an array of any shape (the result has its shape).
+        focal_baseline: f b, pixels x metres.
+    """
+    return np.hypot(k_px * distance_m**2 / focal_baseline, point_sigma_m)
+
+
 def distance_sigma_m(distance_m: float, geometry: StereoGeometry, *, k_px: float, point_sigma_m: float = 0.0) -> float:
-    """The stereo error curve: sqrt((k z^2 / (f b))^2 + point_sigma^2) (thesis eq. 7.3 plus a floor)."""
-    return float(np.hypot(k_px * distance_m**2 / geometry.focal_baseline, point_sigma_m))
+    """The stereo error curve (:func:`stereo_sigma_m`) of a distance seen through ``geometry``."""
+    return float(stereo_sigma_m(distance_m, geometry.focal_baseline, k_px=k_px, point_sigma_m=point_sigma_m))

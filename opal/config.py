@@ -1,155 +1,19 @@
-"""Typed, validated configuration: YAML sections become frozen dataclasses.
+"""Typed, validated configuration of the per-frame detector: YAML sections become frozen dataclasses.
 
 Each package defines the dataclasses of its own sections (this module holds the per-frame
 detector's); ``opal.app.config`` composes them into the root config. Defaults live in the
-dataclasses; ``configs/default.yaml`` states the same values for people to read and copy.
-
-Validation happens twice, in one place each: the loader checks keys and types
-(:func:`build_section`), each dataclass checks its ranges in ``__post_init__`` and raises
-``ValueError("field: problem")``, which the loader turns into a :class:`ConfigError` naming
-``section.field`` and the file.
+dataclasses; ``configs/default.yaml`` states the same values for people to read and copy. The
+loader and its checks are :mod:`opal.config_loader`.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import enum
 import importlib.util
 import math
-import types
-import typing
-from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Literal, TypeVar
+from typing import Literal
 
-T = TypeVar("T")
-
-
-class ConfigError(ValueError):
-    """A configuration value or key is wrong; the message names the key and the file."""
-
-
-def require(condition: bool, message: str) -> None:
-    """Raise ``ValueError(message)`` unless ``condition`` holds (for ``__post_init__`` checks)."""
-    if not condition:
-        raise ValueError(message)
-
-
-def _type_name(tp: Any) -> str:
-    return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
-
-
-def _convert(value: Any, tp: Any, key: str) -> Any:
-    """Convert a YAML value to the annotated type ``tp`` or raise ConfigError naming ``key``."""
-    origin = typing.get_origin(tp)
-    if origin in (typing.Union, types.UnionType):
-        options = typing.get_args(tp)
-        if value is None and type(None) in options:
-            return None
-        errors = []
-        for option in options:
-            if option is type(None):
-                continue
-            try:
-                return _convert(value, option, key)
-            except ConfigError as exc:
-                errors.append(str(exc))
-        raise ConfigError(errors[0] if len(errors) == 1 else f"{key}: bad value {value!r}")
-    if origin is Literal:
-        choices = typing.get_args(tp)
-        if value not in choices:
-            raise ConfigError(f"{key}: must be one of {list(choices)}, got {value!r}")
-        return value
-    if origin is tuple:
-        args = typing.get_args(tp)
-        if not isinstance(value, list | tuple):
-            raise ConfigError(f"{key}: must be a list, got {value!r}")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_convert(v, args[0], f"{key}[{i}]") for i, v in enumerate(value))
-        if len(value) != len(args):
-            raise ConfigError(f"{key}: must be a list of {len(args)} values, got {value!r}")
-        return tuple(_convert(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
-    if isinstance(tp, type) and issubclass(tp, enum.Enum):
-        try:
-            return tp(value)
-        except ValueError:
-            raise ConfigError(
-                f"{key}: must be one of {[m.value for m in tp]}, got {value!r}"
-            ) from None
-    if dataclasses.is_dataclass(tp):
-        if not isinstance(value, Mapping):
-            raise ConfigError(f"{key}: must be a mapping of keys, got {value!r}")
-        return build_section(tp, value, where=key)
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{key}: must be true or false, got {value!r}")
-        return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key}: must be an integer, got {value!r}")
-        return value
-    if tp is float:
-        if isinstance(value, str):  # YAML 1.1 reads 1e-4 (no dot) as a string
-            try:
-                value = float(value)
-            except ValueError:
-                raise ConfigError(f"{key}: must be a number, got {value!r}") from None
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{key}: must be a number, got {value!r}")
-        if not math.isfinite(value):
-            raise ConfigError(f"{key}: must be finite, got {value!r}")
-        return float(value)
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{key}: must be a string, got {value!r}")
-        return value
-    raise ConfigError(f"{key}: unsupported type {_type_name(tp)}")  # a bug in a section class
-
-
-def build_section(cls: type[T], data: Mapping[str, Any], *, where: str) -> T:
-    """Build the dataclass ``cls`` from a YAML mapping, rejecting unknown keys and bad values.
-
-    Args:
-        cls: A frozen dataclass whose fields all have defaults.
-        data: The mapping read from YAML for this section (missing keys keep their defaults).
-        where: The section's dotted name, used in error messages (``"stereo"``).
-
-    Returns:
-        The validated instance.
-
-    Raises:
-        ConfigError: On an unknown key, a value of the wrong type, or one out of range.
-    """
-    hints = typing.get_type_hints(cls)
-    fields = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    unknown = sorted(set(data) - fields)
-    if unknown:
-        raise ConfigError(
-            f"{where}.{unknown[0]}: unknown key (known: {', '.join(sorted(fields))})"
-        )
-    values = {name: _convert(v, hints[name], f"{where}.{name}") for name, v in data.items()}
-    try:
-        return cls(**values)
-    except ValueError as exc:
-        if isinstance(exc, ConfigError):
-            raise
-        raise ConfigError(f"{where}.{exc}") from None
-
-
-def dump_section(section: Any) -> dict[str, Any]:
-    """Return a dataclass as plain YAML-ready data (enums as values, tuples as lists)."""
-
-    def plain(value: Any) -> Any:
-        if dataclasses.is_dataclass(value):
-            return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
-        if isinstance(value, enum.Enum):
-            return value.value
-        if isinstance(value, tuple):
-            return [plain(v) for v in value]
-        return value
-
-    return plain(section)
-
+from opal.config_loader import require
 
 # --------------------------------------------------------------------------------------------
 # Sections of the per-frame detector. Thesis values as defaults (DESIGN.md table, table 6.2).
@@ -169,9 +33,7 @@ class CameraConfig:
 
     def __post_init__(self) -> None:
         require(self.image_width_px >= 64, f"image_width_px: must be >= 64, got {self.image_width_px}")
-        require(
-            self.image_height_px >= 48, f"image_height_px: must be >= 48, got {self.image_height_px}"
-        )
+        require(self.image_height_px >= 48, f"image_height_px: must be >= 48, got {self.image_height_px}")
         require(0 < self.hfov_rad < math.pi, f"hfov_rad: must be in (0, pi), got {self.hfov_rad}")
         require(0 < self.baseline_m <= 1.0, f"baseline_m: must be in (0, 1], got {self.baseline_m}")
         require(0 < self.height_m <= 2.0, f"height_m: must be in (0, 2], got {self.height_m}")
@@ -252,9 +114,8 @@ class StereoConfig:
     speckle_window_size: int = 0
     speckle_range: int = 0
     pre_filter_cap: int = 0
-    mode: SgbmMode = "SGBM_3WAY"  # thesis HH; 3WAY measured as accurate, faster, lighter (README)
-    # WLS values measured, not copied: the sample code's lambda 8000 / sigma 1.5 doubled the
-    # bad-2.0 error on Middlebury and on rendered regolith; 500 / 0.8 lowered it on both
+    mode: SgbmMode = "SGBM_3WAY"  # thesis HH; as accurate, faster, lighter (benchmarks/RESULTS.md)
+    # WLS values measured, not the sample code's (benchmarks/RESULTS.md)
     wls_lambda: float = 500.0
     wls_sigma_color: float = 0.8
     wls_min_confidence: float = 0.5
@@ -262,8 +123,8 @@ class StereoConfig:
     # None: OpenCV's own choice, (block + 1) / 2 (3 px for a 5 px block); smaller lost precision
     wls_discontinuity_radius_px: int | None = None
     # restore the rows that radius took off the top of an obstacle: low-confidence pixels right
-    # above an obstacle's points, as many as the radius, whose disparity continues the face's.
-    # On by default: recall 0.79 -> 0.87 on the 8 scenarios at equal precision, walkable_only 96% clean (README)
+    # above an obstacle's points, as many as the radius, whose disparity continues the face's
+    # (its recall and precision: benchmarks/RESULTS.md)
     restore_rock_tops: bool = True
     # left-right check: "wls" runs a right matcher for the WLS filter's confidence map (two
     # SGBMs); "sgbm" uses SGBM's own check (disp12MaxDiff 1, one matcher) and no confidence
@@ -298,11 +159,15 @@ class StereoConfig:
         require(self.threads >= 0, f"threads: must be >= 0 (0: one per core), got {self.threads}")
         require(self.wls_lambda >= 0, "wls_lambda: must be >= 0")
         require(self.wls_sigma_color > 0, "wls_sigma_color: must be > 0")
-        require(self.wls_discontinuity_radius_px is None or self.wls_discontinuity_radius_px >= 0,
-                f"wls_discontinuity_radius_px: must be >= 0, got {self.wls_discontinuity_radius_px}")
+        require(
+            self.wls_discontinuity_radius_px is None or self.wls_discontinuity_radius_px >= 0,
+            f"wls_discontinuity_radius_px: must be >= 0, got {self.wls_discontinuity_radius_px}",
+        )
         require(self.min_gradient >= 0, f"min_gradient: must be >= 0, got {self.min_gradient}")
-        require(self.obstacle_min_gradient >= self.min_gradient,
-                f"obstacle_min_gradient: must be >= min_gradient, got {self.obstacle_min_gradient}")
+        require(
+            self.obstacle_min_gradient >= self.min_gradient,
+            f"obstacle_min_gradient: must be >= min_gradient, got {self.obstacle_min_gradient}",
+        )
         require(self.texture_window_px >= 3, "texture_window_px: must be >= 3")
         require(
             0 <= self.wls_min_confidence <= 1,
@@ -345,8 +210,10 @@ class GroundConfig:
         require(self.band_px > 0 and self.ransac_residual_px > 0, "band_px: must be > 0")
         require(self.ransac_max_trials >= 10, "ransac_max_trials: must be >= 10")
         require(0 < self.min_inlier_fraction < 1, "min_inlier_fraction: must be in (0, 1)")
-        require(self.min_inlier_fraction <= self.suspect_inlier_fraction <= 1,
-                "suspect_inlier_fraction: must be in [min_inlier_fraction, 1]")
+        require(
+            self.min_inlier_fraction <= self.suspect_inlier_fraction <= 1,
+            "suspect_inlier_fraction: must be in [min_inlier_fraction, 1]",
+        )
         require(0 < self.height_tolerance < 1, "height_tolerance: must be in (0, 1)")
         require(0 < self.attitude_tolerance_rad < 0.8, "attitude_tolerance_rad: must be in (0, 0.8)")
         require(0 < self.attitude_range_rad < 0.8, "attitude_range_rad: must be in (0, 0.8)")
@@ -367,7 +234,7 @@ class ClusterConfig:
     method: Literal["grid", "dbscan"] = "grid"
     cell_lateral_m: float = 0.02
     cell_disparity_px: float = 0.5
-    min_area_m2: float = 0.0009  # of rock face above the base line: a 4 cm rock's (measured trade-off: README)
+    min_area_m2: float = 0.0009  # of rock face above the base line: a 4 cm rock's (trade-off: benchmarks/RESULTS.md)
     min_obstacle_area_m2: float = 0.0001  # of it above the obstacle line: a cap, not a stray point
     split_valley_fraction: float = 0.25  # two rocks in line: a valley this deep in a cluster's disparities splits it
     silhouette_min_share: float = 0.1  # a cluster's pieces in the image smaller than this share are dropped
@@ -375,8 +242,10 @@ class ClusterConfig:
     nms_iou: float = 0.5
 
     def __post_init__(self) -> None:
-        require(self.method != "dbscan" or importlib.util.find_spec("sklearn") is not None,
-                "method: dbscan needs scikit-learn, which is not installed: pip install '.[dbscan]'")
+        require(
+            self.method != "dbscan" or importlib.util.find_spec("sklearn") is not None,
+            "method: dbscan needs scikit-learn, which is not installed: pip install '.[dbscan]'",
+        )
         require(self.cell_lateral_m > 0, "cell_lateral_m: must be > 0")
         require(self.cell_disparity_px > 0, "cell_disparity_px: must be > 0")
         require(self.min_area_m2 > 0, "min_area_m2: must be > 0")
@@ -422,8 +291,7 @@ class ClassifyConfig:
 
     def __post_init__(self) -> None:
         require(self.obstacle_height_m > 0, "obstacle_height_m: must be > 0")
-        require(0 < self.base_height_m <= self.obstacle_height_m,
-                "base_height_m: must be in (0, obstacle_height_m]")
+        require(0 < self.base_height_m <= self.obstacle_height_m, "base_height_m: must be in (0, obstacle_height_m]")
         require(self.max_height_m > self.obstacle_height_m, "max_height_m: must exceed obstacle_height_m")
         require(self.max_float_m > 0, "max_float_m: must be > 0")
         require(self.max_range_m > 0, "max_range_m: must be > 0")
@@ -432,7 +300,6 @@ class ClassifyConfig:
         require(0 < self.histogram_min_fraction <= 1, "histogram_min_fraction: must be in (0, 1]")
         require(50 <= self.height_percentile <= 100, "height_percentile: must be in [50, 100]")
         require(0 < self.shaded_face_share <= 1, "shaded_face_share: must be in (0, 1]")
-
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -468,12 +335,28 @@ class LimitsConfig:
     max_accel_m_s2: float = 235.4  # per axis: 24 g, the widest full scale of a MEMS accelerometer
 
     def __post_init__(self) -> None:
-        for name in ("max_yaml_bytes", "max_yaml_nodes", "max_json_bytes", "max_json_elements",
-                     "max_checkpoint_bytes", "max_image_bytes", "max_image_pixels", "max_clip_frames",
-                     "max_log_rows"):
+        for name in (
+            "max_yaml_bytes",
+            "max_yaml_nodes",
+            "max_json_bytes",
+            "max_json_elements",
+            "max_checkpoint_bytes",
+            "max_image_bytes",
+            "max_image_pixels",
+            "max_clip_frames",
+            "max_log_rows",
+        ):
             require(getattr(self, name) >= 1, f"{name}: must be >= 1, got {getattr(self, name)}")
         require(4 <= self.max_nesting <= 200, f"max_nesting: must be in [4, 200], got {self.max_nesting}")
-        for name in ("max_clock_s", "max_frame_step_s", "max_log_lead_s", "max_camera_fps",
-                     "max_leg_rev_per_s", "max_leg_revolutions", "max_gyro_rad_s", "max_accel_m_s2"):
+        for name in (
+            "max_clock_s",
+            "max_frame_step_s",
+            "max_log_lead_s",
+            "max_camera_fps",
+            "max_leg_rev_per_s",
+            "max_leg_revolutions",
+            "max_gyro_rad_s",
+            "max_accel_m_s2",
+        ):
             require(getattr(self, name) > 0, f"{name}: must be > 0, got {getattr(self, name)}")
         require(self.leg_rev_jitter >= 0, f"leg_rev_jitter: must be >= 0, got {self.leg_rev_jitter}")

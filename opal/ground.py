@@ -1,4 +1,4 @@
-"""The ground: V-disparity Hough estimate, RANSAC plane, curved profile, and obstacle recovery.
+"""The ground: V-disparity Hough estimate, RANSAC plane and curved profile.
 
 Thesis 6.6 fits one line in V-disparity. That line is a flat-world, zero-roll model: the gait
 rolls the camera 1-2 degrees, which tilts the ground's disparity across each row by several
@@ -13,7 +13,6 @@ slopes a ground can have, so a rock face is never absorbed into the ground.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -21,14 +20,11 @@ import numpy as np
 
 from opal.cloud import StereoGeometry, reproject_points
 from opal.config import GroundConfig
+from opal.plane_fit import fit_plane_least_squares, fit_plane_ransac
 from opal.roi import Roi
 from opal.stereo import Disparity
 
 STRIPS = 6  # vertical strips for the per-strip V-disparity Hough
-# RANSAC stops once an all-inlier minimal sample has been drawn with this probability, given the
-# best inlier share so far (scikit-learn's default, which the fit used until it was replaced)
-RANSAC_STOP_PROBABILITY = 0.99
-RANSAC_BATCH = 16  # hypotheses drawn and scored together; the stop rule still runs in draw order
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -101,8 +97,9 @@ class GroundFit:
     reason: str = ""
 
 
-def _plane_from_disparity(alpha: float | np.ndarray, beta: float | np.ndarray, gamma: float | np.ndarray,
-                          geometry: StereoGeometry) -> tuple[np.ndarray, float | np.ndarray]:
+def _plane_from_disparity(
+    alpha: float | np.ndarray, beta: float | np.ndarray, gamma: float | np.ndarray, geometry: StereoGeometry
+) -> tuple[np.ndarray, float | np.ndarray]:
     """Normal (toward the ground) and camera height of disparity-space planes.
 
     Args:
@@ -113,8 +110,12 @@ def _plane_from_disparity(alpha: float | np.ndarray, beta: float | np.ndarray, g
         (3,) or (N, 3) unit normals, and the camera height(s) in metres (inf for no plane).
     """
     b, f = geometry.baseline_m, geometry.focal_px
-    w = np.stack(np.broadcast_arrays(np.asarray(alpha, np.float64), np.asarray(beta, np.float64),
-                                     np.asarray(gamma, np.float64) / f), axis=-1)  # = (b / h) n
+    w = np.stack(
+        np.broadcast_arrays(
+            np.asarray(alpha, np.float64), np.asarray(beta, np.float64), np.asarray(gamma, np.float64) / f
+        ),
+        axis=-1,
+    )  # = (b / h) n
     norm = np.linalg.norm(w, axis=-1)
     good = np.isfinite(norm) & (norm > 0)
     safe = np.where(good, norm, 1.0)
@@ -145,9 +146,15 @@ def expected_plane(prior: AttitudePrior, geometry: StereoGeometry) -> tuple[floa
     return b * n[0] / h, b * n[1] / h, b * n[2] * f / h, h
 
 
-def _implausible(alpha: float | np.ndarray, beta: float | np.ndarray, gamma: float | np.ndarray,
-                 geometry: StereoGeometry, prior: AttitudePrior, nominal_height_m: float, config: GroundConfig
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def _implausible(
+    alpha: float | np.ndarray,
+    beta: float | np.ndarray,
+    gamma: float | np.ndarray,
+    geometry: StereoGeometry,
+    prior: AttitudePrior,
+    nominal_height_m: float,
+    config: GroundConfig,
+) -> tuple[np.ndarray, np.ndarray]:
     """Whether planes are no ground the rover can stand on: (wrong height, wrong attitude), each () or (N,) bool.
 
     The camera must be within ``height_tolerance`` of its nominal height above the plane, and
@@ -161,8 +168,15 @@ def _implausible(alpha: float | np.ndarray, beta: float | np.ndarray, gamma: flo
     return wrong_height, wrong_attitude
 
 
-def _plausible(alpha: float, beta: float, gamma: float, geometry: StereoGeometry, prior: AttitudePrior,
-               nominal_height_m: float, config: GroundConfig) -> str:
+def _plausible(
+    alpha: float,
+    beta: float,
+    gamma: float,
+    geometry: StereoGeometry,
+    prior: AttitudePrior,
+    nominal_height_m: float,
+    config: GroundConfig,
+) -> str:
     """'' when the plane is a ground the rover can stand on, else why not."""
     wrong_height, wrong_attitude = _implausible(alpha, beta, gamma, geometry, prior, nominal_height_m, config)
     normal, height = _plane_from_disparity(alpha, beta, gamma, geometry)
@@ -171,14 +185,17 @@ def _plausible(alpha: float, beta: float, gamma: float, geometry: StereoGeometry
     if wrong_attitude:
         pitch, roll = _attitude_of(normal, geometry)
         tolerance = config.attitude_tolerance_rad if prior.measured else config.attitude_range_rad
-        return (f"fitted ground pitch {np.degrees(pitch):.1f} deg, roll {np.degrees(roll):.1f} deg; "
-                f"expected {np.degrees(prior.pitch_rad):.1f}, {np.degrees(prior.roll_rad):.1f} "
-                f"within {np.degrees(tolerance):.0f} deg")
+        return (
+            f"fitted ground pitch {np.degrees(pitch):.1f} deg, roll {np.degrees(roll):.1f} deg; "
+            f"expected {np.degrees(prior.pitch_rad):.1f}, {np.degrees(prior.roll_rad):.1f} "
+            f"within {np.degrees(tolerance):.0f} deg"
+        )
     return ""
 
 
-def _hough_line(u: np.ndarray, v: np.ndarray, d: np.ndarray, rows: tuple[int, int], max_d: int,
-                config: GroundConfig) -> list[tuple[float, float]]:
+def _hough_line(
+    u: np.ndarray, v: np.ndarray, d: np.ndarray, rows: tuple[int, int], max_d: int, config: GroundConfig
+) -> list[tuple[float, float]]:
     """Candidate ground lines d = slope * v + offset of one strip's V-disparity, by votes."""
     top, bottom = rows
     n_rows = bottom - top
@@ -206,9 +223,17 @@ def _hough_line(u: np.ndarray, v: np.ndarray, d: np.ndarray, rows: tuple[int, in
     return candidates
 
 
-def _initial_plane(u: np.ndarray, v: np.ndarray, d: np.ndarray, roi: Roi, geometry: StereoGeometry,
-                   prior: AttitudePrior, nominal_height_m: float, max_d: int, config: GroundConfig
-                   ) -> tuple[float, float, float] | None:
+def _initial_plane(
+    u: np.ndarray,
+    v: np.ndarray,
+    d: np.ndarray,
+    roi: Roi,
+    geometry: StereoGeometry,
+    prior: AttitudePrior,
+    nominal_height_m: float,
+    max_d: int,
+    config: GroundConfig,
+) -> tuple[float, float, float] | None:
     """Per-strip Hough lines -> one plane (roll from the lines' offsets across the strips)."""
     edges = np.linspace(roi.left, roi.right, STRIPS + 1)
     centres, slopes, offsets = [], [], []
@@ -216,8 +241,7 @@ def _initial_plane(u: np.ndarray, v: np.ndarray, d: np.ndarray, roi: Roi, geomet
     for left, right in zip(edges[:-1], edges[1:]):
         inside = (u >= left) & (u < right)
         centre = 0.5 * (left + right)
-        for slope, offset in _hough_line(u[inside], v[inside], d[inside], (roi.horizon_row, roi.bottom),
-                                         max_d, config):
+        for slope, offset in _hough_line(u[inside], v[inside], d[inside], (roi.horizon_row, roi.bottom), max_d, config):
             # as a plane through this strip's centre with the prior's roll
             beta = slope
             gamma = offset + slope * geometry.cy_px - a0 * (centre - geometry.cx_px)
@@ -234,119 +258,16 @@ def _initial_plane(u: np.ndarray, v: np.ndarray, d: np.ndarray, roi: Roi, geomet
     return float(alpha), float(np.median(slopes)), float(gamma)
 
 
-def fit_plane_least_squares(X: np.ndarray, d: np.ndarray) -> tuple[float, float, float]:
-    """The least-squares plane d = alpha x + beta y + gamma through points.
-
-    Args:
-        X: (N, 2) float x, y of the points (here pixels from the principal point), N >= 3.
-        d: (N,) float their values (here disparities, px).
-
-    Returns:
-        (alpha, beta, gamma).
-    """
-    if X.ndim != 2 or X.shape[1] != 2 or d.shape != (X.shape[0],):
-        raise ValueError(f"X must be (N, 2) and d (N,), got {X.shape} and {d.shape}")
-    design = np.column_stack([X, np.ones(len(X))])
-    alpha, beta, gamma = np.linalg.lstsq(design, d, rcond=None)[0]
-    return float(alpha), float(beta), float(gamma)
-
-
-def _sample_planes(points: np.ndarray, rng: np.random.Generator, count: int
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(count,) alpha, beta, gamma of planes through three distinct random (N, 3) points (x, y, d) each.
-
-    NaN for three points whose (x, y) lie on one line (no plane d(x, y) passes through them).
-    """
-    n = len(points)
-    i = rng.integers(0, n, count)
-    j = rng.integers(0, n - 1, count)
-    j += j >= i
-    k = rng.integers(0, n - 2, count)  # skip over i and j, the lower first: three distinct indices
-    k += k >= np.minimum(i, j)
-    k += k >= np.maximum(i, j)
-    normal = np.cross(points[j] - points[i], points[k] - points[i])
-    spans = np.abs(normal[:, 2]) > 1e-9  # the three (x, y) not on one line: a plane d(x, y) exists
-    nz = np.where(spans, normal[:, 2], np.nan)
-    alpha, beta = -normal[:, 0] / nz, -normal[:, 1] / nz
-    gamma = points[i, 2] - alpha * points[i, 0] - beta * points[i, 1]
-    return alpha, beta, gamma
-
-
-def _r_squared(X: np.ndarray, d: np.ndarray, alpha: float, beta: float, gamma: float) -> float:
-    """Coefficient of determination of a plane on points (0 when the values do not vary)."""
-    total = float(np.sum((d - d.mean()) ** 2))
-    residual = float(np.sum((d - (alpha * X[:, 0] + beta * X[:, 1] + gamma)) ** 2))
-    return 1.0 - residual / total if total > 0 else 0.0
-
-
-def _trials_needed(inliers: int, points: int) -> float:
-    """Trials after which an all-inlier sample of 3 has been drawn with RANSAC_STOP_PROBABILITY."""
-    eps = np.spacing(1.0)
-    miss = max(eps, 1.0 - (inliers / points) ** 3)
-    if miss == 1.0:
-        return np.inf
-    return float(np.ceil(np.log(max(eps, 1.0 - RANSAC_STOP_PROBABILITY)) / np.log(miss)))
-
-
-PlaneCheck = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]  # (K,) alpha, beta, gamma -> (K,) bool
-
-
-def fit_plane_ransac(X: np.ndarray, d: np.ndarray, plausible: PlaneCheck, *, residual_px: float, max_trials: int,
-                     seed: int = 0) -> tuple[float, float, float] | None:
-    """RANSAC of a plane d = alpha x + beta y + gamma, each hypothesis checked for plausibility.
-
-    Each trial draws three distinct points; their plane is dropped (the trial spent) when
-    collinear or when ``plausible`` rejects it. The plausible hypothesis with the most points
-    within ``residual_px`` wins, a tie going to the better R^2 on its inliers; the trials stop
-    at ``max_trials``, or earlier once an all-inlier sample has been drawn with probability
-    RANSAC_STOP_PROBABILITY at the best inlier share; the winner is refitted by least squares
-    on its inliers. (scikit-learn's RANSACRegressor with an is_model_valid hook, as used before.)
-
-    Args:
-        X: (N, 2) float x, y of the points, N >= 3.
-        d: (N,) float their values.
-        plausible: (K,) alpha, beta, gamma -> (K,) bool, True for a plane that may be the answer.
-        residual_px: Largest |d - plane| of an inlier.
-        max_trials: Most hypotheses drawn.
-        seed: Of the random samples: the same inputs give the same plane.
-
-    Returns:
-        (alpha, beta, gamma), or None when no hypothesis was plausible.
-    """
-    if X.ndim != 2 or X.shape[1] != 2 or d.shape != (X.shape[0],) or d.size < 3:
-        raise ValueError(f"X must be (N, 2) and d (N,) with N >= 3, got {X.shape} and {d.shape}")
-    rng = np.random.default_rng(seed)
-    points = np.column_stack([X, d])
-    best_count, best_score, best_inliers = 1, -np.inf, None
-    trials, limit = 0, max_trials
-    while trials < limit:
-        alpha, beta, gamma = _sample_planes(points, rng, RANSAC_BATCH)
-        keep = np.flatnonzero(np.isfinite(alpha) & np.isfinite(beta) & np.isfinite(gamma))
-        keep = keep[plausible(alpha[keep], beta[keep], gamma[keep])]
-        inliers = np.abs(d[:, None] - (X @ np.stack([alpha[keep], beta[keep]]) + gamma[keep])) <= residual_px
-        counts = np.zeros(RANSAC_BATCH, dtype=np.int64)
-        counts[keep] = inliers.sum(axis=0)
-        column = np.full(RANSAC_BATCH, -1)
-        column[keep] = np.arange(keep.size)
-        for h in range(RANSAC_BATCH):  # in draw order, so the stop rule sees what a serial loop would
-            if trials >= limit:
-                break
-            trials += 1
-            if column[h] < 0 or counts[h] < best_count:
-                continue
-            mask = inliers[:, column[h]]
-            score = _r_squared(X[mask], d[mask], alpha[h], beta[h], gamma[h])
-            if counts[h] == best_count and score < best_score:
-                continue
-            best_count, best_score, best_inliers = int(counts[h]), score, mask
-            limit = min(limit, _trials_needed(best_count, d.size))
-    if best_inliers is None:
-        return None
-    return fit_plane_least_squares(X[best_inliers], d[best_inliers])
-
-
-def fit_ground(disparity: Disparity, roi: Roi, geometry: StereoGeometry, *, prior: AttitudePrior,
-               nominal_height_m: float, min_confidence: float, config: GroundConfig) -> GroundFit:
+def fit_ground(
+    disparity: Disparity,
+    roi: Roi,
+    geometry: StereoGeometry,
+    *,
+    prior: AttitudePrior,
+    nominal_height_m: float,
+    min_confidence: float,
+    config: GroundConfig,
+) -> GroundFit:
     """Fit the ground of one frame.
 
     Args:
@@ -361,8 +282,8 @@ def fit_ground(disparity: Disparity, roi: Roi, geometry: StereoGeometry, *, prio
         The model, or no model with the reason (the caller reports status 10).
     """
     stride = config.sample_stride_px
-    sub = disparity.disparity_px[roi.horizon_row:roi.bottom:stride, roi.left:roi.right:stride]
-    conf = disparity.confidence[roi.horizon_row:roi.bottom:stride, roi.left:roi.right:stride]
+    sub = disparity.disparity_px[roi.horizon_row : roi.bottom : stride, roi.left : roi.right : stride]
+    conf = disparity.confidence[roi.horizon_row : roi.bottom : stride, roi.left : roi.right : stride]
     rows, cols = np.nonzero(np.isfinite(sub) & (sub > 0) & (conf >= min_confidence))
     if rows.size < 200:
         return GroundFit(model=None, reason=f"only {rows.size} usable disparities below the horizon")
@@ -384,8 +305,9 @@ def fit_ground(disparity: Disparity, roi: Roi, geometry: StereoGeometry, *, prio
         wrong_height, wrong_attitude = _implausible(alpha, beta, gamma, geometry, prior, nominal_height_m, config)
         return ~(wrong_height | wrong_attitude)
 
-    plane = fit_plane_ransac(X[near], d[near], plausible, residual_px=config.ransac_residual_px,
-                             max_trials=config.ransac_max_trials, seed=0)
+    plane = fit_plane_ransac(
+        X[near], d[near], plausible, residual_px=config.ransac_residual_px, max_trials=config.ransac_max_trials, seed=0
+    )
     if plane is None:  # every hypothesis implausible: say what the data's best plane was
         reason = _plausible(*fit_plane_least_squares(X[near], d[near]), geometry, prior, nominal_height_m, config)
         return GroundFit(model=None, reason=f"no plausible ground plane: {reason or 'no consensus'}")
@@ -400,19 +322,40 @@ def fit_ground(disparity: Disparity, roi: Roi, geometry: StereoGeometry, *, prio
         return GroundFit(model=None, reason=f"only {100 * fraction:.0f}% of the disparities fit a ground plane")
     normal, height = _plane_from_disparity(alpha, beta, gamma, geometry)
     pitch, roll = _attitude_of(normal, geometry)
-    base = GroundModel(alpha=alpha, beta=beta, gamma=gamma, normal_camera=normal, height_m=height,
-                       pitch_rad=pitch, roll_rad=roll, inlier_fraction=fraction,
-                       profile_forward_m=np.zeros(1), profile_height_m=np.zeros(1), geometry=geometry)
-    forward, heights = _fit_profile(u, v, d, plane_d, base, roi, config)
-    return GroundFit(model=GroundModel(
-        alpha=alpha, beta=beta, gamma=gamma, normal_camera=normal, height_m=height, pitch_rad=pitch,
-        roll_rad=roll, inlier_fraction=fraction, profile_forward_m=forward, profile_height_m=heights,
+    base = GroundModel(
+        alpha=alpha,
+        beta=beta,
+        gamma=gamma,
+        normal_camera=normal,
+        height_m=height,
+        pitch_rad=pitch,
+        roll_rad=roll,
+        inlier_fraction=fraction,
+        profile_forward_m=np.zeros(1),
+        profile_height_m=np.zeros(1),
         geometry=geometry,
-    ))
+    )
+    forward, heights = _fit_profile(u, v, d, plane_d, base, roi, config)
+    return GroundFit(
+        model=GroundModel(
+            alpha=alpha,
+            beta=beta,
+            gamma=gamma,
+            normal_camera=normal,
+            height_m=height,
+            pitch_rad=pitch,
+            roll_rad=roll,
+            inlier_fraction=fraction,
+            profile_forward_m=forward,
+            profile_height_m=heights,
+            geometry=geometry,
+        )
+    )
 
 
-def _fit_profile(u: np.ndarray, v: np.ndarray, d: np.ndarray, plane_d: np.ndarray, plane: GroundModel,
-                 roi: Roi, config: GroundConfig) -> tuple[np.ndarray, np.ndarray]:
+def _fit_profile(
+    u: np.ndarray, v: np.ndarray, d: np.ndarray, plane_d: np.ndarray, plane: GroundModel, roi: Roi, config: GroundConfig
+) -> tuple[np.ndarray, np.ndarray]:
     """The ground's height above the plane against forward distance, slope-limited.
 
     Per band of image rows, the median residual of the points that agree with the ground
@@ -435,8 +378,9 @@ def _fit_profile(u: np.ndarray, v: np.ndarray, d: np.ndarray, plane_d: np.ndarra
         # disparities themselves would carry the plane's own slope (b / h = 0.4 px a row, 3 px
         # over a band of 8) wherever the band's matched pixels are not spread evenly over its rows
         v_centre = top + config.profile_bin_px / 2.0
-        d_ground = (float(plane.plane_disparity(np.array(geometry.cx_px), np.array(v_centre)))
-                    + float(np.median(residual[agree])))
+        d_ground = float(plane.plane_disparity(np.array(geometry.cx_px), np.array(v_centre))) + float(
+            np.median(residual[agree])
+        )
         if d_ground <= 0.5:
             continue
         point = reproject_points(np.array([geometry.cx_px]), np.array([v_centre]), np.array([d_ground]), geometry)[0]
@@ -456,98 +400,3 @@ def _fit_profile(u: np.ndarray, v: np.ndarray, d: np.ndarray, plane_d: np.ndarra
         limited[k] = np.clip(limited[k], limited[k - 1] - step, limited[k - 1] + step)
     limited = np.clip(limited, -config.profile_max_offset_m, config.profile_max_offset_m)
     return forward_m, limited
-
-
-def local_ground_offset(forward_m: np.ndarray, lateral_m: np.ndarray, heights_m: np.ndarray, *,
-                        ground_band_m: float, config: GroundConfig) -> np.ndarray:
-    """The local ground's height around each point, from a morphological opening of the top view.
-
-    Mean height per top-view cell, then a grey opening (erosion, then dilation) with a window
-    wider than any rock: it removes what stands up narrower than the window (rocks) and keeps
-    the ground's broad undulations, so a point's height is judged against the ground around
-    it, not against a plane (the progressive morphological filter of LiDAR ground filtering).
-    Only windows with enough cells seen count: at the edge of the view a window can hold
-    nothing but a rock, whose top would become the ground.
-
-    The opening is a lower envelope: on noisy ground it runs under the ground's middle (the
-    maximum of minima of noisy cells), which lifts every height above it. So the cells within
-    ``ground_band_m`` of the envelope are taken as the ground, and the local ground is their
-    mean over the window (a normalised box filter): the envelope picks the ground, the mean
-    measures it.
-
-    Args:
-        forward_m, lateral_m: (N,) top-view coordinates of the points (rover x, y), metres.
-        heights_m: (N,) their heights above the plane and profile.
-        ground_band_m: A cell no higher than this above the envelope is ground (the detector's
-            base line: what is lower is no obstacle).
-
-    Returns:
-        (N,) the local ground under each point, within +-``local_max_offset_m``.
-    """
-    from scipy import ndimage
-
-    if heights_m.size == 0:
-        return np.zeros(0)
-    cell = config.local_cell_m
-    ix = np.floor((forward_m - forward_m.min()) / cell).astype(np.int64)
-    iy = np.floor((lateral_m - lateral_m.min()) / cell).astype(np.int64)
-    shape = (int(ix.max()) + 1, int(iy.max()) + 1)
-    flat = ix * shape[1] + iy
-    count = np.bincount(flat, minlength=shape[0] * shape[1])
-    total = np.bincount(flat, weights=heights_m, minlength=shape[0] * shape[1])
-    seen_cell = (count > 0).reshape(shape)
-    mean = np.where(seen_cell, total.reshape(shape) / np.maximum(count, 1).reshape(shape), np.inf)
-    size = max(int(round(config.local_window_m / cell)) | 1, 3)
-    eroded = ndimage.grey_erosion(mean, size=(size, size), mode="nearest")
-    # a window that saw little (at the edge of the view, in a rock's shadow) may hold nothing but
-    # the rock: its minimum is no ground, and the dilation must fill it from its neighbours
-    support = ndimage.uniform_filter(seen_cell.astype(np.float64), size=size, mode="constant")
-    eroded[~np.isfinite(eroded) | (support < config.local_min_support)] = -np.inf
-    envelope = ndimage.grey_dilation(eroded, size=(size, size), mode="nearest")
-    envelope[~np.isfinite(envelope)] = 0.0
-    ground = seen_cell & (mean - envelope <= ground_band_m)
-    share = ndimage.uniform_filter(ground.astype(np.float64), size=size, mode="constant")
-    ground_sum = ndimage.uniform_filter(np.where(ground, mean, 0.0), size=size, mode="constant")
-    has_ground = share > 0.5 / size**2  # at least one ground cell in the window (not filter round-off)
-    level = np.where(has_ground, ground_sum / np.where(has_ground, share, 1.0), envelope)
-    return np.clip(level[ix, iy], -config.local_max_offset_m, config.local_max_offset_m)
-
-
-def recover_obstacles(disparity_px: np.ndarray, candidates: np.ndarray, geometry: StereoGeometry, *,
-                      min_area_m2: float, config: GroundConfig) -> np.ndarray:
-    """Keep the candidate pixels that belong to an obstacle's column in V-disparity.
-
-    An obstacle stands upright, so in V-disparity it is a vertical run at its disparity; a
-    rock's own depth spreads that run over a band which widens as the rock comes closer
-    (thesis 8.2: a fixed band cut near rocks in half). The band of a peak at disparity d is
-    the spread of a rock ``max_rock_depth_m`` deep: d^2 L / (f b + L d).
-
-    Args:
-        disparity_px: (H, W) float32 disparity, NaN invalid.
-        candidates: (H, W) bool, pixels standing above the ground.
-        min_area_m2: Smallest obstacle face; at disparity d it covers area * (d / b)^2 pixels.
-
-    Returns:
-        (H, W) bool: the candidates inside some obstacle's band.
-    """
-    if disparity_px.shape != candidates.shape:
-        raise ValueError(f"disparity_px {disparity_px.shape} and candidates {candidates.shape} differ")
-    d = disparity_px[candidates]
-    if d.size == 0:
-        return np.zeros_like(candidates)
-    max_d = int(np.ceil(d.max())) + 2
-    counts = np.bincount(np.clip(d.astype(np.int64), 0, max_d), minlength=max_d + 1).astype(np.float64)
-    centres = np.arange(counts.size) + 0.5
-    fb, depth = geometry.focal_baseline, config.max_rock_depth_m
-    bands = np.maximum(config.min_band_px, centres**2 * depth / (fb + depth * centres))
-    # a peak's support: the candidates within its band (an obstacle spread over many bins)
-    cumulative = np.concatenate([[0.0], np.cumsum(counts)])
-    lo = np.clip(np.floor(centres - bands).astype(np.int64), 0, counts.size)
-    hi = np.clip(np.ceil(centres + bands).astype(np.int64), 0, counts.size)
-    support = cumulative[hi] - cumulative[lo]
-    needed = min_area_m2 * (centres / geometry.baseline_m) ** 2
-    keep_bin = np.zeros(counts.size, dtype=bool)
-    for k in np.flatnonzero((support >= needed) & (counts > 0)):
-        keep_bin[lo[k]:hi[k]] = True
-    bins = np.clip(np.nan_to_num(disparity_px, nan=0.0).astype(np.int64), 0, counts.size - 1)
-    return candidates & keep_bin[bins]

@@ -32,6 +32,8 @@ from tracking.quality import TrackStats
 
 
 class TrackState(enum.Enum):
+    """A track's lifecycle: tentative until confirmed, lost when missed where it should be seen."""
+
     TENTATIVE = "tentative"
     CONFIRMED = "confirmed"
     LOST = "lost"
@@ -72,12 +74,16 @@ class Track:
 
     @property
     def position_m(self) -> np.ndarray:
+        """(3,) world position, metres (a copy)."""
         return self.kf.x[:, 0].copy()
 
     @property
     def covariance_m2(self) -> np.ndarray:
-        """The position covariance now (the pending random walk included; the pose's doubt grown
-        since the last measurement is added where it is judged: :func:`tracking.models.doubt_grown`)."""
+        """The position covariance now, the pending random walk included.
+
+        The position covariance now (the pending random walk included; the pose's doubt grown
+        since the last measurement is added where it is judged: :func:`tracking.models.doubt_grown`).
+        """
         return self.kf.P + random_walk_noise(self.pending_s, self.process_noise)
 
     @property
@@ -88,8 +94,11 @@ class Track:
 
 @dataclass(frozen=True, slots=True)
 class StepResult:
-    """A frame's outcome: the track id each measurement went to (None: rejected or new-tentative
-    ids included), why rejected measurements were, and the tracks deleted this frame."""
+    """A frame's outcome for the tracks.
+
+    A frame's outcome: the track id each measurement went to (None: rejected or new-tentative
+    ids included), why rejected measurements were, and the tracks deleted this frame.
+    """
 
     track_ids: tuple[int | None, ...]
     rejected: tuple[tuple[int, str], ...]
@@ -109,13 +118,14 @@ class Tracker:
         self.config = config
         self.sensor = sensor
         self.tracks: list[Track] = []
-        self._next_id = 1
-        self._t_s: float | None = None
+        self.next_id = 1  # the id the next new track gets
+        self.last_t_s: float | None = None  # the last frame's time (None before the first)
         self._gate = chi2_bound(config.gate_probability)
         self._merge_gate = chi2_bound(config.merge_probability)
 
-    def step(self, frame: int, t_s: float, pose: Pose, measurements: list[Measurement], *,
-             frame_usable: bool = True) -> StepResult:
+    def step(
+        self, frame: int, t_s: float, pose: Pose, measurements: list[Measurement], *, frame_usable: bool = True
+    ) -> StepResult:
         """Predict every track to ``t_s``, associate, update, and run the lifecycle.
 
         Args:
@@ -123,8 +133,8 @@ class Tracker:
             frame_usable: False when the detector could not judge the frame (bad frame, no
                 ground): tracks coast, and nobody's miss counts.
         """
-        dt = 0.0 if self._t_s is None else t_s - self._t_s
-        self._t_s = t_s
+        dt = 0.0 if self.last_t_s is None else t_s - self.last_t_s
+        self.last_t_s = t_s
         # prediction is deferred: a static rock's predict only adds Q, so a track is predicted
         # (filterpy, over the whole elapsed time) when it is updated; gating adds the pending Q
         for track in self.tracks:
@@ -159,8 +169,11 @@ class Tracker:
                 continue
             x = np.array([self.tracks[i].kf.x[:, 0] for i in rows])
             pending = np.array([self.tracks[i].pending_s for i in rows])
-            P = np.array([self.tracks[i].kf.P for i in rows]) + grown[rows] + (
-                self.config.process_noise_m_per_sqrt_s**2 * pending)[:, None, None] * np.eye(3)
+            P = (
+                np.array([self.tracks[i].kf.P for i in rows])
+                + grown[rows]
+                + (self.config.process_noise_m_per_sqrt_s**2 * pending)[:, None, None] * np.eye(3)
+            )
             costs = mahalanobis_sq(x, P, z[free], R[free])
             result = assign(costs, self._gate)
             for r, c in result.pairs:
@@ -188,8 +201,9 @@ class Tracker:
         """Drop these tracks (the map bounds its memory)."""
         self.tracks = [t for t in self.tracks if t.id not in ids]
 
-    def _update(self, track: Track, m: Measurement, z: np.ndarray, R: np.ndarray, t_s: float,
-                grown: np.ndarray, pose: Pose) -> None:
+    def _update(
+        self, track: Track, m: Measurement, z: np.ndarray, R: np.ndarray, t_s: float, grown: np.ndarray, pose: Pose
+    ) -> None:
         track.kf.predict(Q=random_walk_noise(track.pending_s, self.config.process_noise_m_per_sqrt_s) + grown)
         track.pending_s = 0.0
         track.doubt = PoseDoubt.of(pose)
@@ -205,13 +219,21 @@ class Tracker:
         if track.state is TrackState.LOST:
             track.state = TrackState.CONFIRMED
 
-    def _new_track(self, frame: int, m: Measurement, z: np.ndarray, R: np.ndarray, t_s: float,
-                   pose: Pose) -> Track:
-        track = Track(id=self._next_id, kf=landmark_filter(z, R), state=TrackState.TENTATIVE,
-                      stats=TrackStats(born_t_s=t_s, last_hit_t_s=t_s), born_frame=frame, window=[True],
-                      height_m=m.height_m, width_m=m.width_m, box_px=m.box_px,
-                      process_noise=self.config.process_noise_m_per_sqrt_s, doubt=PoseDoubt.of(pose))
-        self._next_id += 1
+    def _new_track(self, frame: int, m: Measurement, z: np.ndarray, R: np.ndarray, t_s: float, pose: Pose) -> Track:
+        track = Track(
+            id=self.next_id,
+            kf=landmark_filter(z, R),
+            state=TrackState.TENTATIVE,
+            stats=TrackStats(born_t_s=t_s, last_hit_t_s=t_s),
+            born_frame=frame,
+            window=[True],
+            height_m=m.height_m,
+            width_m=m.width_m,
+            box_px=m.box_px,
+            process_noise=self.config.process_noise_m_per_sqrt_s,
+            doubt=PoseDoubt.of(pose),
+        )
+        self.next_id += 1
         if self.config.confirm_hits <= 1:
             track.state = TrackState.CONFIRMED
         self.tracks.append(track)
@@ -254,8 +276,11 @@ class Tracker:
         widths = np.array([t.width_m for t in self.tracks])
         reach = np.minimum(c.max_range_m, c.miss_range_per_height * heights)
         bearing = np.arctan2(lateral, forward)
-        in_view = ((forward >= c.min_range_m) & (forward <= reach)
-                   & (np.abs(bearing) <= self.sensor.hfov_rad / 2 - c.fov_margin_rad))
+        in_view = (
+            (forward >= c.min_range_m)
+            & (forward <= reach)
+            & (np.abs(bearing) <= self.sensor.hfov_rad / 2 - c.fov_margin_rad)
+        )
         # hidden: a nearer believed rock covers its bearing and stands as high in the view
         distance = np.hypot(forward, lateral)
         half_angle = np.arctan2(widths / 2, np.maximum(distance, 1e-3))
@@ -264,14 +289,21 @@ class Tracker:
         candidates = np.flatnonzero(in_view)
         if candidates.size:
             # [candidate, other]: the other is a nearer believed rock covering its bearing, as high
-            nearer = believed[None, :] & (distance[None, :] < distance[candidates, None] - 1e-3) & (forward[None, :] > 0)
-            covers = np.abs(bearing[None, :] - bearing[candidates, None]) < half_angle[None, :] + half_angle[candidates, None]
+            nearer = (
+                believed[None, :] & (distance[None, :] < distance[candidates, None] - 1e-3) & (forward[None, :] > 0)
+            )
+            covers = (
+                np.abs(bearing[None, :] - bearing[candidates, None])
+                < half_angle[None, :] + half_angle[candidates, None]
+            )
             as_high = top[None, :] >= top[candidates, None]
             in_view[candidates[np.any(nearer & covers & as_high, axis=1)]] = False
         return in_view
 
     def _merge_duplicates(self, touched: set[int], pose: Pose) -> list[int]:
-        """Merge tracks on one rock: their footprints (``rock_footprint``) overlap (two rocks
+        """Merge tracks on one rock.
+
+        Merge tracks on one rock: their footprints (``rock_footprint``) overlap (two rocks
         cannot), or they are statistically one and closer than half a rock's width.
 
         Only a track updated or born this frame can have converged onto another, so only those

@@ -26,135 +26,19 @@ tape.csv::
 
 from __future__ import annotations
 
-import csv
-import math
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
-import yaml
 
 from mapping.config import ZonesConfig
 from mapping.zones import Zone, in_corridor, zone_of_distance
 from opal.app.config import Config, LabelConfig
+from opal.app.label_inputs import Box, Seed, read_seeds, read_tape
 from opal.calibration import StereoCalibration, mount_transform
 from opal.clip import Clip, Truth, TruthClosest, TruthFrame, TruthFrameRock, TruthRock, open_clip
 from opal.status import FrameError, InputError
-
-Box = tuple[int, int, int, int]  # x0, y0, x1, y1 (x1, y1 exclusive), left image pixels
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class Seed:
-    """A rock to label: its keyframe boxes (sorted by frame) and what a person measured."""
-
-    id: int
-    description: str
-    keyframes: tuple[tuple[int, Box], ...]
-    height_m: float | None
-
-
-# -- inputs ---------------------------------------------------------------------------------
-
-
-def read_seeds(path: Path, frames: list[int], size: tuple[int, int]) -> list[Seed]:
-    """Read and check seeds.yaml against the clip's frame numbers and image size (w, h).
-
-    Raises:
-        InputError: Naming the file and the entry: unknown frame, a box outside the image or
-            empty, a repeated id or keyframe, a missing field.
-    """
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise InputError(path, f"cannot read ({exc.strerror})") from None
-    except yaml.YAMLError:
-        raise InputError(path, "not valid YAML") from None
-    if not isinstance(data, dict) or not isinstance(data.get("rocks"), list) or not data["rocks"]:
-        raise InputError(path, "must be a mapping with a non-empty list 'rocks'")
-    known, w, h = set(frames), size[0], size[1]
-    seeds, ids = [], set()
-    for i, item in enumerate(data["rocks"]):
-        where = f"rocks[{i}]"
-        if not isinstance(item, dict):
-            raise InputError(path, f"{where}: must be a mapping with id and keyframes")
-        rock_id = item.get("id")
-        if not isinstance(rock_id, int) or isinstance(rock_id, bool) or rock_id < 1:
-            raise InputError(path, f"{where}.id: must be an integer >= 1, got {rock_id!r}")
-        if rock_id in ids:
-            raise InputError(path, f"{where}.id: rock {rock_id} is given twice")
-        ids.add(rock_id)
-        height = item.get("height_m")
-        if height is not None and (not isinstance(height, (int, float)) or isinstance(height, bool)
-                                   or not 0 < height < 5):
-            raise InputError(path, f"{where}.height_m: must be a number of metres, got {height!r}")
-        keyframes = item.get("keyframes")
-        if not isinstance(keyframes, list) or not keyframes:
-            raise InputError(path, f"{where}.keyframes: must be a non-empty list of {{frame, box_px}}")
-        boxes: dict[int, Box] = {}
-        for k, key in enumerate(keyframes):
-            kwhere = f"{where}.keyframes[{k}]"
-            frame = key.get("frame") if isinstance(key, dict) else None
-            if not isinstance(frame, int) or isinstance(frame, bool) or frame not in known:
-                raise InputError(path, f"{kwhere}.frame: {frame!r} is no frame of the clip")
-            if frame in boxes:
-                raise InputError(path, f"{kwhere}.frame: rock {rock_id} has two keyframes at frame {frame}")
-            box = key.get("box_px")
-            if (not isinstance(box, list) or len(box) != 4
-                    or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in box)):
-                raise InputError(path, f"{kwhere}.box_px: must be [x0, y0, x1, y1], got {box!r}")
-            x0, y0, x1, y1 = (int(round(v)) for v in box)
-            if not (0 <= x0 < x1 <= w and 0 <= y0 < y1 <= h):
-                raise InputError(path, f"{kwhere}.box_px: {box} is not a box inside the {w}x{h} image")
-            if x1 - x0 < 4 or y1 - y0 < 4:
-                raise InputError(path, f"{kwhere}.box_px: {box} is smaller than 4x4 pixels")
-            boxes[frame] = (x0, y0, x1, y1)
-        seeds.append(Seed(id=rock_id, description=str(item.get("description", "")),
-                          keyframes=tuple(sorted(boxes.items())), height_m=None if height is None else float(height)))
-    return seeds
-
-
-def read_tape(path: Path, rock_ids: set[int], frames: list[int]) -> dict[int, list[tuple[int, float]]]:
-    """Read tape.csv (frame,rock_id,distance_m): each rock's measured (frame, distance), by frame.
-
-    Raises:
-        InputError: Naming the file and the line: a wrong header, an unknown rock or frame, a
-            distance that is no positive number, a frame measured twice for one rock.
-    """
-    try:
-        handle = path.open(newline="", encoding="utf-8")
-    except OSError as exc:
-        raise InputError(path, f"cannot read ({exc.strerror})") from None
-    known = set(frames)
-    tape: dict[int, dict[int, float]] = {}
-    with handle:
-        reader = csv.reader(handle)
-        header = next(reader, None)
-        if header is None or [c.strip() for c in header] != ["frame", "rock_id", "distance_m"]:
-            raise InputError(path, f"line 1: header must be frame,rock_id,distance_m, got {header}")
-        for line, row in enumerate(reader, start=2):
-            if not row or all(not c.strip() for c in row):
-                continue
-            if len(row) != 3:
-                raise InputError(path, f"line {line}: expected 3 fields, got {len(row)}")
-            try:
-                frame, rock_id, distance = int(row[0]), int(row[1]), float(row[2])
-            except ValueError:
-                raise InputError(path, f"line {line}: {','.join(row)!r} is not frame,rock_id,distance_m") from None
-            if rock_id not in rock_ids:
-                raise InputError(path, f"line {line}: rock {rock_id} is not in the seeds "
-                                       f"(known: {', '.join(map(str, sorted(rock_ids)))})")
-            if frame not in known:
-                raise InputError(path, f"line {line}: frame {frame} is no frame of the clip")
-            if not (math.isfinite(distance) and distance > 0):
-                raise InputError(path, f"line {line}: distance_m must be a positive number, got {row[2]!r}")
-            if frame in tape.setdefault(rock_id, {}):
-                raise InputError(path, f"line {line}: rock {rock_id} at frame {frame} is measured twice")
-            tape[rock_id][frame] = distance
-    return {rock_id: sorted(points.items()) for rock_id, points in tape.items()}
-
 
 # -- boxes ----------------------------------------------------------------------------------
 
@@ -179,8 +63,9 @@ class _Frames:
         return self._cache[index]
 
 
-def _track(frames: _Frames, start: int, box: Box, indices: range, size: tuple[int, int],
-           config: LabelConfig) -> dict[int, Box]:
+def _track(
+    frames: _Frames, start: int, box: Box, indices: range, size: tuple[int, int], config: LabelConfig
+) -> dict[int, Box]:
     """CSRT from ``box`` at index ``start`` over ``indices`` (in order); stops when lost."""
     params = cv2.TrackerCSRT_Params()
     params.psr_threshold = config.psr_threshold
@@ -206,8 +91,9 @@ def _track(frames: _Frames, start: int, box: Box, indices: range, size: tuple[in
     return out
 
 
-def label_boxes(frames: _Frames, seed: Seed, index_of: dict[int, int], n: int, size: tuple[int, int],
-                config: LabelConfig) -> dict[int, Box]:
+def label_boxes(
+    frames: _Frames, seed: Seed, index_of: dict[int, int], n: int, size: tuple[int, int], config: LabelConfig
+) -> dict[int, Box]:
     """The rock's box at every clip index where it is tracked (keyframes exact, spans blended)."""
     keys = [(index_of[frame], box) for frame, box in seed.keyframes]
     boxes: dict[int, Box] = {index: box for index, box in keys}
@@ -231,8 +117,9 @@ def label_boxes(frames: _Frames, seed: Seed, index_of: dict[int, int], n: int, s
 # -- distances ------------------------------------------------------------------------------
 
 
-def interpolate_distances(points: list[tuple[int, float]], index_of: dict[int, int], times: np.ndarray,
-                          predict=None) -> dict[int, float]:
+def interpolate_distances(
+    points: list[tuple[int, float]], index_of: dict[int, int], times: np.ndarray, predict=None
+) -> dict[int, float]:
     """Distances at the indices from the first to the last tape point; none outside.
 
     Between two tape points a and b, each predicts the distance at index i (``predict(a, d_a,
@@ -275,9 +162,13 @@ class _Camera:
 
 
 def pose_prediction(poses: list[np.ndarray], camera: _Camera, boxes: dict[int, Box]):
-    """``predict(a, d_a, i)`` by the odometry: the rock measured at index a (its box gives the
+    """``predict(a, d_a, i)`` by the odometry: the rock stays put in the world.
+
+    ``predict(a, d_a, i)`` by the odometry: the rock measured at index a (its box gives the
     bearing) stays put in the world; its forward distance at i follows the rover's motion,
-    turns included."""
+    turns included.
+    """
+
     def predict(anchor: int, distance: float, index: int) -> float:
         box = boxes.get(anchor)
         lateral = camera.at_distance(box, distance)[0] if box is not None else 0.0
@@ -290,8 +181,9 @@ def pose_prediction(poses: list[np.ndarray], camera: _Camera, boxes: dict[int, B
 # -- the whole label ------------------------------------------------------------------------
 
 
-def label_clip(clip_path: str | Path, seeds_path: Path, tape_path: Path | None, config: Config, *,
-               progress=None) -> Truth:
+def label_clip(
+    clip_path: str | Path, seeds_path: Path, tape_path: Path | None, config: Config, *, progress=None
+) -> Truth:
     """Make an ``opal-truth/1`` truth for a clip (or a ROS bag) from hand seeds and tape points."""
     from opal.app.source import open_source
 
@@ -304,8 +196,11 @@ def label_clip(clip_path: str | Path, seeds_path: Path, tape_path: Path | None, 
         tape = read_tape(Path(tape_path), {s.id for s in seeds}, frames) if tape_path else {}
         for seed in seeds:
             if seed.id not in tape and seed.height_m is None:
-                raise InputError(seeds_path, f"rock {seed.id}: no tape distance and no height_m, so its height "
-                                             "(obstacle or not) cannot be known; give either")
+                raise InputError(
+                    seeds_path,
+                    f"rock {seed.id}: no tape distance and no height_m, so its height "
+                    "(obstacle or not) cannot be known; give either",
+                )
         poses, odometry = _poses(clip, config, times)
         camera = _Camera(clip.calibration)
         reader = _Frames(clip)
@@ -316,9 +211,21 @@ def label_clip(clip_path: str | Path, seeds_path: Path, tape_path: Path | None, 
             distances[seed.id] = interpolate_distances(tape.get(seed.id, []), index_of, np.array(times), predict)
             if progress is not None:
                 progress(done, len(seeds))
-    return _truth(seeds, boxes, distances, frames, times, poses, camera, size, config.zones,
-                  config.classify.obstacle_height_m, seeds_path=seeds_path, tape_path=tape_path,
-                  odometry=odometry)
+    return _truth(
+        seeds,
+        boxes,
+        distances,
+        frames,
+        times,
+        poses,
+        camera,
+        size,
+        config.zones,
+        config.classify.obstacle_height_m,
+        seeds_path=seeds_path,
+        tape_path=tape_path,
+        odometry=odometry,
+    )
 
 
 def _poses(clip: Clip, config: Config, times: list[float]) -> tuple[list[np.ndarray], bool]:
@@ -331,24 +238,25 @@ def _poses(clip: Clip, config: Config, times: list[float]) -> tuple[list[np.ndar
     return [odometry.pose_at(t).pose.T_world_rover for t in times], True
 
 
-def _truth(seeds, boxes, distances, frames, times, poses, camera: _Camera, size: tuple[int, int],
-           zones: ZonesConfig, obstacle_height_m: float, *, seeds_path, tape_path, odometry: bool) -> Truth:
-    at_distance, focal = camera.at_distance, camera.focal_px
+def _truth(
+    seeds,
+    boxes,
+    distances,
+    frames,
+    times,
+    poses,
+    camera: _Camera,
+    size: tuple[int, int],
+    zones: ZonesConfig,
+    obstacle_height_m: float,
+    *,
+    seeds_path,
+    tape_path,
+    odometry: bool,
+) -> Truth:
+    at_distance = camera.at_distance
     w, h = size
-    heights: dict[int, float] = {}
-    widths: dict[int, float] = {}
-    centres: dict[int, np.ndarray] = {}
-    for seed in seeds:  # the rock's size and place from the frames with both a box and a distance
-        both = [(i, boxes[seed.id][i], distances[seed.id][i]) for i in boxes[seed.id] if i in distances[seed.id]]
-        if not both:  # never both boxed and measured: its place is unknown, its height is the seed's
-            heights[seed.id] = widths[seed.id] = seed.height_m
-            continue
-        i, box, d = min(both, key=lambda item: item[2])  # the nearest view measures best
-        lateral, width = at_distance(box, d)
-        heights[seed.id] = seed.height_m if seed.height_m is not None else (box[3] - box[1]) * d / focal
-        widths[seed.id] = width
-        centre_rover = np.array([camera.x_m + d + width / 2, lateral, heights[seed.id] / 2, 1.0])
-        centres[seed.id] = (poses[i] @ centre_rover)[:3]
+    heights, widths, centres = _rock_sizes(seeds, boxes, distances, poses, camera)
     truth_frames = []
     for index, (frame, t_s) in enumerate(zip(frames, times)):
         listed, closest = [], None
@@ -364,30 +272,86 @@ def _truth(seeds, boxes, distances, frames, times, poses, camera: _Camera, size:
                     if closest is None or distance < closest.distance_m:
                         closest = TruthClosest(id=seed.id, distance_m=round(distance, 5))
             touches = box is not None and (box[0] <= 0 or box[1] <= 0 or box[2] >= w or box[3] >= h)
-            listed.append(TruthFrameRock(
-                id=seed.id, box_px=box, visible_fraction=0.0 if box is None else (0.5 if touches else 1.0),
-                distance_m=None if distance is None else round(distance, 5),
-                lateral_m=None if lateral is None else round(lateral, 5)))
+            listed.append(
+                TruthFrameRock(
+                    id=seed.id,
+                    box_px=box,
+                    visible_fraction=0.0 if box is None else (0.5 if touches else 1.0),
+                    distance_m=None if distance is None else round(distance, 5),
+                    lateral_m=None if lateral is None else round(lateral, 5),
+                )
+            )
         zone = Zone.CLEAR if closest is None else zone_of_distance(closest.distance_m, zones)
-        truth_frames.append(TruthFrame(frame=frame, t_s=t_s, T_world_rover=poses[index], rocks=tuple(listed),
-                                       closest=closest, zone=zone.value, faults=()))
-    rocks = tuple(TruthRock(id=s.id, center_m=tuple(float(v) for v in centres[s.id]) if s.id in centres else None,
-                            size_m=(widths[s.id], widths[s.id], heights[s.id]), yaw_rad=0.0)
-                  for s in seeds)
-    extra: dict[str, Any] = {
-        "labelled": {"method": "opal label: CSRT boxes from hand keyframes, tape distances interpolated "
-                               + ("by the odometry's motion (the rock fixed in the world)" if odometry
-                                  else "at constant speed (linear in time)"),
-                     "seeds": str(seeds_path), "tape": None if tape_path is None else str(tape_path),
-                     "descriptions": {str(s.id): s.description for s in seeds},
-                     "unmeasured_rocks": [s.id for s in seeds if s.id not in centres],  # no place; size = height
-                     "sizes": "width from the box at the nearest measured view; length set to the width; "
-                              "height from the seeds' height_m, else from the box"}}
-    return Truth(rocks=rocks, frames=tuple(truth_frames), source="labelled", extra=extra)
+        truth_frames.append(
+            TruthFrame(
+                frame=frame,
+                t_s=t_s,
+                T_world_rover=poses[index],
+                rocks=tuple(listed),
+                closest=closest,
+                zone=zone.value,
+                faults=(),
+            )
+        )
+    rocks = tuple(
+        TruthRock(
+            id=s.id,
+            center_m=tuple(float(v) for v in centres[s.id]) if s.id in centres else None,
+            size_m=(widths[s.id], widths[s.id], heights[s.id]),
+            yaw_rad=0.0,
+        )
+        for s in seeds
+    )
+    return Truth(
+        rocks=rocks,
+        frames=tuple(truth_frames),
+        source="labelled",
+        extra=_labelled_extra(seeds, centres, seeds_path=seeds_path, tape_path=tape_path, odometry=odometry),
+    )
 
 
-def write_preview(clip_path: str | Path, truth: Truth, folder: Path, *, every: int = 0,
-                  obstacle_height_m: float) -> Path:
+def _rock_sizes(seeds, boxes, distances, poses, camera: _Camera) -> tuple[dict, dict, dict]:
+    """Each rock's height, width and world centre from the frame with both a box and a distance, nearest."""
+    heights: dict[int, float] = {}
+    widths: dict[int, float] = {}
+    centres: dict[int, np.ndarray] = {}
+    for seed in seeds:
+        both = [(i, boxes[seed.id][i], distances[seed.id][i]) for i in boxes[seed.id] if i in distances[seed.id]]
+        if not both:  # never both boxed and measured: its place is unknown, its height is the seed's
+            heights[seed.id] = widths[seed.id] = seed.height_m
+            continue
+        i, box, d = min(both, key=lambda item: item[2])  # the nearest view measures best
+        lateral, width = camera.at_distance(box, d)
+        heights[seed.id] = seed.height_m if seed.height_m is not None else (box[3] - box[1]) * d / camera.focal_px
+        widths[seed.id] = width
+        centre_rover = np.array([camera.x_m + d + width / 2, lateral, heights[seed.id] / 2, 1.0])
+        centres[seed.id] = (poses[i] @ centre_rover)[:3]
+    return heights, widths, centres
+
+
+def _labelled_extra(seeds, centres: dict, *, seeds_path, tape_path, odometry: bool) -> dict[str, Any]:
+    """truth.json's ``labelled`` block: how it was made and from what."""
+    return {
+        "labelled": {
+            "method": "opal label: CSRT boxes from hand keyframes, tape distances interpolated "
+            + (
+                "by the odometry's motion (the rock fixed in the world)"
+                if odometry
+                else "at constant speed (linear in time)"
+            ),
+            "seeds": str(seeds_path),
+            "tape": None if tape_path is None else str(tape_path),
+            "descriptions": {str(s.id): s.description for s in seeds},
+            "unmeasured_rocks": [s.id for s in seeds if s.id not in centres],  # no place; size = height
+            "sizes": "width from the box at the nearest measured view; length set to the width; "
+            "height from the seeds' height_m, else from the box",
+        }
+    }
+
+
+def write_preview(
+    clip_path: str | Path, truth: Truth, folder: Path, *, every: int = 0, obstacle_height_m: float
+) -> Path:
     """A contact sheet of the labelled boxes every ``every`` frames (0: 12 tiles); return its path."""
     from opal.synth.preview import Tile, draw_truth, make_contact_sheet, truth_heights
 
@@ -403,8 +367,9 @@ def write_preview(clip_path: str | Path, truth: Truth, folder: Path, *, every: i
                 image = clip.read_pair(index).left
             except FrameError:
                 continue
-            tiles.append(Tile(f"frame {frame.frame}", draw_truth(image, frame, heights,
-                                                                 obstacle_height_m=obstacle_height_m)))
+            tiles.append(
+                Tile(f"frame {frame.frame}", draw_truth(image, frame, heights, obstacle_height_m=obstacle_height_m))
+            )
         name = clip.info.name
     if not tiles:
         raise InputError(clip_path, "no readable frame to preview")

@@ -29,8 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from mapping.odometry import Odometry, OdometryState
-from mapping.store import TrackerSnapshot, restore_tracker, snapshot_tracker
+from mapping.odometry import Odometry
+from mapping.odometry_state import OdometryState
 from opal import __version__
 from opal.app.config import Config
 from opal.app.protocol import (
@@ -46,6 +46,7 @@ from opal.app.runtime import Runtime, RuntimeState
 from opal.calibration import StereoCalibration
 from opal.clip import frame_rows_problem, log_rows_problem
 from opal.status import InputError, StatusCode
+from tracking.state import TrackerSnapshot, restore_tracker, snapshot_tracker
 
 log = logging.getLogger(__name__)
 LOGS = ("odometry", "imu")  # a request's rows: legs (t, left, right), IMU (t, gyro xyz, accel xyz)
@@ -74,8 +75,15 @@ class Service:
         reply, keep_open = service.handle(header, payload)
     """
 
-    def __init__(self, calibration: StereoCalibration, config: Config, *, state_path: Path | None,
-                 resume: bool = True, log_offset_s: float = 0.0) -> None:
+    def __init__(
+        self,
+        calibration: StereoCalibration,
+        config: Config,
+        *,
+        state_path: Path | None,
+        resume: bool = True,
+        log_offset_s: float = 0.0,
+    ) -> None:
         self.calibration = calibration
         self.config = config
         self.log_offset_s = log_offset_s  # added to the rows' times: the logs' clock on the camera's
@@ -102,13 +110,17 @@ class Service:
         limits = self.config.limits
         try:
             extra = self.runtime.load(self.state_path)
-            odometry = Odometry(self.config.odometry, OdometryState.from_dict(extra["odometry"]),
-                                log_offset_s=self.log_offset_s)
+            odometry = Odometry(
+                self.config.odometry, OdometryState.from_dict(extra["odometry"]), log_offset_s=self.log_offset_s
+            )
             frames, last_t_s = extra["frames"], extra["last_t_s"]
             if isinstance(frames, bool) or not isinstance(frames, int) or frames < 0:
                 raise ValueError("frames must be a whole number >= 0")
-            if last_t_s is not None and (isinstance(last_t_s, bool) or not isinstance(last_t_s, int | float)
-                                         or not abs(last_t_s) <= limits.max_clock_s):
+            if last_t_s is not None and (
+                isinstance(last_t_s, bool)
+                or not isinstance(last_t_s, int | float)
+                or not abs(last_t_s) <= limits.max_clock_s
+            ):
                 raise ValueError(f"last_t_s must be a time within the clock's {limits.max_clock_s:g} s")
             last_rows = {}
             for name in LOGS:
@@ -126,12 +138,16 @@ class Service:
                 last_rows[name] = row
         except InputError as exc:
             self._fresh()
-            raise ValueError(f"{self.state_path}: cannot resume from this checkpoint ({exc.problem}); "
-                             "move it away or start with --fresh") from None
+            raise ValueError(
+                f"{self.state_path}: cannot resume from this checkpoint ({exc.problem}); "
+                "move it away or start with --fresh"
+            ) from None
         except (ValueError, KeyError, TypeError, AttributeError) as exc:
             self._fresh()
-            raise ValueError(f"{self.state_path}: cannot resume from this checkpoint ({str(exc)[:200]}); "
-                             "move it away or start with --fresh") from None
+            raise ValueError(
+                f"{self.state_path}: cannot resume from this checkpoint ({str(exc)[:200]}); "
+                "move it away or start with --fresh"
+            ) from None
         self.odometry, self.frames, self.last_rows = odometry, frames, last_rows
         self.last_t_s = None if last_t_s is None else float(last_t_s)
         self.resumed_frames = self.frames
@@ -146,8 +162,13 @@ class Service:
         if self.state_path is None:
             return None
         rows = {name: None if row is None else row.tolist() for name, row in self.last_rows.items()}
-        self.runtime.save(self.state_path, odometry=self.odometry.state.to_dict(), frames=self.frames,
-                          last_t_s=self.last_t_s, last_rows=rows)
+        self.runtime.save(
+            self.state_path,
+            odometry=self.odometry.state.to_dict(),
+            frames=self.frames,
+            last_t_s=self.last_t_s,
+            last_rows=rows,
+        )
         return self.state_path
 
     def handle(self, header: dict[str, Any], payload: bytes) -> tuple[dict[str, Any], bool]:
@@ -172,8 +193,9 @@ class Service:
         except ProtocolError as exc:
             return error_reply(exc.code, str(exc)), False
         except Exception as exc:  # the master program must get an answer, not a dead socket
-            log.exception("internal error on a request of type %.20r", header.get("type") if isinstance(header, dict)
-                          else None)
+            log.exception(
+                "internal error on a request of type %.20r", header.get("type") if isinstance(header, dict) else None
+            )
             return internal_error_reply(exc), False
 
     def _reset(self) -> None:
@@ -206,7 +228,7 @@ class Service:
             for name, rows in (("odometry", legs), ("imu", imu)):
                 if rows.shape[0]:
                     self.last_rows[name] = rows[-1].copy()
-            reply = {"type": "report", "report": report}
+            reply = {"type": "report", "report": report.to_dict()}
             encode(reply)  # a report that cannot be sent is not kept either
             if self.frames % self.config.serve.checkpoint_every_frames == 0:
                 saving = True
@@ -230,8 +252,9 @@ class Service:
         limits = self.config.limits
         last_frame = self.runtime.state.last_frame
         previous = None if self.last_t_s is None or last_frame < 0 else (last_frame, self.last_t_s)
-        problem = frame_rows_problem(np.array([request.frame]), np.array([request.t_s]), previous=previous,
-                                     limits=limits)
+        problem = frame_rows_problem(
+            np.array([request.frame]), np.array([request.t_s]), previous=previous, limits=limits
+        )
         if problem is not None:
             hint = "; if the clock truly jumped, send reset" if "limits.max_frame_step_s" in problem[1] else ""
             raise ProtocolError(f"{problem[1]}{hint}")
@@ -240,16 +263,23 @@ class Service:
             if problem is not None:
                 raise ProtocolError(f"{name} row {problem[0]}: {problem[1]}")
             if rows.shape[0] and rows[-1, 0] + self.log_offset_s > request.t_s + limits.max_log_lead_s:
-                raise ProtocolError(f"{name} rows: t_s {rows[-1, 0]:.6g} (+ the log offset {self.log_offset_s:g} s) "
-                                    f"is more than {limits.max_log_lead_s:g} s after the frame's {request.t_s:.6g} "
-                                    "(limits.max_log_lead_s)")
+                raise ProtocolError(
+                    f"{name} rows: t_s {rows[-1, 0]:.6g} (+ the log offset {self.log_offset_s:g} s) "
+                    f"is more than {limits.max_log_lead_s:g} s after the frame's {request.t_s:.6g} "
+                    "(limits.max_log_lead_s)"
+                )
 
     def _remember(self) -> _Memory:
         runtime = self.runtime
-        return _Memory(tracker=snapshot_tracker(runtime.tracker), rocks=runtime.map.rocks,
-                       state=dataclasses.replace(runtime.state), odometry=copy.deepcopy(self.odometry),
-                       frames=self.frames, last_t_s=self.last_t_s,
-                       last_rows={k: None if v is None else v.copy() for k, v in self.last_rows.items()})
+        return _Memory(
+            tracker=snapshot_tracker(runtime.tracker),
+            rocks=runtime.map.rocks,
+            state=dataclasses.replace(runtime.state),
+            odometry=copy.deepcopy(self.odometry),
+            frames=self.frames,
+            last_t_s=self.last_t_s,
+            last_rows={k: None if v is None else v.copy() for k, v in self.last_rows.items()},
+        )
 
     def _restore(self, memory: _Memory) -> None:
         runtime = self.runtime
@@ -261,15 +291,25 @@ class Service:
         self.last_rows = {k: None if v is None else v.copy() for k, v in memory.last_rows.items()}
 
     def status(self) -> dict[str, Any]:
-        """The service's state, for a ``status`` request. After a restart ``last_frame`` is the
-        last frame the memory holds: the master program sends from the one after it."""
+        """The service's state, for a ``status`` request.
+
+        The service's state, for a ``status`` request. After a restart ``last_frame`` is the
+        last frame the memory holds: the master program sends from the one after it.
+        """
         tracks = self.runtime.tracker.tracks
-        return {"type": "status", "version": __version__, "frames": self.frames,
-                "resumed_frames": self.resumed_frames, "last_frame": self.runtime.state.last_frame,
-                "last_t_s": self.last_t_s, "zone": self.runtime.state.zone, "tracks": len(tracks),
-                "confirmed": sum(t.state.value != "tentative" for t in tracks),
-                "uptime_s": round(time.monotonic() - self.started, 1),
-                "state_path": None if self.state_path is None else str(self.state_path)}
+        return {
+            "type": "status",
+            "version": __version__,
+            "frames": self.frames,
+            "resumed_frames": self.resumed_frames,
+            "last_frame": self.runtime.state.last_frame,
+            "last_t_s": self.last_t_s,
+            "zone": self.runtime.state.zone,
+            "tracks": len(tracks),
+            "confirmed": sum(t.state.value != "tentative" for t in tracks),
+            "uptime_s": round(time.monotonic() - self.started, 1),
+            "state_path": None if self.state_path is None else str(self.state_path),
+        }
 
 
 def error_reply(code: StatusCode, message: str) -> dict[str, Any]:
@@ -330,10 +370,13 @@ def serve(service: Service, listener: socket.socket, *, stop: threading.Event | 
                     continue
                 conn = key.fileobj
                 try:
-                    header, payload = read_message(conn, max_header_bytes=config.max_header_bytes,
-                                                   max_message_bytes=config.max_message_bytes,
-                                                   timeout_s=config.read_timeout_s,
-                                                   max_depth=service.config.limits.max_nesting)
+                    header, payload = read_message(
+                        conn,
+                        max_header_bytes=config.max_header_bytes,
+                        max_message_bytes=config.max_message_bytes,
+                        timeout_s=config.read_timeout_s,
+                        max_depth=service.config.limits.max_nesting,
+                    )
                     reply, keep_open = service.handle(header, payload)
                 except ConnectionClosed:
                     drop(conn)
@@ -377,71 +420,3 @@ def _refuse(conn: socket.socket) -> None:
         pass
     finally:
         conn.close()
-
-
-SELFTEST_SCENARIO = "two_rocks_in_line"
-SELFTEST_FAULTS = ("sky_glitch@3", "drop@5", "corrupt@7", "odometry_gap@9")
-IGNORED = ("timing_ms",)  # differs run to run
-
-
-def compare_reports(served: list[dict[str, Any]], run: list[dict[str, Any]]) -> list[str]:
-    """Where the served reports differ from ``opal run``'s (timings aside; for a bad frame the
-    message names a file in one and the request in the other, so only its code is compared)."""
-    problems = []
-    if len(served) != len(run):
-        problems.append(f"{len(served)} replies for {len(run)} frames")
-    for got, want in zip(served, run):
-        keys = set(got) | set(want)
-        for key in sorted(keys - set(IGNORED)):
-            if key == "message" and want.get("code") == int(StatusCode.BAD_FRAME) == got.get("code"):
-                continue
-            if got.get(key) != want.get(key):
-                problems.append(f"frame {want.get('frame')}: {key} {got.get(key)!r} != {want.get(key)!r}")
-    return problems
-
-
-def selftest(config: Config, clip: Path | None = None, *, workdir: Path, progress=None) -> list[str]:
-    """Stream a clip through a real server on loopback and compare with ``opal run``.
-
-    Without ``clip``, renders a short synth clip with faults into ``workdir``. Returns the
-    differences (none: passed).
-    """
-    import json
-
-    from opal.app.client import Client, stream_clip
-    from opal.app.runtime import run_clip
-    from opal.clip import open_clip
-
-    if clip is None:
-        from opal.synth.generate import SynthSettings, synthesize_clip
-
-        clip = workdir / "selftest-clip"
-        synthesize_clip(SELFTEST_SCENARIO, clip, SynthSettings(frames=12, faults=SELFTEST_FAULTS),
-                        camera=config.camera, synth=config.synth, zones=config.zones,
-                        obstacle_height_m=config.classify.obstacle_height_m, overwrite=True)
-    report = workdir / "selftest-run.jsonl"
-    run_clip(clip, config, report)
-    expected = [json.loads(line) for line in report.read_text(encoding="utf-8").splitlines()]
-    with open_clip(clip) as opened:
-        calibration = opened.calibration
-    service = Service(calibration, config, state_path=workdir / "selftest-serve.state.json", resume=False)
-    listener = listen("127.0.0.1", 0)
-    port = listener.getsockname()[1]
-    stop = threading.Event()
-    thread = threading.Thread(target=serve, args=(service, listener), kwargs={"stop": stop}, daemon=True)
-    thread.start()
-    served = []
-    try:
-        with Client("127.0.0.1", port) as client:
-            for reply in stream_clip(client, clip):
-                if reply.get("type") != "report":
-                    served.append({"frame": None, "reply": reply})
-                else:
-                    served.append(reply["report"])
-                if progress is not None:
-                    progress(len(served), len(expected))
-    finally:
-        stop.set()
-        thread.join(timeout=30)
-        listener.close()
-    return compare_reports(served, expected)

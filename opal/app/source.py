@@ -19,11 +19,18 @@ def add_bag_arguments(parser: argparse.ArgumentParser, *, calibration: bool = Tr
     group.add_argument("--right-topic", metavar="TOPIC", help="right camera")
     group.add_argument("--stereo-topic", metavar="TOPIC", help="one side-by-side (left|right) image topic instead")
     group.add_argument("--imu-topic", metavar="TOPIC", help="sensor_msgs/msg/Imu, rover frame")
-    group.add_argument("--legs-topic", metavar="TOPIC",
-                       help="sensor_msgs/msg/JointState with the tripods' shaft angles (bag.left_joint, bag.right_joint)")
+    group.add_argument(
+        "--legs-topic",
+        metavar="TOPIC",
+        help="sensor_msgs/msg/JointState with the tripods' shaft angles (bag.left_joint, bag.right_joint)",
+    )
     if calibration:
-        group.add_argument("--calibration", type=Path, metavar="FILE",
-                           help="calibration.yaml instead of the bag's CameraInfo topics (its mount counts too)")
+        group.add_argument(
+            "--calibration",
+            type=Path,
+            metavar="FILE",
+            help="calibration.yaml instead of the bag's CameraInfo topics (its mount counts too)",
+        )
 
 
 def with_bag_topics(config: Config, args: argparse.Namespace) -> Config:
@@ -31,7 +38,7 @@ def with_bag_topics(config: Config, args: argparse.Namespace) -> Config:
     given = {name: getattr(args, name) for name in TOPIC_OPTIONS if getattr(args, name, None)}
     if not given:
         return config
-    from opal.config import ConfigError
+    from opal.config_loader import ConfigError
 
     try:
         return dataclasses.replace(config, bag=dataclasses.replace(config.bag, **given))
@@ -40,15 +47,20 @@ def with_bag_topics(config: Config, args: argparse.Namespace) -> Config:
 
 
 def bag_options(config: Config, calibration: Path | None = None):
-    """How a bag is read under ``config``: its ``bag`` section, the mount of ``camera``, and a
-    calibration file that replaces the bag's CameraInfo."""
+    """How a bag is read under ``config``.
+
+    How a bag is read under ``config``: its ``bag`` section, the mount of ``camera``, and a
+    calibration file that replaces the bag's CameraInfo.
+    """
     from opal.bag.reader import BagOptions
     from opal.calibration import Mount, load_calibration
 
     camera = config.camera
-    return BagOptions(config=config.bag,
-                      mount=Mount(height_m=camera.height_m, pitch_rad=camera.pitch_rad, roll_rad=camera.roll_rad),
-                      calibration=load_calibration(calibration) if calibration is not None else None)
+    return BagOptions(
+        config=config.bag,
+        mount=Mount(height_m=camera.height_m, pitch_rad=camera.pitch_rad, roll_rad=camera.roll_rad),
+        calibration=load_calibration(calibration) if calibration is not None else None,
+    )
 
 
 def open_source(path: str | Path, config: Config, *, calibration: Path | None = None):

@@ -8,7 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from opal.app.config import DEFAULT_CONFIG_PATH, Config, dump_config, load_config, parse_override
-from opal.config import ConfigError, StereoConfig, dump_section
+from opal.config import StereoConfig
+from opal.config_loader import ConfigError, dump_section
 
 
 def test_load_config_default_yaml_matches_dataclass_defaults():
@@ -124,21 +125,34 @@ def test_load_config_arbitrary_text_gives_config_or_config_error(tmp_path_factor
 
 
 yaml_values = st.recursive(
-    st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats(allow_nan=True) | st.text(max_size=8),
+    st.none() | st.booleans() | st.integers(-(10**6), 10**6) | st.floats(allow_nan=True) | st.text(max_size=8),
     lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=8), children, max_size=4),
     max_leaves=10,
 )
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.dictionaries(st.sampled_from(["stereo", "camera", "zones", "roi"]),
-                       st.dictionaries(st.sampled_from(["block_size", "mode", "baseline_m", "stop_m",
-                                                        "horizon_margin_px", "bogus"]), yaml_values,
-                                       max_size=3), max_size=3))
+@given(
+    st.dictionaries(
+        st.sampled_from(["stereo", "camera", "zones", "roi"]),
+        st.dictionaries(
+            st.sampled_from(["block_size", "mode", "baseline_m", "stop_m", "horizon_margin_px", "bogus"]),
+            yaml_values,
+            max_size=3,
+        ),
+        max_size=3,
+    )
+)
 def test_load_config_fuzzed_sections_only_raise_config_error(tmp_path_factory, data):
     path = tmp_path_factory.mktemp("cfg") / "fuzz.yaml"
     path.write_text(yaml.safe_dump(data), encoding="utf-8")
     try:
-        load_config(path)
+        config = load_config(path)
     except ConfigError as exc:
         assert str(exc).split(":")[0].split(".")[0] in data
+        return
+    # loaded: every key given was a known one, and the config holds the value given for it
+    for section, values in data.items():
+        assert "bogus" not in values
+        for key, value in values.items():
+            assert getattr(getattr(config, section), key) == value, (section, key)

@@ -6,7 +6,6 @@ import struct
 import zlib
 from pathlib import Path
 
-
 PNG_COLOUR_TYPES = {1: 0, 2: 4, 3: 2}  # channels -> PNG colour type: gray, gray + alpha, RGB
 
 
@@ -43,7 +42,7 @@ def jpeg_header(width: int, height: int) -> bytes:
 
 def deep_json(depth: int, *, key: str = "x", kind: str = "status") -> bytes:
     """A JSON object whose ``key`` holds lists nested ``depth`` deep."""
-    return (f'{{"type":"{kind}","{key}":'.encode() + b"[" * depth + b"]" * depth + b"}")
+    return f'{{"type":"{kind}","{key}":'.encode() + b"[" * depth + b"]" * depth + b"}"
 
 
 BILLION_LAUGHS = """\

@@ -14,9 +14,8 @@ from opal.app.cli import main
 
 
 def test_main_version(capsys):
-    with pytest.raises(SystemExit) as info:
+    with pytest.raises(SystemExit, match="^0$"):
         main(["--version"])
-    assert info.value.code == 0
     assert capsys.readouterr().out.strip() == f"opal {__version__}"
 
 
@@ -28,7 +27,7 @@ def test_main_no_command_prints_help(capsys):
 
 @pytest.mark.parametrize("command", ["config", "inspect", "synth", "export", "run", "reconstruct"])
 def test_every_command_help_has_an_example(capsys, command):
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit, match="^0$"):
         main([command, "--help"])
     assert "example:" in capsys.readouterr().out
 
@@ -101,12 +100,15 @@ def test_synth_writes_clip_and_preview(capsys, tmp_path: Path):
     assert "exists and is not empty (use --force" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize(("argv", "message"), [
-    (["synth", "moonscape", "--out", "x"], "unknown scenario"),
-    (["synth", "pass_rock"], "--out DIR is required"),
-    (["synth", "pass_rock", "--out", "{tmp}/y", "--faults", "rain"], "unknown fault 'rain'"),
-    (["synth", "pass_rock", "--out", "{tmp}/z", "--frames", "0"], "must be >= 1"),
-])
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["synth", "moonscape", "--out", "x"], "unknown scenario"),
+        (["synth", "pass_rock"], "--out DIR is required"),
+        (["synth", "pass_rock", "--out", "{tmp}/y", "--faults", "rain"], "unknown fault 'rain'"),
+        (["synth", "pass_rock", "--out", "{tmp}/z", "--frames", "0"], "must be >= 1"),
+    ],
+)
 def test_synth_bad_arguments_one_line_exit_2(capsys, tmp_path: Path, argv, message):
     argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
     assert main(argv) == 2

@@ -15,23 +15,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from opal.app.scoring import CountRule, match_frame
+from opal.app.scoring.bands import RECALL_DISTANCE_BANDS, RECALL_HEIGHT_BANDS
+from opal.app.scoring.matching import CountRule, match_frame
 from opal.calibration import Rectification
 from opal.clip import open_clip
 from opal.detector import Detector, DetectorSettings
 from opal.status import FrameError, InputError
 from opal.stereo import Disparity
-
-
-def _named_bands(bounds: tuple[tuple[float, float], ...], scale: float, unit: str) -> tuple[tuple[str, float, float], ...]:
-    return tuple((f">={lo * scale:g} {unit}" if hi == np.inf else f"{lo * scale:g}-{hi * scale:g} {unit}", lo, hi)
-                 for lo, hi in bounds)
-
-
-# recall is reported per band of true rock height and of distance: (name, lower bound inclusive,
-# upper bound exclusive, except the last band's, which holds its bound: 2 m is counted)
-HEIGHT_BANDS = _named_bands(((0.03, 0.05), (0.05, 0.10), (0.10, np.inf)), 100, "cm")
-DISTANCE_BANDS = _named_bands(((0.3, 1.0), (1.0, 1.5), (1.5, 2.0)), 1, "m")
 
 
 @dataclass(slots=True, kw_only=True)
@@ -58,11 +48,13 @@ class DetectorScore:
 
     @property
     def precision(self) -> float:
+        """Share of the detections that are rocks counted (1 with none)."""
         found = self.true_positives + self.false_positives
         return self.true_positives / found if found else 1.0
 
     @property
     def recall(self) -> float:
+        """Share of the counted rocks detected (1 with none)."""
         counted = self.true_positives + self.missed
         return self.true_positives / counted if counted else 1.0
 
@@ -87,8 +79,10 @@ class DetectorScore:
 
     def count(self, height_m: float, distance_m: float, *, found: bool) -> None:
         """Tally one counted rock of a frame in its height and distance bands."""
-        for tallies, value, bands in ((self.by_height, height_m, HEIGHT_BANDS),
-                                      (self.by_distance, distance_m, DISTANCE_BANDS)):
+        for tallies, value, bands in (
+            (self.by_height, height_m, RECALL_HEIGHT_BANDS),
+            (self.by_distance, distance_m, RECALL_DISTANCE_BANDS),
+        ):
             last = bands[-1][2]
             for name, lo, hi in bands:
                 if lo <= value < hi or value == hi == last:
@@ -99,15 +93,23 @@ class DetectorScore:
 
     def bands(self) -> str:
         """Recall per band of true height and of distance, e.g. 'recall by height: 3-5 cm 0.35 (38/110), ...'."""
+
         def line(tallies: dict[str, list[int]], bands: tuple[tuple[str, float, float], ...]) -> str:
-            return ", ".join(f"{name} {tallies[name][0] / tallies[name][1]:.2f} ({tallies[name][0]}/{tallies[name][1]})"
-                             for name, _, _ in bands if name in tallies)
-        return f"recall by height: {line(self.by_height, HEIGHT_BANDS)}; by distance: {line(self.by_distance, DISTANCE_BANDS)}"
+            return ", ".join(
+                f"{name} {tallies[name][0] / tallies[name][1]:.2f} ({tallies[name][0]}/{tallies[name][1]})"
+                for name, _, _ in bands
+                if name in tallies
+            )
+
+        return f"recall by height: {line(self.by_height, RECALL_HEIGHT_BANDS)}; by distance: {line(self.by_distance, RECALL_DISTANCE_BANDS)}"
 
     def summary(self) -> str:
-        return (f"P {self.precision:.3f} R {self.recall:.3f} (TP {self.true_positives} FP {self.false_positives} "
-                f"FN {self.missed}) within 2 sigma {self.within_2_sigma:.3f} "
-                f"frames with detections {self.frames_with_detections}/{self.frames}")
+        """One line: precision, recall, counts, distances within 2 sigma, frames with detections."""
+        return (
+            f"P {self.precision:.3f} R {self.recall:.3f} (TP {self.true_positives} FP {self.false_positives} "
+            f"FN {self.missed}) within 2 sigma {self.within_2_sigma:.3f} "
+            f"frames with detections {self.frames_with_detections}/{self.frames}"
+        )
 
 
 def exact_disparity(depth_m: np.ndarray, rectification: Rectification) -> np.ndarray:
@@ -124,8 +126,14 @@ def exact_disparity(depth_m: np.ndarray, rectification: Rectification) -> np.nda
     """
     h, w = depth_m.shape
     map_x, map_y = cv2.convertMaps(*rectification.map_left, cv2.CV_32FC1)
-    raw_z = cv2.remap(depth_m.astype(np.float32), map_x, map_y, cv2.INTER_NEAREST,
-                      borderMode=cv2.BORDER_CONSTANT, borderValue=float("nan"))
+    raw_z = cv2.remap(
+        depth_m.astype(np.float32),
+        map_x,
+        map_y,
+        cv2.INTER_NEAREST,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=float("nan"),
+    )
     u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
     f, cx, cy = rectification.focal_px, rectification.cx_px, rectification.cy_px
     rays = np.stack([(u - cx) / f, (v - cy) / f, np.ones_like(u)], axis=-1)
@@ -143,14 +151,21 @@ class _ExactMatcher:
 
     def compute(self, left: np.ndarray, right: np.ndarray) -> Disparity:
         if self.disparity_px is None or self.disparity_px.shape != left.shape:
-            raise ValueError(f"exact disparity {None if self.disparity_px is None else self.disparity_px.shape} "
-                             f"does not cover the pair {left.shape}")
+            raise ValueError(
+                f"exact disparity {None if self.disparity_px is None else self.disparity_px.shape} "
+                f"does not cover the pair {left.shape}"
+            )
         return Disparity(disparity_px=self.disparity_px.copy(), confidence=np.ones_like(self.disparity_px))
 
 
-def score_detector(clip_path: str | Path, settings: DetectorSettings, *, rule: CountRule = CountRule(),
-                   exact_disparity_maps: bool = False,
-                   progress: Callable[[int, int], None] | None = None) -> DetectorScore:
+def score_detector(
+    clip_path: str | Path,
+    settings: DetectorSettings,
+    *,
+    rule: CountRule = CountRule(),
+    exact_disparity_maps: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> DetectorScore:
     """Detect every frame of a clip (no tracking) and match the boxes to the truth at ``rule.iou``.
 
     Args:
@@ -188,8 +203,9 @@ def score_detector(clip_path: str | Path, settings: DetectorSettings, *, rule: C
             score.stereo_ms.append(result.timings_ms.stereo)
             score.total_ms.append(result.timings_ms.total)
             score.frames_with_detections += bool(result.detections)
-            match = match_frame(np.array([d.box_px for d in result.detections], float).reshape(-1, 4),
-                                by_frame[frame], heights, rule)
+            match = match_frame(
+                np.array([d.box_px for d in result.detections], float).reshape(-1, 4), by_frame[frame], heights, rule
+            )
             score.true_positives += len(match.true_positives)
             score.false_positives += len(match.false_positives)
             score.missed += len(match.missed)
