@@ -71,6 +71,7 @@ def test_inspect_missing_clip_one_line_exit_2(capsys, tmp_path: Path):
     assert main(["inspect", str(tmp_path / "nowhere")]) == 2
     err = capsys.readouterr().err
     assert err.strip().endswith("nowhere: clip folder not found") and err.count("\n") == 1
+    assert err.count(str(tmp_path / "nowhere")) == 1  # the path said once
 
 
 def test_console_script_runs():
