@@ -13,6 +13,7 @@ slopes a ground can have, so a rock face is never absorbed into the ground.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import cv2
@@ -336,21 +337,7 @@ def fit_ground(
         geometry=geometry,
     )
     forward, heights = _fit_profile(u, v, d, plane_d, base, roi, config)
-    return GroundFit(
-        model=GroundModel(
-            alpha=alpha,
-            beta=beta,
-            gamma=gamma,
-            normal_camera=normal,
-            height_m=height,
-            pitch_rad=pitch,
-            roll_rad=roll,
-            inlier_fraction=fraction,
-            profile_forward_m=forward,
-            profile_height_m=heights,
-            geometry=geometry,
-        )
-    )
+    return GroundFit(model=dataclasses.replace(base, profile_forward_m=forward, profile_height_m=heights))
 
 
 def _fit_profile(
