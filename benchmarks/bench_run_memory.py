@@ -24,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from opal.clip import ClipInfo, ClipWriter, ImuLog, OdometryLog, open_clip
+from opal.clip import ClipInfo, ClipWriter, open_clip
+from vocab.logs import ImuLog, OdometryLog
 
 
 def cycled_clip(source: Path, out: Path, frames: int) -> None:

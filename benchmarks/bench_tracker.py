@@ -19,8 +19,9 @@ import numpy as np
 from mapping.config import MapConfig
 from mapping.rockmap import RockMap
 from tracking.config import TrackerConfig
-from tracking.models import Measurement, Pose
+from tracking.models import Measurement
 from tracking.tracker import SensorView, Tracker
+from vocab.pose import Pose
 
 
 def measurement(p: np.ndarray, rng: np.random.Generator) -> Measurement:

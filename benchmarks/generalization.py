@@ -98,7 +98,7 @@ def score_clip(reports: list[FrameReport], truth) -> dict[str, Any]:
     JSON-ready: the workers send it back and ``--json`` keeps it.
     """
     from opal.app.scoring.analysis import is_false_stop, is_unsafe
-    from opal.app.scoring.bands import distance_band
+    from opal.app.scoring.bands import band_of
     from opal.app.scoring.matching import CountRule, match_frame
 
     factors = truth.extra.get("factors")
@@ -130,7 +130,7 @@ def score_clip(reports: list[FrameReport], truth) -> dict[str, Any]:
         for rock_id in (*found, *match.missed):
             rock_frames.append([frame.frame, rock_id, distances[rock_id], rock_id in found])
         for i in match.false_positives:  # scored where opal analyze scores them: reported 0.3-2 m
-            if distance_band(detections[i].distance_m) is not None:
+            if band_of(detections[i].distance_m) is not None:
                 false_positives.append([frame.frame, detections[i].distance_m, 100 * detections[i].height_m])
         closest = report.closest
         frames.append(

@@ -31,10 +31,10 @@ import numpy as np
 
 sys.path.append(str(Path(__file__).resolve().parents[1]))  # tests.helpers (cut_clip); the packages come first
 
-from mapping.frames import yaw_of  # noqa: E402
 from opal.app.config import load_config  # noqa: E402
 from opal.app.runtime import run_clip  # noqa: E402
 from opal.clip import read_truth  # noqa: E402
+from vocab.frames import yaw_of  # noqa: E402
 
 MATCH_M = 0.3  # a reported closest rock farther than this from every truth rock is no rock
 SIDE_M = 0.05  # the sign of a lateral offset smaller than this is not judged

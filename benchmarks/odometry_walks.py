@@ -28,12 +28,12 @@ import time
 import numpy as np
 
 from mapping.config import OdometryConfig
-from mapping.frames import yaw_of
 from mapping.odometry import Odometry
 from opal.app.config import build_config
 from opal.synth.config import SynthConfig
 from opal.synth.motion import Segment, make_imu, make_odometry, make_trajectory, plan_length_frames
 from opal.synth.terrain import TerrainSpec, make_terrain
+from vocab.frames import yaw_of
 
 WALK_M = 3.0
 

@@ -34,7 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the hostile inpu
 from opal.app.config import load_config
 from opal.app.protocol import REPLIES, encode, frame_message, read_message
 from opal.calibration import ideal_calibration, save_calibration
-from opal.clip import ClipInfo, ClipWriter, ImuLog, OdometryLog, StereoLayout
+from opal.clip import ClipInfo, ClipWriter, StereoLayout
 from tests.robustness.attacks import (  # noqa: E402
     BILLION_LAUGHS,
     KILL_AT_FIRST_WRITE,
@@ -42,6 +42,7 @@ from tests.robustness.attacks import (  # noqa: E402
     cached_png_bomb,
     deep_json,
 )
+from vocab.logs import ImuLog, OdometryLog
 
 PYTHON = sys.executable
 AS_CAP = 10 * 1024**3  # address-space cap of every child: a runaway probe fails instead of swapping

@@ -39,9 +39,9 @@ ROOT = Path(__file__).resolve().parents[1]
 # what a rendered clip depends on: the generator and the modules it takes its geometry and truth from
 RENDER_SOURCES = (
     "opal/synth",
-    "opal/clip.py",
+    "opal/clip",
     "opal/calibration.py",
-    "mapping/frames.py",
+    "vocab",
     "mapping/zones.py",
     "mapping/config.py",
 )

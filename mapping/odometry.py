@@ -44,7 +44,7 @@ import numpy as np
 from mapping.chi2 import chi2_quantile
 from mapping.config import OdometryConfig
 from mapping.odometry_state import N_ERROR, OdometryState
-from tracking.models import Pose
+from vocab.pose import Pose
 
 NO_ODOMETRY = "no odometry: tracking in the rover frame, the pose held at the start"
 MAX_PENDING_ROWS = 100_000  # rows added but not yet integrated (about half an hour of IMU at 50 Hz)

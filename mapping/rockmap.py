@@ -7,8 +7,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from mapping.config import MapConfig
-from tracking.models import Pose, PoseDoubt
+from tracking.models import PoseDoubt
 from tracking.tracker import Tracker
+from vocab.pose import Pose
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)

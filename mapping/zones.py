@@ -2,23 +2,13 @@
 
 from __future__ import annotations
 
-import enum
 from dataclasses import dataclass
 
 import numpy as np
 
 from mapping.config import ZonesConfig
 from tracking.models import doubt_grown
-
-
-class Zone(enum.Enum):
-    """Zones, least to most severe; ``UNKNOWN`` when the path cannot be vouched for."""
-
-    CLEAR = "clear"
-    STOP = "stop"
-    DANGER = "danger"
-    BLIND = "blind"
-    UNKNOWN = "unknown"
+from vocab.zones import Zone
 
 
 def zone_of_distance(distance_m: float, zones: ZonesConfig) -> Zone:

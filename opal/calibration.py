@@ -21,6 +21,7 @@ from opal import safe_io
 from opal.config import CameraConfig, LimitsConfig
 from opal.safe_io import describe
 from opal.status import InputError
+from vocab.frames import rover_camera_transform
 
 
 def _frozen_array(value: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
@@ -311,22 +312,10 @@ def rectify_pair(left: np.ndarray, right: np.ndarray, rectification: Rectificati
 
 
 def mount_transform(mount: Mount) -> np.ndarray:
-    """Return ``T_rover_camera`` (4, 4) of the left camera from its mount.
-
-    Camera axes (OpenCV: x right, y down, z forward) in the rover frame (x forward, y left,
-    z up), then the mount's pitch about rover +y (positive looks down) and roll about rover +x.
-    The same transform as ``mapping.frames.rover_camera_transform``, which the per-frame
-    modules may not import (a test keeps the two equal).
-    """
-    level = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
-    cp, sp = np.cos(mount.pitch_rad), np.sin(mount.pitch_rad)
-    cr, sr = np.cos(mount.roll_rad), np.sin(mount.roll_rad)
-    pitch = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
-    roll = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
-    T = np.eye(4)
-    T[:3, :3] = roll @ pitch @ level
-    T[:3, 3] = [mount.x_m, mount.y_m, mount.height_m]
-    return T
+    """Return ``T_rover_camera`` (4, 4) of the left camera from its mount."""
+    return rover_camera_transform(
+        height_m=mount.height_m, pitch_rad=mount.pitch_rad, roll_rad=mount.roll_rad, x_m=mount.x_m, y_m=mount.y_m
+    )
 
 
 def rectified_to_raw_pixels(

@@ -18,6 +18,26 @@ class StatusCode(enum.IntEnum):
     INTERNAL_ERROR = 30  # an internal error was caught
 
 
+class Status(enum.StrEnum):
+    """A report's status word: ``ok``; ``degraded`` (reported from memory); ``error``."""
+
+    OK = "ok"
+    DEGRADED = "degraded"
+    ERROR = "error"
+
+    @staticmethod
+    def of(code: StatusCode) -> Status:
+        """The status word of a status code."""
+        if code is StatusCode.OK:
+            return Status.OK
+        return Status.DEGRADED if code in _DEGRADED else Status.ERROR
+
+
+_DEGRADED = frozenset(
+    {StatusCode.NO_GROUND, StatusCode.LOW_TEXTURE, StatusCode.ODOMETRY_STALE, StatusCode.POSE_UNCERTAIN}
+)
+
+
 class InputError(ValueError):
     """A user-given input is unusable; ``str()`` is one line naming the file and the problem."""
 

@@ -21,8 +21,6 @@ from opal.clip import (
     ClipInfo,
     ClipWriter,
     FrameTimes,
-    ImuLog,
-    OdometryLog,
     StereoLayout,
     Truth,
     TruthClosest,
@@ -38,6 +36,7 @@ from opal.clip import (
     write_odometry,
     write_truth,
 )
+from vocab.logs import ImuLog, OdometryLog
 
 SMALL_SIZE = (64, 48)
 

@@ -65,15 +65,12 @@ MAX_MODULE_LINES = 450
 MAX_FUNCTION_LINES = 80  # docstring aside
 # over the limits still (issue 25 left them): each entry must stay over, so the list only shrinks;
 # opal/clip.py and opal/synth/ are in the frozen splits' render key (benchmarks/splits.py)
-KNOWN_LONG = {
-    "opal/clip.py",  # the clip format and its truth (render key)
-    "opal/synth/generate.py:synthesize_clip",  # render key
-}
+KNOWN_LONG = {}
 
 
 def _long_code() -> set[str]:
     found = set()
-    for package in ("opal", "tracking", "mapping"):
+    for package in ("opal", "tracking", "mapping", "vocab"):
         for path in sorted((ROOT / package).rglob("*.py")):
             name = str(path.relative_to(ROOT))
             source = path.read_text(encoding="utf-8")

@@ -7,39 +7,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-
-def _frozen(value: np.ndarray, shape: tuple[int, ...], name: str) -> np.ndarray:
-    array = np.array(value, dtype=np.float64)
-    if array.shape != shape or not np.all(np.isfinite(array)):
-        raise ValueError(f"{name} must be a finite array of shape {shape}, got {array.shape}")
-    array.setflags(write=False)
-    return array
-
-
-@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
-class Pose:
-    """The rover's pose at a frame: T_world_rover (4, 4) and its uncertainty.
-
-    position_covariance_m2: (3, 3) of the rover's position in the world; yaw_variance_rad2 of
-    its heading (a heading error swings far rocks sideways: the lever arm is added per rock).
-    """
-
-    T_world_rover: np.ndarray
-    position_covariance_m2: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
-    yaw_variance_rad2: float = 0.0
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "T_world_rover", _frozen(self.T_world_rover, (4, 4), "T_world_rover"))
-        object.__setattr__(
-            self, "position_covariance_m2", _frozen(self.position_covariance_m2, (3, 3), "position_covariance_m2")
-        )
-        if not (np.isfinite(self.yaw_variance_rad2) and self.yaw_variance_rad2 >= 0):
-            raise ValueError(f"yaw_variance_rad2 must be >= 0, got {self.yaw_variance_rad2}")
-
-    def to_rover(self, points_world: np.ndarray) -> np.ndarray:
-        """(N, 3) world points in the rover frame."""
-        R, t = self.T_world_rover[:3, :3], self.T_world_rover[:3, 3]
-        return (np.asarray(points_world, dtype=np.float64) - t) @ R
+from vocab.arrays import frozen_finite
+from vocab.pose import Pose
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -58,8 +27,8 @@ class Measurement:
     width_m: float = 0.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "position_m", _frozen(self.position_m, (3,), "position_m"))
-        covariance = _frozen(self.covariance_m2, (3, 3), "covariance_m2")
+        object.__setattr__(self, "position_m", frozen_finite(self.position_m, (3,), "position_m"))
+        covariance = frozen_finite(self.covariance_m2, (3, 3), "covariance_m2")
         if np.abs(covariance - covariance.T).max() > 1e-12 or np.linalg.eigvalsh(covariance)[0] <= 0:
             raise ValueError("covariance_m2 must be symmetric positive definite")
         object.__setattr__(self, "covariance_m2", covariance)
@@ -78,7 +47,7 @@ class PoseDoubt:
 
     def __post_init__(self) -> None:
         object.__setattr__(
-            self, "position_covariance_m2", _frozen(self.position_covariance_m2, (3, 3), "position_covariance_m2")
+            self, "position_covariance_m2", frozen_finite(self.position_covariance_m2, (3, 3), "position_covariance_m2")
         )
         if not (np.isfinite(self.yaw_variance_rad2) and self.yaw_variance_rad2 >= 0):
             raise ValueError(f"yaw_variance_rad2 must be >= 0, got {self.yaw_variance_rad2}")

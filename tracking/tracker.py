@@ -20,7 +20,6 @@ from tracking.association import assign, chi2_bound, implausible, mahalanobis_sq
 from tracking.config import TrackerConfig
 from tracking.models import (
     Measurement,
-    Pose,
     PoseDoubt,
     doubt_grown,
     landmark_filter,
@@ -29,9 +28,10 @@ from tracking.models import (
     world_measurements,
 )
 from tracking.quality import TrackStats
+from vocab.pose import Pose
 
 
-class TrackState(enum.Enum):
+class TrackState(enum.StrEnum):
     """A track's lifecycle: tentative until confirmed, lost when missed where it should be seen."""
 
     TENTATIVE = "tentative"

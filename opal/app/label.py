@@ -33,12 +33,13 @@ import cv2
 import numpy as np
 
 from mapping.config import ZonesConfig
-from mapping.zones import Zone, in_corridor, zone_of_distance
+from mapping.zones import in_corridor, zone_of_distance
 from opal.app.config import Config, LabelConfig
 from opal.app.label_inputs import Box, Seed, read_seeds, read_tape
 from opal.calibration import StereoCalibration, mount_transform
 from opal.clip import Clip, Truth, TruthClosest, TruthFrame, TruthFrameRock, TruthRock, open_clip
 from opal.status import FrameError, InputError
+from vocab.zones import Zone
 
 # -- boxes ----------------------------------------------------------------------------------
 

@@ -15,11 +15,11 @@ from typing import Any
 import cv2
 import numpy as np
 
-from mapping.zones import Zone
 from opal.app.config import Config
 from opal.app.report import FrameReport, read_reports
 from opal.app.runtime import run_clip
 from tracking.models import rock_footprint
+from vocab.zones import Zone
 
 MAP_MARGIN_M = 0.3  # map.png: room round what is drawn
 MAP_MIN_SPAN_M = 1.0  # and at least this much on each axis

@@ -17,7 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from opal.status import InputError
+from opal.status import InputError, Status, StatusCode
+from tracking.tracker import TrackState
+from vocab.zones import Zone
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -46,10 +48,10 @@ class ReportedDetection:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ReportedTrack:
-    """One track: ``state`` tentative, confirmed or lost; world position and its sigmas, metres."""
+    """One track: its lifecycle state; world position and its sigmas, metres."""
 
     id: int
-    state: str
+    state: TrackState
     position_m: tuple[float, float, float]
     sigma_m: tuple[float, float, float]
     hits: int
@@ -72,17 +74,17 @@ class ReportedPose:
 class FrameReport:
     """One frame's report line.
 
-    ``status``: ok, degraded or error; ``code``: the status code; ``zone``: a value of
-    :class:`mapping.zones.Zone`; ``timing_ms``: (stage, milliseconds) pairs, ``total`` last.
+    ``timing_ms``: (stage, milliseconds) pairs, ``total`` last. The enums are ``StrEnum`` and
+    ``IntEnum``: each compares equal to its value in the line.
     """
 
     frame: int
     t_s: float
-    status: str
-    code: int
+    status: Status
+    code: StatusCode
     message: str
     closest: ClosestRock | None
-    zone: str
+    zone: Zone
     detections: tuple[ReportedDetection, ...]
     tracks: tuple[ReportedTrack, ...]
     pose: ReportedPose
@@ -94,8 +96,8 @@ class FrameReport:
         return {
             "frame": self.frame,
             "t_s": self.t_s,
-            "status": self.status,
-            "code": self.code,
+            "status": self.status.value,
+            "code": int(self.code),
             "message": self.message,
             "closest": None
             if closest is None
@@ -108,7 +110,7 @@ class FrameReport:
                 "width_m": closest.width_m,
                 "in_view": closest.in_view,
             },
-            "zone": self.zone,
+            "zone": self.zone.value,
             "detections": [
                 {
                     "box_px": list(d.box_px),
@@ -122,7 +124,7 @@ class FrameReport:
             "tracks": [
                 {
                     "id": t.id,
-                    "state": t.state,
+                    "state": t.state.value,
                     "position_m": list(t.position_m),
                     "sigma_m": list(t.sigma_m),
                     "hits": t.hits,
@@ -156,8 +158,8 @@ class FrameReport:
         return cls(
             frame=int(data["frame"]),
             t_s=float(data["t_s"]),
-            status=str(data["status"]),
-            code=int(data["code"]),
+            status=Status(data["status"]),
+            code=StatusCode(data["code"]),
             message=str(data["message"]),
             closest=None
             if c is None
@@ -170,7 +172,7 @@ class FrameReport:
                 width_m=c["width_m"],
                 in_view=bool(c["in_view"]),
             ),
-            zone=str(data["zone"]),
+            zone=Zone(data["zone"]),
             detections=tuple(
                 ReportedDetection(
                     box_px=tuple(d["box_px"]),
@@ -184,7 +186,7 @@ class FrameReport:
             tracks=tuple(
                 ReportedTrack(
                     id=t["id"],
-                    state=str(t["state"]),
+                    state=TrackState(t["state"]),
                     position_m=tuple(t["position_m"]),
                     sigma_m=tuple(t["sigma_m"]),
                     hits=t["hits"],
@@ -201,11 +203,11 @@ def make_report(
     *,
     frame: int,
     t_s: float,
-    status: str,
-    code: int,
+    status: Status,
+    code: StatusCode,
     message: str,
     closest,
-    zone: str,
+    zone: Zone,
     detections: Sequence,
     track_ids: Sequence[int | None],
     tracks: Iterable,
@@ -251,7 +253,7 @@ def make_report(
         tracks=tuple(
             ReportedTrack(
                 id=t.id,
-                state=t.state.value,
+                state=t.state,
                 position_m=tuple(round(v, 4) for v in t.position_m),
                 sigma_m=tuple(round(float(math.sqrt(max(v, 0.0))), 4) for v in np.diag(t.covariance_m2)),
                 hits=t.stats.hits,

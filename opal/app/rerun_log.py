@@ -29,9 +29,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from mapping.zones import Zone
 from opal.app.report import FrameReport
 from opal.status import FrameError, InputError
+from vocab.zones import Zone
 
 ZONE_LEVELS = {zone.value: level for level, zone in enumerate(Zone)}  # clear 0 .. blind 3, unknown 4
 STATE_COLOURS = {"confirmed": (255, 170, 0), "lost": (220, 60, 60), "tentative": (160, 160, 160)}  # RGB

@@ -15,25 +15,18 @@ import numpy as np
 
 from mapping.odometry import NO_ODOMETRY, FramePose
 from mapping.rockmap import RockMap
-from mapping.zones import Zone, closest_in_corridor, zone_of
+from mapping.zones import closest_in_corridor, zone_of
 from opal.app.config import Config
 from opal.app.pipeline import measurement_of, sensor_view
 from opal.app.report import FrameReport, make_report
 from opal.calibration import StereoCalibration
 from opal.clip import StereoPair
 from opal.detector import STAGES, DetectionResult, Detector
-from opal.status import FrameError, StatusCode
-from tracking.models import Pose, PoseDoubt
+from opal.status import FrameError, Status, StatusCode
+from tracking.models import PoseDoubt
 from tracking.tracker import Tracker
-
-DEGRADED = {StatusCode.NO_GROUND, StatusCode.LOW_TEXTURE, StatusCode.ODOMETRY_STALE, StatusCode.POSE_UNCERTAIN}
-
-
-def status_word(code: StatusCode) -> str:
-    """The report's status: ok, degraded (reported from memory), or error."""
-    if code is StatusCode.OK:
-        return "ok"
-    return "degraded" if code in DEGRADED else "error"
+from vocab.pose import Pose
+from vocab.zones import Zone
 
 
 @dataclass(slots=True)
@@ -106,11 +99,11 @@ class Runtime:
         report = make_report(
             frame=frame,
             t_s=t_s,
-            status=status_word(code),
-            code=int(code),
+            status=Status.of(code),
+            code=code,
             message=message,
             closest=closest,
-            zone=zone.value,
+            zone=zone,
             detections=detections,
             track_ids=track_ids,
             tracks=self.tracker.tracks if self.tracking else (),

@@ -38,14 +38,13 @@ from opal.calibration import Mount, StereoCalibration, calibration_to_dict
 from opal.clip import (
     ClipInfo,
     FrameTimes,
-    ImuLog,
-    OdometryLog,
     StereoLayout,
     StereoPair,
     Truth,
 )
 from opal.config import CameraConfig
 from opal.status import FrameError, InputError
+from vocab.logs import ImuLog, OdometryLog
 
 log = logging.getLogger(__name__)
 

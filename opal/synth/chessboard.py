@@ -10,7 +10,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from mapping.frames import rotation_x, rotation_y
+from vocab.frames import rotation_x, rotation_y
 from opal.calibration import StereoCalibration
 
 SUPERSAMPLE = 3  # sub-pixel samples per axis: anti-aliased square edges

@@ -11,9 +11,10 @@ from pathlib import Path
 import numpy as np
 
 from mapping.config import ZonesConfig
-from mapping.frames import invert_transform, make_transform, rotation_y, rover_camera_transform
+from vocab.frames import invert_transform, make_transform, rotation_y, rover_camera_transform
 from opal.calibration import Mount, StereoCalibration
-from opal.clip import ClipInfo, ClipWriter, OdometryLog, StereoLayout, Truth, TruthRock
+from opal.clip import ClipInfo, ClipWriter, StereoLayout, Truth, TruthRock
+from vocab.logs import OdometryLog
 from opal.config import CameraConfig
 from opal.synth import faults as fault_lib
 from opal.synth.config import SynthConfig
@@ -118,6 +119,105 @@ class SynthSummary:
     faults: tuple[tuple[str, int], ...]
 
 
+@dataclass(frozen=True, slots=True, eq=False)
+class _Rig:
+    """The stereo camera as the renderer sees it: models, transforms and the lens' falloff."""
+
+    left: CameraModel
+    left_fine: CameraModel  # the pixel-area (supersampled) models, or the cameras themselves
+    right_fine: CameraModel
+    fine: int
+    T_rover_camera: np.ndarray
+    T_left_right: np.ndarray
+    falloff: np.ndarray | None
+
+
+def _rig(calibration, camera: CameraConfig, synth: SynthConfig, look) -> _Rig:
+    size = calibration.image_size
+    left_camera = CameraModel.build(calibration.K_left, calibration.dist_left, size)
+    right_camera = CameraModel.build(calibration.K_right, calibration.dist_right, size)
+    # the images may integrate each pixel's area (synth.supersample, or the scene's own); truth
+    # and depth are of the pixel's centre, from the left camera itself
+    fine = look.supersample or synth.supersample
+    left_fine, right_fine = ((left_camera.supersampled(fine), right_camera.supersampled(fine)) if fine > 1
+                             else (left_camera, right_camera))
+    T_rover_camera = rover_camera_transform(height_m=camera.height_m, pitch_rad=camera.pitch_rad,
+                                            roll_rad=camera.roll_rad)
+    # right camera in the left camera's frame: x_left = R^T (x_right - T)
+    T_left_right = make_transform(calibration.R.T, -calibration.R.T @ calibration.T_m)
+    falloff = vignetting_falloff(size, look.vignetting) if look.vignetting > 0 else None
+    return _Rig(left=left_camera, left_fine=left_fine, right_fine=right_fine, fine=fine,
+                T_rover_camera=T_rover_camera, T_left_right=T_left_right, falloff=falloff)
+
+
+def _frame_images(scene, rig: _Rig, T_scene_left, pool, *, look, synth: SynthConfig, active, layout: StereoLayout,
+                  dust, image_rng, fault_rng):
+    """One frame's left and right images, its faults applied; whether it keeps its images; the left view."""
+    fine = rig.fine
+    # the two views in parallel: ray casts, remaps and large numpy operations release the GIL
+    right_job = pool.submit(scene.render, T_scene_left @ rig.T_left_right, rig.right_fine)
+    view_left = scene.render(T_scene_left, rig.left)
+    radiance_left = (view_left.radiance if fine == 1 else
+                     area_mean(scene.render(T_scene_left, rig.left_fine).radiance, fine))
+    radiance_right = area_mean(right_job.result().radiance, fine)
+    if rig.falloff is not None:
+        radiance_left, radiance_right = radiance_left * rig.falloff, radiance_right * rig.falloff
+    gain = synth.exposure_gain
+    if look.exposure_stops is not None:  # metered on the left view, set for both
+        limits = (gain * AUTO_EXPOSURE_RANGE[0], gain * AUTO_EXPOSURE_RANGE[1])
+        gain = auto_exposure_gain(radiance_left, target=synth.auto_exposure_target,
+                                  stops=look.exposure_stops, limits=limits)
+    gain = gain * (fault_lib.exposure_factor(fault_rng) if "exposure_jump" in active else 1.0)
+    left, right = (expose_image(radiance, gain=gain, noise_sigma=look.read_noise_dn,
+                                blur_sigma_px=look.lens_blur_px, rng=image_rng)
+                   for radiance in (radiance_left, radiance_right))
+    if "sky_glitch" in active:
+        left, right = fault_lib.add_sky_glitch(left, right, view_left.rock_index == -2, fault_rng)
+    if "lens_flare" in active:
+        left, right = fault_lib.add_lens_flare(left, right, fault_rng)
+    if "dust" in active:
+        if dust[3] == 0:
+            left = fault_lib.add_dust(left, dust[:2], dust[2])
+        else:
+            right = fault_lib.add_dust(right, dust[:2], dust[2])
+    if look.jpeg_quality:  # in the camera, before the images travel
+        left, right = compress_jpeg(left, look.jpeg_quality), compress_jpeg(right, look.jpeg_quality)
+    images = True
+    if layout is StereoLayout.PAIRS:
+        images = "drop" not in active
+    elif "drop" in active:
+        left, right = np.zeros_like(left), np.zeros_like(right)  # a video keeps its slot
+    if "corrupt" in active and layout is StereoLayout.SIDE_BY_SIDE:
+        left = fault_lib.tear_frame(left, fault_rng)
+    return left, right, images, view_left
+
+
+def _write_logs(writer, trajectory, plan, synth: SynthConfig, log_rng) -> np.ndarray:
+    """Write odometry.csv (its faults' gaps cut out) and imu.csv; return the IMU's gyro bias."""
+    odometry = make_odometry(trajectory, synth, log_rng)
+    for fault, onset in plan.onsets:
+        if fault == "odometry_gap":
+            t0 = trajectory.frame_t_s[onset]
+            keep = (odometry.t_s < t0 - fault_lib.ODOMETRY_GAP_S[0]) | (odometry.t_s > t0 + fault_lib.ODOMETRY_GAP_S[1])
+            odometry = OdometryLog(t_s=odometry.t_s[keep], left_rev=odometry.left_rev[keep],
+                                   right_rev=odometry.right_rev[keep])
+    writer.write_odometry(on_log_clock(odometry, synth))
+    gyro_bias = draw_gyro_bias(synth, log_rng)
+    writer.write_imu(on_log_clock(make_imu(trajectory, synth, log_rng, bias_rad_s=gyro_bias), synth))
+    return gyro_bias
+
+
+def _truth_rocks(scene, T_world_scene: np.ndarray) -> tuple[TruthRock, ...]:
+    """The scene's rocks in the world frame (the rover at the first frame)."""
+    yaw_world_scene = float(np.arctan2(T_world_scene[1, 0], T_world_scene[0, 0]))
+    return tuple(
+        TruthRock(id=r.id, center_m=tuple(round(float(v), 5) for v in (T_world_scene[:3, :3] @ r.center_m + T_world_scene[:3, 3])),
+                  size_m=tuple(round(float(v), 5) for v in r.size_m),
+                  yaw_rad=round(float(r.yaw_rad + yaw_world_scene), 5))
+        for r in scene.rocks
+    )
+
+
 def synthesize_clip(
     name: str,
     out: str | Path,
@@ -149,24 +249,13 @@ def synthesize_clip(
                                  np.random.default_rng(rng.integers(2**63)), video_rate=settings.video_rate)
     calibration = stereo_calibration(camera, synth)
     size = calibration.image_size
-    left_camera = CameraModel.build(calibration.K_left, calibration.dist_left, size)
-    right_camera = CameraModel.build(calibration.K_right, calibration.dist_right, size)
-    # the images may integrate each pixel's area (synth.supersample, or the scene's own); truth
-    # and depth are of the pixel's centre, from the left camera itself
-    fine = look.supersample or synth.supersample
-    left_fine, right_fine = ((left_camera.supersampled(fine), right_camera.supersampled(fine)) if fine > 1
-                             else (left_camera, right_camera))
-    T_rover_camera = rover_camera_transform(height_m=camera.height_m, pitch_rad=camera.pitch_rad,
-                                            roll_rad=camera.roll_rad)
-    # right camera in the left camera's frame: x_left = R^T (x_right - T)
-    T_left_right = make_transform(calibration.R.T, -calibration.R.T @ calibration.T_m)
+    rig = _rig(calibration, camera, synth, look)
     T_world_scene = invert_transform(trajectory.pose_at(float(trajectory.frame_t_s[0])))
     image_rng = np.random.default_rng(rng.integers(2**63))
     fault_rng = np.random.default_rng(rng.integers(2**63))
     dust = (fault_rng.uniform(0.2, 0.8) * size[0], fault_rng.uniform(0.5, 0.9) * size[1],
             fault_rng.uniform(25, 45), fault_rng.integers(0, 2))  # x, y, radius, which lens
 
-    falloff = vignetting_falloff(size, look.vignetting) if look.vignetting > 0 else None
     interval = frame_interval_s(synth, video_rate=settings.video_rate)
     info = ClipInfo(name=name, fps=1.0 / interval, image_size=size, stereo=settings.layout)
     out = Path(out)
@@ -179,42 +268,9 @@ def synthesize_clip(
             t_s = round(float(t_s), 6)
             active = plan.active(index, t_s, trajectory.frame_t_s)
             T_scene_rover = trajectory.pose_at(t_s)
-            T_scene_left = T_scene_rover @ T_rover_camera
-            # the two views in parallel: ray casts, remaps and large numpy operations release the GIL
-            right_job = pool.submit(scene.render, T_scene_left @ T_left_right, right_fine)
-            view_left = scene.render(T_scene_left, left_camera)
-            radiance_left = (view_left.radiance if fine == 1 else
-                             area_mean(scene.render(T_scene_left, left_fine).radiance, fine))
-            radiance_right = area_mean(right_job.result().radiance, fine)
-            if falloff is not None:
-                radiance_left, radiance_right = radiance_left * falloff, radiance_right * falloff
-            gain = synth.exposure_gain
-            if look.exposure_stops is not None:  # metered on the left view, set for both
-                limits = (gain * AUTO_EXPOSURE_RANGE[0], gain * AUTO_EXPOSURE_RANGE[1])
-                gain = auto_exposure_gain(radiance_left, target=synth.auto_exposure_target,
-                                          stops=look.exposure_stops, limits=limits)
-            gain = gain * (fault_lib.exposure_factor(fault_rng) if "exposure_jump" in active else 1.0)
-            left, right = (expose_image(radiance, gain=gain, noise_sigma=look.read_noise_dn,
-                                        blur_sigma_px=look.lens_blur_px, rng=image_rng)
-                           for radiance in (radiance_left, radiance_right))
-            if "sky_glitch" in active:
-                left, right = fault_lib.add_sky_glitch(left, right, view_left.rock_index == -2, fault_rng)
-            if "lens_flare" in active:
-                left, right = fault_lib.add_lens_flare(left, right, fault_rng)
-            if "dust" in active:
-                if dust[3] == 0:
-                    left = fault_lib.add_dust(left, dust[:2], dust[2])
-                else:
-                    right = fault_lib.add_dust(right, dust[:2], dust[2])
-            if look.jpeg_quality:  # in the camera, before the images travel
-                left, right = compress_jpeg(left, look.jpeg_quality), compress_jpeg(right, look.jpeg_quality)
-            images = True
-            if settings.layout is StereoLayout.PAIRS:
-                images = "drop" not in active
-            elif "drop" in active:
-                left, right = np.zeros_like(left), np.zeros_like(right)  # a video keeps its slot
-            if "corrupt" in active and settings.layout is StereoLayout.SIDE_BY_SIDE:
-                left = fault_lib.tear_frame(left, fault_rng)
+            left, right, images, view_left = _frame_images(
+                scene, rig, T_scene_rover @ rig.T_rover_camera, pool, look=look, synth=synth, active=active,
+                layout=settings.layout, dust=dust, image_rng=image_rng, fault_rng=fault_rng)
             writer.write_pair(index, t_s, left, right, images=images)
             if "corrupt" in active and settings.layout is StereoLayout.PAIRS and images:
                 png = out / "left" / f"{index:06d}.png"
@@ -224,36 +280,20 @@ def synthesize_clip(
                 np.save(out / "depth" / f"{index:06d}.npy", view_left.depth_m)
             frames.append(compute_frame_truth(
                 frame=index, t_s=t_s, scene=scene, T_scene_rover=T_scene_rover,
-                T_world_scene=T_world_scene, T_rover_camera=T_rover_camera, camera=left_camera,
+                T_world_scene=T_world_scene, T_rover_camera=rig.T_rover_camera, camera=rig.left,
                 rendering=view_left, zones=zones, obstacle_height_m=obstacle_height_m, faults=active,
             ))
             if progress is not None:
                 progress(index + 1, n_frames)
-        log_rng = np.random.default_rng(rng.integers(2**63))
-        odometry = make_odometry(trajectory, synth, log_rng)
-        for fault, onset in plan.onsets:
-            if fault == "odometry_gap":
-                t0 = trajectory.frame_t_s[onset]
-                keep = (odometry.t_s < t0 - fault_lib.ODOMETRY_GAP_S[0]) | (odometry.t_s > t0 + fault_lib.ODOMETRY_GAP_S[1])
-                odometry = OdometryLog(t_s=odometry.t_s[keep], left_rev=odometry.left_rev[keep],
-                                       right_rev=odometry.right_rev[keep])
-        writer.write_odometry(on_log_clock(odometry, synth))
-        gyro_bias = draw_gyro_bias(synth, log_rng)
-        writer.write_imu(on_log_clock(make_imu(trajectory, synth, log_rng, bias_rad_s=gyro_bias), synth))
-        yaw_world_scene = float(np.arctan2(T_world_scene[1, 0], T_world_scene[0, 0]))
-        rocks = tuple(
-            TruthRock(id=r.id, center_m=tuple(round(float(v), 5) for v in (T_world_scene[:3, :3] @ r.center_m + T_world_scene[:3, 3])),
-                      size_m=tuple(round(float(v), 5) for v in r.size_m),
-                      yaw_rad=round(float(r.yaw_rad + yaw_world_scene), 5))
-            for r in scene.rocks
-        )
+        gyro_bias = _write_logs(writer, trajectory, plan, synth, np.random.default_rng(rng.integers(2**63)))
         extra = {"scenario": name, "description": scenario.description, "seed": settings.seed,
                  "faults_injected": [{"fault": f, "frame": i} for f, i in plan.onsets],
                  "gyro_bias_rad_s": [round(float(v), 6) for v in gyro_bias],
                  "log_clock_offset_s": synth.log_clock_offset_s}
         if scenario.factors is not None:
             extra["factors"] = scenario.factors
-        writer.write_truth(Truth(rocks=rocks, frames=tuple(frames), source="synthetic", extra=extra))
+        writer.write_truth(Truth(rocks=_truth_rocks(scene, T_world_scene), frames=tuple(frames),
+                                 source="synthetic", extra=extra))
     obstacles = sum(1 for r in scene.rocks if r.size_m[2] > obstacle_height_m)
     return SynthSummary(path=out, frames=n_frames, rocks=len(scene.rocks), obstacles=obstacles,
                         faults=plan.onsets)

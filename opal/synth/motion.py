@@ -16,8 +16,8 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 from scipy.spatial.transform import Rotation
 
-from mapping.frames import make_transform, rotation_rpy
-from opal.clip import ImuLog, OdometryLog
+from vocab.frames import make_transform, rotation_rpy
+from vocab.logs import ImuLog, OdometryLog
 from opal.synth.config import SynthConfig
 from opal.synth.terrain import Terrain
 

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mapping.frames import rotation_z
+from vocab.frames import rotation_z
 from opal.synth.terrain import Terrain
 
 

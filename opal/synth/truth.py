@@ -6,8 +6,9 @@ import numpy as np
 from scipy.ndimage import find_objects
 
 from mapping.config import ZonesConfig
-from mapping.frames import invert_transform, transform_points
-from mapping.zones import Zone, in_corridor, zone_of_distance
+from vocab.frames import invert_transform, transform_points
+from mapping.zones import in_corridor, zone_of_distance
+from vocab.zones import Zone
 from opal.clip import TruthClosest, TruthFrame, TruthFrameRock
 from opal.synth.render import CameraModel, Rendering, Scene
 

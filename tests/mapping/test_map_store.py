@@ -16,10 +16,12 @@ import pytest
 from mapping.config import MapConfig, ZonesConfig
 from mapping.rockmap import RockMap
 from mapping.store import restore_checkpoint, save_checkpoint
-from mapping.zones import Zone, closest_in_corridor, zone_of
+from mapping.zones import closest_in_corridor, zone_of
 from tracking.config import TrackerConfig
-from tracking.models import Measurement, Pose
+from tracking.models import Measurement
 from tracking.tracker import SensorView, Tracker
+from vocab.pose import Pose
+from vocab.zones import Zone
 
 
 def _pose(x=0.0, yaw=0.0, sigma=0.0):

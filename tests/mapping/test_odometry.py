@@ -12,10 +12,10 @@ import pytest
 from mapping.chi2 import chi2_quantile
 from mapping.config import OdometryConfig
 from mapping.odometry import Odometry, OdometryState
-from opal.clip import OdometryLog
 from opal.synth.config import SynthConfig
 from opal.synth.motion import Segment, make_imu, make_odometry, make_trajectory, plan_length_frames
 from opal.synth.terrain import TerrainSpec, make_terrain
+from vocab.logs import OdometryLog
 
 
 def _walk(plan, seed, **synth):

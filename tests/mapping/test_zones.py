@@ -7,8 +7,10 @@ import pytest
 
 from mapping.config import ZonesConfig
 from mapping.rockmap import MapRock
-from mapping.zones import Zone, closest_in_corridor, zone_of
-from tracking.models import Pose, PoseDoubt
+from mapping.zones import closest_in_corridor, zone_of
+from tracking.models import PoseDoubt
+from vocab.pose import Pose
+from vocab.zones import Zone
 
 ORDER = [Zone.CLEAR, Zone.STOP, Zone.DANGER, Zone.BLIND]
 

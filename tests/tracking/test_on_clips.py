@@ -10,9 +10,9 @@ from opal.app.pipeline import measurement_of, sensor_view
 from opal.clip import open_clip
 from opal.detector import Detector
 from opal.status import FrameError, StatusCode
-from tracking.models import Pose
 from tracking.quality import average_nis, nis_band
 from tracking.tracker import Tracker
+from vocab.pose import Pose
 
 CONFIG = load_config()
 GLITCHES = ("sky_glitch@10", "sky_glitch@25")

@@ -9,7 +9,6 @@ from tracking.association import assign, chi2_bound, implausible, mahalanobis_sq
 from tracking.config import TrackerConfig
 from tracking.models import (
     Measurement,
-    Pose,
     PoseDoubt,
     doubt_grown,
     landmark_filter,
@@ -17,6 +16,7 @@ from tracking.models import (
 )
 from tracking.quality import average_nis, nis_band
 from tracking.tracker import SensorView, Tracker, TrackState
+from vocab.pose import Pose
 
 FB = 502.0 * 0.04  # focal * baseline, pixel-metres
 K_PX = 4.08

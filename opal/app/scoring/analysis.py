@@ -8,15 +8,15 @@ from typing import Any
 
 import numpy as np
 
-from mapping.zones import Zone
 from opal.app.config import Config
 from opal.app.report import FrameReport, report_file
-from opal.app.scoring.bands import RUN_DISTANCE_BANDS, distance_band
+from opal.app.scoring.bands import DISTANCE_BANDS, Band, band_of
 from opal.app.scoring.matching import CountRule, counted_rocks, match_frame
 from opal.app.scoring.tracks import FrameBoxes, tracking_metrics
 from opal.clip import Truth
 from opal.cloud import stereo_sigma_m
 from opal.cluster import box_iou
+from vocab.zones import Zone
 
 ZONES = tuple(z.value for z in Zone if z is not Zone.UNKNOWN)  # least to most severe
 SEVERITY = {z: i for i, z in enumerate(ZONES)}
@@ -156,7 +156,7 @@ def analyze(reports: list[FrameReport], truth: Truth, config: Config) -> dict[st
     rule = CountRule()
     heights = {r.id: r.size_m[2] for r in truth.rocks}
     by_frame = {f.frame: f for f in truth.frames}
-    counts = {band: [0, 0, 0] for band in RUN_DISTANCE_BANDS}  # tp, fp, fn by the true or reported distance
+    counts = {(lo, hi): [0, 0, 0] for _, lo, hi in DISTANCE_BANDS}  # tp, fp, fn by the true or reported distance
     errors, frames_boxes, glitch_false, glitch_reported = [], [], 0, 0
     k, floor = config.stereo_error.k_px, config.stereo_error.point_sigma_m
     fb = config.camera.focal_px * config.camera.baseline_m
@@ -171,20 +171,20 @@ def analyze(reports: list[FrameReport], truth: Truth, config: Config) -> dict[st
         distances = {r.id: r.distance_m for r in frame.rocks}
         for i, rock_id in match.true_positives:
             d = report.detections[i]
-            band = distance_band(distances[rock_id])
+            band = band_of(distances[rock_id])
             if band:
-                counts[band][0] += 1
+                counts[band[1:]][0] += 1
             error = d.distance_m - distances[rock_id]
             sigma = float(stereo_sigma_m(distances[rock_id], fb, k_px=k, point_sigma_m=floor))
             errors.append((distances[rock_id], error, abs(error) <= 2 * sigma))
         for i in match.false_positives:
-            band = distance_band(report.detections[i].distance_m)
+            band = band_of(report.detections[i].distance_m)
             if band:
-                counts[band][1] += 1
+                counts[band[1:]][1] += 1
         for rock_id in match.missed:
-            band = distance_band(distances[rock_id])
+            band = band_of(distances[rock_id])
             if band:
-                counts[band][2] += 1
+                counts[band[1:]][2] += 1
         if "sky_glitch" in frame.faults:
             glitch_false += len(match.false_positives)
             glitch_reported += _closest_is_no_rock(report, frame, heights)
@@ -257,7 +257,7 @@ def _distance_metrics(errors: list[tuple[float, float, bool]], closest_errors: l
         "rms_error_m": float(np.sqrt(np.mean(errors_arr[:, 1] ** 2))) if errors else None,
         "inside_2_sigma": float(errors_arr[:, 2].mean()) if errors else None,
         "closest_rms_error_m": float(np.sqrt(np.mean(np.square(closest_errors)))) if closest_errors else None,
-        "by_band": {f"{lo}-{hi} m": _error_band(errors_arr, lo, hi) for lo, hi in RUN_DISTANCE_BANDS},
+        "by_band": {f"{band[1]}-{band[2]} m": _error_band(errors_arr, band) for band in DISTANCE_BANDS},
         "samples": errors_arr.tolist(),
     }
 
@@ -295,8 +295,8 @@ def _closest_is_no_rock(report: FrameReport, frame, heights: dict[int, float]) -
     )
 
 
-def _error_band(errors: np.ndarray, lo: float, hi: float) -> dict[str, Any]:
-    sel = (errors[:, 0] >= lo) & (errors[:, 0] < hi) if errors.size else np.zeros(0, bool)
+def _error_band(errors: np.ndarray, band: Band) -> dict[str, Any]:
+    sel = np.array([band_of(d) == band for d in errors[:, 0]], bool)
     if not sel.any():
         return {"n": 0}
     e = errors[sel]

@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from opal.app.scoring.bands import RECALL_DISTANCE_BANDS, RECALL_HEIGHT_BANDS
+from opal.app.scoring.bands import DISTANCE_BANDS, HEIGHT_BANDS, band_of
 from opal.app.scoring.matching import CountRule, match_frame
 from opal.calibration import Rectification
 from opal.clip import open_clip
@@ -80,16 +80,14 @@ class DetectorScore:
     def count(self, height_m: float, distance_m: float, *, found: bool) -> None:
         """Tally one counted rock of a frame in its height and distance bands."""
         for tallies, value, bands in (
-            (self.by_height, height_m, RECALL_HEIGHT_BANDS),
-            (self.by_distance, distance_m, RECALL_DISTANCE_BANDS),
+            (self.by_height, height_m, HEIGHT_BANDS),
+            (self.by_distance, distance_m, DISTANCE_BANDS),
         ):
-            last = bands[-1][2]
-            for name, lo, hi in bands:
-                if lo <= value < hi or value == hi == last:
-                    tally = tallies.setdefault(name, [0, 0])
-                    tally[0] += found
-                    tally[1] += 1
-                    break
+            band = band_of(value, bands)
+            if band is not None:
+                tally = tallies.setdefault(band[0], [0, 0])
+                tally[0] += found
+                tally[1] += 1
 
     def bands(self) -> str:
         """Recall per band of true height and of distance, e.g. 'recall by height: 3-5 cm 0.35 (38/110), ...'."""
@@ -101,7 +99,7 @@ class DetectorScore:
                 if name in tallies
             )
 
-        return f"recall by height: {line(self.by_height, RECALL_HEIGHT_BANDS)}; by distance: {line(self.by_distance, RECALL_DISTANCE_BANDS)}"
+        return f"recall by height: {line(self.by_height, HEIGHT_BANDS)}; by distance: {line(self.by_distance, DISTANCE_BANDS)}"
 
     def summary(self) -> str:
         """One line: precision, recall, counts, distances within 2 sigma, frames with detections."""

@@ -10,13 +10,13 @@ from typing import Any
 
 import numpy as np
 
-from mapping.zones import Zone
 from opal.app.config import Config
 from opal.app.report import FrameReport
 from opal.app.scoring.analysis import UNSCORED_COLOUR, ZONES
 from opal.app.scoring.matching import CountRule, match_frame
 from opal.clip import Truth
 from opal.cloud import stereo_sigma_m
+from vocab.zones import Zone
 
 # (name, value of the metrics, what it means): the terminal summary and the HTML report's table
 METRICS = (

@@ -213,7 +213,8 @@ def test_run_without_odometry_csv_says_so_in_every_report_line(faulty, tmp_path:
 
 def _shift_logs(clip: Path, by_s: float, *, after_s: float = -float("inf")) -> None:
     """Rewrite the clip's logs stamped ``by_s`` later, keeping the rows from ``after_s`` on."""
-    from opal.clip import ImuLog, OdometryLog, read_imu, read_odometry, write_imu, write_odometry
+    from opal.clip import read_imu, read_odometry, write_imu, write_odometry
+    from vocab.logs import ImuLog, OdometryLog
 
     legs, imu = read_odometry(clip / "odometry.csv"), read_imu(clip / "imu.csv")
     keep, keep_imu = legs.t_s >= after_s, imu.t_s >= after_s

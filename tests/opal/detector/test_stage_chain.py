@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mapping.frames import rover_camera_transform
 from opal.classify import ClusterPoints
 from opal.cloud import StereoGeometry
 from opal.cluster import cluster_obstacles, pixel_box
@@ -15,6 +14,7 @@ from opal.ground import AttitudePrior, expected_plane, fit_ground
 from opal.obstacles import FramePoints, measure_points, restore_tops, select_obstacle_points
 from opal.roi import Roi
 from opal.stereo import Disparity, StereoMatch, match_stereo
+from vocab.frames import rover_camera_transform
 
 H, W = 480, 640
 GEOMETRY = StereoGeometry(

@@ -7,7 +7,6 @@ import dataclasses
 import numpy as np
 import pytest
 
-from mapping.frames import rover_camera_transform
 from opal.boxes import base_visibility, box_over_shaded_face, box_to_view_edges
 from opal.classify import ClusterPoints, first_dense_bin, measure_cluster
 from opal.cloud import StereoGeometry, distance_sigma_m, reproject_points, stereo_covariance
@@ -43,6 +42,7 @@ from opal.stereo import (
     texture_strength,
     textured_mask,
 )
+from vocab.frames import rover_camera_transform
 
 H, W = 480, 640
 GEOMETRY = StereoGeometry(

@@ -10,14 +10,15 @@ import cv2
 import numpy as np
 import pytest
 
-from mapping.frames import invert_transform, rover_camera_transform, transform_points
-from mapping.zones import Zone, zone_of_distance
+from mapping.zones import zone_of_distance
 from opal.app.config import load_config
 from opal.clip import StereoLayout, open_clip, read_odometry
 from opal.status import FrameError
 from opal.synth.faults import FAULTS
 from opal.synth.generate import SynthSettings, synthesize_clip, with_ideal_optics
 from opal.synth.scenarios import SCENARIOS
+from vocab.frames import invert_transform, rover_camera_transform, transform_points
+from vocab.zones import Zone
 
 CONFIG = load_config()
 

@@ -47,16 +47,16 @@ def test_exact_disparity_of_a_plane_facing_the_rectified_camera():
 
 def test_score_counts_recall_by_height_and_distance_band():
     score, other = DetectorScore(), DetectorScore()
-    score.count(0.04, 1.2, found=True)
+    score.count(0.04, 0.7, found=True)  # a band holds its lower bound
     score.count(0.049, 1.8, found=False)
     other.count(0.05, 2.0, found=True)  # band edges: 5 cm is the next band, 2 m the last
     other.count(0.30, 0.3, found=True)
     score.merge(other)
     assert score.by_height == {"3-5 cm": [1, 2], "5-10 cm": [1, 1], ">=10 cm": [1, 1]}
-    assert score.by_distance == {"1-1.5 m": [1, 1], "1.5-2 m": [1, 2], "0.3-1 m": [1, 1]}
+    assert score.by_distance == {"0.7-1.2 m": [1, 1], "1.2-2 m": [1, 2], "0.3-0.7 m": [1, 1]}
     assert score.bands() == (
         "recall by height: 3-5 cm 0.50 (1/2), 5-10 cm 1.00 (1/1), >=10 cm 1.00 (1/1); "
-        "by distance: 0.3-1 m 1.00 (1/1), 1-1.5 m 1.00 (1/1), 1.5-2 m 0.50 (1/2)"
+        "by distance: 0.3-0.7 m 1.00 (1/1), 0.7-1.2 m 1.00 (1/1), 1.2-2 m 0.50 (1/2)"
     )
 
 

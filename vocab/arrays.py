@@ -1,0 +1,23 @@
+"""Read-only numpy arrays, as the frozen dataclasses passed between stages hold them."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def readonly(array: np.ndarray) -> np.ndarray:
+    """``array`` itself, made read-only."""
+    array.setflags(write=False)
+    return array
+
+
+def frozen_finite(value, shape: tuple[int, ...], name: str) -> np.ndarray:
+    """A read-only float64 copy of ``value``.
+
+    Raises:
+        ValueError: When it is not finite or not of ``shape``.
+    """
+    array = np.array(value, dtype=np.float64)
+    if array.shape != shape or not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} must be a finite array of shape {shape}, got {array.shape}")
+    return readonly(array)
