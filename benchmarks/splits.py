@@ -8,6 +8,7 @@ seeds: figures before and after such a change are not comparable, and the change
 
 usage: .venv/bin/python benchmarks/splits.py render --out ~/.cache/opal/splits [--split dev|test|all] [--jobs 2]
        .venv/bin/python benchmarks/splits.py sheet --out ~/.cache/opal/splits --split test [--frame 0|last]
+       .venv/bin/python benchmarks/splits.py rekey --out ~/.cache/opal/splits --split test --seed 5001
        .venv/bin/python benchmarks/splits.py list
 
 Layout: OUT/dev/seed-1000/, OUT/test/seed-5000/, ... each an opal clip of `opal synth randomized
@@ -161,6 +162,62 @@ def render(out: Path, splits: list[str], jobs: int) -> int:
     return 0
 
 
+def _same_files(a: Path, b: Path) -> list[str]:
+    """The files (render.json aside) that differ between two clip folders, or exist in one only."""
+    names = {p.relative_to(a) for p in a.rglob("*") if p.is_file()} | {
+        p.relative_to(b) for p in b.rglob("*") if p.is_file()
+    }
+    names.discard(Path("render.json"))
+    return sorted(
+        str(n)
+        for n in names
+        if not ((a / n).is_file() and (b / n).is_file() and (a / n).read_bytes() == (b / n).read_bytes())
+    )
+
+
+def rekey(out: Path, split: str, seed: int) -> int:
+    """Adopt clips rendered by an older code hash when the current code renders them byte for byte.
+
+    A refactor of the rendering code (a module moved, an import renamed) changes the hash but not
+    the images. ``seed``'s clip is rendered again into a temporary folder and compared file by
+    file with the stored one; only when all are identical are the render.json of every clip of
+    the same family version and config rewritten to the current hash. Any difference: nothing
+    is changed and the differing files are printed (render them again).
+    """
+    import tempfile
+
+    code = render_code_hash()
+    stored = clip_path(out, split, seed)
+    try:
+        old = json.loads((stored / "render.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        print(f"splits.py rekey: {stored}: no finished clip to compare ({exc})", file=sys.stderr)
+        return 2
+    if old == render_key(seed, code):
+        print(f"{stored} is current already (code {code})")
+        return 0
+    with tempfile.TemporaryDirectory(prefix="opal-rekey-") as tmp:
+        fresh = Path(tmp) / "clip"
+        _render(str(fresh), seed, render_key(seed, code))
+        differ = _same_files(stored, fresh)
+    if differ:
+        print(f"the current code renders seed {seed} differently: {', '.join(differ[:10])}; render again")
+        return 1
+    adopted = 0
+    for name, seeds in SPLITS.items():
+        for other in seeds:
+            path = clip_path(out, name, other)
+            try:
+                key = json.loads((path / "render.json").read_text(encoding="utf-8"))
+            except (OSError, ValueError):
+                continue
+            if key == {**render_key(other, code), "code": old["code"]}:
+                (path / "render.json").write_text(json.dumps(render_key(other, code)) + "\n", encoding="utf-8")
+                adopted += 1
+    print(f"seed {seed} rendered byte for byte alike: {adopted} clips of code {old['code']} adopted as {code}")
+    return 0
+
+
 def contact_sheet(out: Path, split: str, which: str) -> Path:
     """A contact sheet of one frame (the first or the last) of every clip of a split, truth drawn."""
     import cv2
@@ -207,12 +264,20 @@ def main(argv: list[str] | None = None) -> int:
     sheet.add_argument("--out", type=Path, required=True, help="folder of the rendered splits")
     sheet.add_argument("--split", choices=["dev", "test"], default="test")
     sheet.add_argument("--frame", choices=["0", "last"], default="0")
+    again = sub.add_parser(
+        "rekey", help="adopt clips of an older code hash if the current code renders one of them byte for byte"
+    )
+    again.add_argument("--out", type=Path, required=True, help="folder of the rendered splits")
+    again.add_argument("--split", choices=["dev", "test"], default="test")
+    again.add_argument("--seed", type=int, required=True, help="the clip rendered again and compared")
     sub.add_parser("list", help="print the seeds of each split")
     args = parser.parse_args(argv)
     if args.command == "list":
         for split, seeds in SPLITS.items():
             print(f"{split}: {len(seeds)} seeds, {seeds[0]}-{seeds[-1]}")
         return 0
+    if args.command == "rekey":
+        return rekey(args.out.expanduser(), args.split, args.seed)
     if args.command == "sheet":
         print(f"contact sheet: {contact_sheet(args.out.expanduser(), args.split, args.frame)}")
         return 0

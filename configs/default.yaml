@@ -108,6 +108,12 @@ classify:                   # thesis 6.8 and 6.9
   shaded_face_share: 0.8    # a box grows over the columns beside it unmatched in 80% of its rows
                             # (below the horizon): the rock's shaded face. 0.7-0.95 measured (README)
 
+corridor:                   # what a frame must have seen to vouch for a clear path (opal/corridor.py)
+  check_m: 1.0              # ground checked to 1 m ahead: past stop (0.534) + margin + 2 sigma
+  cell_m: 0.02              # top-view cell, under the smallest obstacle's 3 cm
+  lateral_m: 0.5            # the grid's half width: the corridor (0.15) and rocks beside it
+  verify_margin_m: 0.05     # seen clear to stop_m + one 5 cm step between photos (thesis 4.2.1)
+
 tracking:                   # tracking/: static rocks, gated GNN, a cautious lifecycle
   gate_probability: 0.99    # chi-square gate, 3 dof: 11.34
   process_noise_m_per_sqrt_s: 0.003

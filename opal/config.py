@@ -302,6 +302,30 @@ class ClassifyConfig:
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class CorridorConfig:
+    """What a frame must have seen of the ground to vouch for a clear path (``opal.corridor``).
+
+    check_m: how far ahead the ground is checked, from the camera; it must reach past the stop
+    line plus ``verify_margin_m`` and the distance margin (2 sigma), where a hidden rock changes
+    the zone. cell_m: the top-view grid's cell, under the 3 cm of the smallest obstacle.
+    lateral_m: the grid's half width, wider than the corridor and the widest rock beside it.
+    verify_margin_m: the corridor must be seen this far past ``zones.stop_m``: the rover walks a
+    5 cm step between photos (thesis 4.2.1), so a rock hidden farther is seen again before the line.
+    """
+
+    check_m: float = 1.0
+    cell_m: float = 0.02
+    lateral_m: float = 0.5
+    verify_margin_m: float = 0.05
+
+    def __post_init__(self) -> None:
+        require(self.check_m > 0, f"check_m: must be > 0, got {self.check_m}")
+        require(0 < self.cell_m <= self.check_m, f"cell_m: must be in (0, check_m], got {self.cell_m}")
+        require(self.lateral_m >= self.cell_m, f"lateral_m: must be >= cell_m, got {self.lateral_m}")
+        require(0 <= self.verify_margin_m < self.check_m, f"verify_margin_m: must be in [0, check_m), got {self.verify_margin_m}")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class LimitsConfig:
     """Bounds on every input, checked before it is parsed or believed (issue 26).
 

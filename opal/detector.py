@@ -31,12 +31,14 @@ from opal.cluster import cluster_obstacles
 from opal.config import (
     ClassifyConfig,
     ClusterConfig,
+    CorridorConfig,
     GroundConfig,
     PreprocessConfig,
     RoiConfig,
     StereoConfig,
     StereoErrorConfig,
 )
+from opal.corridor import GroundSeen, observe_ground
 from opal.ground import AttitudePrior, GroundModel, fit_ground
 from opal.obstacles import measure_points, restore_tops, select_obstacle_points
 from opal.preprocess import preprocess_image, to_gray
@@ -46,7 +48,7 @@ from opal.stereo import Disparity, StereoMatch, StereoMatcher, match_stereo
 
 log = logging.getLogger(__name__)
 
-STAGES = ("preprocess", "rectify", "roi", "stereo", "ground", "cloud", "restore", "cluster", "classify")
+STAGES = ("preprocess", "rectify", "roi", "stereo", "ground", "cloud", "restore", "cluster", "classify", "corridor")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -59,6 +61,7 @@ class DetectorSettings:
     ground: GroundConfig = field(default_factory=GroundConfig)
     cluster: ClusterConfig = field(default_factory=ClusterConfig)
     classify: ClassifyConfig = field(default_factory=ClassifyConfig)
+    corridor: CorridorConfig = field(default_factory=CorridorConfig)
     stereo_error: StereoErrorConfig = field(default_factory=StereoErrorConfig)
 
 
@@ -75,6 +78,7 @@ class StageTimings:
     restore: float = 0.0  # stereo.restore_rock_tops (0 when off)
     cluster: float = 0.0
     classify: float = 0.0
+    corridor: float = 0.0
 
     @property
     def total(self) -> float:
@@ -88,6 +92,7 @@ class DetectionResult:
 
     rejected: clusters measured but judged no obstacle (walkable, floating), for analysis.
     disparity, ground, roi: the intermediate results, for pictures; None when not reached.
+    ground_seen: what the frame saw of the ground ahead (``opal.corridor``); None when not reached.
     """
 
     detections: tuple[Detection, ...]
@@ -98,6 +103,7 @@ class DetectionResult:
     disparity: Disparity | None = None
     ground: GroundModel | None = None
     roi: Roi | None = None
+    ground_seen: GroundSeen | None = None
 
 
 class Matcher(Protocol):
@@ -293,6 +299,18 @@ class Detector:
             config=s.classify,
         )
         clock.lap("classify")
+        ground_seen = observe_ground(
+            stereo.disparity,
+            ground,
+            geometry,
+            roi,
+            [d.box_px for d in classified.detections],
+            min_confidence=s.stereo.wls_min_confidence,
+            obstacle_height_m=s.classify.obstacle_height_m,
+            max_disparity_px=s.stereo.min_disparity + s.stereo.num_disparities - 1,
+            config=s.corridor,
+        )
+        clock.lap("corridor")
         return DetectionResult(
             detections=classified.detections,
             status=StatusCode.OK,
@@ -302,6 +320,7 @@ class Detector:
             disparity=stereo.disparity,
             ground=ground,
             roi=roi,
+            ground_seen=ground_seen,
         )
 
     def _looks_swapped(self, left: np.ndarray, right: np.ndarray) -> bool:

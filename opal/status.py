@@ -13,6 +13,7 @@ class StatusCode(enum.IntEnum):
     LOW_TEXTURE = 11  # too little texture to match
     ODOMETRY_STALE = 12  # odometry missing or stale: the pose is predicted
     POSE_UNCERTAIN = 13  # the heading's sigma over odometry.max_heading_sigma_rad: margins widened
+    PATH_UNSEEN = 14  # the corridor short of the stop line was not seen (could hide a rock): not clear
     BAD_FRAME = 20  # unreadable or malformed frame
     BAD_CALIBRATION = 21  # calibration unusable
     INTERNAL_ERROR = 30  # an internal error was caught
@@ -34,7 +35,13 @@ class Status(enum.StrEnum):
 
 
 _DEGRADED = frozenset(
-    {StatusCode.NO_GROUND, StatusCode.LOW_TEXTURE, StatusCode.ODOMETRY_STALE, StatusCode.POSE_UNCERTAIN}
+    {
+        StatusCode.NO_GROUND,
+        StatusCode.LOW_TEXTURE,
+        StatusCode.ODOMETRY_STALE,
+        StatusCode.POSE_UNCERTAIN,
+        StatusCode.PATH_UNSEEN,
+    }
 )
 
 

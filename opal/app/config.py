@@ -19,6 +19,7 @@ from opal.config import (
     CameraConfig,
     ClassifyConfig,
     ClusterConfig,
+    CorridorConfig,
     GroundConfig,
     LimitsConfig,
     PreprocessConfig,
@@ -116,6 +117,7 @@ class Config:
     cluster: ClusterConfig = field(default_factory=ClusterConfig)
     stereo_error: StereoErrorConfig = field(default_factory=StereoErrorConfig)
     classify: ClassifyConfig = field(default_factory=ClassifyConfig)
+    corridor: CorridorConfig = field(default_factory=CorridorConfig)
     tracking: TrackerConfig = field(default_factory=TrackerConfig)
     odometry: OdometryConfig = field(default_factory=OdometryConfig)
     map: MapConfig = field(default_factory=MapConfig)
@@ -138,6 +140,7 @@ class Config:
             ground=self.ground,
             cluster=self.cluster,
             classify=self.classify,
+            corridor=self.corridor,
             stereo_error=self.stereo_error,
         )
 

@@ -85,6 +85,7 @@ class FrameReport:
     message: str
     closest: ClosestRock | None
     zone: Zone
+    corridor_verified_m: float | None
     detections: tuple[ReportedDetection, ...]
     tracks: tuple[ReportedTrack, ...]
     pose: ReportedPose
@@ -111,6 +112,7 @@ class FrameReport:
                 "in_view": closest.in_view,
             },
             "zone": self.zone.value,
+            "corridor_verified_m": self.corridor_verified_m,
             "detections": [
                 {
                     "box_px": list(d.box_px),
@@ -173,6 +175,7 @@ class FrameReport:
                 in_view=bool(c["in_view"]),
             ),
             zone=Zone(data["zone"]),
+            corridor_verified_m=None if data.get("corridor_verified_m") is None else float(data["corridor_verified_m"]),
             detections=tuple(
                 ReportedDetection(
                     box_px=tuple(d["box_px"]),
@@ -208,6 +211,7 @@ def make_report(
     message: str,
     closest,
     zone: Zone,
+    corridor_verified_m: float | None,
     detections: Sequence,
     track_ids: Sequence[int | None],
     tracks: Iterable,
@@ -240,6 +244,7 @@ def make_report(
             in_view=closest.in_view,
         ),
         zone=zone,
+        corridor_verified_m=None if corridor_verified_m is None else round(corridor_verified_m, 3),
         detections=tuple(
             ReportedDetection(
                 box_px=tuple(d.box_px),

@@ -21,6 +21,7 @@ from opal.app.pipeline import measurement_of, sensor_view
 from opal.app.report import FrameReport, make_report
 from opal.calibration import StereoCalibration
 from opal.clip import StereoPair
+from opal.corridor import verified_distance_m
 from opal.detector import STAGES, DetectionResult, Detector
 from opal.status import FrameError, Status, StatusCode
 from tracking.models import PoseDoubt
@@ -93,6 +94,18 @@ class Runtime:
             zone = Zone.UNKNOWN
         else:
             zone = zone_of(closest, self.config.zones)
+        verified_m = None
+        if result is not None and result.ground_seen is not None:
+            verified_m = verified_distance_m(result.ground_seen, self.config.zones.corridor_half_width_m)
+            needed_m = self.config.zones.stop_m + self.config.corridor.verify_margin_m
+            if zone is Zone.CLEAR and verified_m < needed_m:
+                zone = Zone.UNKNOWN  # clear only where seen: never vouch for ground not observed
+                if code is StatusCode.OK:
+                    code = StatusCode.PATH_UNSEEN
+                    message = (
+                        f"the corridor was seen clear to {verified_m:.2f} m only (a patch there could hide "
+                        f"a rock; {needed_m:.2f} m needed)"
+                    )
         state.zone = zone.value
         timings = {name: round(getattr(result.timings_ms, name), 2) for name in STAGES} if result else {}
         timings["total"] = round(1000.0 * (time.perf_counter() - start), 2)
@@ -104,6 +117,7 @@ class Runtime:
             message=message,
             closest=closest,
             zone=zone,
+            corridor_verified_m=verified_m,
             detections=detections,
             track_ids=track_ids,
             tracks=self.tracker.tracks if self.tracking else (),

@@ -27,6 +27,7 @@ REPORT_KEYS = {
     "message",
     "closest",
     "zone",
+    "corridor_verified_m",
     "detections",
     "tracks",
     "pose",

@@ -197,6 +197,7 @@ def test_write_html_names_its_inputs_shows_the_map_explains_metrics_and_greys_ou
             message="",
             closest=None,
             zone="clear",
+            corridor_verified_m=1.0,
             detections=(far,),
             tracks=(),
             pose=pose,

@@ -1,0 +1,186 @@
+"""What a frame saw of the ground ahead: where it may vouch for a clear path (issue 22, point 4).
+
+A frame that reports the path clear must have seen the ground there. Each pixel whose ray meets
+the ground plane within ``corridor.check_m`` is one of:
+- seen ground: a trusted match whose point lies on the local ground (within the obstacle height);
+- an obstacle: inside a detection's box (the zone accounts for it);
+- unverified: no trusted match, or a match off the ground that no detection explains.
+A patch of unverified pixels is a place a rock could hide only when it is as large as the
+smallest obstacle would be there: ``classify.obstacle_height_m`` at that pixel's ground distance
+(a 3 cm rock 0.5 m ahead is 25 pixels tall at f = 420 px). Such patches are found by a
+morphological opening with that square; smaller ones (specks between matches) hide nothing.
+The pixels are then binned on a top-view grid of the rover frame, for the zone rule to read
+along the corridor (:func:`verified_distance_m`).
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from opal.cloud import StereoGeometry
+from opal.config import CorridorConfig
+from opal.ground import GroundModel
+from opal.roi import Roi
+from opal.stereo import Disparity
+from vocab.arrays import readonly
+
+# window sizes grow by this factor: each row is judged with the largest size not over its own,
+# so a window is never larger than the rock it stands for (at most a factor 1.25 smaller)
+_SIZE_STEP = 1.25
+
+
+class Seen(enum.IntEnum):
+    """A top-view cell's state; the most severe of its pixels wins."""
+
+    NOTHING = 0  # no pixel's ground ray lands here (out of view, or only small unmatched specks)
+    GROUND = 1  # seen: ground where the ground should be
+    OBSTACLE = 2  # inside a detection's box
+    HIDDEN = 3  # an unverified patch large enough to hide the smallest obstacle
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class GroundSeen:
+    """The frame's view of the ground ahead on a top-view grid.
+
+    forward_edges_m: (X + 1,) forward distance from the camera, metres; lateral_edges_m: (Y + 1,)
+    rover-frame lateral offset (+ left), metres; state: (X, Y) uint8 of :class:`Seen`.
+    """
+
+    forward_edges_m: np.ndarray
+    lateral_edges_m: np.ndarray
+    state: np.ndarray
+
+
+def observe_ground(
+    disparity: Disparity,
+    ground: GroundModel,
+    geometry: StereoGeometry,
+    roi: Roi,
+    boxes_px: Sequence[Sequence[int]],
+    *,
+    min_confidence: float,
+    obstacle_height_m: float,
+    max_disparity_px: float,
+    config: CorridorConfig,
+) -> GroundSeen:
+    """Which ground within ``config.check_m`` the frame saw, which it could not, and where rocks were found.
+
+    Only ground the matcher could have matched is judged; the rest is left out (NOTHING), not
+    counted as hidden: pixels outside the ROI, ground nearer than the matcher's range (its
+    disparity over ``max_disparity_px``), and ground the right camera does not see (a left
+    image's column under its disparity from the edge).
+    """
+    cells = int(np.ceil(config.check_m / config.cell_m))
+    forward_edges = np.arange(cells + 1) * config.cell_m
+    lateral_cells = int(np.ceil(config.lateral_m / config.cell_m))
+    lateral_edges = np.arange(-lateral_cells, lateral_cells + 1) * config.cell_m
+    state = np.zeros((cells, 2 * lateral_cells), dtype=np.uint8)
+    seen = GroundSeen(forward_edges_m=forward_edges, lateral_edges_m=lateral_edges, state=state)
+
+    h, w = disparity.disparity_px.shape
+    g = geometry
+    camera_x = float(g.T_rover_camera[0, 3])
+    cols = ((np.arange(w) - g.cx_px) / g.focal_px).astype(np.float32)[None, :]
+    d_ground = ground.plane_disparity(np.arange(w, dtype=np.float64)[None, :], np.arange(h, dtype=np.float64)[:, None])
+    # forward from the camera is about the depth: rows whose ground is within check_m and matchable
+    columns = np.arange(w, dtype=np.float64)[None, :]
+    region = (d_ground >= g.focal_baseline / (config.check_m + 0.05)) & (d_ground < max_disparity_px)
+    region &= columns - d_ground >= 0  # the right camera sees this ground too
+    outside = np.ones_like(region)
+    outside[roi.top : roi.bottom, roi.left : roi.right] = False
+    region[outside] = False
+    rows = np.flatnonzero(region.any(axis=1))
+    if rows.size == 0:
+        return _frozen(seen)
+    top, bottom = int(rows[0]), int(rows[-1]) + 1
+    region = region[top:bottom]
+    d_ground = d_ground[top:bottom].astype(np.float32)
+    measured = disparity.disparity_px[top:bottom]
+    confidence = disparity.confidence[top:bottom]
+    lines = ((np.arange(top, bottom) - g.cy_px) / g.focal_px).astype(np.float32)[:, None]
+
+    # rays through each pixel, (x/z, y/z, 1) in the rectified camera; a point is ray * depth
+    def rover(depth: np.ndarray, axis: int) -> np.ndarray:
+        R = g.T_rover_camera[axis, :3].astype(np.float32)
+        return depth * (R[0] * cols + R[1] * lines + R[2]) + np.float32(g.T_rover_camera[axis, 3])
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ground_depth = np.float32(g.focal_baseline) / d_ground
+        forward = rover(ground_depth, 0) - np.float32(camera_x)
+        lateral = rover(ground_depth, 1)
+        trusted = np.isfinite(measured) & (measured > 0) & (confidence >= min_confidence) & region
+        depth = np.float32(g.focal_baseline) / np.where(trusted, measured, np.float32(1.0))
+        n, t = ground.normal_camera.astype(np.float32), ground.forward_camera.astype(np.float32)
+        above_plane = np.float32(ground.height_m) - depth * (n[0] * cols + n[1] * lines + n[2])
+        along = depth * (t[0] * cols + t[1] * lines + t[2])
+    local = np.interp(along, ground.profile_forward_m, ground.profile_height_m).astype(np.float32)
+    on_ground = trusted & (np.abs(above_plane - local) < obstacle_height_m)
+    in_box = np.zeros_like(region)
+    for x0, y0, x1, y1 in boxes_px:
+        in_box[max(y0 - top, 0) : max(y1 - top, 0), max(x0, 0) : x1] = True
+    unverified = (region & ~on_ground & ~in_box).astype(np.uint8)
+    # a lone match inside an unmatched patch is no view of the ground (a 3x3 closing fills it)
+    unverified = cv2.morphologyEx(unverified, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    hidden = _hiding_patches(unverified, region, forward, g.focal_px, obstacle_height_m)
+
+    i = np.floor(forward / config.cell_m)
+    j = np.floor((lateral - lateral_edges[0]) / config.cell_m)
+    inside = region & (i >= 0) & (i < cells) & (j >= 0) & (j < state.shape[1])
+    flat = state.reshape(-1)
+    for kind, mask in ((Seen.GROUND, on_ground), (Seen.OBSTACLE, in_box), (Seen.HIDDEN, hidden)):
+        keep = inside & mask  # in order of severity: a later kind overwrites an earlier one
+        flat[i[keep].astype(np.intp) * state.shape[1] + j[keep].astype(np.intp)] = kind
+    return _frozen(seen)
+
+
+def _hiding_patches(
+    unverified: np.ndarray, region: np.ndarray, forward_m: np.ndarray, focal_px: float, obstacle_height_m: float
+) -> np.ndarray:
+    """The unverified pixels inside a square as large as the smallest obstacle at their row's distance."""
+    hidden = np.zeros(unverified.shape, dtype=bool)
+    counts = region.sum(axis=1)
+    sums = np.where(region, forward_m, 0).sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        size = focal_px * obstacle_height_m * counts / sums  # the obstacle's height in pixels on each row
+    smallest = 3.0
+    valid = (counts > 0) & np.isfinite(size) & (size >= smallest)
+    if not valid.any():
+        return hidden
+    row_steps = np.full(unverified.shape[0], -1)
+    row_steps[valid] = np.floor(np.log(size[valid] / smallest) / np.log(_SIZE_STEP)).astype(int)
+    for step in np.unique(row_steps[valid]):
+        k = max(3, int(smallest * _SIZE_STEP**step))
+        rows = np.flatnonzero(row_steps == step)
+        lo, hi = max(int(rows[0]) - k, 0), min(int(rows[-1]) + k + 1, unverified.shape[0])
+        opened = cv2.morphologyEx(unverified[lo:hi], cv2.MORPH_OPEN, np.ones((k, k), np.uint8))
+        hidden[rows] = opened[rows - lo].astype(bool)
+    return hidden & region
+
+
+def _frozen(seen: GroundSeen) -> GroundSeen:
+    for array in (seen.forward_edges_m, seen.lateral_edges_m, seen.state):
+        readonly(array)
+    return seen
+
+
+def verified_distance_m(seen: GroundSeen, half_width_m: float) -> float:
+    """How far ahead the corridor (lateral within ``half_width_m``) was seen with nothing hidden.
+
+    Walks the corridor's rows from the camera: rows no pixel lands on (under the view, between
+    far pixel rows, or only small unmatched specks) say nothing; the first row with a hidden patch
+    ends the verified part. 0 when nothing of the corridor was seen.
+    """
+    centres = 0.5 * (seen.lateral_edges_m[:-1] + seen.lateral_edges_m[1:])
+    cell = seen.lateral_edges_m[1] - seen.lateral_edges_m[0]
+    rows = seen.state[:, np.abs(centres) <= half_width_m + cell / 2]
+    looked = False
+    for index, row in enumerate(rows):
+        if (row == Seen.HIDDEN).any():
+            return float(seen.forward_edges_m[index])
+        looked |= bool((row != Seen.NOTHING).any())
+    return float(seen.forward_edges_m[-1]) if looked else 0.0

@@ -1,0 +1,92 @@
+"""Clear only where seen: a frame vouches for the corridor only as far as it saw the ground there."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from opal.app.cli import main
+from opal.app.config import load_config
+from opal.calibration import load_calibration, mount_transform
+from opal.corridor import GroundSeen, Seen, verified_distance_m
+from vocab.frames import invert_transform
+
+CONFIG = load_config()
+NEEDED_M = CONFIG.zones.stop_m + CONFIG.corridor.verify_margin_m
+
+
+def _seen(cells: dict[tuple[float, float], Seen]) -> GroundSeen:
+    """A 1 m x +-0.5 m grid of 2 cm cells, ground everywhere from 0.3 m, and the given cells."""
+    forward, lateral = np.arange(51) * 0.02, np.arange(-25, 26) * 0.02
+    state = np.zeros((50, 50), np.uint8)
+    state[15:, :] = Seen.GROUND
+    for (x, y), kind in cells.items():
+        state[int(x / 0.02), int((y + 0.5) / 0.02)] = kind
+    return GroundSeen(forward_edges_m=forward, lateral_edges_m=lateral, state=state)
+
+
+def test_the_corridor_is_verified_up_to_its_first_hidden_patch():
+    half = CONFIG.zones.corridor_half_width_m
+    assert verified_distance_m(_seen({}), half) == pytest.approx(1.0)
+    assert verified_distance_m(_seen({(0.41, 0.05): Seen.HIDDEN}), half) == pytest.approx(0.40)
+    assert verified_distance_m(_seen({(0.41, -0.31): Seen.HIDDEN}), half) == pytest.approx(1.0)  # beside it
+    assert verified_distance_m(_seen({(0.41, 0.05): Seen.OBSTACLE}), half) == pytest.approx(1.0)  # a found rock
+    nothing = GroundSeen(
+        forward_edges_m=np.arange(51) * 0.02,
+        lateral_edges_m=np.arange(-25, 26) * 0.02,
+        state=np.zeros((50, 50), np.uint8),
+    )
+    assert verified_distance_m(nothing, half) == 0.0  # nothing of it seen: nothing vouched for
+
+
+def _paint_blank_patch(clip: Path, forward_m: float, size_m: float) -> None:
+    """A flat, textureless square on the ground ahead, in both views where the ground puts it."""
+    calibration = load_calibration(clip / "calibration.yaml")
+    T_camera_rover = invert_transform(mount_transform(calibration.mount))
+    x = calibration.mount.x_m + forward_m
+    half = size_m / 2
+    corners_rover = np.array(
+        [[x - half, -half, 0.0], [x + half, -half, 0.0], [x + half, half, 0.0], [x - half, half, 0.0]]
+    )
+    left_cam = corners_rover @ T_camera_rover[:3, :3].T + T_camera_rover[:3, 3]
+    right_cam = left_cam @ calibration.R.T + calibration.T_m
+    views = {
+        "left": (left_cam, calibration.K_left, calibration.dist_left),
+        "right": (right_cam, calibration.K_right, calibration.dist_right),
+    }
+    for side, (points, K, dist) in views.items():
+        pixels, _ = cv2.projectPoints(points, np.zeros(3), np.zeros(3), K, dist)
+        polygon = np.round(pixels.reshape(-1, 2)).astype(np.int32)
+        for png in sorted((clip / side).glob("*.png")):
+            image = cv2.imread(str(png), cv2.IMREAD_UNCHANGED)
+            inside = cv2.fillConvexPoly(np.zeros(image.shape[:2], np.uint8), polygon, 1).astype(bool)
+            cv2.fillConvexPoly(image, polygon, int(np.mean(image[inside])))  # as bright as the ground it covers
+            cv2.imwrite(str(png), image)
+
+
+def _run(clip: Path, report: Path) -> list[dict]:
+    assert main(["run", str(clip), "--report", str(report), "--quiet"]) == 0
+    return [json.loads(line) for line in report.read_text().splitlines()]
+
+
+@pytest.mark.slow
+def test_an_unmatched_patch_big_enough_for_a_rock_is_not_reported_clear(rendered_clip, tmp_path: Path):
+    original = rendered_clip("walkable_only", (), 5)
+    plain = _run(original, tmp_path / "plain.jsonl")
+    assert all(r["zone"] == "clear" and r["code"] == 0 for r in plain[1:])
+    assert all(r["corridor_verified_m"] >= NEEDED_M for r in plain[1:])
+
+    patched = tmp_path / "patched"
+    shutil.copytree(original, patched)
+    _paint_blank_patch(patched, forward_m=0.45, size_m=0.12)  # a 12 cm flat face: room for a 3 cm rock
+    lines = _run(patched, tmp_path / "patched.jsonl")
+    for r in lines:
+        assert r["zone"] == "unknown", r
+        assert r["code"] == 14 and r["status"] == "degraded", r
+        assert r["corridor_verified_m"] < NEEDED_M
+        assert "seen clear to" in r["message"]
