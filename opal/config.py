@@ -322,7 +322,10 @@ class CorridorConfig:
         require(self.check_m > 0, f"check_m: must be > 0, got {self.check_m}")
         require(0 < self.cell_m <= self.check_m, f"cell_m: must be in (0, check_m], got {self.cell_m}")
         require(self.lateral_m >= self.cell_m, f"lateral_m: must be >= cell_m, got {self.lateral_m}")
-        require(0 <= self.verify_margin_m < self.check_m, f"verify_margin_m: must be in [0, check_m), got {self.verify_margin_m}")
+        require(
+            0 <= self.verify_margin_m < self.check_m,
+            f"verify_margin_m: must be in [0, check_m), got {self.verify_margin_m}",
+        )
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
