@@ -29,6 +29,9 @@ from opal.roi import Roi
 from opal.stereo import Disparity
 from vocab.arrays import readonly
 
+# every second pixel of each second row is judged: the smallest obstacle at check_m (3 cm at 1 m,
+# 15 pixels at f = 500 px) still spans 7 samples, and the stage costs a quarter
+STRIDE_PX = 2
 # window sizes grow by this factor: each row is judged with the largest size not over its own,
 # so a window is never larger than the rock it stands for (at most a factor 1.25 smaller)
 _SIZE_STEP = 1.25
@@ -85,24 +88,24 @@ def observe_ground(
     h, w = disparity.disparity_px.shape
     g = geometry
     camera_x = float(g.T_rover_camera[0, 3])
-    cols = ((np.arange(w) - g.cx_px) / g.focal_px).astype(np.float32)[None, :]
-    d_ground = ground.plane_disparity(np.arange(w, dtype=np.float64)[None, :], np.arange(h, dtype=np.float64)[:, None])
+    us = np.arange(0, w, STRIDE_PX)
+    vs = np.arange(0, h, STRIDE_PX)
+    d_ground = ground.plane_disparity(us[None, :].astype(np.float64), vs[:, None].astype(np.float64))
     # forward from the camera is about the depth: rows whose ground is within check_m and matchable
-    columns = np.arange(w, dtype=np.float64)[None, :]
     region = (d_ground >= g.focal_baseline / (config.check_m + 0.05)) & (d_ground < max_disparity_px)
-    region &= columns - d_ground >= 0  # the right camera sees this ground too
-    outside = np.ones_like(region)
-    outside[roi.top : roi.bottom, roi.left : roi.right] = False
-    region[outside] = False
+    region &= us[None, :] - d_ground >= 0  # the right camera sees this ground too
+    region &= ((vs >= roi.top) & (vs < roi.bottom))[:, None] & ((us >= roi.left) & (us < roi.right))[None, :]
     rows = np.flatnonzero(region.any(axis=1))
     if rows.size == 0:
         return _frozen(seen)
     top, bottom = int(rows[0]), int(rows[-1]) + 1
+    v0 = int(vs[top])
     region = region[top:bottom]
     d_ground = d_ground[top:bottom].astype(np.float32)
-    measured = disparity.disparity_px[top:bottom]
-    confidence = disparity.confidence[top:bottom]
-    lines = ((np.arange(top, bottom) - g.cy_px) / g.focal_px).astype(np.float32)[:, None]
+    measured = disparity.disparity_px[v0 : int(vs[bottom - 1]) + 1 : STRIDE_PX, ::STRIDE_PX]
+    confidence = disparity.confidence[v0 : int(vs[bottom - 1]) + 1 : STRIDE_PX, ::STRIDE_PX]
+    cols = ((us - g.cx_px) / g.focal_px).astype(np.float32)[None, :]
+    lines = ((vs[top:bottom] - g.cy_px) / g.focal_px).astype(np.float32)[:, None]
 
     # rays through each pixel, (x/z, y/z, 1) in the rectified camera; a point is ray * depth
     def rover(depth: np.ndarray, axis: int) -> np.ndarray:
@@ -122,11 +125,12 @@ def observe_ground(
     on_ground = trusted & (np.abs(above_plane - local) < obstacle_height_m)
     in_box = np.zeros_like(region)
     for x0, y0, x1, y1 in boxes_px:
-        in_box[max(y0 - top, 0) : max(y1 - top, 0), max(x0, 0) : x1] = True
+        r0, r1 = -(-(y0 - v0) // STRIDE_PX), -(-(y1 - v0) // STRIDE_PX)  # the samples inside [y0, y1)
+        in_box[max(r0, 0) : max(r1, 0), -(-max(x0, 0) // STRIDE_PX) : -(-x1 // STRIDE_PX)] = True
     unverified = (region & ~on_ground & ~in_box).astype(np.uint8)
     # a lone match inside an unmatched patch is no view of the ground (a 3x3 closing fills it)
     unverified = cv2.morphologyEx(unverified, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
-    hidden = _hiding_patches(unverified, region, forward, g.focal_px, obstacle_height_m)
+    hidden = _hiding_patches(unverified, region, forward, g.focal_px / STRIDE_PX, obstacle_height_m)
 
     i = np.floor(forward / config.cell_m)
     j = np.floor((lateral - lateral_edges[0]) / config.cell_m)
@@ -147,14 +151,14 @@ def _hiding_patches(
     sums = np.where(region, forward_m, 0).sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         size = focal_px * obstacle_height_m * counts / sums  # the obstacle's height in pixels on each row
-    smallest = 3.0
+    smallest = 2.0  # samples: the least a patch must span to be told from a speck
     valid = (counts > 0) & np.isfinite(size) & (size >= smallest)
     if not valid.any():
         return hidden
     row_steps = np.full(unverified.shape[0], -1)
     row_steps[valid] = np.floor(np.log(size[valid] / smallest) / np.log(_SIZE_STEP)).astype(int)
     for step in np.unique(row_steps[valid]):
-        k = max(3, int(smallest * _SIZE_STEP**step))
+        k = max(2, int(smallest * _SIZE_STEP**step))
         rows = np.flatnonzero(row_steps == step)
         lo, hi = max(int(rows[0]) - k, 0), min(int(rows[-1]) + k + 1, unverified.shape[0])
         opened = cv2.morphologyEx(unverified[lo:hi], cv2.MORPH_OPEN, np.ones((k, k), np.uint8))
