@@ -2,7 +2,8 @@
 
 A frame that reports the path clear must have seen the ground there. Each pixel whose ray meets
 the ground plane within ``corridor.check_m`` is one of:
-- seen ground: a trusted match whose point lies on the local ground (within the obstacle height);
+- seen ground: a trusted match whose point lies on the local ground (within the obstacle height;
+  the local ground as the obstacle stage measures it, ``opal.obstacles.local_ground_offset``);
 - an obstacle: inside a detection's box (the zone accounts for it);
 - unverified: no trusted match, or a match off the ground that no detection explains.
 A patch of unverified pixels is a place a rock could hide only when it is as large as the
@@ -23,8 +24,9 @@ import cv2
 import numpy as np
 
 from opal.cloud import StereoGeometry
-from opal.config import CorridorConfig
+from opal.config import CorridorConfig, GroundConfig
 from opal.ground import GroundModel
+from opal.obstacles import local_ground_offset
 from opal.roi import Roi
 from opal.stereo import Disparity
 from vocab.arrays import readonly
@@ -68,7 +70,9 @@ def observe_ground(
     *,
     min_confidence: float,
     obstacle_height_m: float,
+    base_height_m: float,
     max_disparity_px: float,
+    ground_config: GroundConfig,
     config: CorridorConfig,
 ) -> GroundSeen:
     """Which ground within ``config.check_m`` the frame saw, which it could not, and where rocks were found.
@@ -78,13 +82,7 @@ def observe_ground(
     disparity over ``max_disparity_px``), and ground the right camera does not see (a left
     image's column under its disparity from the edge).
     """
-    cells = int(np.ceil(config.check_m / config.cell_m))
-    forward_edges = np.arange(cells + 1) * config.cell_m
-    lateral_cells = int(np.ceil(config.lateral_m / config.cell_m))
-    lateral_edges = np.arange(-lateral_cells, lateral_cells + 1) * config.cell_m
-    state = np.zeros((cells, 2 * lateral_cells), dtype=np.uint8)
-    seen = GroundSeen(forward_edges_m=forward_edges, lateral_edges_m=lateral_edges, state=state)
-
+    seen = _empty_grid(config)
     h, w = disparity.disparity_px.shape
     g = geometry
     camera_x = float(g.T_rover_camera[0, 3])
@@ -121,8 +119,19 @@ def observe_ground(
         n, t = ground.normal_camera.astype(np.float32), ground.forward_camera.astype(np.float32)
         above_plane = np.float32(ground.height_m) - depth * (n[0] * cols + n[1] * lines + n[2])
         along = depth * (t[0] * cols + t[1] * lines + t[2])
-    local = np.interp(along, ground.profile_forward_m, ground.profile_height_m).astype(np.float32)
-    on_ground = trusted & (np.abs(above_plane - local) < obstacle_height_m)
+    heights = above_plane - np.interp(along, ground.profile_forward_m, ground.profile_height_m).astype(np.float32)
+    # judged against the local ground around each point, as the obstacle stage judges its points
+    tv, tu = np.nonzero(trusted)
+    plane_heights = heights[tv, tu].astype(np.float64)
+    offset = local_ground_offset(
+        rover(depth, 0)[tv, tu],
+        rover(depth, 1)[tv, tu],
+        plane_heights,
+        ground_band_m=base_height_m,
+        config=ground_config,
+    )
+    on_ground = np.zeros_like(trusted)
+    on_ground[tv, tu] = np.abs(plane_heights - offset) < obstacle_height_m
     in_box = np.zeros_like(region)
     for x0, y0, x1, y1 in boxes_px:
         r0, r1 = -(-(y0 - v0) // STRIDE_PX), -(-(y1 - v0) // STRIDE_PX)  # the samples inside [y0, y1)
@@ -132,14 +141,31 @@ def observe_ground(
     unverified = cv2.morphologyEx(unverified, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
     hidden = _hiding_patches(unverified, region, forward, g.focal_px / STRIDE_PX, obstacle_height_m)
 
-    i = np.floor(forward / config.cell_m)
-    j = np.floor((lateral - lateral_edges[0]) / config.cell_m)
-    inside = region & (i >= 0) & (i < cells) & (j >= 0) & (j < state.shape[1])
-    flat = state.reshape(-1)
-    for kind, mask in ((Seen.GROUND, on_ground), (Seen.OBSTACLE, in_box), (Seen.HIDDEN, hidden)):
-        keep = inside & mask  # in order of severity: a later kind overwrites an earlier one
-        flat[i[keep].astype(np.intp) * state.shape[1] + j[keep].astype(np.intp)] = kind
+    _bin(seen, forward, lateral, region, ((Seen.GROUND, on_ground), (Seen.OBSTACLE, in_box), (Seen.HIDDEN, hidden)))
     return _frozen(seen)
+
+
+def _empty_grid(config: CorridorConfig) -> GroundSeen:
+    cells = int(np.ceil(config.check_m / config.cell_m))
+    lateral_cells = int(np.ceil(config.lateral_m / config.cell_m))
+    return GroundSeen(
+        forward_edges_m=np.arange(cells + 1) * config.cell_m,
+        lateral_edges_m=np.arange(-lateral_cells, lateral_cells + 1) * config.cell_m,
+        state=np.zeros((cells, 2 * lateral_cells), dtype=np.uint8),
+    )
+
+
+def _bin(seen: GroundSeen, forward: np.ndarray, lateral: np.ndarray, region: np.ndarray, kinds) -> None:
+    """Mark each sample's ground cell with its kind; ``kinds`` in order of severity (a later one wins)."""
+    state = seen.state
+    cell = seen.forward_edges_m[1] - seen.forward_edges_m[0]
+    i = np.floor(forward / cell)
+    j = np.floor((lateral - seen.lateral_edges_m[0]) / cell)
+    inside = region & (i >= 0) & (i < state.shape[0]) & (j >= 0) & (j < state.shape[1])
+    flat = state.reshape(-1)
+    for kind, mask in kinds:
+        keep = inside & mask
+        flat[i[keep].astype(np.intp) * state.shape[1] + j[keep].astype(np.intp)] = kind
 
 
 def _hiding_patches(

@@ -307,7 +307,9 @@ class Detector:
             [d.box_px for d in classified.detections],
             min_confidence=s.stereo.wls_min_confidence,
             obstacle_height_m=s.classify.obstacle_height_m,
+            base_height_m=s.classify.base_height_m,
             max_disparity_px=s.stereo.min_disparity + s.stereo.num_disparities - 1,
+            ground_config=s.ground,
             config=s.corridor,
         )
         clock.lap("corridor")
