@@ -50,6 +50,9 @@ stereo:                     # thesis table 6.2 (StereoSGBM) and its WLS post-fil
   downscale: 1              # match at 1/2 or 1/4 resolution, disparity scaled back (speed option)
   threads: 0                # OpenCV threads, set when the detector is built; 0: one per core
   min_gradient: 1.5         # RMS grey levels a pixel along the rows (raw image): texture to match
+  min_texture_snr: 1.0      # the corridor's evidence (opal/corridor.py): texture whose RMS gradient
+                            # along the rows is at least the frame's own sensor noise's (estimated
+                            # each frame, opal.stereo.noise_sigma_dn); under it the match is the noise's
   obstacle_min_gradient: 3.0 # obstacle points need twice that (they are few, the ground is many):
                             # measured on the 8 scenarios, precision 0.13 -> 0.68 at equal recall
   texture_window_px: 7

@@ -136,6 +136,7 @@ class StereoConfig:
     # 0: one per core. SGBM and the WLS filter split their rows over them
     threads: int = 0
     min_gradient: float = 1.5  # RMS grey levels a pixel along the rows (raw image): texture to match
+    min_texture_snr: float = 1.0  # texture that shows the ground seen: its gradient at least the noise's
     obstacle_min_gradient: float = 3.0  # texture an obstacle's points need (they are few; the ground many)
     texture_window_px: int = 7
 
@@ -164,6 +165,7 @@ class StereoConfig:
             f"wls_discontinuity_radius_px: must be >= 0, got {self.wls_discontinuity_radius_px}",
         )
         require(self.min_gradient >= 0, f"min_gradient: must be >= 0, got {self.min_gradient}")
+        require(self.min_texture_snr >= 0, f"min_texture_snr: must be >= 0, got {self.min_texture_snr}")
         require(
             self.obstacle_min_gradient >= self.min_gradient,
             f"obstacle_min_gradient: must be >= min_gradient, got {self.obstacle_min_gradient}",

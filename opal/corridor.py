@@ -77,6 +77,9 @@ def observe_ground(
 ) -> GroundSeen:
     """Which ground within ``config.check_m`` the frame saw, which it could not, and where rocks were found.
 
+    ``disparity``: the matcher's, gated by texture against the frame's own noise
+    (``StereoMatch.ground_disparity_px``), with the WLS confidence.
+
     Only ground the matcher could have matched is judged; the rest is left out (NOTHING), not
     counted as hidden: pixels outside the ROI, ground nearer than the matcher's range (its
     disparity over ``max_disparity_px``), and ground the right camera does not see (a left

@@ -300,7 +300,7 @@ class Detector:
         )
         clock.lap("classify")
         ground_seen = observe_ground(
-            stereo.disparity,
+            Disparity(disparity_px=stereo.ground_disparity_px, confidence=stereo.disparity.confidence),
             ground,
             geometry,
             roi,

@@ -225,6 +225,35 @@ def texture_strength(gray: np.ndarray, *, window_px: int) -> np.ndarray:
     return np.sqrt(cv2.boxFilter(gradient * gradient, -1, (window_px, window_px)))
 
 
+# Immerkaer's noise estimate: this kernel cancels any plane and mostly cancels smooth texture; on
+# white noise of sigma its response has standard deviation 6 sigma (the root of its squares' sum)
+_NOISE_KERNEL = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
+# the horizontal gradient of texture_strength (Sobel / 8) of white noise: sigma sqrt(12) / 8
+NOISE_GRADIENT_PER_SIGMA = float(np.sqrt(12.0) / 8.0)
+
+
+def noise_sigma_dn(gray: np.ndarray) -> float:
+    """The image's sensor noise, grey levels (one sigma), from the median of Immerkaer's response.
+
+    The median of |response| of Gaussian noise is 0.6745 of its sigma (6 sigma): texture the
+    kernel does not cancel can only raise the estimate, so a gate built on it errs strict.
+    """
+    if gray.size == 0:
+        return 0.0
+    response = cv2.filter2D(gray.astype(np.float32), -1, _NOISE_KERNEL, borderType=cv2.BORDER_REFLECT)
+    return float(np.median(np.abs(response[::2, ::2]))) / (0.6745 * 6.0)  # every 4th value: as good a median
+
+
+def texture_gate(noise_sigma: float, min_snr: float) -> float:
+    """The texture_strength a pixel needs for a texture-to-noise ratio of ``min_snr``.
+
+    The measured RMS gradient is the texture's and the noise's in quadrature: strength^2 =
+    texture^2 + noise_gradient^2, so texture / noise_gradient >= snr needs
+    strength >= noise_gradient sqrt(1 + snr^2).
+    """
+    return NOISE_GRADIENT_PER_SIGMA * noise_sigma * float(np.sqrt(1.0 + min_snr * min_snr))
+
+
 def textured_mask(strength: np.ndarray, *, min_gradient: float, margin_px: int) -> np.ndarray:
     """Where the matcher can measure a disparity: ``strength`` at least ``min_gradient``.
 
@@ -265,11 +294,16 @@ class StereoMatch:
     disparity: NaN outside the ROI and where the camera's image has too little texture to match.
     obstacle_textured: (H, W) bool, the pixels textured enough to be an obstacle's.
     matched_share: share of the ROI below the horizon holding a disparity.
+    ground_disparity_px: (H, W) float32, the matcher's disparity wherever the texture stands above
+        this frame's own sensor noise (``stereo.min_texture_snr``): what may say the ground was seen.
+    noise_sigma_dn: the frame's sensor noise, grey levels.
     """
 
     disparity: Disparity
     obstacle_textured: np.ndarray
     matched_share: float
+    ground_disparity_px: np.ndarray
+    noise_sigma_dn: float
 
 
 def match_stereo(
@@ -305,6 +339,12 @@ def match_stereo(
     strength = np.zeros((h, w), np.float32)
     strength[top:bottom] = texture_strength(raw_left[top:bottom], window_px=config.texture_window_px)
     margin = config.block_size // 2 + 1
+    # the ground is judged seen against this frame's own sensor noise (the corridor's evidence);
+    # the detector's points keep their fixed grey-level gates (issue 22: to be made relative too)
+    noise = noise_sigma_dn(raw_left[roi.horizon_row : bottom, left:right])
+    ground_disparity_px = disparity_px.copy()
+    gate = texture_gate(noise, config.min_texture_snr)
+    ground_disparity_px[~textured_mask(strength, min_gradient=gate, margin_px=margin)] = np.nan
     disparity_px[~textured_mask(strength, min_gradient=config.min_gradient, margin_px=margin)] = np.nan
     obstacle_textured = textured_mask(strength, min_gradient=config.obstacle_min_gradient, margin_px=margin)
     confidence[top:bottom, left:right] = crop.confidence[:, left:right]
@@ -313,4 +353,6 @@ def match_stereo(
         disparity=Disparity(disparity_px=disparity_px, confidence=confidence),
         obstacle_textured=obstacle_textured,
         matched_share=float(np.isfinite(below).mean()) if below.size else 0.0,
+        ground_disparity_px=ground_disparity_px,
+        noise_sigma_dn=noise,
     )

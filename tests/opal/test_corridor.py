@@ -90,3 +90,14 @@ def test_an_unmatched_patch_big_enough_for_a_rock_is_not_reported_clear(rendered
         assert r["code"] == 14 and r["status"] == "degraded", r
         assert r["corridor_verified_m"] < NEEDED_M
         assert "seen clear to" in r["message"]
+
+
+def test_the_noise_estimate_reads_the_sensor_noise_whatever_the_shading():
+    from opal.stereo import noise_sigma_dn
+
+    rng = np.random.default_rng(0)
+    for sigma in (1.0, 2.0, 4.0):
+        flat = np.clip(100 + rng.normal(0, sigma, (200, 600)), 0, 255)
+        assert noise_sigma_dn(flat) == pytest.approx(sigma, rel=0.1)
+    ramp = np.tile(np.linspace(40, 200, 600), (200, 1)) + rng.normal(0, 2.0, (200, 600))
+    assert noise_sigma_dn(ramp) == pytest.approx(2.0, rel=0.1)  # shading is no noise

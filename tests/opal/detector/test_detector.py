@@ -197,6 +197,8 @@ def test_a_rocks_far_rim_cut_off_its_silhouette_still_counts_for_its_width(detec
             disparity=Disparity(disparity_px=d, confidence=np.ones_like(d)),
             obstacle_textured=np.ones(d.shape, bool),
             matched_share=1.0,
+            ground_disparity_px=d,
+            noise_sigma_dn=1.0,
         )
         detections = detector._find_obstacles(stereo, ground, roi, _Clock()).detections
         assert len(detections) == 1

@@ -51,6 +51,8 @@ def _scene() -> tuple[StereoMatch, object, slice, slice]:
         disparity=Disparity(disparity_px=d, confidence=np.ones_like(d)),
         obstacle_textured=np.ones(d.shape, bool),
         matched_share=1.0,
+        ground_disparity_px=d,
+        noise_sigma_dn=1.0,
     )
     return stereo, ground, rows, columns
 
