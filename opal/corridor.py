@@ -2,13 +2,14 @@
 
 A frame that reports the path clear must have seen the ground there. Each pixel whose ray meets
 the ground plane within ``corridor.check_m`` is one of:
-- seen ground: a trusted match whose point lies on the local ground (within the obstacle height;
-  the local ground as the obstacle stage measures it, ``opal.obstacles.local_ground_offset``);
+- seen ground: a trusted match (texture above the frame's own noise, the WLS confidence) whose
+  point lies on the local ground (within the obstacle height; the local ground as the obstacle
+  stage measures it, ``opal.obstacles.local_ground_offset``);
 - an obstacle: inside a detection's box (the zone accounts for it);
 - unverified: no trusted match, or a match off the ground that no detection explains.
 A patch of unverified pixels is a place a rock could hide only when it is as large as the
 smallest obstacle would be there: ``classify.obstacle_height_m`` at that pixel's ground distance
-(a 3 cm rock 0.5 m ahead is 25 pixels tall at f = 420 px). Such patches are found by a
+(a 3 cm rock 0.5 m ahead is 30 pixels tall at f = 500 px). Such patches are found by a
 morphological opening with that square; smaller ones (specks between matches) hide nothing.
 The pixels are then binned on a top-view grid of the rover frame, for the zone rule to read
 along the corridor (:func:`verified_distance_m`).
