@@ -258,7 +258,8 @@ def main() -> None:
     print(f"running: {' '.join(command)}", flush=True)
     subprocess.run(command, check=True, env={**os.environ, **SINGLE_THREAD}, stderr=subprocess.DEVNULL)
     counts = read_dumps(out)
-    frames = max((len(v) for v in counts.values()), default=0)
+    # the baseline is counted once a counted frame (a stage may lap twice in one, as "cloud" does)
+    frames = len(counts.get(BASELINE, [])) or max((len(v) for v in counts.values()), default=0)
     print(
         f"\n{frames} counted frames of {args.clip} (after {args.warmup} warm-up), one thread; "
         "x86-64 instructions (Ir), mean a frame:"
