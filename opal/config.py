@@ -132,6 +132,11 @@ class StereoConfig:
     # match at 1/downscale of the resolution (area-averaged), disparity scaled back up: a speed
     # option, 4x fewer pixels and half the disparities at 2 (measured in benchmarks/RESULTS.md)
     downscale: int = 1
+    # the right matcher (only the WLS filter's left-right confidence) at 1/right_downscale of the
+    # matching resolution, its disparity scaled back up: the check compares the two views' matches,
+    # and a mismatch misses by many pixels, so a view measured to 2 px still finds it, for 1/8 of
+    # the right SGBM's work (4x fewer pixels, half the disparities); 1: the right view in full
+    right_downscale: int = 2
     # OpenCV worker threads (cv2.setNumThreads, process-wide), set when a detector is built;
     # 0: one per core. SGBM and the WLS filter split their rows over them
     threads: int = 0
@@ -157,6 +162,7 @@ class StereoConfig:
         require(self.pre_filter_cap >= 0, "pre_filter_cap: must be >= 0")
         require(self.left_right in ("wls", "sgbm"), f"left_right: must be wls or sgbm, got {self.left_right!r}")
         require(self.downscale in (1, 2, 4), f"downscale: must be 1, 2 or 4, got {self.downscale}")
+        require(self.right_downscale in (1, 2), f"right_downscale: must be 1 or 2, got {self.right_downscale}")
         require(self.threads >= 0, f"threads: must be >= 0 (0: one per core), got {self.threads}")
         require(self.wls_lambda >= 0, "wls_lambda: must be >= 0")
         require(self.wls_sigma_color > 0, "wls_sigma_color: must be > 0")

@@ -76,12 +76,8 @@ class StereoMatcher:
     def __init__(self, config: StereoConfig) -> None:
         self.config = config
         self.scale = config.downscale
-        if self.scale > 1:  # the matchers see the downscaled pair: the disparity range shrinks with it
-            config = replace(
-                config,
-                min_disparity=config.min_disparity // self.scale,
-                num_disparities=16 * max(1, -(-config.num_disparities // (16 * self.scale))),
-            )
+        # the matchers see the downscaled pair: the disparity range shrinks with it (the block not)
+        config = _coarser(config, self.scale, block_px=config.block_size)
         self._matching = config
         # createDisparityWLSFilter(matcher) quietly turns the matcher's own checks off
         # (uniqueness 0, speckle window 0, disp12MaxDiff 1e6), so the filter is built from a
@@ -90,7 +86,8 @@ class StereoMatcher:
         self.right = None
         if config.left_right == "wls":
             self.wls = cv2.ximgproc.createDisparityWLSFilter(create_matcher(config))
-            self.right = cv2.ximgproc.createRightMatcher(self.left)
+            self.right_scale = config.right_downscale
+            self.right = cv2.ximgproc.createRightMatcher(create_matcher(_coarser(config, self.right_scale)))
             if config.wls_discontinuity_radius_px is not None:
                 self.wls.setDepthDiscontinuityRadius(config.wls_discontinuity_radius_px)
         else:  # no right disparity: the filter without confidence, SGBM's own left-right check
@@ -123,7 +120,7 @@ class StereoMatcher:
         left, right = self._prepare(left, right)
         raw_left = self.left.compute(left, right)
         if self.right is not None:
-            raw_right = self.right.compute(right, left)
+            raw_right = self._match_right(left, right)
             filtered = self.wls.filter(raw_left, left, disparity_map_right=raw_right)[:, pad:]
             confidence = self.wls.getConfidenceMap()[:, pad:].astype(np.float32) / 255.0
         else:
@@ -137,6 +134,20 @@ class StereoMatcher:
             disparity_px=self._up(disparity, shape, disparity=True),
             confidence=self._up(np.clip(confidence, 0.0, 1.0), shape, disparity=False),
         )
+
+    def _match_right(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """The right view's fixed-point disparity at the left's size, matched at 1/``right_scale``.
+
+        Scaled back by nearest neighbour: SGBM's invalid mark, (minDisparity - 1) * 16, of the
+        coarse right matcher scales to the full one's.
+        """
+        if self.right_scale == 1:
+            return self.right.compute(right, left)
+        h, w = left.shape
+        size = (-(-w // self.right_scale), -(-h // self.right_scale))
+        small = [cv2.resize(image, size, interpolation=cv2.INTER_AREA) for image in (right, left)]
+        coarse = self.right.compute(*small)
+        return cv2.resize(coarse, (w, h), interpolation=cv2.INTER_NEAREST) * np.int16(self.right_scale)
 
     def _prepare(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The pair as the matchers take it: checked, downscaled when configured, padded on the left."""
@@ -155,6 +166,22 @@ class StereoMatcher:
             return values
         full = cv2.resize(values, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST)
         return full * np.float32(self.scale) if disparity else full
+
+
+def _coarser(config: StereoConfig, scale: int, *, block_px: int | None = None) -> StereoConfig:
+    """The matching of ``config`` at 1/``scale`` of its resolution: the disparity range shrinks with it.
+
+    The block too (the same patch of the scene: 5 px at full resolution, 3 px at half), unless
+    ``block_px`` is given.
+    """
+    if scale == 1:
+        return config
+    return replace(
+        config,
+        min_disparity=config.min_disparity // scale,
+        num_disparities=16 * max(1, -(-config.num_disparities // (16 * scale))),
+        block_size=block_px or max(3, config.block_size // scale | 1),
+    )
 
 
 def discontinuity_radius_px(config: StereoConfig) -> int:

@@ -63,6 +63,7 @@ def test_load_config_overrides_apply_in_order():
         ("stereo:\n  mode: FAST\n", r"stereo\.mode: must be one of"),
         ("stereo:\n  wls_discontinuity_radius_px: -1\n", r"stereo\.wls_discontinuity_radius_px: must be >= 0"),
         ("stereo:\n  restore_rock_tops: 3\n", r"stereo\.restore_rock_tops: must be true or false"),
+        ("stereo:\n  right_downscale: 4\n", r"stereo\.right_downscale: must be 1 or 2, got 4"),
         ("classify:\n  shaded_face_share: 0\n", r"classify\.shaded_face_share: must be in \(0, 1\]"),
         ("cluster:\n  silhouette_min_share: 1.5\n", r"cluster\.silhouette_min_share: must be in \[0, 1\]"),
         ("synth:\n  supersample: 0\n", r"synth\.supersample: must be in \[1, 4\]"),

@@ -112,13 +112,15 @@ def test_select_roi_horizon_at_the_bottom_keeps_a_strip():
 # --- matching -------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize(("left_right", "downscale"), [("wls", 1), ("sgbm", 1), ("wls", 2)])
-def test_stereo_matcher_recovers_a_known_shift_subpixel(left_right, downscale):
+@pytest.mark.parametrize(
+    ("left_right", "downscale", "right_downscale"), [("wls", 1, 1), ("wls", 1, 2), ("sgbm", 1, 2), ("wls", 2, 2)]
+)
+def test_stereo_matcher_recovers_a_known_shift_subpixel(left_right, downscale, right_downscale):
     right = _texture((H, W + 20), seed=1)
     shift = 12
     left = right[:, :W]
     right = right[:, shift : shift + W]
-    matcher = StereoMatcher(StereoConfig(left_right=left_right, downscale=downscale))
+    matcher = StereoMatcher(StereoConfig(left_right=left_right, downscale=downscale, right_downscale=right_downscale))
     disparity = matcher.compute(left, right)
     assert disparity.disparity_px.shape == (H, W)  # full resolution whatever the matching scale
     inner = disparity.disparity_px[50:-50, 150:-50]
@@ -127,6 +129,16 @@ def test_stereo_matcher_recovers_a_known_shift_subpixel(left_right, downscale):
     if left_right == "sgbm":  # one matcher, its own left-right check, no confidence map
         assert matcher.right is None and matcher.left.getDisp12MaxDiff() == 1
         assert np.all(disparity.confidence == 1.0)
+
+
+@pytest.mark.parametrize("right_downscale", [1, 2])
+def test_the_left_right_confidence_distrusts_what_the_right_view_cannot_see(right_downscale):
+    wide = _texture((H, W + 12), seed=1)
+    left, right = wide[:, :W].copy(), wide[:, 12 : 12 + W].copy()
+    right[200:280, 300:380] = _texture((80, 80), seed=7)  # the left's pixels there have no match
+    confidence = StereoMatcher(StereoConfig(right_downscale=right_downscale)).compute(left, right).confidence
+    assert (confidence[210:270, 322:382] >= 0.5).mean() < 0.1  # the half-resolution view finds it too
+    assert (confidence[50:150, 150:550] >= 0.5).mean() > 0.99
 
 
 def test_stereo_matcher_keeps_untextured_pixels_invalid_not_zero():
