@@ -48,9 +48,9 @@ stereo:                     # thesis table 6.2 (StereoSGBM) and its WLS post-fil
                             # disparity continues the face's. false: R 0.87 -> 0.79 (README)
   left_right: wls           # wls: a right matcher for the WLS confidence (two SGBMs); sgbm: SGBM's own check, one matcher
   downscale: 1              # match at 1/2 or 1/4 resolution, disparity scaled back (speed option)
-  right_downscale: 2        # the right view (the WLS confidence's left-right check only) at half
-                            # resolution: a mismatch misses by pixels, a 2 px view still sees it;
-                            # 1/8 of the right SGBM's work (benchmarks/RESULTS.md, issue 27)
+  right_downscale: 1        # 2: the right view (the WLS confidence's left-right check only) at half
+                            # resolution, 1/8 of the right SGBM's work; a speed option: the test
+                            # split's unsafe frames rose 38 -> 43 at 2 (benchmarks/RESULTS.md)
   threads: 0                # OpenCV threads, set when the detector is built; 0: one per core
   min_gradient: 1.5         # RMS grey levels a pixel along the rows (raw image): texture to match
   min_texture_snr: 1.0      # the corridor's evidence (opal/corridor.py): texture whose RMS gradient

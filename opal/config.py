@@ -135,8 +135,9 @@ class StereoConfig:
     # the right matcher (only the WLS filter's left-right confidence) at 1/right_downscale of the
     # matching resolution, its disparity scaled back up: the check compares the two views' matches,
     # and a mismatch misses by many pixels, so a view measured to 2 px still finds it, for 1/8 of
-    # the right SGBM's work (4x fewer pixels, half the disparities); 1: the right view in full
-    right_downscale: int = 2
+    # the right SGBM's work (4x fewer pixels, half the disparities). A speed option: at 2 the test
+    # split's unsafe frames rose (benchmarks/RESULTS.md), so the default matches the right view in full
+    right_downscale: int = 1
     # OpenCV worker threads (cv2.setNumThreads, process-wide), set when a detector is built;
     # 0: one per core. SGBM and the WLS filter split their rows over them
     threads: int = 0
