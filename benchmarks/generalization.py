@@ -2,6 +2,7 @@
 
 usage: .venv/bin/python benchmarks/generalization.py --splits ~/.cache/opal/splits [--split dev|test|both]
            [--set section.key=value ...] [--jobs 2] [--json OUT] [--reports DIR]
+       .venv/bin/python benchmarks/generalization.py --clips CLIP [CLIP ...] [--set ...]
 
 Each clip of the split (rendered by benchmarks/splits.py) runs through opal.app.runtime.run_clip,
 as `opal run CLIP` does, and its report lines are scored against its truth:
@@ -20,11 +21,15 @@ as `opal run CLIP` does, and its report lines are scored against its truth:
   and (distance, height only) the false positives by their reported distance and height and the
   false stops by the reported closest's distance;
 - the development-test gap (test minus dev) in precision and recall of the rocks of 5 cm and more.
-The test split is run only to report, never to tune (benchmarks/splits.py).
+The test split is run only to report, never to tune (benchmarks/splits.py). --clips scores any
+clips with truth as one group instead (the named scenarios of `opal synth all`: the tracked check
+that a change leaves the project's own scenes no worse); clips without the randomized family's
+factors bin by distance and height only.
 
 example: .venv/bin/python benchmarks/splits.py render --out ~/.cache/opal/splits --jobs 2
          .venv/bin/python benchmarks/generalization.py --splits ~/.cache/opal/splits --split dev
          .venv/bin/python benchmarks/generalization.py --splits ~/.cache/opal/splits --split both --json /tmp/gen.json
+         .venv/bin/opal synth all --out /tmp/named && .venv/bin/python benchmarks/generalization.py --clips /tmp/named/*
 """
 
 from __future__ import annotations
@@ -101,12 +106,15 @@ def score_clip(reports: list[FrameReport], truth) -> dict[str, Any]:
     from opal.app.scoring.bands import band_of
     from opal.app.scoring.matching import CountRule, match_frame
 
-    factors = truth.extra.get("factors")
-    if factors is None:
-        raise ValueError("truth.json has no extra.factors: not a clip of `opal synth randomized`")
-    scene = dict(factors["scene"], slope_along_abs_deg=abs(factors["scene"]["slope_along_deg"]))
     heights = {r.id: r.size_m[2] for r in truth.rocks}
-    rocks = {}
+    factors = truth.extra.get("factors")
+    if factors is None:  # a clip of another kind (a named scenario): binnable by distance and height only
+        scene: dict[str, Any] = {}
+        rocks = {r.id: {"height_cm": 100 * heights[r.id]} for r in truth.rocks}
+        factors = {"rocks": {}}
+    else:
+        scene = dict(factors["scene"], slope_along_abs_deg=abs(factors["scene"]["slope_along_deg"]))
+        rocks = {}
     for rock_id, f in factors["rocks"].items():
         rocks[int(rock_id)] = {
             "rock_albedo": f["albedo"],
@@ -246,7 +254,7 @@ def summarize(clips: list[dict[str, Any]]) -> dict[str, Any]:
                 values = dict(clip["rocks"][str(rock_id)], distance_m=distance)
                 if values["height_cm"] < 100 * SMALL_M and factor != "height_cm":
                     continue  # the rock factors' recall is of the rocks of 5 cm and more
-                label = bin_of(values[factor], edges)
+                label = bin_of(values.get(factor), edges)
                 if label is not None:
                     tallies[label].count_rock(values["height_cm"], found)
             if factor in MEASURED:
@@ -258,7 +266,7 @@ def summarize(clips: list[dict[str, Any]]) -> dict[str, Any]:
                 if frame["unsafe"] and frame["true_closest"] is not None:
                     rock_id, distance = frame["true_closest"]
                     values = dict(clip["rocks"][str(rock_id)], distance_m=distance)
-                    label = bin_of(values[factor], edges)
+                    label = bin_of(values.get(factor), edges)
                     if label is not None:
                         tallies[label].unsafe += 1
                 if factor == "distance_m" and frame["false_stop"]:
@@ -333,6 +341,9 @@ def print_results(results: dict[str, dict[str, Any]]) -> None:
         " '-': not binnable by this factor)"
     )
     for factor in [*SCENE_BINS, *ROCK_BINS]:
+        tallies = [t for name in names for t in results[name]["bins"][factor].values()]
+        if not any(t["clips"] or t["tp"] + t["fn"] + t["small_tp"] + t["small_fn"] + (t["fp"] or 0) for t in tallies):
+            continue  # clips that did not draw this factor (--clips of named scenarios)
         print(f"{factor}:")
         for label in results[names[0]]["bins"][factor]:
             cells = []
@@ -354,13 +365,42 @@ def print_results(results: dict[str, dict[str, Any]]) -> None:
         )
 
 
+def _split_jobs(root: Path, names: list[str], rendered_only: bool) -> tuple[list, list, list, bool]:
+    """The splits' clips as (split, path) jobs, the stale and the missing ones, and whether one is missing outright."""
+    code = split_defs.render_code_hash()
+    jobs, stale, missing = [], [], []
+    for name in names:
+        for seed in split_defs.SPLITS[name]:
+            path = split_defs.clip_path(root, name, seed)
+            if not (path / "render.json").is_file() and rendered_only:
+                missing.append(path.name)
+                continue
+            if not (path / "truth.json").is_file():
+                print(
+                    f"generalization.py: {path}: missing; render it with benchmarks/splits.py render --out {root}",
+                    file=sys.stderr,
+                )
+                return jobs, stale, missing, True
+            if not split_defs.is_current(path, split_defs.render_key(seed, code)):
+                stale.append(path.name)
+            jobs.append((name, str(path)))
+    return jobs, stale, missing, False
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__.split("\n\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog=__doc__.split("\n\n", 1)[1],
     )
-    parser.add_argument("--splits", type=Path, required=True, help="the folder benchmarks/splits.py rendered")
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--splits", type=Path, help="the folder benchmarks/splits.py rendered")
+    source.add_argument(
+        "--clips",
+        type=Path,
+        nargs="+",
+        help="score these clip folders instead, as one group (e.g. the named scenarios of `opal synth all`)",
+    )
     parser.add_argument(
         "--split",
         choices=["dev", "test", "both"],
@@ -395,25 +435,19 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"generalization.py: {exc}", file=sys.stderr)
         return 2
-    root = args.splits.expanduser()
-    names = ["dev", "test"] if args.split == "both" else [args.split]
-    code = split_defs.render_code_hash()
     jobs, stale, missing = [], [], []
-    for name in names:
-        for seed in split_defs.SPLITS[name]:
-            path = split_defs.clip_path(root, name, seed)
-            if not (path / "render.json").is_file() and args.rendered_only:
-                missing.append(path.name)
-                continue
+    if args.clips:
+        names = ["clips"]
+        for path in args.clips:
             if not (path / "truth.json").is_file():
-                print(
-                    f"generalization.py: {path}: missing; render it with benchmarks/splits.py render --out {root}",
-                    file=sys.stderr,
-                )
+                print(f"generalization.py: {path}: no truth.json", file=sys.stderr)
                 return 2
-            if not split_defs.is_current(path, split_defs.render_key(seed, code)):
-                stale.append(path.name)
-            jobs.append((name, str(path)))
+            jobs.append(("clips", str(path)))
+    else:
+        names = ["dev", "test"] if args.split == "both" else [args.split]
+        jobs, stale, missing, failed = _split_jobs(args.splits.expanduser(), names, args.rendered_only)
+        if failed:
+            return 2
     if missing:
         print(
             f"warning: {len(missing)} clips of the split not rendered yet, left out: the figures are of "
@@ -421,7 +455,7 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
     if not jobs:
-        print(f"generalization.py: {root}: no rendered clip of the split", file=sys.stderr)
+        print("generalization.py: no rendered clip of the split", file=sys.stderr)
         return 2
     if stale:
         print(
