@@ -111,18 +111,18 @@ def score_clip(reports: list[FrameReport], truth) -> dict[str, Any]:
     if factors is None:  # a clip of another kind (a named scenario): binnable by distance and height only
         scene: dict[str, Any] = {}
         rocks = {r.id: {"height_cm": 100 * heights[r.id]} for r in truth.rocks}
-        factors = {"rocks": {}}
     else:
         scene = dict(factors["scene"], slope_along_abs_deg=abs(factors["scene"]["slope_along_deg"]))
-        rocks = {}
-    for rock_id, f in factors["rocks"].items():
-        rocks[int(rock_id)] = {
-            "rock_albedo": f["albedo"],
-            "albedo_over_regolith": f["albedo"] / scene["regolith_albedo"],
-            "rock_texture_contrast": f["texture_contrast"],
-            "shape": f["shape"],
-            "placement": f["placement"],
-            "height_cm": 100 * heights[int(rock_id)],
+        rocks = {
+            int(rock_id): {
+                "rock_albedo": f["albedo"],
+                "albedo_over_regolith": f["albedo"] / scene["regolith_albedo"],
+                "rock_texture_contrast": f["texture_contrast"],
+                "shape": f["shape"],
+                "placement": f["placement"],
+                "height_cm": 100 * heights[int(rock_id)],
+            }
+            for rock_id, f in factors["rocks"].items()
         }
     by_frame = {f.frame: f for f in truth.frames}
     rule = CountRule()

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from opal.cloud import StereoGeometry
+from opal.cloud import StereoGeometry, reproject_points
 from opal.config import CorridorConfig, GroundConfig
 from opal.ground import GroundModel
 from opal.obstacles import local_ground_offset
@@ -119,20 +119,14 @@ def observe_ground(
         forward = rover(ground_depth, 0) - np.float32(camera_x)
         lateral = rover(ground_depth, 1)
         trusted = np.isfinite(measured) & (measured > 0) & (confidence >= min_confidence) & region
-        depth = np.float32(g.focal_baseline) / np.where(trusted, measured, np.float32(1.0))
-        n, t = ground.normal_camera.astype(np.float32), ground.forward_camera.astype(np.float32)
-        above_plane = np.float32(ground.height_m) - depth * (n[0] * cols + n[1] * lines + n[2])
-        along = depth * (t[0] * cols + t[1] * lines + t[2])
-    heights = above_plane - np.interp(along, ground.profile_forward_m, ground.profile_height_m).astype(np.float32)
-    # judged against the local ground around each point, as the obstacle stage judges its points
+    # the trusted samples' points, judged against the local ground around each, as the obstacle
+    # stage judges its points
     tv, tu = np.nonzero(trusted)
-    plane_heights = heights[tv, tu].astype(np.float64)
+    points = reproject_points(us[tu], vs[top + tv], measured[tv, tu], g)
+    points_rover = points @ g.T_rover_camera[:3, :3].T + g.T_rover_camera[:3, 3]
+    plane_heights = ground.height_of(points)
     offset = local_ground_offset(
-        rover(depth, 0)[tv, tu],
-        rover(depth, 1)[tv, tu],
-        plane_heights,
-        ground_band_m=base_height_m,
-        config=ground_config,
+        points_rover[:, 0], points_rover[:, 1], plane_heights, ground_band_m=base_height_m, config=ground_config
     )
     on_ground = np.zeros_like(trusted)
     on_ground[tv, tu] = np.abs(plane_heights - offset) < obstacle_height_m
