@@ -72,6 +72,7 @@ def observe_ground(
     min_confidence: float,
     obstacle_height_m: float,
     base_height_m: float,
+    min_disparity_px: float,
     max_disparity_px: float,
     ground_config: GroundConfig,
     config: CorridorConfig,
@@ -79,7 +80,10 @@ def observe_ground(
     """Which ground within ``config.check_m`` the frame saw, which it could not, and where rocks were found.
 
     ``disparity``: the matcher's, gated by texture against the frame's own noise
-    (``StereoMatch.ground_disparity_px``), with the WLS confidence.
+    (``StereoMatch.ground_disparity_px``), with the WLS confidence. A match under
+    ``min_disparity_px`` (beyond the obstacle stage's range, ``classify.max_range_m``) is no view
+    of the ground: its point could lie hundreds of metres off (1/16 px is 320 m at this baseline),
+    and judging it against a local ground would build a top view that large.
 
     Only ground the matcher could have matched is judged; the rest is left out (NOTHING), not
     counted as hidden: pixels outside the ROI, ground nearer than the matcher's range (its
@@ -118,7 +122,7 @@ def observe_ground(
         ground_depth = np.float32(g.focal_baseline) / d_ground
         forward = rover(ground_depth, 0) - np.float32(camera_x)
         lateral = rover(ground_depth, 1)
-        trusted = np.isfinite(measured) & (measured > 0) & (confidence >= min_confidence) & region
+        trusted = np.isfinite(measured) & (measured >= min_disparity_px) & (confidence >= min_confidence) & region
     # the trusted samples' points, judged against the local ground around each, as the obstacle
     # stage judges its points
     tv, tu = np.nonzero(trusted)

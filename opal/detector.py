@@ -308,6 +308,7 @@ class Detector:
             min_confidence=s.stereo.wls_min_confidence,
             obstacle_height_m=s.classify.obstacle_height_m,
             base_height_m=s.classify.base_height_m,
+            min_disparity_px=geometry.focal_baseline / s.classify.max_range_m,
             max_disparity_px=s.stereo.min_disparity + s.stereo.num_disparities - 1,
             ground_config=s.ground,
             config=s.corridor,

@@ -13,8 +13,13 @@ import pytest
 from opal.app.cli import main
 from opal.app.config import load_config
 from opal.calibration import load_calibration, mount_transform
-from opal.corridor import GroundSeen, Seen, verified_distance_m
-from vocab.frames import invert_transform
+from opal.cloud import StereoGeometry
+from opal.config import GroundConfig
+from opal.corridor import GroundSeen, Seen, observe_ground, verified_distance_m
+from opal.ground import AttitudePrior, expected_plane, fit_ground
+from opal.roi import Roi
+from opal.stereo import Disparity
+from vocab.frames import invert_transform, rover_camera_transform
 
 CONFIG = load_config()
 NEEDED_M = CONFIG.zones.stop_m + CONFIG.corridor.verify_margin_m
@@ -101,3 +106,61 @@ def test_the_noise_estimate_reads_the_sensor_noise_whatever_the_shading():
         assert noise_sigma_dn(flat) == pytest.approx(sigma, rel=0.1)
     ramp = np.tile(np.linspace(40, 200, 600), (200, 1)) + rng.normal(0, 2.0, (200, 600))
     assert noise_sigma_dn(ramp) == pytest.approx(2.0, rel=0.1)  # shading is no noise
+
+
+def test_far_mismatches_in_the_corridor_are_no_ground_and_cost_no_memory():
+    """Ground matched at 1/16 px (SGBM's least step: 320 m at this baseline) is a gross mismatch:
+    it leaves its patch unverified, and its points are not binned into a top view that large
+    (the corridor once built a 1.6 GB grid from such samples)."""
+    import tracemalloc
+
+    h, w = 480, 640
+    geometry = StereoGeometry(
+        focal_px=500.0,
+        cx_px=319.5,
+        cy_px=239.5,
+        baseline_m=0.04,
+        T_rover_camera=rover_camera_transform(height_m=0.10),
+        image_size=(w, h),
+    )
+    roi = Roi(top=200, bottom=470, left=10, right=630, horizon_row=230)
+    alpha, beta, gamma, _ = expected_plane(AttitudePrior(), geometry)
+    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+    d = (alpha * (u - geometry.cx_px) + beta * (v - geometry.cy_px) + gamma).astype(np.float32)
+    d[d < 1] = np.nan
+    ground = fit_ground(
+        Disparity(disparity_px=d.copy(), confidence=np.ones_like(d)),
+        roi,
+        geometry,
+        prior=AttitudePrior(),
+        nominal_height_m=0.1,
+        min_confidence=0.5,
+        config=GroundConfig(),
+    ).model
+    row = int(ground.plane_row(320.0, geometry.focal_baseline / 0.5))  # the ground 0.5 m ahead
+    d[row - 30 : row + 30, 260:380] = 1 / 16  # a 60 x 120 px patch (about 8 x 12 cm there)
+
+    def observe() -> GroundSeen:
+        return observe_ground(
+            Disparity(disparity_px=d, confidence=np.ones_like(d)),
+            ground,
+            geometry,
+            roi,
+            [],
+            min_confidence=0.5,
+            obstacle_height_m=CONFIG.classify.obstacle_height_m,
+            base_height_m=CONFIG.classify.base_height_m,
+            min_disparity_px=geometry.focal_baseline / CONFIG.classify.max_range_m,
+            max_disparity_px=95.0,
+            ground_config=CONFIG.ground,
+            config=CONFIG.corridor,
+        )
+
+    observe()  # warm-up: first-call allocations are not the stage's
+    tracemalloc.start()
+    seen = observe()
+    peak_mb = tracemalloc.get_traced_memory()[1] / 1e6
+    tracemalloc.stop()
+    assert peak_mb < 50, peak_mb
+    verified = verified_distance_m(seen, CONFIG.zones.corridor_half_width_m)
+    assert 0.3 < verified < 0.5  # seen up to the patch, not through it

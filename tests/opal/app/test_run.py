@@ -86,6 +86,20 @@ def test_run_imports_none_of_the_offline_libraries(faulty, tmp_path: Path):
 
 
 @pytest.mark.slow
+def test_run_stays_inside_the_rovers_memory_budget(rendered_clip, tmp_path: Path):
+    """A whole clip in a fresh process peaks under DESIGN.md's 400 MB (issue 27 aims at 150)."""
+    clip = rendered_clip("two_rocks_in_line")
+    code = (
+        "import resource, sys; from opal.app.cli import main; "
+        f"main(['run', {str(clip)!r}, '--report', {str(tmp_path / 'r.jsonl')!r}, '--quiet']); "
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    peak_mb = int(out.strip().splitlines()[-1]) / 1024
+    assert peak_mb < 400, f"opal run peaked at {peak_mb:.0f} MB"
+
+
+@pytest.mark.slow
 def test_run_killed_mid_clip_resumes_with_the_same_confirmed_rocks(rendered_clip, tmp_path: Path):
     clip = rendered_clip("two_rocks_in_line")
     whole = tmp_path / "whole.jsonl"
