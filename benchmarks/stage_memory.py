@@ -40,8 +40,6 @@ CHAIN = (
     "scipy.ndimage",
     "scipy.sparse.csgraph",
     "scipy.optimize",
-    "scipy.stats",
-    "filterpy.kalman",
     "opal.detector",
     "tracking.tracker",
     "mapping.rockmap",

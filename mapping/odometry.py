@@ -41,9 +41,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from mapping.chi2 import chi2_quantile
 from mapping.config import OdometryConfig
 from mapping.odometry_state import N_ERROR, OdometryState
+from vocab.chi2 import chi2_quantile
 from vocab.pose import Pose
 
 NO_ODOMETRY = "no odometry: tracking in the rover frame, the pose held at the start"

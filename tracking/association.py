@@ -13,13 +13,6 @@ from tracking.models import Measurement
 INFEASIBLE = 1e12
 
 
-def chi2_bound(probability: float, dof: int = 3) -> float:
-    """The chi-square quantile: 11.34 for 3 degrees of freedom at 0.99."""
-    from scipy.stats import chi2
-
-    return float(chi2.ppf(probability, dof))
-
-
 def mahalanobis_sq(track_x: np.ndarray, track_P: np.ndarray, z: np.ndarray, R: np.ndarray) -> np.ndarray:
     """Squared Mahalanobis distances of every detection to every track, before any update.
 

@@ -1,11 +1,10 @@
-"""Measurements, poses and the static-landmark Kalman filter of one rock (filterpy)."""
+"""Measurements, poses and the static-landmark Kalman filter of one rock."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 from vocab.arrays import frozen_finite
 from vocab.pose import Pose
@@ -98,15 +97,44 @@ def world_measurements(measurements: list[Measurement], pose: Pose) -> tuple[np.
     return positions, 0.5 * (covariances + covariances.transpose(0, 2, 1))
 
 
-def landmark_filter(position_m: np.ndarray, covariance_m2: np.ndarray) -> KalmanFilter:
-    """A filterpy KalmanFilter for a static rock: state = its world position, measured directly."""
-    kf = KalmanFilter(dim_x=3, dim_z=3)
-    kf.x = np.asarray(position_m, dtype=np.float64).reshape(3, 1).copy()
-    kf.P = np.asarray(covariance_m2, dtype=np.float64).copy()
-    kf.F = np.eye(3)
-    kf.H = np.eye(3)
-    kf.Q = np.zeros((3, 3))
-    return kf
+class LandmarkFilter:
+    """The Kalman filter of a static rock: the state is its world position, measured directly.
+
+    F = H = I, so predict only adds Q and update is the textbook step with the Joseph form of
+    the covariance, as filterpy's ``KalmanFilter`` computes them (tests/tracking compares the two
+    over a sequence). Not filterpy itself: its package imports every module it has, and with
+    them scipy.stats, 21 MB of the rover's memory for these few lines (docs/architecture.md).
+
+    x: (3, 1) the position; P: (3, 3) its covariance; mahalanobis: sqrt(y^T S^-1 y) of the last
+    update's innovation y (0 before any).
+    """
+
+    __slots__ = ("x", "P", "mahalanobis")
+
+    def __init__(self, position_m: np.ndarray, covariance_m2: np.ndarray) -> None:
+        self.x = np.asarray(position_m, dtype=np.float64).reshape(3, 1).copy()
+        self.P = np.asarray(covariance_m2, dtype=np.float64).copy()
+        self.mahalanobis = 0.0
+
+    def predict(self, Q: np.ndarray) -> None:
+        """The rock stays put; its position's doubt grows by ``Q``."""
+        self.P = self.P + Q
+
+    def update(self, z: np.ndarray, R: np.ndarray) -> None:
+        """Fuse a measurement ``z`` (3, 1) of covariance ``R`` (3, 3)."""
+        y = z - self.x
+        S_inv = np.linalg.inv(self.P + R)
+        K = self.P @ S_inv
+        self.x = self.x + K @ y
+        I_K = _IDENTITY - K
+        self.P = I_K @ self.P @ I_K.T + K @ R @ K.T
+        self.mahalanobis = float(np.sqrt(max((y.T @ S_inv @ y).item(), 0.0)))
+
+    def copy(self) -> LandmarkFilter:
+        """An independent copy (a snapshot of the track)."""
+        twin = LandmarkFilter(self.x, self.P)
+        twin.mahalanobis = self.mahalanobis
+        return twin
 
 
 _IDENTITY = np.eye(3)

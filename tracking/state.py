@@ -8,14 +8,13 @@ all (``opal serve``).
 
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
-from tracking.models import PoseDoubt, landmark_filter
+from tracking.models import LandmarkFilter, PoseDoubt
 from tracking.quality import TrackStats
 from tracking.tracker import Track, Tracker, TrackState
 
@@ -151,7 +150,7 @@ def tracker_from_dict(tracker: Tracker, data: dict[str, Any]) -> None:
             tracks.append(
                 Track(
                     id=_count(item["id"], f"{where}.id", low=1),
-                    kf=landmark_filter(x, P),
+                    kf=LandmarkFilter(x, P),
                     state=TrackState(item["state"]),
                     stats=TrackStats(
                         born_t_s=_finite(stats["born_t_s"], f"{where}.stats.born_t_s"),
@@ -196,10 +195,9 @@ class TrackerSnapshot:
 
 
 def _copy_track(track: Track) -> Track:
-    # filterpy rebinds x and P on predict/update; the copies keep them anyway, with every list
-    kf = copy.copy(track.kf)
-    kf.__dict__.update({k: v.copy() for k, v in vars(kf).items() if isinstance(v, np.ndarray)})
-    return replace(track, kf=kf, stats=replace(track.stats, nis=list(track.stats.nis)), window=list(track.window))
+    return replace(
+        track, kf=track.kf.copy(), stats=replace(track.stats, nis=list(track.stats.nis)), window=list(track.window)
+    )
 
 
 def snapshot_tracker(tracker: Tracker) -> TrackerSnapshot:

@@ -16,18 +16,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tracking.association import assign, chi2_bound, implausible, mahalanobis_sq
+from tracking.association import assign, implausible, mahalanobis_sq
 from tracking.config import TrackerConfig
 from tracking.models import (
+    LandmarkFilter,
     Measurement,
     PoseDoubt,
     doubt_grown,
-    landmark_filter,
     random_walk_noise,
     rock_footprint,
     world_measurements,
 )
 from tracking.quality import TrackStats
+from vocab.chi2 import chi2_quantile
 from vocab.pose import Pose
 
 
@@ -120,8 +121,8 @@ class Tracker:
         self.tracks: list[Track] = []
         self.next_id = 1  # the id the next new track gets
         self.last_t_s: float | None = None  # the last frame's time (None before the first)
-        self._gate = chi2_bound(config.gate_probability)
-        self._merge_gate = chi2_bound(config.merge_probability)
+        self._gate = chi2_quantile(config.gate_probability, 3)
+        self._merge_gate = chi2_quantile(config.merge_probability, 3)
 
     def step(
         self, frame: int, t_s: float, pose: Pose, measurements: list[Measurement], *, frame_usable: bool = True
@@ -136,7 +137,7 @@ class Tracker:
         dt = 0.0 if self.last_t_s is None else t_s - self.last_t_s
         self.last_t_s = t_s
         # prediction is deferred: a static rock's predict only adds Q, so a track is predicted
-        # (filterpy, over the whole elapsed time) when it is updated; gating adds the pending Q
+        # (over the whole elapsed time) when it is updated; gating adds the pending Q
         for track in self.tracks:
             track.pending_s += max(dt, 0.0)
         # the odometry's doubt grown since each track was last measured: its pending process noise
@@ -222,7 +223,7 @@ class Tracker:
     def _new_track(self, frame: int, m: Measurement, z: np.ndarray, R: np.ndarray, t_s: float, pose: Pose) -> Track:
         track = Track(
             id=self.next_id,
-            kf=landmark_filter(z, R),
+            kf=LandmarkFilter(z, R),
             state=TrackState.TENTATIVE,
             stats=TrackStats(born_t_s=t_s, last_hit_t_s=t_s),
             born_frame=frame,

@@ -9,12 +9,12 @@ import math
 import numpy as np
 import pytest
 
-from mapping.chi2 import chi2_quantile
 from mapping.config import OdometryConfig
 from mapping.odometry import Odometry, OdometryState
 from opal.synth.config import SynthConfig
 from opal.synth.motion import Segment, make_imu, make_odometry, make_trajectory, plan_length_frames
 from opal.synth.terrain import TerrainSpec, make_terrain
+from vocab.chi2 import chi2_quantile
 from vocab.logs import OdometryLog
 
 

@@ -5,17 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tracking.association import assign, chi2_bound, implausible, mahalanobis_sq
+from tracking.association import assign, implausible, mahalanobis_sq
 from tracking.config import TrackerConfig
 from tracking.models import (
+    LandmarkFilter,
     Measurement,
     PoseDoubt,
     doubt_grown,
-    landmark_filter,
     world_measurements,
 )
 from tracking.quality import average_nis, nis_band
 from tracking.tracker import SensorView, Tracker, TrackState
+from vocab.chi2 import chi2_quantile
 from vocab.pose import Pose
 
 FB = 502.0 * 0.04  # focal * baseline, pixel-metres
@@ -48,12 +49,36 @@ def seen(rock_world: np.ndarray, pose: Pose, rng=None, k_px: float = K_PX) -> Me
 
 
 def test_mahalanobis_sq_matches_the_formula_before_the_update():
-    kf = landmark_filter(np.array([1.0, 0.0, 0.05]), np.diag([0.01, 0.001, 0.001]))
+    kf = LandmarkFilter(np.array([1.0, 0.0, 0.05]), np.diag([0.01, 0.001, 0.001]))
     z, R = np.array([1.1, 0.02, 0.05]), np.diag([0.02, 0.001, 0.001])
     got = mahalanobis_sq(kf.x.T, kf.P[None], z[None], R[None])[0, 0]
     y = z - kf.x[:, 0]
     assert got == pytest.approx(y @ np.linalg.inv(kf.P + R) @ y)
-    assert chi2_bound(0.99) == pytest.approx(11.34, abs=0.01)
+    assert chi2_quantile(0.99, 3) == pytest.approx(11.34, abs=0.01)
+
+
+def test_the_landmark_filter_computes_what_filterpys_kalman_filter_does():
+    from filterpy.kalman import KalmanFilter
+
+    rng = np.random.default_rng(3)
+    x0, P0 = np.array([1.2, -0.1, 0.04]), stereo_cov(np.array([1.2, -0.1, 0.04]), K_PX)
+    ours = LandmarkFilter(x0, P0)
+    theirs = KalmanFilter(dim_x=3, dim_z=3)
+    theirs.x, theirs.P, theirs.F, theirs.H = x0.reshape(3, 1).copy(), P0.copy(), np.eye(3), np.eye(3)
+    for _ in range(20):
+        Q = np.eye(3) * rng.uniform(0, 1e-4)
+        z = x0 + rng.normal(0, 0.02, 3)
+        R = stereo_cov(z, K_PX)
+        ours.predict(Q)
+        theirs.predict(Q=Q)
+        ours.update(z.reshape(3, 1), R)
+        theirs.update(z.reshape(3, 1), R=R)
+        np.testing.assert_allclose(ours.x, theirs.x, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(ours.P, theirs.P, rtol=1e-10, atol=1e-15)
+        assert ours.mahalanobis == pytest.approx(theirs.mahalanobis, rel=1e-9)
+    twin = ours.copy()
+    twin.update(x0.reshape(3, 1), R)
+    assert not np.array_equal(twin.x, ours.x)  # the copy is its own
 
 
 def test_assign_one_to_one_within_the_gate():

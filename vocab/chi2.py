@@ -1,4 +1,4 @@
-"""The chi-square quantiles of the odometry filter's gates, in closed form (no scipy.stats on the rover)."""
+"""Chi-square quantiles for the filters' gates (odometry, tracks), in closed form: no scipy.stats on the rover."""
 
 from __future__ import annotations
 
