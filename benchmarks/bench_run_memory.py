@@ -4,7 +4,7 @@ Usage: .venv/bin/python benchmarks/bench_run_memory.py SOURCE_CLIP [--frames 100
 
 Builds clips of N frames by cycling SOURCE_CLIP's frames (the rover standing, its logs
 rewritten to cover them), runs `opal run` on each in a fresh process, and prints the child's
-peak RSS (getrusage ru_maxrss) and the time a frame. Also the cost of the imports alone. With
+peak RSS (its VmHWM) and the time a frame. Also the cost of the imports alone. With
 --serve, also `opal serve` in a fresh process, the same clip streamed to it over loopback
 (opal.app.client.stream_clip, PNG bytes and log rows as the rover sends them), and the
 server's peak RSS (VmHWM) read before it is stopped.
@@ -13,7 +13,6 @@ server's peak RSS (VmHWM) read before it is stopped.
 from __future__ import annotations
 
 import argparse
-import resource
 import shutil
 import signal
 import subprocess
@@ -48,13 +47,7 @@ def cycled_clip(source: Path, out: Path, frames: int) -> None:
         writer.write_imu(ImuLog(t_s=ti, gyro_rad_s=np.zeros((ti.size, 3)), accel_m_s2=accel))
 
 
-def peak_rss_mb(args: list[str]) -> tuple[float, float]:
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    start = time.perf_counter()
-    subprocess.run(args, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    elapsed = time.perf_counter() - start
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    return max(peak, before) / 1024.0, elapsed
+HIGH_WATER = "print(next(row.split()[1] for row in open('/proc/self/status') if row.startswith('VmHWM:')))"
 
 
 def serve_peak_rss_mb(clip: Path, state: Path) -> tuple[float, float]:
@@ -102,17 +95,16 @@ def main() -> None:
     parser.add_argument("--frames", type=int, nargs="+", default=[100, 300])
     parser.add_argument("--serve", action="store_true", help="also opal serve, the clip streamed over loopback")
     args = parser.parse_args()
-    imports, _ = peak_rss_mb([sys.executable, "-c", "import opal.app.runtime, opal.app.cli"])
-    print(f"imports alone (opal.app.runtime): peak RSS {imports:.0f} MB")
+    code = f"import opal.app.runtime, opal.app.cli; {HIGH_WATER}"
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
+    print(f"imports alone (opal.app.runtime): peak RSS {int(out.split()[-1]) / 1024:.0f} MB")
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.frames:
             clip = Path(tmp) / f"clip{n}"
             cycled_clip(args.source, clip, n)
-            # each run in its own process: ru_maxrss of children is the max over them, so measure one at a time
-            code = (
-                "import resource, sys; from opal.app.cli import main; main(sys.argv[1:]); "
-                "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
-            )
+            # each run in its own process, its own high-water mark (VmHWM): ru_maxrss would carry this
+            # process's peak over through the fork and exec (Linux keeps it across execve)
+            code = f"import sys; from opal.app.cli import main; main(sys.argv[1:]); {HIGH_WATER}"
             start = time.perf_counter()
             out = subprocess.run(
                 [sys.executable, "-c", code, "run", str(clip), "--report", str(clip / "r.jsonl"), "--quiet"],

@@ -3,7 +3,8 @@
 The top view's axes are lateral metres and disparity: depth noise grows as z^2 but disparity
 noise is the same at every range, so one cell size serves near and far rocks alike. Both ways
 of labelling the occupied cells are here, each with bounded memory: ``grid`` labels connected
-cells with ``scipy.ndimage.label``; ``dbscan`` runs scikit-learn's DBSCAN on the occupied
+cells (``cv2.connectedComponents``, numbered as ``scipy.ndimage.label`` numbers them: scipy is
+kept off the rover's path, issue 27); ``dbscan`` runs scikit-learn's DBSCAN on the occupied
 cells weighted by their point counts (not on every point: DBSCAN keeps every neighbourhood).
 """
 
@@ -13,9 +14,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy import ndimage
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import connected_components
 
 from opal.config import ClusterConfig
 
@@ -47,7 +45,8 @@ class TopViewLabels:
         """
         grid = self.grid
         if grow_cells > 0:
-            grid = ndimage.grey_dilation(grid, size=(2 * grow_cells + 1, 2 * grow_cells + 1))
+            side = 2 * grow_cells + 1  # labels are small integers: exact in float32, which cv2.dilate takes
+            grid = cv2.dilate(grid.astype(np.float32), np.ones((side, side), np.uint8)).astype(grid.dtype)
         ix, idd = self.cells(lateral_m, disparity_px)
         # outside the grid is no cluster's: clipping it to the border would hand every point
         # beyond a cluster at the grid's edge to that cluster (boxes stretched along the rows)
@@ -91,7 +90,7 @@ def cluster_top_view(lateral_m: np.ndarray, disparity_px: np.ndarray, *, config:
     if config.method == "grid":
         occupied = np.zeros((nx, nd), dtype=bool)
         occupied[ix, idd] = True
-        grid, _ = ndimage.label(occupied, structure=np.ones((3, 3), dtype=bool))
+        grid = _label_8_connected(occupied)
     else:
         from sklearn.cluster import DBSCAN
 
@@ -263,8 +262,7 @@ def suppress_boxes(
     groups = np.zeros(n, dtype=np.int64)
     if disparity_ranges is not None:
         lo, hi = disparity_ranges[:, 0], disparity_ranges[:, 1]
-        overlap = (lo[:, None] <= hi[None, :] + 0.5) & (lo[None, :] <= hi[:, None] + 0.5)
-        groups = connected_components(csr_matrix(overlap), directed=False)[1]
+        groups = _overlapping_intervals(lo - 0.25, hi + 0.25)
     kept = []
     for g in np.unique(groups):
         members = np.flatnonzero(groups == g)
@@ -272,6 +270,36 @@ def suppress_boxes(
         chosen = cv2.dnn.NMSBoxes(xywh, [float(s) for s in scores[members]], 0.0, iou)
         kept.extend(members[np.asarray(chosen, dtype=np.int64).reshape(-1)].tolist())
     return np.array(sorted(kept, key=lambda i: -scores[i]), dtype=np.int64)
+
+
+def _label_8_connected(occupied: np.ndarray) -> np.ndarray:
+    """Connected cells (8 neighbours) numbered 1.. in the raster order of their first cell."""
+    count, raw = cv2.connectedComponents(occupied.astype(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+    _, first = np.unique(raw.ravel(), return_index=True)
+    rank = np.zeros(count, np.int32)
+    rank[1 + np.argsort(first[1:])] = np.arange(1, count, dtype=np.int32)
+    return rank[raw]
+
+
+def _overlapping_intervals(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(N,) group of each interval [lo, hi]: chains of overlapping ones share one.
+
+    Groups are numbered by their first member's index. Sorted by start, a chain goes on while
+    the next interval starts before the chain's farthest end.
+    """
+    order = np.argsort(lo, kind="stable")
+    chain = np.zeros(lo.size, dtype=np.int64)
+    reach = hi[order[0]]
+    for k in range(1, order.size):
+        i = order[k]
+        chain[k] = chain[k - 1] + (lo[i] > reach)
+        reach = hi[i] if lo[i] > reach else max(reach, hi[i])
+    groups = np.empty(lo.size, dtype=np.int64)
+    groups[order] = chain
+    _, first = np.unique(groups, return_index=True)
+    rank = np.empty(first.size, dtype=np.int64)
+    rank[np.argsort(first)] = np.arange(first.size)
+    return rank[groups]
 
 
 def pixel_box(u_px: np.ndarray, v_px: np.ndarray) -> tuple[int, int, int, int]:

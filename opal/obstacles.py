@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from opal.classify import ClusterPoints
@@ -234,8 +235,6 @@ def local_ground_offset(
     Returns:
         (N,) the local ground under each point, within +-``local_max_offset_m``.
     """
-    from scipy import ndimage
-
     if heights_m.size == 0:
         return np.zeros(0)
     cell = config.local_cell_m
@@ -248,16 +247,21 @@ def local_ground_offset(
     seen_cell = (count > 0).reshape(shape)
     mean = np.where(seen_cell, total.reshape(shape) / np.maximum(count, 1).reshape(shape), np.inf)
     size = max(int(round(config.local_window_m / cell)) | 1, 3)
-    eroded = ndimage.grey_erosion(mean, size=(size, size), mode="nearest")
+    window = np.ones((size, size), np.uint8)
+
+    def window_mean(values: np.ndarray) -> np.ndarray:  # outside the grid counts as 0
+        return cv2.boxFilter(values, -1, (size, size), normalize=False, borderType=cv2.BORDER_CONSTANT) / size**2
+
+    eroded = cv2.erode(mean, window, borderType=cv2.BORDER_REPLICATE)
     # a window that saw little (at the edge of the view, in a rock's shadow) may hold nothing but
     # the rock: its minimum is no ground, and the dilation must fill it from its neighbours
-    support = ndimage.uniform_filter(seen_cell.astype(np.float64), size=size, mode="constant")
+    support = window_mean(seen_cell.astype(np.float64))
     eroded[~np.isfinite(eroded) | (support < config.local_min_support)] = -np.inf
-    envelope = ndimage.grey_dilation(eroded, size=(size, size), mode="nearest")
+    envelope = cv2.dilate(eroded, window, borderType=cv2.BORDER_REPLICATE)
     envelope[~np.isfinite(envelope)] = 0.0
     ground = seen_cell & (mean - envelope <= ground_band_m)
-    share = ndimage.uniform_filter(ground.astype(np.float64), size=size, mode="constant")
-    ground_sum = ndimage.uniform_filter(np.where(ground, mean, 0.0), size=size, mode="constant")
+    share = window_mean(ground.astype(np.float64))
+    ground_sum = window_mean(np.where(ground, mean, 0.0))
     has_ground = share > 0.5 / size**2  # at least one ground cell in the window (not filter round-off)
     level = np.where(has_ground, ground_sum / np.where(has_ground, share, 1.0), envelope)
     return np.clip(level[ix, iy], -config.local_max_offset_m, config.local_max_offset_m)

@@ -4,13 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import lap
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from tracking.config import TrackerConfig
 from tracking.models import Measurement
-
-INFEASIBLE = 1e12
 
 
 def mahalanobis_sq(track_x: np.ndarray, track_P: np.ndarray, z: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -50,14 +48,21 @@ class Assignment:
 def assign(costs: np.ndarray, gate: float) -> Assignment:
     """Global nearest neighbour: the assignment of least total cost, only pairs inside the gate.
 
-    One detection updates at most one track and the reverse (``linear_sum_assignment``).
+    One detection updates at most one track and the reverse: the most pairs inside the gate,
+    and of those the least total cost, as scipy's ``linear_sum_assignment`` finds it (the
+    tracking field's LAPJV solver, ``lap``: scipy.optimize would bring 44 MB to the rover).
     """
     n_tracks, n_detections = costs.shape
     if n_tracks == 0 or n_detections == 0:
         return Assignment((), tuple(range(n_tracks)), tuple(range(n_detections)))
-    gated = np.where(costs <= gate, costs, INFEASIBLE)
-    rows, cols = linear_sum_assignment(gated)
-    pairs = tuple((int(r), int(c)) for r, c in zip(rows, cols) if gated[r, c] < INFEASIBLE)
+    # a pair outside the gate costs more than any assignment of pairs inside it, so the solver
+    # takes as few of them as it can; it must stay under lap's own infinity (lap.LARGE, 1e6)
+    outside = gate * (min(n_tracks, n_detections) + 1)
+    if not outside < lap.LARGE:
+        raise ValueError(f"gate {gate} too wide for {min(n_tracks, n_detections)} pairs (lap.LARGE)")
+    gated = np.where(costs <= gate, costs, outside)
+    _, column_of, _ = lap.lapjv(gated, extend_cost=True)
+    pairs = tuple((r, int(c)) for r, c in enumerate(column_of) if c >= 0 and gated[r, c] < outside)
     used_tracks = {r for r, _ in pairs}
     used_detections = {c for _, c in pairs}
     return Assignment(

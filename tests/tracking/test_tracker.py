@@ -88,6 +88,20 @@ def test_assign_one_to_one_within_the_gate():
     assert assign(np.zeros((0, 3)), 11.34).unassigned_detections == (0, 1, 2)
 
 
+def test_assign_finds_what_scipys_linear_sum_assignment_finds():
+    """The most pairs inside the gate, then the least cost: scipy's answer on random problems."""
+    from scipy.optimize import linear_sum_assignment
+
+    rng = np.random.default_rng(0)
+    gate = 11.34
+    for _ in range(2000):
+        costs = rng.exponential(5.0, tuple(rng.integers(1, 12, 2)))
+        gated = np.where(costs <= gate, costs, 1e12)
+        rows, cols = linear_sum_assignment(gated)
+        expected = {(int(r), int(c)) for r, c in zip(rows, cols) if gated[r, c] < 1e12}
+        assert set(assign(costs, gate).pairs) == expected
+
+
 def test_implausible_floating_and_buried_points():
     config = TrackerConfig()
     cov = np.eye(3) * 1e-4

@@ -75,11 +75,12 @@ def test_run_zone_is_unknown_until_a_usable_frame(tmp_path: Path, faulty):
 
 
 def test_run_imports_none_of_the_offline_libraries(faulty, tmp_path: Path):
+    # nor scipy: 44 MB of the rover's memory for what numpy, cv2 and lap do here (issue 27)
     code = (
         "import sys; from opal.app.cli import main; "
         f"main(['run', {str(faulty)!r}, '--report', {str(tmp_path / 'r.jsonl')!r}, '--quiet']); "
         "print(sorted(m for m in sys.modules if m.split('.')[0] in "
-        "('open3d', 'matplotlib', 'av', 'rosbags', 'rerun', 'sklearn')))"
+        "('open3d', 'matplotlib', 'av', 'rosbags', 'rerun', 'sklearn', 'scipy', 'filterpy')))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip().splitlines()[-1] == "[]"
@@ -87,12 +88,15 @@ def test_run_imports_none_of_the_offline_libraries(faulty, tmp_path: Path):
 
 @pytest.mark.slow
 def test_run_stays_inside_the_rovers_memory_budget(rendered_clip, tmp_path: Path):
-    """A whole clip in a fresh process peaks under DESIGN.md's 400 MB (issue 27 aims at 150)."""
+    """A whole clip in a fresh process peaks under DESIGN.md's 400 MB (issue 27 aims at 150).
+
+    The peak is the process's VmHWM: ru_maxrss would carry this test process's own peak over
+    through the fork and exec (Linux keeps it across execve)."""
     clip = rendered_clip("two_rocks_in_line")
     code = (
-        "import resource, sys; from opal.app.cli import main; "
+        "import sys; from opal.app.cli import main; "
         f"main(['run', {str(clip)!r}, '--report', {str(tmp_path / 'r.jsonl')!r}, '--quiet']); "
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+        "print(next(row.split()[1] for row in open('/proc/self/status') if row.startswith('VmHWM:')))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     peak_mb = int(out.strip().splitlines()[-1]) / 1024

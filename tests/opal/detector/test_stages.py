@@ -394,6 +394,28 @@ def test_cluster_top_view_separates_two_rocks(method):
     assert empty.grid.max() == 0
 
 
+def test_the_grid_clusters_and_the_depth_groups_are_scipys():
+    """cv2's labels renumbered as scipy.ndimage.label numbers them, and boxes grouped by shared
+    depth as a graph's connected components: the same clusters, the same order (scipy itself is
+    kept off the rover's path)."""
+    from scipy import ndimage
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from opal.cluster import _label_8_connected, _overlapping_intervals
+
+    rng = np.random.default_rng(2)
+    for _ in range(300):
+        occupied = rng.random(tuple(rng.integers(1, 60, 2))) < rng.uniform(0.0, 0.5)
+        expected, _ = ndimage.label(occupied, structure=np.ones((3, 3), dtype=bool))
+        np.testing.assert_array_equal(_label_8_connected(occupied), expected)
+        lo = np.round(rng.uniform(2, 40, rng.integers(1, 15)) * 16) / 16  # SGBM's 1/16 px steps
+        hi = lo + np.round(rng.exponential(2.0, lo.size) * 16) / 16
+        overlap = (lo[:, None] <= hi[None, :] + 0.5) & (lo[None, :] <= hi[:, None] + 0.5)
+        graph = connected_components(csr_matrix(overlap), directed=False)[1]
+        np.testing.assert_array_equal(_overlapping_intervals(lo - 0.25, hi + 0.25), graph)
+
+
 def test_points_outside_the_top_view_grid_belong_to_no_cluster():
     # one rock's points make the grid; base points far beside it, or nearer than it, are not its
     # (clipped to the grid's border they were, and stretched its box along the image rows)
