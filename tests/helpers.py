@@ -284,3 +284,41 @@ def prune_clip_cache(root: Path, *, now_s: float | None = None) -> list[Path]:
             entry.unlink(missing_ok=True)
             removed.append(entry)
     return removed
+
+
+def rover_geometry():
+    """The rover's rectified 640 x 480 stereo geometry: f 502 px, 4 cm baseline, 10 cm up, level."""
+    from opal.cloud import StereoGeometry
+    from vocab.frames import rover_camera_transform
+
+    return StereoGeometry(
+        focal_px=502.0,
+        cx_px=319.5,
+        cy_px=239.5,
+        baseline_m=0.04,
+        T_rover_camera=rover_camera_transform(height_m=0.10),
+        image_size=(640, 480),
+    )
+
+
+def level_ground(geometry, roi) -> tuple[np.ndarray, object]:
+    """A level ground's exact disparity (NaN under 1 px) and the ground the detector fits to it."""
+    from opal.config import GroundConfig
+    from opal.ground import AttitudePrior, expected_plane, fit_ground
+    from opal.stereo import Disparity
+
+    w, h = geometry.image_size
+    alpha, beta, gamma, _ = expected_plane(AttitudePrior(), geometry)
+    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+    d = (alpha * (u - geometry.cx_px) + beta * (v - geometry.cy_px) + gamma).astype(np.float32)
+    d[d < 1] = np.nan
+    fit = fit_ground(
+        Disparity(disparity_px=d.copy(), confidence=np.ones_like(d)),
+        roi,
+        geometry,
+        prior=AttitudePrior(),
+        nominal_height_m=float(geometry.T_rover_camera[2, 3]),
+        min_confidence=0.5,
+        config=GroundConfig(),
+    )
+    return d, fit.model

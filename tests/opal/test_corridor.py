@@ -13,13 +13,11 @@ import pytest
 from opal.app.cli import main
 from opal.app.config import load_config
 from opal.calibration import load_calibration, mount_transform
-from opal.cloud import StereoGeometry
-from opal.config import GroundConfig
 from opal.corridor import GroundSeen, Seen, observe_ground, verified_distance_m
-from opal.ground import AttitudePrior, expected_plane, fit_ground
 from opal.roi import Roi
 from opal.stereo import Disparity
-from vocab.frames import invert_transform, rover_camera_transform
+from tests.helpers import level_ground, rover_geometry
+from vocab.frames import invert_transform
 
 CONFIG = load_config()
 NEEDED_M = CONFIG.zones.stop_m + CONFIG.corridor.verify_margin_m
@@ -114,29 +112,9 @@ def test_far_mismatches_in_the_corridor_are_no_ground_and_cost_no_memory():
     (the corridor once built a 1.6 GB grid from such samples)."""
     import tracemalloc
 
-    h, w = 480, 640
-    geometry = StereoGeometry(
-        focal_px=500.0,
-        cx_px=319.5,
-        cy_px=239.5,
-        baseline_m=0.04,
-        T_rover_camera=rover_camera_transform(height_m=0.10),
-        image_size=(w, h),
-    )
+    geometry = rover_geometry()
     roi = Roi(top=200, bottom=470, left=10, right=630, horizon_row=230)
-    alpha, beta, gamma, _ = expected_plane(AttitudePrior(), geometry)
-    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
-    d = (alpha * (u - geometry.cx_px) + beta * (v - geometry.cy_px) + gamma).astype(np.float32)
-    d[d < 1] = np.nan
-    ground = fit_ground(
-        Disparity(disparity_px=d.copy(), confidence=np.ones_like(d)),
-        roi,
-        geometry,
-        prior=AttitudePrior(),
-        nominal_height_m=0.1,
-        min_confidence=0.5,
-        config=GroundConfig(),
-    ).model
+    d, ground = level_ground(geometry, roi)
     row = int(ground.plane_row(320.0, geometry.focal_baseline / 0.5))  # the ground 0.5 m ahead
     d[row - 30 : row + 30, 260:380] = 1 / 16  # a 60 x 120 px patch (about 8 x 12 cm there)
 

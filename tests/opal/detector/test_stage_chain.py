@@ -7,43 +7,22 @@ import numpy as np
 import pytest
 
 from opal.classify import ClusterPoints
-from opal.cloud import StereoGeometry
 from opal.cluster import cluster_obstacles, pixel_box
 from opal.config import ClassifyConfig, ClusterConfig, GroundConfig, StereoConfig
-from opal.ground import AttitudePrior, expected_plane, fit_ground
 from opal.obstacles import FramePoints, measure_points, restore_tops, select_obstacle_points
 from opal.roi import Roi
 from opal.stereo import Disparity, StereoMatch, match_stereo
-from vocab.frames import rover_camera_transform
+from tests.helpers import level_ground, rover_geometry
 
 H, W = 480, 640
-GEOMETRY = StereoGeometry(
-    focal_px=502.0,
-    cx_px=319.5,
-    cy_px=239.5,
-    baseline_m=0.04,
-    T_rover_camera=rover_camera_transform(height_m=0.10),
-    image_size=(W, H),
-)
+GEOMETRY = rover_geometry()
 ROI = Roi(top=200, bottom=470, left=10, right=630, horizon_row=230)
 ROCK_D_PX = GEOMETRY.focal_baseline / 1.0  # a face 1 m ahead
 
 
 def _scene() -> tuple[StereoMatch, object, slice, slice]:
     """A level ground's exact disparity and a rock face 1 m ahead, 50 rows tall, on it."""
-    alpha, beta, gamma, _ = expected_plane(AttitudePrior(), GEOMETRY)
-    v, u = np.mgrid[0:H, 0:W].astype(np.float64)
-    d = (alpha * (u - GEOMETRY.cx_px) + beta * (v - GEOMETRY.cy_px) + gamma).astype(np.float32)
-    d[d < 1] = np.nan
-    ground = fit_ground(
-        Disparity(disparity_px=d.copy(), confidence=np.ones_like(d)),
-        ROI,
-        GEOMETRY,
-        prior=AttitudePrior(),
-        nominal_height_m=0.1,
-        min_confidence=0.5,
-        config=GroundConfig(),
-    ).model
+    d, ground = level_ground(GEOMETRY, ROI)
     contact = int(ground.plane_row(320.0, ROCK_D_PX))
     rows, columns = slice(contact - 50, contact), slice(300, 340)
     d[rows, columns] = ROCK_D_PX

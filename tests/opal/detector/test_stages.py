@@ -9,7 +9,7 @@ import pytest
 
 from opal.boxes import base_visibility, box_over_shaded_face, box_to_view_edges
 from opal.classify import ClusterPoints, first_dense_bin, measure_cluster
-from opal.cloud import StereoGeometry, distance_sigma_m, reproject_points, stereo_covariance
+from opal.cloud import distance_sigma_m, reproject_points, stereo_covariance
 from opal.cluster import (
     box_iou,
     cluster_top_view,
@@ -42,17 +42,10 @@ from opal.stereo import (
     texture_strength,
     textured_mask,
 )
-from vocab.frames import rover_camera_transform
+from tests.helpers import rover_geometry
 
 H, W = 480, 640
-GEOMETRY = StereoGeometry(
-    focal_px=502.0,
-    cx_px=319.5,
-    cy_px=239.5,
-    baseline_m=0.04,
-    T_rover_camera=rover_camera_transform(height_m=0.10, pitch_rad=0.0, roll_rad=0.0),
-    image_size=(W, H),
-)
+GEOMETRY = rover_geometry()
 
 
 def _texture(shape, seed=0, blur=1.0):
