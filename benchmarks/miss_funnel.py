@@ -48,7 +48,7 @@ def funnel(detector, pair, frame, heights, rule):
     from opal.obstacles import measure_points, restore_tops, select_obstacle_points
     from opal.preprocess import preprocess_image, to_gray
     from opal.roi import select_roi
-    from opal.stereo import match_stereo, texture_strength
+    from opal.stereo import faint_min_disparity_px, match_stereo, texture_strength
 
     s, geometry = detector.settings, detector.geometry
     result = detector.detect(pair.left, pair.right)
@@ -60,7 +60,16 @@ def funnel(detector, pair, frame, heights, rule):
     raw = cv2.remap(to_gray(pair.left), *detector.rectification.map_left, cv2.INTER_LINEAR)
     roi = select_roi(rl, config=s.roi)
     raw_match = detector.matcher.compute(rl[roi.top : roi.bottom], rr[roi.top : roi.bottom])
-    stereo = match_stereo(rl, rr, raw, roi, detector.matcher, crop_before_matching=True, config=s.stereo)
+    stereo = match_stereo(
+        rl,
+        rr,
+        raw,
+        roi,
+        detector.matcher,
+        crop_before_matching=True,
+        faint_min_disparity_px=faint_min_disparity_px(s.stereo, detector.geometry.focal_baseline),
+        config=s.stereo,
+    )
     fit = fit_ground(
         stereo.disparity,
         roi,

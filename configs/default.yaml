@@ -58,6 +58,11 @@ stereo:                     # thesis table 6.2 (StereoSGBM) and its WLS post-fil
                             # each frame, opal.stereo.noise_sigma_dn); under it the match is the noise's
   obstacle_min_gradient: 3.0 # obstacle points need twice that (they are few, the ground is many):
                             # measured on the 8 scenarios, precision 0.13 -> 0.68 at equal recall
+  faint_texture_range_m: 1.0 # nearer, a match on texture at min_texture_snr of the noise counts for
+                            # obstacles too (a dark or smooth rock's face: the fixed grey-level gates
+                            # drop it); farther, SGBM smooths faint far ground into upright patches
+                            # (true disparity 3-10 px matched up to 9 px near, i.e. never inside
+                            # 20 px = 1 m at f B = 20 px m; benchmarks/RESULTS.md). 0: off
   texture_window_px: 7
 
 ground:                     # thesis 6.6 + 7.3: Hough per strip, RANSAC plane, profile, plausibility

@@ -144,6 +144,11 @@ class StereoConfig:
     min_gradient: float = 1.5  # RMS grey levels a pixel along the rows (raw image): texture to match
     min_texture_snr: float = 1.0  # texture that shows the ground seen: its gradient at least the noise's
     obstacle_min_gradient: float = 3.0  # texture an obstacle's points need (they are few; the ground many)
+    # nearer than this, texture at min_texture_snr of the frame's own noise is matched and may be
+    # an obstacle's: a dark or smooth rock's face (issue 22). SGBM's errors on faint far ground
+    # (true disparity 3-10 px, matched up to 9 px too near: upright patches) do not reach it.
+    # 0: the fixed gates everywhere
+    faint_texture_range_m: float = 1.0
     texture_window_px: int = 7
 
     def __post_init__(self) -> None:
@@ -173,6 +178,9 @@ class StereoConfig:
         )
         require(self.min_gradient >= 0, f"min_gradient: must be >= 0, got {self.min_gradient}")
         require(self.min_texture_snr >= 0, f"min_texture_snr: must be >= 0, got {self.min_texture_snr}")
+        require(
+            self.faint_texture_range_m >= 0, f"faint_texture_range_m: must be >= 0, got {self.faint_texture_range_m}"
+        )
         require(
             self.obstacle_min_gradient >= self.min_gradient,
             f"obstacle_min_gradient: must be >= min_gradient, got {self.obstacle_min_gradient}",

@@ -44,7 +44,7 @@ from opal.obstacles import measure_points, restore_tops, select_obstacle_points
 from opal.preprocess import preprocess_image, to_gray
 from opal.roi import Roi, select_roi
 from opal.status import StatusCode
-from opal.stereo import Disparity, StereoMatch, StereoMatcher, match_stereo
+from opal.stereo import Disparity, StereoMatch, StereoMatcher, faint_min_disparity_px, match_stereo
 
 log = logging.getLogger(__name__)
 
@@ -230,6 +230,7 @@ class Detector:
             roi,
             self.matcher,
             crop_before_matching=s.roi.crop_before_matching,
+            faint_min_disparity_px=faint_min_disparity_px(s.stereo, geometry.focal_baseline),
             config=s.stereo,
         )
         clock.lap("stereo")

@@ -238,8 +238,11 @@ def local_ground_offset(
     if heights_m.size == 0:
         return np.zeros(0)
     cell = config.local_cell_m
-    ix = np.floor((forward_m - forward_m.min()) / cell).astype(np.int64)
-    iy = np.floor((lateral_m - lateral_m.min()) / cell).astype(np.int64)
+    # cells fixed in the rover frame: a place's local ground does not move with the other points
+    ix = np.floor(forward_m / cell).astype(np.int64)
+    iy = np.floor(lateral_m / cell).astype(np.int64)
+    ix -= ix.min()
+    iy -= iy.min()
     shape = (int(ix.max()) + 1, int(iy.max()) + 1)
     flat = ix * shape[1] + iy
     count = np.bincount(flat, minlength=shape[0] * shape[1])

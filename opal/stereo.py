@@ -281,6 +281,11 @@ def texture_gate(noise_sigma: float, min_snr: float) -> float:
     return NOISE_GRADIENT_PER_SIGMA * noise_sigma * float(np.sqrt(1.0 + min_snr * min_snr))
 
 
+def faint_min_disparity_px(config: StereoConfig, focal_baseline: float) -> float:
+    """The disparity from which faint texture counts (``stereo.faint_texture_range_m``; inf: off)."""
+    return focal_baseline / config.faint_texture_range_m if config.faint_texture_range_m > 0 else float("inf")
+
+
 def textured_mask(strength: np.ndarray, *, min_gradient: float, margin_px: int) -> np.ndarray:
     """Where the matcher can measure a disparity: ``strength`` at least ``min_gradient``.
 
@@ -341,6 +346,7 @@ def match_stereo(
     matcher,
     *,
     crop_before_matching: bool,
+    faint_min_disparity_px: float = float("inf"),
     config: StereoConfig,
 ) -> StereoMatch:
     """Match a rectified pair inside its ROI and drop the untextured pixels' disparities.
@@ -352,6 +358,9 @@ def match_stereo(
         matcher: Anything with ``compute(left, right) -> Disparity`` (SGBM + WLS by default).
         crop_before_matching: Match the ROI's rows only (``roi.crop_before_matching``), or the
             whole pair and cut them afterwards.
+        faint_min_disparity_px: From this disparity on (``stereo.faint_texture_range_m`` and
+            nearer), a match on texture at ``min_texture_snr`` of the frame's noise is kept for
+            the ground and the obstacles alike; farther, the fixed grey-level gates decide.
     """
     top, bottom, left, right = roi.top, roi.bottom, roi.left, roi.right
     if crop_before_matching:
@@ -366,14 +375,18 @@ def match_stereo(
     strength = np.zeros((h, w), np.float32)
     strength[top:bottom] = texture_strength(raw_left[top:bottom], window_px=config.texture_window_px)
     margin = config.block_size // 2 + 1
-    # the ground is judged seen against this frame's own sensor noise (the corridor's evidence);
-    # the detector's points keep their fixed grey-level gates (issue 22: to be made relative too)
+    # texture is judged against this frame's own sensor noise: everywhere for the corridor's
+    # evidence, near enough for the detector's points too (far off, the fixed grey-level gates)
     noise = noise_sigma_dn(raw_left[roi.horizon_row : bottom, left:right])
     ground_disparity_px = disparity_px.copy()
     gate = texture_gate(noise, config.min_texture_snr)
     ground_disparity_px[~textured_mask(strength, min_gradient=gate, margin_px=margin)] = np.nan
     disparity_px[~textured_mask(strength, min_gradient=config.min_gradient, margin_px=margin)] = np.nan
     obstacle_textured = textured_mask(strength, min_gradient=config.obstacle_min_gradient, margin_px=margin)
+    with np.errstate(invalid="ignore"):
+        faint_near = ground_disparity_px >= faint_min_disparity_px  # NaN: not near
+    disparity_px[faint_near] = ground_disparity_px[faint_near]
+    obstacle_textured |= faint_near
     confidence[top:bottom, left:right] = crop.confidence[:, left:right]
     below = disparity_px[roi.horizon_row : bottom, left:right]
     return StereoMatch(
