@@ -2,7 +2,7 @@
 
 Issue 4 asks precision and recall >= 0.90 at IoU 0.5 and no detection in >= 95% of the
 walkable_only frames. Measured over all 8 scenarios (benchmarks/eval_detector.py, README):
-precision 0.951, recall 0.907; walkable_only clean in 96% of frames. Rendering all 8 takes
+precision 0.954, recall 0.909; walkable_only clean in 98% of frames. Rendering all 8 takes
 about 3 minutes, so these tests guard the scenarios that carry the risk: rock_field (most
 of the misses: small rocks far off), turn_on_spot (a backlit rock), two_rocks_in_line and
 walkable_only. With exact disparities the stages after matching reach precision 0.963 and
