@@ -285,17 +285,12 @@ def _overlapping_intervals(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """(N,) group of each interval [lo, hi]: chains of overlapping ones share one.
 
     Groups are numbered by their first member's index. Sorted by start, a chain goes on while
-    the next interval starts before the chain's farthest end.
+    the next interval starts before the farthest end so far.
     """
     order = np.argsort(lo, kind="stable")
-    chain = np.zeros(lo.size, dtype=np.int64)
-    reach = hi[order[0]]
-    for k in range(1, order.size):
-        i = order[k]
-        chain[k] = chain[k - 1] + (lo[i] > reach)
-        reach = hi[i] if lo[i] > reach else max(reach, hi[i])
+    reach = np.maximum.accumulate(hi[order])
     groups = np.empty(lo.size, dtype=np.int64)
-    groups[order] = chain
+    groups[order] = np.concatenate([[0], np.cumsum(lo[order][1:] > reach[:-1])])
     _, first = np.unique(groups, return_index=True)
     rank = np.empty(first.size, dtype=np.int64)
     rank[np.argsort(first)] = np.arange(first.size)
