@@ -46,7 +46,9 @@ stereo:                     # thesis table 6.2 (StereoSGBM) and its WLS post-fil
                             # (block + 1) / 2 = 3 px. 2 px: P 0.89 / R 0.81, seed 7 0.74 / 0.76 (README)
   restore_rock_tops: true   # restore the rows that radius takes off an obstacle's top, where their
                             # disparity continues the face's. false: R 0.87 -> 0.79 (README)
-  left_right: wls           # wls: a right matcher for the WLS confidence (two SGBMs); sgbm: SGBM's own check, one matcher
+  left_right: wls           # wls: a right matcher for the WLS confidence (two SGBMs); sgbm: SGBM's own check,
+                            # one matcher, the depth-edge confidence from the left view: a speed option
+                            # (test split 2 unsafe frames more, benchmarks/RESULTS.md)
   downscale: 1              # match at 1/2 or 1/4 resolution, disparity scaled back (speed option)
   right_downscale: 1        # 2: the right view (the WLS confidence's left-right check only) at half
                             # resolution, 1/8 of the right SGBM's work; a speed option: the test

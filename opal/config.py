@@ -127,7 +127,9 @@ class StereoConfig:
     # (its recall and precision: benchmarks/RESULTS.md)
     restore_rock_tops: bool = True
     # left-right check: "wls" runs a right matcher for the WLS filter's confidence map (two
-    # SGBMs); "sgbm" uses SGBM's own check (disp12MaxDiff 1, one matcher) and no confidence
+    # SGBMs); "sgbm" uses SGBM's own check (disp12MaxDiff 1, one matcher) and the filter's
+    # depth-edge confidence from the left disparity alone: a speed option (the frame's largest
+    # cost after the left SGBM; its accuracy and unsafe frames: benchmarks/RESULTS.md)
     left_right: Literal["wls", "sgbm"] = "wls"
     # match at 1/downscale of the resolution (area-averaged), disparity scaled back up: a speed
     # option, 4x fewer pixels and half the disparities at 2 (measured in benchmarks/RESULTS.md)

@@ -90,12 +90,11 @@ class StereoMatcher:
             self.right = cv2.ximgproc.createRightMatcher(create_matcher(_coarser(config, self.right_scale)))
             if config.wls_discontinuity_radius_px is not None:
                 self.wls.setDepthDiscontinuityRadius(config.wls_discontinuity_radius_px)
-        else:  # no right disparity: the filter without confidence, SGBM's own left-right check
-            self.wls = cv2.ximgproc.createDisparityWLSFilterGeneric(False)
-            if config.disp12_max_diff <= 0:
-                self.left.setDisp12MaxDiff(1)
-        self.wls.setLambda(config.wls_lambda)
-        self.wls.setSigmaColor(config.wls_sigma_color)
+            self.wls.setLambda(config.wls_lambda)
+            self.wls.setSigmaColor(config.wls_sigma_color)
+        elif config.disp12_max_diff <= 0:  # one matcher: SGBM's own left-right check
+            self.left.setDisp12MaxDiff(1)
+        self._radius = discontinuity_radius_px(replace(config, downscale=1))
         # SGBM leaves the first min + num disparities columns empty (no room to search); padded
         # on the left, every column is matched where its match is in view (a near rock at the
         # left edge is otherwise never seen), and the padding is cut off again
@@ -124,8 +123,9 @@ class StereoMatcher:
             filtered = self.wls.filter(raw_left, left, disparity_map_right=raw_right)[:, pad:]
             confidence = self.wls.getConfidenceMap()[:, pad:].astype(np.float32) / 255.0
         else:
-            filtered = self.wls.filter(raw_left, left)[:, pad:]
-            confidence = np.ones(filtered.shape, np.float32)
+            confidence = self._own_confidence(raw_left)
+            filtered = self._smooth(raw_left, left, confidence)[:, pad:]
+            confidence = confidence[:, pad:]
         raw_left = raw_left[:, pad:]
         disparity = _to_float(filtered, self._matching.min_disparity)
         invalid = raw_left < self._matching.min_disparity * 16  # SGBM marks (minDisparity - 1) * 16
@@ -134,6 +134,29 @@ class StereoMatcher:
             disparity_px=self._up(disparity, shape, disparity=True),
             confidence=self._up(np.clip(confidence, 0.0, 1.0), shape, disparity=False),
         )
+
+    def _own_confidence(self, raw_left: np.ndarray) -> np.ndarray:
+        """The WLS filter's confidence from the left disparity alone, with SGBM's own left-right check.
+
+        OpenCV's filter scores a pixel by its disparity's spread round it (``1 - 0.001 x`` the
+        variance in (1/16 px)^2 over a (2r + 1)^2 window: zero at a depth edge) and by the
+        two views' agreement; here SGBM's own check (``disp12MaxDiff``) has already marked the
+        pixels whose views disagree invalid, and they get no confidence.
+        """
+        window = (2 * self._radius + 1, 2 * self._radius + 1)
+        values = raw_left.astype(np.float32)
+        mean = cv2.boxFilter(values, cv2.CV_32F, window)
+        variance = cv2.sqrBoxFilter(values, cv2.CV_32F, window) - mean * mean
+        confidence = np.maximum(1.0 - 0.001 * variance, 0.0)
+        confidence[raw_left < self._matching.min_disparity * 16] = 0.0
+        return confidence
+
+    def _smooth(self, raw_left: np.ndarray, guide: np.ndarray, confidence: np.ndarray) -> np.ndarray:
+        """The WLS filter's confidence-weighted fast global smoother, as it runs with a right view."""
+        smoother = cv2.ximgproc.createFastGlobalSmootherFilter(guide, self.config.wls_lambda, self.config.wls_sigma_color)
+        weighted = smoother.filter(raw_left.astype(np.float32) * confidence)
+        weights = smoother.filter(confidence)
+        return (weighted / (weights + 1e-43)).astype(np.int16)
 
     def _match_right(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         """The right view's fixed-point disparity at the left's size, matched at 1/``right_scale``.

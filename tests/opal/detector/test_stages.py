@@ -119,18 +119,31 @@ def test_stereo_matcher_recovers_a_known_shift_subpixel(left_right, downscale, r
     inner = disparity.disparity_px[50:-50, 150:-50]
     assert np.isfinite(inner).mean() > 0.95
     assert abs(float(np.nanmedian(inner)) - shift) < 0.1 * downscale
-    if left_right == "sgbm":  # one matcher, its own left-right check, no confidence map
+    if left_right == "sgbm":  # one matcher, its own left-right check
         assert matcher.right is None and matcher.left.getDisp12MaxDiff() == 1
-        assert np.all(disparity.confidence == 1.0)
+    trusted = (disparity.confidence[50:-50, 150:-50] >= 0.5).mean()  # a plane: no depth edge
+    assert trusted > (0.99 if downscale == 1 else 0.9)
 
 
-@pytest.mark.parametrize("right_downscale", [1, 2])
-def test_the_left_right_confidence_distrusts_what_the_right_view_cannot_see(right_downscale):
+def test_the_one_matchers_confidence_is_zero_at_a_depth_edge():
+    wide = _texture((H, W + 30), seed=3)
+    right = wide[:, 30 : 30 + W].copy()
+    left = wide[:, 22 : 22 + W].copy()  # left(x) = right(x - 8): the background, 8 px
+    left[:, 320:] = wide[:, 320 + 6 : 6 + W]  # from column 320 on a nearer plane, 24 px
+    disparity = StereoMatcher(StereoConfig(left_right="sgbm")).compute(left, right)
+    confidence = disparity.confidence
+    assert (confidence[100:-100, 317:324] < 0.5).all()  # round the edge: not trusted
+    assert (confidence[100:-100, 200:300] >= 0.5).mean() > 0.99 and (confidence[100:-100, 340:600] >= 0.5).mean() > 0.99
+
+
+@pytest.mark.parametrize(("left_right", "right_downscale"), [("wls", 1), ("wls", 2), ("sgbm", 1)])
+def test_the_left_right_confidence_distrusts_what_the_right_view_cannot_see(left_right, right_downscale):
     wide = _texture((H, W + 12), seed=1)
     left, right = wide[:, :W].copy(), wide[:, 12 : 12 + W].copy()
     right[200:280, 300:380] = _texture((80, 80), seed=7)  # the left's pixels there have no match
-    confidence = StereoMatcher(StereoConfig(right_downscale=right_downscale)).compute(left, right).confidence
-    assert (confidence[210:270, 322:382] >= 0.5).mean() < 0.1  # the half-resolution view finds it too
+    config = StereoConfig(left_right=left_right, right_downscale=right_downscale)
+    confidence = StereoMatcher(config).compute(left, right).confidence
+    assert (confidence[210:270, 322:382] >= 0.5).mean() < 0.1  # the half-resolution view and SGBM's own check too
     assert (confidence[50:150, 150:550] >= 0.5).mean() > 0.99
 
 
