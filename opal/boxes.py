@@ -16,6 +16,7 @@ from opal.calibration import Rectification, StereoCalibration, rectified_to_raw_
 from opal.cluster import pixel_box
 from opal.ground import GroundModel
 from opal.roi import Roi
+from vocab.arrays import median
 
 if TYPE_CHECKING:
     from opal.classify import ClusterPoints
@@ -158,7 +159,7 @@ def base_visibility(
     for c in sample_columns:
         in_column = u_px == c
         row = int(v_px[in_column].max())
-        own = float(np.median(d_px[in_column]))
+        own = float(median(d_px[in_column]))
         if _face_reaches_ground(
             disparity_px[:, c], c, row, own, ground, bottom_row=bottom_row, margin_px=face_margin_px
         ):
@@ -168,7 +169,7 @@ def base_visibility(
         if strip.size < 3:
             continue
         judged += 1
-        occluded += float(np.median(strip)) > own + 1.0
+        occluded += float(median(strip)) > own + 1.0
     if judged < 0.5 * sample_columns.size:  # mostly unmatched below: no evidence of floating
         return "unmatched"
     return "occluded" if occluded >= 0.25 * judged else "seen"

@@ -48,9 +48,14 @@ def reproject_points(
     if not (u_px.shape == v_px.shape == disparity_px.shape) or u_px.ndim != 1:
         raise ValueError(f"u, v, disparity must be (N,) alike, got {u_px.shape}, {v_px.shape}, {disparity_px.shape}")
     with np.errstate(divide="ignore", invalid="ignore"):
-        z = np.where(disparity_px > 0, geometry.focal_baseline / disparity_px, np.nan)
-    x = (u_px - geometry.cx_px) * z / geometry.focal_px
-    y = (v_px - geometry.cy_px) * z / geometry.focal_px
+        z = geometry.focal_baseline / disparity_px
+    z[~(disparity_px > 0)] = np.nan
+    x = u_px - geometry.cx_px  # (u - cx) z / f, in place: a frame has some 100,000 points
+    x *= z
+    x /= geometry.focal_px
+    y = v_px - geometry.cy_px
+    y *= z
+    y /= geometry.focal_px
     return np.stack([x, y, z], axis=1)
 
 

@@ -24,6 +24,7 @@ from opal.config import GroundConfig
 from opal.plane_fit import fit_plane_least_squares, fit_plane_ransac
 from opal.roi import Roi
 from opal.stereo import Disparity
+from vocab.arrays import median
 
 STRIPS = 6  # vertical strips for the per-strip V-disparity Hough
 
@@ -202,8 +203,8 @@ def _hough_line(
     n_rows = bottom - top
     if u.size < 50 or n_rows < 8:
         return []
-    vdisp = np.zeros((n_rows, max_d), dtype=np.float32)
-    np.add.at(vdisp, (v.astype(np.int64) - top, np.clip(np.rint(d).astype(np.int64), 0, max_d - 1)), 1.0)
+    cells = (v.astype(np.int64) - top) * max_d + np.clip(np.rint(d).astype(np.int64), 0, max_d - 1)
+    vdisp = np.bincount(cells, minlength=n_rows * max_d).astype(np.float32).reshape(n_rows, max_d)
     # each row's strong cells vote; rows near the camera hold more pixels, so normalise per row
     row_max = vdisp.max(axis=1, keepdims=True)
     binary = ((vdisp >= np.maximum(2.0, 0.3 * row_max)) & (vdisp > 0)).astype(np.uint8) * 255
@@ -350,7 +351,7 @@ def _fit_profile(
     steeper than ``profile_max_slope_rad`` plus the stereo noise of that range.
     """
     geometry = plane.geometry
-    forward, heights = [], []
+    centres, levels = [], []
     for top in range(roi.horizon_row, roi.bottom, config.profile_bin_px):
         in_bin = (v >= top) & (v < top + config.profile_bin_px)
         count = int(in_bin.sum())
@@ -366,15 +367,17 @@ def _fit_profile(
         # over a band of 8) wherever the band's matched pixels are not spread evenly over its rows
         v_centre = top + config.profile_bin_px / 2.0
         d_ground = float(plane.plane_disparity(np.array(geometry.cx_px), np.array(v_centre))) + float(
-            np.median(residual[agree])
+            median(residual[agree])
         )
         if d_ground <= 0.5:
             continue
-        point = reproject_points(np.array([geometry.cx_px]), np.array([v_centre]), np.array([d_ground]), geometry)[0]
-        forward.append(float(point @ plane.forward_camera))
-        heights.append(float(plane.height_m - point @ plane.normal_camera))
-    if not forward:
+        centres.append(v_centre)
+        levels.append(d_ground)
+    if not centres:
         return np.zeros(1), np.zeros(1)
+    points = reproject_points(np.full(len(centres), geometry.cx_px), np.array(centres), np.array(levels), geometry)
+    forward = [float(point @ plane.forward_camera) for point in points]
+    heights = [float(plane.height_m - point @ plane.normal_camera) for point in points]
     order = np.argsort(forward)
     forward_m = np.asarray(forward)[order]
     height_m = np.asarray(heights)[order]

@@ -153,7 +153,9 @@ class StereoMatcher:
 
     def _smooth(self, raw_left: np.ndarray, guide: np.ndarray, confidence: np.ndarray) -> np.ndarray:
         """The WLS filter's confidence-weighted fast global smoother, as it runs with a right view."""
-        smoother = cv2.ximgproc.createFastGlobalSmootherFilter(guide, self.config.wls_lambda, self.config.wls_sigma_color)
+        smoother = cv2.ximgproc.createFastGlobalSmootherFilter(
+            guide, self.config.wls_lambda, self.config.wls_sigma_color
+        )
         weighted = smoother.filter(raw_left.astype(np.float32) * confidence)
         weights = smoother.filter(confidence)
         return (weighted / (weights + 1e-43)).astype(np.int16)

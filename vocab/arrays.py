@@ -21,3 +21,15 @@ def frozen_finite(value, shape: tuple[int, ...], name: str) -> np.ndarray:
     if array.shape != shape or not np.all(np.isfinite(array)):
         raise ValueError(f"{name} must be a finite array of shape {shape}, got {array.shape}")
     return readonly(array)
+
+
+def median(values: np.ndarray):
+    """The median of a 1-D array, equal to ``np.median``'s (the mean of the two middle values).
+
+    Without numpy's overhead: a frame takes a few thousand medians of a few dozen values.
+    """
+    ordered = np.sort(values)
+    n = ordered.size
+    if n == 0:
+        raise ValueError("median of an empty array")
+    return (ordered[(n - 1) // 2] + ordered[n // 2]) / 2
