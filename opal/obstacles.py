@@ -225,7 +225,8 @@ def recover_obstacles(
     if d.size == 0:
         return np.zeros_like(candidates)
     max_d = int(np.ceil(d.max())) + 2
-    counts = np.bincount(np.clip(d.astype(np.int64), 0, max_d), minlength=max_d + 1).astype(np.float64)
+    bins = np.clip(d.astype(np.int64), 0, max_d)
+    counts = np.bincount(bins, minlength=max_d + 1).astype(np.float64)
     centres = np.arange(counts.size) + 0.5
     fb, depth = geometry.focal_baseline, config.max_rock_depth_m
     bands = np.maximum(config.min_band_px, centres**2 * depth / (fb + depth * centres))
@@ -238,8 +239,9 @@ def recover_obstacles(
     keep_bin = np.zeros(counts.size, dtype=bool)
     for k in np.flatnonzero((support >= needed) & (counts > 0)):
         keep_bin[lo[k] : hi[k]] = True
-    bins = np.clip(np.nan_to_num(disparity_px, nan=0.0).astype(np.int64), 0, counts.size - 1)
-    return candidates & keep_bin[bins]
+    kept = np.zeros_like(candidates)
+    kept[candidates] = keep_bin[bins]
+    return kept
 
 
 def local_ground_offset(
@@ -301,4 +303,4 @@ def local_ground_offset(
     ground_sum = window_mean(np.where(ground, mean, 0.0))
     has_ground = share > 0.5 / size**2  # at least one ground cell in the window (not filter round-off)
     level = np.where(has_ground, ground_sum / np.where(has_ground, share, 1.0), envelope)
-    return np.clip(level[ix, iy], -config.local_max_offset_m, config.local_max_offset_m)
+    return np.clip(level.ravel()[flat], -config.local_max_offset_m, config.local_max_offset_m)
