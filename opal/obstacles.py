@@ -25,7 +25,7 @@ class FramePoints:
     """The frame's usable pixels as points, each array (N,) or (N, 3).
 
     u_px, v_px: rectified pixel; disparity_px; points_camera_m, points_rover_m (N, 3);
-    height_m above the local ground, above_plane_m above the plane and profile; candidate: between the base line and the highest rock.
+    height_m above the local ground; candidate: between the base line and the highest rock.
     matched, usable: (H, W) bool, the pixels matched (textured, in range) and those trusted
     too (the points are the usable pixels').
     """
@@ -36,7 +36,6 @@ class FramePoints:
     points_camera_m: np.ndarray
     points_rover_m: np.ndarray
     height_m: np.ndarray
-    above_plane_m: np.ndarray
     candidate: np.ndarray
     matched: np.ndarray
     usable: np.ndarray
@@ -86,19 +85,14 @@ def restore_tops(
     )
     if not restored.any():
         return points
-    usable = points.usable | restored
-    v, u = np.nonzero(usable)
-    kept = points.usable[v, u]  # both in row-major order: the kept points are the old ones in order
-    d = np.empty(v.size)
-    camera = np.empty((v.size, 3))
-    rover = np.empty((v.size, 3))
-    above = np.empty(v.size)
-    d[kept], camera[kept], rover[kept] = points.disparity_px, points.points_camera_m, points.points_rover_m
-    above[kept] = points.above_plane_m
-    new = ~kept
-    d[new], camera[new], rover[new], above[new] = _measure(v[new], u[new], disparity_px, ground, geometry)
-    return _with_local_ground(
-        v, u, d, camera, rover, above, points.matched, usable, classify=classify, ground_config=ground_config
+    return _points_of(
+        disparity_px,
+        points.matched,
+        points.usable | restored,
+        ground,
+        geometry,
+        classify=classify,
+        ground_config=ground_config,
     )
 
 
@@ -146,41 +140,14 @@ def _points_of(
     ground_config: GroundConfig,
 ) -> FramePoints:
     v, u = np.nonzero(usable)
-    d, camera, rover, above = _measure(v, u, disparity_px, ground, geometry)
-    return _with_local_ground(
-        v, u, d, camera, rover, above, matched, usable, classify=classify, ground_config=ground_config
-    )
-
-
-def _measure(
-    v: np.ndarray, u: np.ndarray, disparity_px: np.ndarray, ground: GroundModel, geometry: StereoGeometry
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Pixels' disparity, camera- and rover-frame points, and height above the plane and profile."""
     d = disparity_px[v, u].astype(np.float64)
     points_camera = reproject_points(u, v, d, geometry)
     T = geometry.T_rover_camera
     points_rover = points_camera @ T[:3, :3].T + T[:3, 3]
-    return d, points_camera, points_rover, ground.height_of(points_camera)
-
-
-def _with_local_ground(
-    v: np.ndarray,
-    u: np.ndarray,
-    d: np.ndarray,
-    points_camera: np.ndarray,
-    points_rover: np.ndarray,
-    above: np.ndarray,
-    matched: np.ndarray,
-    usable: np.ndarray,
-    *,
-    classify: ClassifyConfig,
-    ground_config: GroundConfig,
-) -> FramePoints:
-    """The points with their heights above the local ground, which all of them together measure."""
-    local = local_ground_offset(
-        points_rover[:, 0], points_rover[:, 1], above, ground_band_m=classify.base_height_m, config=ground_config
+    heights = ground.height_of(points_camera)
+    heights = heights - local_ground_offset(
+        points_rover[:, 0], points_rover[:, 1], heights, ground_band_m=classify.base_height_m, config=ground_config
     )
-    heights = above - local
     candidate = (heights >= classify.base_height_m) & (heights <= classify.max_height_m)
     return FramePoints(
         u_px=u,
@@ -189,7 +156,6 @@ def _with_local_ground(
         points_camera_m=points_camera,
         points_rover_m=points_rover,
         height_m=heights,
-        above_plane_m=above,
         candidate=candidate,
         matched=matched,
         usable=usable,
