@@ -140,7 +140,8 @@ def child(args: argparse.Namespace) -> None:
             matcher.left = _Counted(matcher.left, "compute", "matcher: SGBM, left view", dump)
             if matcher.right is not None:  # stereo.left_right=sgbm has no right matcher
                 matcher.right = _Counted(matcher.right, "compute", "matcher: SGBM, right view", dump)
-            matcher.wls = _Counted(matcher.wls, "filter", "matcher: WLS filter", dump)
+            if hasattr(matcher, "wls"):  # sgbm: its own confidence and smoothing count as "confidence"
+                matcher.wls = _Counted(matcher.wls, "filter", "matcher: WLS filter", dump)
             compute = matcher.compute
 
             def counted_compute(left, right):
