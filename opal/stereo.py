@@ -92,9 +92,10 @@ class StereoMatcher:
                 self.wls.setDepthDiscontinuityRadius(config.wls_discontinuity_radius_px)
             self.wls.setLambda(config.wls_lambda)
             self.wls.setSigmaColor(config.wls_sigma_color)
-        elif config.disp12_max_diff <= 0:  # one matcher: SGBM's own left-right check
-            self.left.setDisp12MaxDiff(1)
-        self._radius = discontinuity_radius_px(replace(config, downscale=1))
+        else:  # one matcher: SGBM's own left-right check, the filter's depth-edge term from the left view
+            if config.disp12_max_diff <= 0:
+                self.left.setDisp12MaxDiff(1)
+            self._radius = discontinuity_radius_px(replace(config, downscale=1))
         # SGBM leaves the first min + num disparities columns empty (no room to search); padded
         # on the left, every column is matched where its match is in view (a near rock at the
         # left edge is otherwise never seen), and the padding is cut off again
@@ -128,7 +129,7 @@ class StereoMatcher:
             confidence = confidence[:, pad:]
         raw_left = raw_left[:, pad:]
         disparity = _to_float(filtered, self._matching.min_disparity)
-        invalid = raw_left < self._matching.min_disparity * 16  # SGBM marks (minDisparity - 1) * 16
+        invalid = _unmatched(raw_left, self._matching.min_disparity)
         disparity[invalid] = np.nan
         return Disparity(
             disparity_px=self._up(disparity, shape, disparity=True),
@@ -148,7 +149,7 @@ class StereoMatcher:
         mean = cv2.boxFilter(values, cv2.CV_32F, window)
         variance = cv2.sqrBoxFilter(values, cv2.CV_32F, window) - mean * mean
         confidence = np.maximum(1.0 - 0.001 * variance, 0.0)
-        confidence[raw_left < self._matching.min_disparity * 16] = 0.0
+        confidence[_unmatched(raw_left, self._matching.min_disparity)] = 0.0
         return confidence
 
     def _smooth(self, raw_left: np.ndarray, guide: np.ndarray, confidence: np.ndarray) -> np.ndarray:
@@ -338,9 +339,14 @@ def _check_pair(left: np.ndarray, right: np.ndarray) -> None:
         raise ValueError(f"right must match left {left.shape} uint8, got {right.shape} {right.dtype}")
 
 
+def _unmatched(fixed_point: np.ndarray, min_disparity: int) -> np.ndarray:
+    """Where SGBM found no match: it marks them (minDisparity - 1) * 16."""
+    return fixed_point < min_disparity * 16
+
+
 def _to_float(fixed_point: np.ndarray, min_disparity: int) -> np.ndarray:
     disparity = fixed_point.astype(np.float32) / 16.0
-    disparity[fixed_point < min_disparity * 16] = np.nan
+    disparity[_unmatched(fixed_point, min_disparity)] = np.nan
     return disparity
 
 
