@@ -44,7 +44,7 @@ def main() -> None:
                 start = time.perf_counter()
                 pose = odometry.pose_at(t_s) if odometry else pose_unknown()
                 odometry_ms = 1000 * (time.perf_counter() - start)
-                report, result = runtime.process(frame, t_s, pair, pose)
+                report, result, _ = runtime.process(frame, t_s, pair, pose, odometry)
                 total = 1000 * (time.perf_counter() - start)
                 rect = rectify_pair(
                     preprocess_image(pair.left, config=config.preprocess),

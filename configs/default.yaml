@@ -127,6 +127,19 @@ corridor:                   # what a frame must have seen to vouch for a clear p
   lateral_m: 0.5            # the grid's half width: the corridor (0.15) and rocks beside it
   verify_margin_m: 0.05     # seen clear to stop_m + one 5 cm step between photos (thesis 4.2.1)
 
+visual_turn:                # the turn between two frames as the left camera sees it (opal/visual_turn.py)
+  enabled: true             # a heading measurement that neither wanders with the legs nor drifts with the gyro
+  max_corners: 300          # corners tracked a frame: a few hundred fix a rotation to hundredths of a degree
+  min_spacing_px: 10.0      # corners this far apart: spread over the view, not bunched on one rock's edge
+  corner_quality: 0.01      # a corner's strength relative to the frame's strongest (a ratio: any brightness)
+  window_px: 21             # Lucas-Kanade's window; started where the odometry puts a corner
+  pyramid_levels: 3         # the gyro's error over a frame (0.5 deg/s of bias is 4 px) is all it has to find
+  back_track_px: 0.5        # tracked back, a corner lands this close to its start: the tracker's precision
+  inlier_px: 1.0            # reprojection error of an inlier: tracking and disparity errors, under a pixel
+  min_inliers: 20           # fewer: no measurement (6 unknowns need many more than 3 corners to be sure)
+  min_disparity_px: 1.0     # corners beyond focal x baseline / 1 px (20 m) left out: their depth unknown
+  sigma_floor_rad: 0.0008   # the least doubt of a frame's yaw (0.05 deg): a quarter pixel of image error common to all corners
+
 tracking:                   # tracking/: static rocks, gated GNN, a cautious lifecycle
   gate_probability: 0.99    # chi-square gate, 3 dof: 11.34
   process_noise_m_per_sqrt_s: 0.003

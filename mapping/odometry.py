@@ -4,9 +4,9 @@ An error-state Kalman filter (Sola, "Quaternion kinematics for the error-state K
 2017, sections 5 and 7, with a world-frame attitude error). The nominal state is the attitude R
 (rover -> odometry frame: gravity-aligned, heading 0 at the first IMU reading), the position, the
 gyro's bias on all three axes and k, the scale error of the legs' turn reading; the error state
-is
+is (dpsi_0: the previous frame's heading error, cloned at each frame; Roumeliotis and Burdick 2002)
 
-    dx = [dtheta (3, world-frame rotation), dp (3), db (3), dk (1)]    P: (10, 10)
+    dx = [dtheta (3, world-frame rotation), dp (3), db (3), dk (1), dpsi_0 (1)]    P: (11, 11)
 
 - Predict, at each IMU reading: R <- R Exp((gyro - b) dt); the attitude error grows with the
   gyro's noise and, through -R dt, with the bias' error.
@@ -21,6 +21,8 @@ is
   roll; yaw is not observable from it), gated against the gait's jolts.
 - When neither side's legs move, the gyro's mean over the interval is a measurement of its bias
   (zero-rate update). Turning on the spot moves both sides, oppositely: not standing.
+- The camera's turn since the previous frame (``opal.visual_turn``, :meth:`Odometry.observe_turn`)
+  measures the heading's change, dpsi - dpsi_0, without the legs' slip or the gyro's bias.
 
 The world is the rover frame at the first frame (DESIGN.md): when it is fixed, the position and
 heading errors are re-referenced to it (their rows and columns of P zeroed: they are exactly known
@@ -35,14 +37,14 @@ poses however they are split into calls.
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from mapping.config import OdometryConfig
-from mapping.odometry_state import N_ERROR, OdometryState
+from mapping.odometry_state import N_ERROR, FramePose, OdometryState, append_rows
+from mapping.rotations import cross_matrix, exp_rotation, log_rotation, tilt_from_gravity
 from vocab.chi2 import chi2_quantile
 from vocab.pose import Pose
 
@@ -53,27 +55,12 @@ MAX_PENDING_ROWS = 100_000  # rows added but not yet integrated (about half an h
 TIME_TOLERANCE_S = 1e-6
 
 # error-state indices
-TH, POS, BIAS, K = slice(0, 3), slice(3, 6), slice(6, 9), 9
+TH, POS, BIAS, K, CLONE = slice(0, 3), slice(3, 6), slice(6, 9), 9, 10
 YAW = 2  # dtheta's z: the heading error about the odometry frame's vertical
 _E_Z_CROSS = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # [e_z]x
 _EYE3 = np.eye(3)
 for _constant in (_E_Z_CROSS, _EYE3):
     _constant.setflags(write=False)
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class FramePose:
-    """The pose at a frame and whether it had to be predicted (odometry gap: status 12)."""
-
-    pose: Pose
-    stale: bool
-    distance_m: float  # walked since the start of the logs
-    note: str = ""  # why it is stale, for the report
-
-    @property
-    def heading_sigma_rad(self) -> float:
-        """The heading's standard deviation, radians."""
-        return math.sqrt(self.pose.yaw_variance_rad2)
 
 
 class Odometry:
@@ -138,7 +125,7 @@ class Odometry:
             ]
         )
         s = self.state
-        s.legs_rows = _append(
+        s.legs_rows = append_rows(
             s.legs_rows, rows, s.legs_rows[-1, 0] if len(s.legs_rows) else s.legs_t, "odometry", self.max_pending_rows
         )
 
@@ -154,13 +141,26 @@ class Odometry:
         if not t.shape[0] == gyro.shape[0] == accel.shape[0]:
             raise ValueError(f"imu rows: {t.shape[0]} times, {gyro.shape[0]} gyro, {accel.shape[0]} accel")
         s = self.state
-        s.imu_rows = _append(
+        s.imu_rows = append_rows(
             s.imu_rows,
             np.hstack([t, gyro, accel]),
             s.imu_rows[-1, 0] if len(s.imu_rows) else s.imu_t,
             "imu",
             self.max_pending_rows,
         )
+
+    def continue_from(self, saved: OdometryState) -> None:
+        """Take up a checkpointed state saved without its rows (``opal run --resume``), keeping the rows after it.
+
+        This odometry holds the whole logs (:meth:`from_logs`); the rows the saved state had
+        integrated are dropped, the rest wait as they would have.
+        """
+        legs, imu = self.state.legs_rows, self.state.imu_rows
+        if saved.legs_t is not None:
+            legs = legs[legs[:, 0] > saved.legs_t]
+        if saved.imu_t is not None:
+            imu = imu[imu[:, 0] > saved.imu_t]
+        self.state = dataclasses.replace(saved, legs_rows=legs, imu_rows=imu)
 
     # -- output --------------------------------------------------------------------------------
 
@@ -176,6 +176,9 @@ class Odometry:
         latest = max((v for v in (s.imu_t, s.legs_t) if v is not None), default=None)
         if latest is not None and t_s < latest:
             raise ValueError(f"pose asked at {t_s:.3f} s, but rows up to {latest:.3f} s are integrated")
+        if s.frame_t is not None and t_s > s.frame_t and s.imu_t is not None:
+            self._clone_heading()  # a new frame: the last one's heading kept, for a turn seen since
+        s.frame_t = float(t_s)
         self._integrate_until(t_s)
         if s.imu_t is None:  # nothing yet: the start, held
             note = NO_ODOMETRY if s.legs_t is None else f"no IMU rows up to {t_s:.2f} s: the pose is held"
@@ -207,6 +210,39 @@ class Odometry:
             note=note,
         )
 
+    def observe_turn(self, from_t_s: float, rotation_rad: np.ndarray, covariance_rad2: np.ndarray) -> bool:
+        """Update on the turn seen from the frame at ``from_t_s`` to the last pose asked for.
+
+        ``rotation_rad`` (3,): R_prev^T R_now's rotation vector, rover axes, and its (3, 3)
+        covariance (``opal.visual_turn``). y = R^T e_z . log((R_0^T R)^T R_seen), H = dpsi - dpsi_0;
+        gated as the others. False when not used: no frame cloned at ``from_t_s`` (the first, a skip).
+        """
+        s = self.state
+        if s.clone_R is None or s.clone_t is None or abs(s.clone_t - float(from_t_s)) > TIME_TOLERANCE_S:
+            return False
+        rotation = np.asarray(rotation_rad, dtype=np.float64).reshape(3)
+        covariance = np.asarray(covariance_rad2, dtype=np.float64).reshape(3, 3)
+        if not (np.all(np.isfinite(rotation)) and np.all(np.isfinite(covariance))):
+            return False
+        up = s.R[2, :]  # the vertical in the rover's axes now
+        believed = s.clone_R.T @ s.R
+        y = float(up @ log_rotation(believed.T @ exp_rotation(rotation)))
+        H = np.zeros((1, N_ERROR))
+        H[0, YAW], H[0, CLONE] = 1.0, -1.0
+        R = np.array([[max(float(up @ covariance @ up), 1e-12)]])
+        self._update(np.array([y]), H, slice(0, N_ERROR), R, self._gate1)
+        s.clone_R, s.clone_t = None, None  # used once
+        return True
+
+    def _clone_heading(self) -> None:
+        """Keep the last frame's attitude and its heading's error as the clone state."""
+        s = self.state
+        s.clone_R, s.clone_t = s.R.copy(), s.frame_t
+        P = s.P
+        P[CLONE, :] = P[YAW, :]
+        P[:, CLONE] = P[:, YAW]
+        P[CLONE, CLONE] = P[YAW, YAW]
+
     # -- integration ---------------------------------------------------------------------------
 
     def _integrate_until(self, t_s: float) -> None:
@@ -228,7 +264,7 @@ class Odometry:
         t, gyro, accel = float(row[0]), row[1:4], row[4:7]
         if s.imu_t is None:  # the first attitude: level it on the accelerometer, heading 0
             s.imu_t = t
-            s.R = _tilt_from_gravity(accel, yaw=0.0)
+            s.R = tilt_from_gravity(accel, yaw=0.0)
             s.forward = s.R[:, 0].copy()
             s.P = np.zeros((N_ERROR, N_ERROR))
             s.P[0, 0] = s.P[1, 1] = c.gravity_tilt_sigma_rad**2
@@ -251,7 +287,7 @@ class Odometry:
         s, c = self.state, self.config
         omega = gyro - s.bias
         R = s.R
-        s.R = R @ _exp(omega * dt)
+        s.R = R @ exp_rotation(omega * dt)
         P = s.P
         A = -R * dt  # d dtheta / d db
         P[TH, :] += A @ P[BIAS, :]
@@ -334,7 +370,7 @@ class Odometry:
         v = forward / np.linalg.norm(forward) * step
         s.position = s.position + v
         P = s.P
-        A = -_cross_matrix(v)  # d dp / d dtheta
+        A = -cross_matrix(v)  # d dp / d dtheta
         P[POS, :] += A @ P[TH, :]
         P[:, POS] += P[:, TH] @ A.T
         # slip is correlated over a stride: along-track (and up the slope) variance grows with distance
@@ -403,43 +439,10 @@ class Odometry:
         s.P = P - K_gain @ PHt.T
         s.P = 0.5 * (s.P + s.P.T)
         # inject: R_true = Exp(dtheta) R (world-frame error)
-        s.R = _exp(dx[TH]) @ s.R
+        s.R = exp_rotation(dx[TH]) @ s.R
         s.position = s.position + dx[POS]
         s.bias = s.bias + dx[BIAS]
         s.turn_scale += float(dx[K])
+        if s.clone_R is not None:  # the clone's heading error is about the vertical, as dtheta's z
+            s.clone_R = exp_rotation(np.array([0.0, 0.0, float(dx[CLONE])])) @ s.clone_R
         return inside
-
-
-def _append(pending: np.ndarray, rows: np.ndarray, last_t: float | None, name: str, limit: int | None) -> np.ndarray:
-    if rows.shape[0] == 0:
-        return pending
-    if not np.all(np.isfinite(rows)):
-        raise ValueError(f"{name} rows: every value must be a finite number")
-    t = rows[:, 0]
-    if np.any(np.diff(t) <= 0) or (last_t is not None and t[0] <= last_t):
-        raise ValueError(f"{name} rows: times must increase (and follow the rows already given)")
-    if limit is not None and pending.shape[0] + rows.shape[0] > limit:
-        raise ValueError(f"{name} rows: more than {limit} waiting to be integrated; ask for a pose first")
-    return np.concatenate([pending, rows]) if pending.shape[0] else rows
-
-
-def _cross_matrix(v: np.ndarray) -> np.ndarray:
-    """[v]x: the (3, 3) matrix of the cross product v x ."""
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
-def _tilt_from_gravity(specific_force: np.ndarray, *, yaw: float) -> np.ndarray:
-    """The rotation rover -> odometry frame with this heading whose up agrees with the accelerometer.
-
-    At rest the accelerometer measures +g along the rover's up: f_rover = R^T (0, 0, g).
-    Yaw, then pitch, then roll (intrinsic Z-Y-X).
-    """
-    f = specific_force / max(float(np.linalg.norm(specific_force)), 1e-9)
-    pitch = float(np.arctan2(-f[0], np.hypot(f[1], f[2])))
-    roll = float(np.arctan2(f[1], f[2]))
-    return _exp(np.array([0.0, 0.0, yaw])) @ _exp(np.array([0.0, pitch, 0.0])) @ _exp(np.array([roll, 0.0, 0.0]))
-
-
-def _exp(rotvec: np.ndarray) -> np.ndarray:
-    """The rotation matrix of a rotation vector (OpenCV's Rodrigues: a tenth of scipy's cost here)."""
-    return cv2.Rodrigues(np.asarray(rotvec, dtype=np.float64).reshape(3, 1))[0]

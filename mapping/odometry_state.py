@@ -9,7 +9,25 @@ from typing import Any
 
 import numpy as np
 
-N_ERROR = 10  # the error state: attitude (3), position (3), gyro bias (3), the legs' turn scale k
+from vocab.pose import Pose
+
+# the error state: attitude (3), position (3), gyro bias (3), the legs' turn scale k, the last frame's heading
+N_ERROR = 11
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FramePose:
+    """The pose at a frame and whether it had to be predicted (odometry gap: status 12)."""
+
+    pose: Pose
+    stale: bool
+    distance_m: float  # walked since the start of the logs
+    note: str = ""  # why it is stale, for the report
+
+    @property
+    def heading_sigma_rad(self) -> float:
+        """The heading's standard deviation, radians."""
+        return math.sqrt(self.pose.yaw_variance_rad2)
 
 
 @dataclass(slots=True)
@@ -42,6 +60,9 @@ class OdometryState:
         0  # updates over the chi-square gate, down-weighted (slip, jolts); jolted accelerometer readings left out
     )
     T_world_odo: np.ndarray | None = None  # fixed by the first pose asked for after the first IMU row
+    frame_t: float | None = None  # the last pose asked for
+    clone_t: float | None = None  # the frame before it, whose attitude is cloned (a turn seen since it)
+    clone_R: np.ndarray | None = None  # that frame's attitude, rover -> odometry frame
     legs_rows: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))  # added, not yet integrated
     imu_rows: np.ndarray = field(default_factory=lambda: np.empty((0, 7)))  # t, gyro xyz, accel xyz
 
@@ -65,12 +86,12 @@ class OdometryState:
             value, default = data[name], getattr(defaults, name)
             if name in _OPTIONAL and value is None:
                 values[name] = None
-            elif isinstance(default, np.ndarray) or name == "T_world_odo":
+            elif isinstance(default, np.ndarray) or name in ("T_world_odo", "clone_R"):
                 try:
                     array = np.array(value, dtype=np.float64)
                 except (TypeError, ValueError):
                     raise ValueError(f"odometry state {name}: must be an array of numbers") from None
-                shape = (4, 4) if name == "T_world_odo" else default.shape
+                shape = {"T_world_odo": (4, 4), "clone_R": (3, 3)}.get(name, getattr(default, "shape", None))
                 if name.endswith("_rows") and array.size == 0:
                     array = array.reshape(default.shape)
                 if name.endswith("_rows") and array.ndim == 2 and array.shape[1] == default.shape[1]:
@@ -85,8 +106,24 @@ class OdometryState:
         return OdometryState(**values)
 
 
-_OPTIONAL = ("imu_t", "legs_t", "gravity_t", "T_world_odo")
+_OPTIONAL = ("imu_t", "legs_t", "gravity_t", "T_world_odo", "frame_t", "clone_t", "clone_R")
 
 
 def _plain(value: Any) -> Any:
     return value.tolist() if isinstance(value, np.ndarray) else value
+
+
+def append_rows(
+    pending: np.ndarray, rows: np.ndarray, last_t: float | None, name: str, limit: int | None
+) -> np.ndarray:
+    """``pending`` with ``rows`` (t first) appended, checked: finite, in time order, within ``limit``."""
+    if rows.shape[0] == 0:
+        return pending
+    if not np.all(np.isfinite(rows)):
+        raise ValueError(f"{name} rows: every value must be a finite number")
+    t = rows[:, 0]
+    if np.any(np.diff(t) <= 0) or (last_t is not None and t[0] <= last_t):
+        raise ValueError(f"{name} rows: times must increase (and follow the rows already given)")
+    if limit is not None and pending.shape[0] + rows.shape[0] > limit:
+        raise ValueError(f"{name} rows: more than {limit} waiting to be integrated; ask for a pose first")
+    return np.concatenate([pending, rows]) if pending.shape[0] else rows

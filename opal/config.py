@@ -348,6 +348,49 @@ class CorridorConfig:
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class VisualTurnConfig:
+    """The turn between two frames as the left camera sees it (``opal.visual_turn``).
+
+    max_corners: corners tracked a frame (the work grows with them). min_spacing_px: corners at
+    least this far apart, spread over the view, not bunched on one rock's edge. corner_quality: a
+    corner's strength (its structure tensor's smaller eigenvalue) relative to the frame's
+    strongest, OpenCV's ``qualityLevel``: a ratio, so it holds at any brightness.
+    window_px, pyramid_levels: Lucas-Kanade's window and pyramid; started where the odometry
+    puts a corner, it has to find only the gyro's error over a frame (0.5 deg/s of bias is 4 px).
+    back_track_px: a corner tracked back must land this close to where it started: the
+    tracker's own sub-pixel precision. inlier_px: reprojection error of an inlier of the
+    camera's motion: the tracking's and the previous disparity's errors, under a pixel.
+    min_inliers: fewer, no measurement. min_disparity_px: corners beyond focal x baseline / this
+    are left out (their depth unknown). sigma_floor_rad: the least doubt of a frame's
+    yaw, whatever the corners say: image errors common to all corners (a quarter pixel at a 502
+    px focal length) do not average out over them.
+    """
+
+    enabled: bool = True
+    max_corners: int = 300
+    min_spacing_px: float = 10.0
+    corner_quality: float = 0.01
+    window_px: int = 21
+    pyramid_levels: int = 3
+    back_track_px: float = 0.5
+    inlier_px: float = 1.0
+    min_inliers: int = 20
+    min_disparity_px: float = 1.0
+    sigma_floor_rad: float = 0.0008
+
+    def __post_init__(self) -> None:
+        require(self.max_corners >= 8, f"max_corners: must be >= 8, got {self.max_corners}")
+        require(
+            self.window_px >= 5 and self.window_px % 2 == 1, f"window_px: must be odd and >= 5, got {self.window_px}"
+        )
+        require(0 <= self.pyramid_levels <= 6, f"pyramid_levels: must be in [0, 6], got {self.pyramid_levels}")
+        require(0 < self.corner_quality < 1, f"corner_quality: must be in (0, 1), got {self.corner_quality}")
+        require(self.min_inliers >= 6, f"min_inliers: must be >= 6, got {self.min_inliers}")
+        for name in ("min_spacing_px", "back_track_px", "inlier_px", "min_disparity_px", "sigma_floor_rad"):
+            require(getattr(self, name) > 0, f"{name}: must be > 0, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class LimitsConfig:
     """Bounds on every input, checked before it is parsed or believed (issue 26).
 

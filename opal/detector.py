@@ -9,6 +9,7 @@ top-view clusters (``opal.cluster.cluster_obstacles``) -> classification and box
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import time
@@ -93,6 +94,8 @@ class DetectionResult:
     rejected: clusters measured but judged no obstacle (walkable, floating), for analysis.
     disparity, ground, roi: the intermediate results, for pictures; None when not reached.
     ground_seen: what the frame saw of the ground ahead (``opal.corridor``); None when not reached.
+    rectified_left: the camera's own grey left image, rectified (``opal.visual_turn`` tracks its
+        corners); None when not reached.
     """
 
     detections: tuple[Detection, ...]
@@ -104,6 +107,7 @@ class DetectionResult:
     ground: GroundModel | None = None
     roi: Roi | None = None
     ground_seen: GroundSeen | None = None
+    rectified_left: np.ndarray | None = None
 
 
 class Matcher(Protocol):
@@ -212,13 +216,20 @@ class Detector:
 
     def _detect(self, left: np.ndarray, right: np.ndarray, prior: AttitudePrior, clock: _Clock) -> DetectionResult:
         """The stages in order, each timed; a frame that cannot go on returns its status there."""
-        s, geometry = self.settings, self.geometry
+        s = self.settings
         gray_left, gray_right = (preprocess_image(image, config=s.preprocess) for image in (left, right))
         clock.lap("preprocess")
         rect_left, rect_right = rectify_pair(gray_left, gray_right, self.rectification)
         # texture is judged on the camera's own image: CLAHE makes sensor noise look like texture
         raw_left = cv2.remap(to_gray(left), *self.rectification.map_left, cv2.INTER_LINEAR)
         clock.lap("rectify")
+        return dataclasses.replace(self._match(rect_left, rect_right, raw_left, prior, clock), rectified_left=raw_left)
+
+    def _match(
+        self, rect_left: np.ndarray, rect_right: np.ndarray, raw_left: np.ndarray, prior: AttitudePrior, clock: _Clock
+    ) -> DetectionResult:
+        """The stages from matching to the ground; then :meth:`_find_obstacles`."""
+        s, geometry = self.settings, self.geometry
         if _std(rect_left) < 2.0 or _std(rect_right) < 2.0:
             return _stopped(StatusCode.LOW_TEXTURE, "image is uniform: nothing to match", clock)
         roi = select_roi(rect_left, config=s.roi)

@@ -26,6 +26,7 @@ from opal.config import (
     RoiConfig,
     StereoConfig,
     StereoErrorConfig,
+    VisualTurnConfig,
 )
 from opal.config_loader import ConfigError, build_section, dump_section
 from opal.safe_io import loads_yaml, read_file
@@ -118,6 +119,7 @@ class Config:
     stereo_error: StereoErrorConfig = field(default_factory=StereoErrorConfig)
     classify: ClassifyConfig = field(default_factory=ClassifyConfig)
     corridor: CorridorConfig = field(default_factory=CorridorConfig)
+    visual_turn: VisualTurnConfig = field(default_factory=VisualTurnConfig)
     tracking: TrackerConfig = field(default_factory=TrackerConfig)
     odometry: OdometryConfig = field(default_factory=OdometryConfig)
     map: MapConfig = field(default_factory=MapConfig)

@@ -310,3 +310,59 @@ def read_reports(path: str | Path) -> list[FrameReport]:
         except (ValueError, KeyError, TypeError, AttributeError):
             raise InputError(path, f"line {number} is not a report line") from None
     return reports
+
+
+MAX_REPORT_LINE_BYTES = 16 * 1024 * 1024  # a report line: 256 tracks at ~130 bytes each are ~35 KB
+
+
+def keep_report_until(report_path, last_frame: int, clip_frames: np.ndarray) -> None:
+    """Keep the report's lines up to ``last_frame`` (a checkpoint's), rewritten atomically.
+
+    The kept lines stream to a file beside the report, fsynced, then renamed over it, so a kill
+    at any moment leaves the old report or the new one, never an empty one. A report lacking
+    some of the lines the checkpoint counts (deleted, edited) is refused, and left as it was,
+    rather than resumed with a hole in it.
+
+    Raises:
+        InputError: Naming the report: not a regular file, or lines missing before the checkpoint.
+    """
+    import os
+
+    from mapping.store import write_atomic
+    from opal.safe_io import open_text
+
+    report_path = Path(report_path)
+    expected = {int(f) for f in clip_frames if f <= last_frame}
+
+    def kept_lines():
+        seen: set[int] = set()
+        if os.path.lexists(report_path):
+            with open_text(
+                report_path,
+                max_bytes=(len(clip_frames) + 1) * MAX_REPORT_LINE_BYTES,
+                limit=f"{MAX_REPORT_LINE_BYTES} bytes a line",
+            ) as handle:
+                while True:
+                    try:
+                        line = handle.readline(MAX_REPORT_LINE_BYTES)
+                    except UnicodeDecodeError:
+                        break  # not text from here on
+                    if not line.endswith("\n"):
+                        break  # a torn last line: its frame is done again
+                    try:
+                        frame = json.loads(line)["frame"]
+                    except (ValueError, KeyError, TypeError):
+                        break
+                    if isinstance(frame, int) and frame in expected and frame not in seen:
+                        seen.add(frame)
+                        yield line.encode("utf-8")
+        if seen != expected:
+            missing = sorted(expected - seen)
+            raise InputError(
+                report_path,
+                f"lacks {len(missing)} of the {len(expected)} lines up to the "
+                f"checkpoint's frame {last_frame} (the first: frame {missing[0]}); "
+                "run without --resume",
+            )
+
+    write_atomic(report_path, kept_lines())

@@ -18,12 +18,13 @@ from mapping.rockmap import RockMap
 from mapping.zones import closest_in_corridor, zone_of
 from opal.app.config import Config
 from opal.app.pipeline import measurement_of, sensor_view
-from opal.app.report import FrameReport, make_report
-from opal.calibration import StereoCalibration
+from opal.app.report import FrameReport, keep_report_until, make_report
+from opal.calibration import StereoCalibration, mount_transform
 from opal.clip import StereoPair
 from opal.corridor import verified_distance_m
 from opal.detector import STAGES, DetectionResult, Detector
 from opal.status import FrameError, Status, StatusCode
+from opal.visual_turn import VisualTurn
 from tracking.models import PoseDoubt
 from tracking.tracker import Tracker
 from vocab.pose import Pose
@@ -45,7 +46,7 @@ class Runtime:
 
     Example:
         runtime = Runtime(clip.calibration, config)
-        report = runtime.process(frame, t_s, pair_or_error, frame_pose)
+        report, result, frame_pose = runtime.process(frame, t_s, pair_or_error, odometry.pose_at(t_s), odometry)
     """
 
     def __init__(self, calibration: StereoCalibration, config: Config, *, tracking: bool = True) -> None:
@@ -56,11 +57,21 @@ class Runtime:
         self.map = RockMap(config.map)
         self.state = RuntimeState()
         self.camera_x_m = float(calibration.mount.x_m)
+        turns = config.visual_turn.enabled and self.detector.failure == ""
+        mount, min_confidence = mount_transform(calibration.mount), config.stereo.wls_min_confidence
+        rectification = self.detector.rectification
+        self.turns = (
+            VisualTurn(rectification, mount, config.visual_turn, min_confidence=min_confidence) if turns else None
+        )
 
     def process(
-        self, frame: int, t_s: float, pair: StereoPair | FrameError, frame_pose: FramePose
-    ) -> tuple[FrameReport, DetectionResult | None]:
-        """Detect, track, map and report one frame. Never raises for a bad frame."""
+        self, frame: int, t_s: float, pair: StereoPair | FrameError, frame_pose: FramePose, odometry=None
+    ) -> tuple[FrameReport, DetectionResult | None, FramePose]:
+        """Detect, track, map and report one frame. Never raises for a bad frame.
+
+        With the ``odometry`` (whose pose at ``t_s`` is ``frame_pose``), the turn the camera saw
+        since the previous frame updates it first; the pose returned is the one then used.
+        """
         start = time.perf_counter()
         result = None
         if isinstance(pair, FrameError):
@@ -68,6 +79,11 @@ class Runtime:
         else:
             result = self.detector.detect(pair.left, pair.right)
             code, message, detections = result.status, result.message, result.detections
+        if self.turns is not None and odometry is not None:
+            seen = self.turns.measure_frame(t_s, result, frame_pose.pose.T_world_rover)
+            if seen is not None and odometry.observe_turn(seen.from_t_s, seen.rotation_rad, seen.covariance_rad2):
+                frame_pose = odometry.pose_at(t_s)
+            self.turns.remember_pose(frame_pose.pose.T_world_rover)
         usable = code is StatusCode.OK
         pose = frame_pose.pose
         if self.tracking:
@@ -124,13 +140,14 @@ class Runtime:
             pose=pose,
             timing_ms=timings,
         )
-        return report, result
+        return report, result, frame_pose
 
     def save(self, path, **extra: Any) -> None:
-        """Checkpoint the tracks and the loop's state (atomically), with the caller's ``extra``."""
+        """Checkpoint the tracks, the loop's state and the camera's last frame (atomically), with the caller's ``extra``."""
         from mapping.store import save_checkpoint
 
-        save_checkpoint(path, self.tracker, {**dataclasses.asdict(self.state), **extra})
+        turns = None if self.turns is None else self.turns.to_dict()
+        save_checkpoint(path, self.tracker, {**dataclasses.asdict(self.state), "visual_turn": turns, **extra})
 
     def load(self, path) -> dict[str, Any]:
         """Restore from :meth:`save`'s checkpoint; return the caller's ``extra``.
@@ -156,6 +173,9 @@ class Runtime:
         tracker = Tracker(self.tracker.config, self.tracker.sensor)
         try:
             extra = dict(restore_checkpoint(data, tracker))
+            turns = extra.pop("visual_turn", None)  # a checkpoint from before it: no frame remembered
+            if self.turns is not None:
+                self.turns.restore(turns)
             state = RuntimeState(
                 **{f.name: _state_field(f.name, extra.pop(f.name), f.default) for f in dataclasses.fields(RuntimeState)}
             )
@@ -263,8 +283,8 @@ def clip_record(clip) -> dict[str, str]:
     return {"name": clip.info.name, "identity": clip.identity()}
 
 
-def resume_from(runtime: Runtime, state_path, clip) -> None:
-    """Load the checkpoint of this clip into ``runtime``.
+def resume_from(runtime: Runtime, state_path, clip, odometry=None) -> None:
+    """Load the checkpoint of this clip into ``runtime`` (and the ``odometry``'s state, when it has one).
 
     Raises:
         InputError: Naming the checkpoint: unreadable, or of another clip (or of none recorded).
@@ -289,6 +309,13 @@ def resume_from(runtime: Runtime, state_path, clip) -> None:
             f"is {whose}, not of {this['name']!r} ({this['identity']}): "
             "run without --resume, or give this clip's checkpoint with --state",
         )
+    if odometry is not None and extra.get("odometry") is not None:
+        from mapping.odometry_state import OdometryState
+
+        try:
+            odometry.continue_from(OdometryState.from_dict(extra["odometry"]))
+        except ValueError as exc:
+            raise InputError(state_path, f"cannot resume from this checkpoint ({exc})") from None
 
 
 def run_clip(
@@ -335,7 +362,7 @@ def run_clip(
         record = clip_record(clip)
         resumed_from = None
         if resume and os.path.lexists(state_path):
-            resume_from(runtime, state_path, clip)
+            resume_from(runtime, state_path, clip, odometry)
             resumed_from = runtime.state.last_frame
             keep_report_until(report_path, resumed_from, clip.times.frame)
         report_path.parent.mkdir(parents=True, exist_ok=True)
@@ -348,14 +375,14 @@ def run_clip(
                 if resumed_from is not None and frame <= resumed_from:
                     continue
                 frame_pose = odometry.pose_at(t_s) if odometry is not None else no_pose
-                report, result = runtime.process(frame, t_s, pair, frame_pose)
+                report, result, frame_pose = runtime.process(frame, t_s, pair, frame_pose, odometry)
                 out.write(report.to_json() + "\n")
                 out.flush()
                 codes[report.code] = codes.get(report.code, 0) + 1
                 zones.append(report.zone)
                 if done % every == 0 or done == total:
                     os.fsync(out.fileno())  # the report is on disk before a checkpoint says it is
-                    runtime.save(state_path, clip=record)
+                    runtime.save(state_path, clip=record, odometry=_without_rows(odometry))
                 if on_frame is not None:
                     on_frame(report, pair, result, frame_pose)
                 if progress is not None:
@@ -370,60 +397,11 @@ def run_clip(
     )
 
 
-MAX_REPORT_LINE_BYTES = 16 * 1024 * 1024  # a report line: 256 tracks at ~130 bytes each are ~35 KB
+def _without_rows(odometry) -> dict[str, Any] | None:
+    """The odometry's state to checkpoint, without the rows it has not integrated (the clip has them)."""
+    if odometry is None:
+        return None
+    from mapping.odometry_state import OdometryState
 
-
-def keep_report_until(report_path, last_frame: int, clip_frames: np.ndarray) -> None:
-    """Keep the report's lines up to ``last_frame`` (a checkpoint's), rewritten atomically.
-
-    The kept lines stream to a file beside the report, fsynced, then renamed over it, so a kill
-    at any moment leaves the old report or the new one, never an empty one. A report lacking
-    some of the lines the checkpoint counts (deleted, edited) is refused, and left as it was,
-    rather than resumed with a hole in it.
-
-    Raises:
-        InputError: Naming the report: not a regular file, or lines missing before the checkpoint.
-    """
-    import json
-    import os
-    from pathlib import Path
-
-    from mapping.store import write_atomic
-    from opal.safe_io import open_text
-    from opal.status import InputError
-
-    report_path = Path(report_path)
-    expected = {int(f) for f in clip_frames if f <= last_frame}
-
-    def kept_lines():
-        seen: set[int] = set()
-        if os.path.lexists(report_path):
-            with open_text(
-                report_path,
-                max_bytes=(len(clip_frames) + 1) * MAX_REPORT_LINE_BYTES,
-                limit=f"{MAX_REPORT_LINE_BYTES} bytes a line",
-            ) as handle:
-                while True:
-                    try:
-                        line = handle.readline(MAX_REPORT_LINE_BYTES)
-                    except UnicodeDecodeError:
-                        break  # not text from here on
-                    if not line.endswith("\n"):
-                        break  # a torn last line: its frame is done again
-                    try:
-                        frame = json.loads(line)["frame"]
-                    except (ValueError, KeyError, TypeError):
-                        break
-                    if isinstance(frame, int) and frame in expected and frame not in seen:
-                        seen.add(frame)
-                        yield line.encode("utf-8")
-        if seen != expected:
-            missing = sorted(expected - seen)
-            raise InputError(
-                report_path,
-                f"lacks {len(missing)} of the {len(expected)} lines up to the "
-                f"checkpoint's frame {last_frame} (the first: frame {missing[0]}); "
-                "run without --resume",
-            )
-
-    write_atomic(report_path, kept_lines())
+    state = dataclasses.replace(odometry.state, legs_rows=OdometryState().legs_rows, imu_rows=OdometryState().imu_rows)
+    return state.to_dict()

@@ -222,7 +222,7 @@ class Service:
                 frame_pose = odometry.pose_at(request.t_s)
             except ValueError as exc:
                 raise ProtocolError(str(exc)) from None
-            report, _ = self.runtime.process(request.frame, request.t_s, pair, frame_pose)
+            report, _, _ = self.runtime.process(request.frame, request.t_s, pair, frame_pose, odometry)
             self.frames += 1
             self.last_t_s = request.t_s
             for name, rows in (("odometry", legs), ("imu", imu)):
@@ -287,6 +287,8 @@ class Service:
         runtime.map.rocks = memory.rocks
         runtime.state = dataclasses.replace(memory.state)
         self.odometry = copy.deepcopy(memory.odometry)
+        if runtime.turns is not None:  # the frame it last saw is the one undone
+            runtime.turns.forget()
         self.frames, self.last_t_s = memory.frames, memory.last_t_s
         self.last_rows = {k: None if v is None else v.copy() for k, v in memory.last_rows.items()}
 

@@ -6,6 +6,7 @@ import dataclasses
 import json
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -131,7 +132,7 @@ def test_bad_rows_and_a_pose_back_in_time_are_clear_errors():
     with pytest.raises(ValueError, match="fields"):
         OdometryState.from_dict({"R": [[1, 0, 0]]})
     state = odometry.state.to_dict()
-    with pytest.raises(ValueError, match=r"odometry state P: must be \(10, 10\) finite numbers"):
+    with pytest.raises(ValueError, match=r"odometry state P: must be \(11, 11\) finite numbers"):
         OdometryState.from_dict({**state, "P": [[0.0] * 3] * 3})
     with pytest.raises(ValueError, match="odometry state distance: must be a finite number"):
         OdometryState.from_dict({**state, "distance": "far"})
@@ -232,3 +233,65 @@ def test_chi2_quantile_bad_arguments_raise():
         chi2_quantile(0.99, 4)
     with pytest.raises(ValueError, match=r"probability must be in \(0, 1\)"):
         chi2_quantile(1.0, 2)
+
+
+def _turns_seen(trajectory, odometry, times, *, sigma_rad, seed):
+    """Poses a frame, the turn since the previous frame observed as a camera would: the truth's, noisy."""
+    rng = np.random.default_rng(seed)
+    T_world_true = np.linalg.inv(trajectory.pose_at(float(times[0])))
+    out, previous = [], None
+    for t in times:
+        odometry.pose_at(float(t))
+        T_true = T_world_true @ trajectory.pose_at(float(t))
+        if previous is not None:
+            relative = np.linalg.inv(previous[1]) @ T_true
+            rotation = cv2.Rodrigues(relative[:3, :3])[0].ravel() + rng.normal(0.0, sigma_rad, 3)
+            assert odometry.observe_turn(previous[0], rotation, np.eye(3) * sigma_rad**2)
+        estimate = odometry.pose_at(float(t))
+        error = _yaw(estimate.pose.T_world_rover) - _yaw(T_true)
+        out.append(((error + math.pi) % (2 * math.pi) - math.pi, estimate.heading_sigma_rad))
+        previous = (float(t), T_true)
+    return np.array(out)
+
+
+def test_observe_turn_the_camera_s_turn_holds_the_heading_where_the_legs_wander():
+    # the legs' sides slipping apart (3%) wander the legs' heading; turns seen to 0.05 deg a frame
+    # (opal.visual_turn's floor) do not, and the reported sigma says so
+    plan = [
+        Segment(kind="walk", amount=1.0, curvature_per_m=0.8),
+        Segment(kind="turn", amount=math.radians(80)),
+        Segment(kind="walk", amount=1.0, curvature_per_m=-0.5),
+        Segment(kind="turn", amount=math.radians(-70)),
+        Segment(kind="walk", amount=1.0),
+    ]
+    alone_end, seen_worst, inside = [], [], []
+    for seed in (3, 4, 5):
+        trajectory, legs, imu = _walk(plan, seed, **NO_STANDSTILL, slip_side_std=0.03)
+        times = trajectory.frame_t_s
+        start = float(times[0])
+        alone = _heading_errors(trajectory, Odometry.from_logs(legs, imu, OdometryConfig(), t_world_s=start), times)
+        odometry = Odometry.from_logs(legs, imu, OdometryConfig(), t_world_s=start)
+        seen = _turns_seen(trajectory, odometry, times, sigma_rad=math.radians(0.05), seed=seed)
+        alone_end.append(abs(math.degrees(alone[-1, 0])))
+        seen_worst.append(float(np.max(np.abs(np.degrees(seen[:, 0])))))
+        inside.extend(np.abs(seen[1:, 0]) <= 2 * seen[1:, 1])
+        assert seen[-1, 1] < alone[-1, 1] / 3
+    assert max(alone_end) > 2.0  # the legs' wander, which no fusion of legs and gyro takes out
+    assert max(seen_worst) < 1.0, seen_worst
+    assert np.mean(inside) >= 0.85  # pooled over the three walks: 0.89 when written
+
+
+def test_observe_turn_only_from_the_frame_before():
+    # a turn seen from a frame the odometry did not pose last (a frame skipped, a restored request) is refused
+    trajectory, legs, imu = _walk([Segment(kind="walk", amount=0.5)], 0, **NO_STANDSTILL)
+    times = trajectory.frame_t_s
+    odometry = Odometry.from_logs(legs, imu, OdometryConfig(), t_world_s=float(times[0]))
+    assert not odometry.observe_turn(float(times[0]), np.zeros(3), np.eye(3) * 1e-6)  # nothing cloned yet
+    odometry.pose_at(float(times[1]))
+    odometry.pose_at(float(times[2]))
+    assert not odometry.observe_turn(float(times[0]), np.zeros(3), np.eye(3) * 1e-6)
+    assert not odometry.observe_turn(float(times[1]), np.full(3, np.nan), np.eye(3) * 1e-6)
+    assert odometry.observe_turn(float(times[1]), np.zeros(3), np.eye(3) * 1e-6)
+    assert not odometry.observe_turn(float(times[1]), np.zeros(3), np.eye(3) * 1e-6)  # used once
+    state = OdometryState.from_dict(json.loads(json.dumps(odometry.state.to_dict())))
+    assert state.clone_R is None and state.frame_t == pytest.approx(float(times[2]))

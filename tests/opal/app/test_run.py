@@ -251,17 +251,26 @@ def test_run_log_offset_puts_the_logs_on_the_camera_clock_and_an_uncertain_headi
     faulty, tmp_path: Path, capsys
 ):
     import shutil
-    from dataclasses import asdict
-
-    from opal.app.report import pose_report
-    from opal.app.runtime import open_odometry
-    from opal.clip import open_clip
 
     clip = tmp_path / "clip"
     shutil.copytree(faulty, clip)
-    with open_clip(faulty) as original:  # the poses of the logs as recorded
-        odometry = open_odometry(original, CONFIG)
-        expected = [asdict(pose_report(odometry.pose_at(float(t)).pose)) for t in original.times.t_s]
+    bound = 0.002  # rad: the walk's heading sigma passes it after a few frames
+    as_recorded = tmp_path / "as_recorded.jsonl"  # the poses of the logs as recorded
+    assert (
+        main(
+            [
+                "run",
+                str(faulty),
+                "--report",
+                str(as_recorded),
+                "--quiet",
+                "--set",
+                f"odometry.max_heading_sigma_rad={bound}",
+            ]
+        )
+        == 0
+    )
+    expected = [r["pose"] for r in _lines(as_recorded)]
     _shift_logs(clip, 1000.0)  # stamped from the rover's boot, 1000 s before the camera's 0
     report = tmp_path / "r.jsonl"
     assert main(["run", str(clip), "--report", str(report), "--quiet"]) == 2
@@ -270,7 +279,6 @@ def test_run_log_offset_puts_the_logs_on_the_camera_clock_and_an_uncertain_headi
         r".*--log-offset-s",
         capsys.readouterr().err,
     )
-    bound = 0.002  # rad: the walk's heading sigma passes it after a few frames
     assert (
         main(
             [
