@@ -31,7 +31,7 @@ def main() -> None:
     args = parser.parse_args()
     config = load_config(None, [f"stereo.threads={args.threads}", *args.overrides])  # the detector sets them
     stages: dict[str, list[float]] = {
-        name: [] for name in (*STAGES, "detector", "odometry", "track+map+report", "frame")
+        name: [] for name in (*STAGES, "detector", "odometry", "visual_turn", "track+map+report", "frame")
     }
     sgbm = []
     with open_clip(args.clip) as clip:
@@ -62,7 +62,9 @@ def main() -> None:
                     stages[name].append(getattr(result.timings_ms, name))
                 stages["detector"].append(detector)
                 stages["odometry"].append(odometry_ms)
-                stages["track+map+report"].append(total - detector - odometry_ms)
+                turn_ms = dict(report.timing_ms).get("visual_turn", 0.0)
+                stages["visual_turn"].append(turn_ms)
+                stages["track+map+report"].append(total - detector - odometry_ms - turn_ms)
                 stages["frame"].append(total)
     print(f"{len(sgbm)} frames of {args.clip}, mode {config.stereo.mode}, {args.threads} OpenCV threads; medians:")
     for name, values in stages.items():

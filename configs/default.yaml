@@ -132,7 +132,7 @@ visual_turn:                # the turn between two frames as the left camera see
   max_corners: 300          # corners tracked a frame: a few hundred fix a rotation to hundredths of a degree
   min_spacing_px: 10.0      # corners this far apart: spread over the view, not bunched on one rock's edge
   corner_quality: 0.01      # a corner's strength relative to the frame's strongest (a ratio: any brightness)
-  window_px: 21             # Lucas-Kanade's window; started where the odometry puts a corner
+  window_px: 15             # Lucas-Kanade's window: 15 px tracked the development clips' turns as well as 21
   pyramid_levels: 3         # the gyro's error over a frame (0.5 deg/s of bias is 4 px) is all it has to find
   back_track_px: 0.5        # tracked back, a corner lands this close to its start: the tracker's precision
   inlier_px: 1.0            # reprojection error of an inlier: tracking and disparity errors, under a pixel

@@ -370,7 +370,7 @@ class VisualTurnConfig:
     max_corners: int = 300
     min_spacing_px: float = 10.0
     corner_quality: float = 0.01
-    window_px: int = 21
+    window_px: int = 15
     pyramid_levels: int = 3
     back_track_px: float = 0.5
     inlier_px: float = 1.0

@@ -79,11 +79,13 @@ class Runtime:
         else:
             result = self.detector.detect(pair.left, pair.right)
             code, message, detections = result.status, result.message, result.detections
+        turn_start = time.perf_counter()
         if self.turns is not None and odometry is not None:
             seen = self.turns.measure_frame(t_s, result, frame_pose.pose.T_world_rover)
             if seen is not None and odometry.observe_turn(seen.from_t_s, seen.rotation_rad, seen.covariance_rad2):
                 frame_pose = odometry.pose_at(t_s)
             self.turns.remember_pose(frame_pose.pose.T_world_rover)
+        turn_ms = 1000.0 * (time.perf_counter() - turn_start)
         usable = code is StatusCode.OK
         pose = frame_pose.pose
         if self.tracking:
@@ -124,6 +126,8 @@ class Runtime:
                     )
         state.zone = zone.value
         timings = {name: round(getattr(result.timings_ms, name), 2) for name in STAGES} if result else {}
+        if self.turns is not None and odometry is not None:
+            timings["visual_turn"] = round(turn_ms, 2)
         timings["total"] = round(1000.0 * (time.perf_counter() - start), 2)
         report = make_report(
             frame=frame,
