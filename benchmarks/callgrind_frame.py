@@ -64,6 +64,7 @@ FRAME_STEPS = (
     "classify",
     "corridor",
     "detector after classify",
+    "visual turn",
     "tracker + map + report",
     "report I/O + checkpoint",
 )
@@ -109,6 +110,7 @@ def child(args: argparse.Namespace) -> None:
 
     import opal.app.runtime as runtime_module
     import opal.detector as detector_module
+    import opal.visual_turn as visual_turn_module
     from opal.app.config import load_config
     from opal.app.runtime import run_clip
     from opal.calibration import rectify_pair
@@ -160,14 +162,22 @@ def child(args: argparse.Namespace) -> None:
 
     process = runtime_module.Runtime.process
 
-    def counted_process(self, frame, t_s, pair, frame_pose):
+    def counted_process(self, frame, t_s, pair, frame_pose, odometry=None):
         dump("read + odometry")
-        out = process(self, frame, t_s, pair, frame_pose)
+        out = process(self, frame, t_s, pair, frame_pose, odometry)
         dump("tracker + map + report")
         state["last"] = (self, pair)
         return out
 
     runtime_module.Runtime.process = counted_process
+    measure_frame = visual_turn_module.VisualTurn.measure_frame
+
+    def counted_measure_frame(self, *a, **k):
+        out = measure_frame(self, *a, **k)
+        dump("visual turn")
+        return out
+
+    visual_turn_module.VisualTurn.measure_frame = counted_measure_frame
 
     def on_frame(report, pair, result, frame_pose):
         dump("report I/O + checkpoint")
