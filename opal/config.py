@@ -355,15 +355,15 @@ class VisualTurnConfig:
     least this far apart, spread over the view, not bunched on one rock's edge. corner_quality: a
     corner's strength (its structure tensor's smaller eigenvalue) relative to the frame's
     strongest, OpenCV's ``qualityLevel``: a ratio, so it holds at any brightness.
-    window_px, pyramid_levels: Lucas-Kanade's window and pyramid; started where the odometry
-    puts a corner, it has to find only the gyro's error over a frame (0.5 deg/s of bias is 4 px).
+    window_px, pyramid_levels, iterations, step_px: Lucas-Kanade's window, pyramid, iterations a
+    level and the step it stops at; started where the odometry puts a corner, it has only the
+    gyro's error over a frame to find (0.5 deg/s of bias is 4 px).
     back_track_px: a corner tracked back must land this close to where it started: the
     tracker's own sub-pixel precision. inlier_px: reprojection error of an inlier of the
     camera's motion: the tracking's and the previous disparity's errors, under a pixel.
     min_inliers: fewer, no measurement. min_disparity_px: corners beyond focal x baseline / this
-    are left out (their depth unknown). sigma_floor_rad: the least doubt of a frame's
-    yaw, whatever the corners say: image errors common to all corners (a quarter pixel at a 502
-    px focal length) do not average out over them.
+    are left out (their depth unknown). sigma_floor_rad: the least doubt of a frame's yaw: errors
+    common to all corners (a quarter pixel at 502 px focal length) do not average out over them.
     """
 
     enabled: bool = True
@@ -372,6 +372,8 @@ class VisualTurnConfig:
     corner_quality: float = 0.01
     window_px: int = 15
     pyramid_levels: int = 3
+    iterations: int = 10
+    step_px: float = 0.03
     back_track_px: float = 0.5
     inlier_px: float = 1.0
     min_inliers: int = 20
@@ -379,14 +381,12 @@ class VisualTurnConfig:
     sigma_floor_rad: float = 0.0008
 
     def __post_init__(self) -> None:
-        require(self.max_corners >= 8, f"max_corners: must be >= 8, got {self.max_corners}")
-        require(
-            self.window_px >= 5 and self.window_px % 2 == 1, f"window_px: must be odd and >= 5, got {self.window_px}"
-        )
+        for name, least in (("max_corners", 8), ("min_inliers", 6), ("iterations", 1)):
+            require(getattr(self, name) >= least, f"{name}: must be >= {least}, got {getattr(self, name)}")
+        require(self.window_px >= 5 and self.window_px % 2 == 1, f"window_px: odd, >= 5, got {self.window_px}")
         require(0 <= self.pyramid_levels <= 6, f"pyramid_levels: must be in [0, 6], got {self.pyramid_levels}")
         require(0 < self.corner_quality < 1, f"corner_quality: must be in (0, 1), got {self.corner_quality}")
-        require(self.min_inliers >= 6, f"min_inliers: must be >= 6, got {self.min_inliers}")
-        for name in ("min_spacing_px", "back_track_px", "inlier_px", "min_disparity_px", "sigma_floor_rad"):
+        for name in ("min_spacing_px", "back_track_px", "inlier_px", "min_disparity_px", "sigma_floor_rad", "step_px"):
             require(getattr(self, name) > 0, f"{name}: must be > 0, got {getattr(self, name)}")
 
 

@@ -223,7 +223,7 @@ class VisualTurn:
             return None
         start, guess, points = previous.corners_px[inside], predicted[inside], previous.points_m[inside]
         window = (c.window_px, c.window_px)
-        criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
+        criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, c.iterations, c.step_px)
         found, status, _ = cv2.calcOpticalFlowPyrLK(
             previous.image,
             image,
