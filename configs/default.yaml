@@ -134,8 +134,8 @@ visual_turn:                # the turn between two frames as the left camera see
   corner_quality: 0.01      # a corner's strength relative to the frame's strongest (a ratio: any brightness)
   window_px: 15             # Lucas-Kanade's window: 15 px tracked the development clips' turns as well as 21
   pyramid_levels: 3         # 8x coarser at the top: finds a corner tens of px from the guess (a frame lost, a bad guess)
-  iterations: 10            # a level's iterations at most: from the odometry's guess it converges in a few
-  step_px: 0.03             # ... and stops once a step is under this, a tenth of the tracking's own precision
+  iterations: 30            # a level's iterations at most (10: less work, the walks' heading 0.19 deg off, not 0.10)
+  step_px: 0.01             # ... and it stops once a step is under this: a fiftieth of the tracking's precision
   back_track_px: 0.5        # tracked back, a corner lands this close to its start: the tracker's precision
   inlier_px: 1.0            # reprojection error of an inlier: tracking and disparity errors, under a pixel
   min_inliers: 20           # fewer: no measurement (6 unknowns need many more than 3 corners to be sure)

@@ -372,8 +372,8 @@ class VisualTurnConfig:
     corner_quality: float = 0.01
     window_px: int = 15
     pyramid_levels: int = 3
-    iterations: int = 10
-    step_px: float = 0.03
+    iterations: int = 30
+    step_px: float = 0.01
     back_track_px: float = 0.5
     inlier_px: float = 1.0
     min_inliers: int = 20
