@@ -108,6 +108,15 @@ class VisualTurn:
         trusted = None if d is None else d.confidence >= self.min_confidence
         return self.measure(t_s, result.rectified_left, None if d is None else d.disparity_px, trusted, T_prev_now)
 
+    def snapshot(self) -> tuple:
+        """What the next frame's measurement depends on, to :meth:`put_back` after a frame undone."""
+        return self.previous, None if self.previous_pose is None else self.previous_pose.copy()
+
+    def put_back(self, snapshot: tuple) -> None:
+        """Remember again what :meth:`snapshot` took."""
+        self.previous, pose = snapshot
+        self.previous_pose = None if pose is None else pose.copy()
+
     def remember_pose(self, T_world_rover: np.ndarray) -> None:
         """The odometry's pose at the frame just measured, after its update (the next guess starts there)."""
         self.previous_pose = np.array(T_world_rover, dtype=np.float64)
@@ -207,6 +216,21 @@ class VisualTurn:
         points = np.column_stack([(u - self.K[0, 2]) * z / self.K[0, 0], (v - self.K[1, 2]) * z / self.K[1, 1], z])
         return _Previous(t_s=float(t_s), image=image, corners_px=corners.astype(np.float32), points_m=points)
 
+    def _track(self, from_image: np.ndarray, to_image: np.ndarray, points: np.ndarray, guess: np.ndarray):
+        """Pyramidal Lucas-Kanade from ``points`` of one image into the other, started at ``guess``."""
+        c = self.config
+        found, status, _ = cv2.calcOpticalFlowPyrLK(
+            from_image,
+            to_image,
+            points,
+            guess.copy(),
+            winSize=(c.window_px, c.window_px),
+            maxLevel=c.pyramid_levels,
+            criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, c.iterations, c.step_px),
+            flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+        )
+        return found, status
+
     def _turn(self, previous: _Previous, image: np.ndarray, T_prev_now: np.ndarray) -> SeenTurn | None:
         c = self.config
         # the previous camera's points in this camera's frame, as the odometry has the motion
@@ -222,28 +246,8 @@ class VisualTurn:
         if int(inside.sum()) < c.min_inliers:
             return None
         start, guess, points = previous.corners_px[inside], predicted[inside], previous.points_m[inside]
-        window = (c.window_px, c.window_px)
-        criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, c.iterations, c.step_px)
-        found, status, _ = cv2.calcOpticalFlowPyrLK(
-            previous.image,
-            image,
-            start,
-            guess.copy(),
-            winSize=window,
-            maxLevel=c.pyramid_levels,
-            criteria=criteria,
-            flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
-        )
-        back, back_status, _ = cv2.calcOpticalFlowPyrLK(
-            image,
-            previous.image,
-            found,
-            start.copy(),
-            winSize=window,
-            maxLevel=c.pyramid_levels,
-            criteria=criteria,
-            flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
-        )
+        found, status = self._track(previous.image, image, start, guess)
+        back, back_status = self._track(image, previous.image, found, start)
         tracked = (
             (status.ravel() == 1)
             & (back_status.ravel() == 1)

@@ -65,6 +65,7 @@ class _Memory:
     frames: int
     last_t_s: float | None
     last_rows: dict[str, np.ndarray | None]
+    turns: tuple | None  # the camera's last frame (opal.visual_turn)
 
 
 class Service:
@@ -279,6 +280,7 @@ class Service:
             frames=self.frames,
             last_t_s=self.last_t_s,
             last_rows={k: None if v is None else v.copy() for k, v in self.last_rows.items()},
+            turns=None if runtime.turns is None else runtime.turns.snapshot(),
         )
 
     def _restore(self, memory: _Memory) -> None:
@@ -287,8 +289,8 @@ class Service:
         runtime.map.rocks = memory.rocks
         runtime.state = dataclasses.replace(memory.state)
         self.odometry = copy.deepcopy(memory.odometry)
-        if runtime.turns is not None:  # the frame it last saw is the one undone
-            runtime.turns.forget()
+        if runtime.turns is not None:
+            runtime.turns.put_back(memory.turns)
         self.frames, self.last_t_s = memory.frames, memory.last_t_s
         self.last_rows = {k: None if v is None else v.copy() for k, v in memory.last_rows.items()}
 
