@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
-from opal.calibration import Rectification
+from opal.cloud import StereoGeometry, reproject_points
 from opal.config import VisualTurnConfig
 
 if TYPE_CHECKING:
@@ -67,31 +67,25 @@ class VisualTurn:
     """Remembers the previous frame and measures the turn from it to each new one.
 
     Example:
-        turns = VisualTurn(detector.rectification, mount_transform(calibration.mount), config.visual_turn)
+        turns = VisualTurn(detector.geometry, config.visual_turn)
         seen = turns.measure_frame(t_s, detector.detect(left, right), T_world_rover)  # None at first
     """
 
     def __init__(
         self,
-        rectification: Rectification,
-        T_rover_camera: np.ndarray,
+        geometry: StereoGeometry,
         config: VisualTurnConfig,
         *,
         min_confidence: float = 0.5,
     ) -> None:
         self.config = config
         self.min_confidence = min_confidence  # a disparity's WLS confidence under this: a depth edge, untrusted
-        r = rectification
-        self.K = np.array([[r.focal_px, 0.0, r.cx_px], [0.0, r.focal_px, r.cy_px], [0.0, 0.0, 1.0]])
-        self.focal_baseline = r.focal_px * r.baseline_m
-        T = np.eye(4)  # rover <- rectified left camera: the mount, then the rectification's turn
-        T[:3, :3] = T_rover_camera[:3, :3] @ r.R_left.T
-        T[:3, 3] = T_rover_camera[:3, 3]
-        self.T_rover_rect = T
+        g = self.geometry = geometry  # the rectified left camera's, T_rover_camera rover <- it
+        self.K = np.array([[g.focal_px, 0.0, g.cx_px], [0.0, g.focal_px, g.cy_px], [0.0, 0.0, 1.0]])
+        self.T_rover_rect = g.T_rover_camera
         self.previous: _Previous | None = None
         self.previous_pose: np.ndarray | None = None  # the odometry's at the previous frame
-        w, h = r.image_size
-        self.size = (w, h)
+        self.size = tuple(g.image_size)
 
     def forget(self) -> None:
         """Drop the previous frame (a frame lost in between: no turn can be measured across it)."""
@@ -211,9 +205,8 @@ class VisualTurn:
         if corners is None:
             corners = np.empty((0, 1, 2), np.float32)
         u, v = corners[:, 0, 0], corners[:, 0, 1]
-        d = disparity_px[np.rint(v).astype(int), np.rint(u).astype(int)].astype(np.float64)
-        z = self.focal_baseline / d
-        points = np.column_stack([(u - self.K[0, 2]) * z / self.K[0, 0], (v - self.K[1, 2]) * z / self.K[1, 1], z])
+        d = disparity_px[np.rint(v).astype(int), np.rint(u).astype(int)]
+        points = reproject_points(u, v, d, self.geometry)
         return _Previous(t_s=float(t_s), image=image, corners_px=corners.astype(np.float32), points_m=points)
 
     def _track(self, from_image: np.ndarray, to_image: np.ndarray, points: np.ndarray, guess: np.ndarray):

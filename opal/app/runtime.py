@@ -19,7 +19,7 @@ from mapping.zones import closest_in_corridor, zone_of
 from opal.app.config import Config
 from opal.app.pipeline import measurement_of, sensor_view
 from opal.app.report import FrameReport, keep_report_until, make_report
-from opal.calibration import StereoCalibration, mount_transform
+from opal.calibration import StereoCalibration
 from opal.clip import StereoPair
 from opal.corridor import verified_distance_m
 from opal.detector import STAGES, DetectionResult, Detector
@@ -58,10 +58,9 @@ class Runtime:
         self.state = RuntimeState()
         self.camera_x_m = float(calibration.mount.x_m)
         turns = config.visual_turn.enabled and self.detector.failure == ""
-        mount, min_confidence = mount_transform(calibration.mount), config.stereo.wls_min_confidence
-        rectification = self.detector.rectification
+        min_confidence = config.stereo.wls_min_confidence
         self.turns = (
-            VisualTurn(rectification, mount, config.visual_turn, min_confidence=min_confidence) if turns else None
+            VisualTurn(self.detector.geometry, config.visual_turn, min_confidence=min_confidence) if turns else None
         )
 
     def process(
@@ -79,13 +78,14 @@ class Runtime:
         else:
             result = self.detector.detect(pair.left, pair.right)
             code, message, detections = result.status, result.message, result.detections
-        turn_start = time.perf_counter()
+        turn_ms = None
         if self.turns is not None and odometry is not None:
+            turn_start = time.perf_counter()
             seen = self.turns.measure_frame(t_s, result, frame_pose.pose.T_world_rover)
             if seen is not None and odometry.observe_turn(seen.from_t_s, seen.rotation_rad, seen.covariance_rad2):
                 frame_pose = odometry.pose_at(t_s)
             self.turns.remember_pose(frame_pose.pose.T_world_rover)
-        turn_ms = 1000.0 * (time.perf_counter() - turn_start)
+            turn_ms = 1000.0 * (time.perf_counter() - turn_start)
         usable = code is StatusCode.OK
         pose = frame_pose.pose
         if self.tracking:
@@ -126,7 +126,7 @@ class Runtime:
                     )
         state.zone = zone.value
         timings = {name: round(getattr(result.timings_ms, name), 2) for name in STAGES} if result else {}
-        if self.turns is not None and odometry is not None:
+        if turn_ms is not None:
             timings["visual_turn"] = round(turn_ms, 2)
         timings["total"] = round(1000.0 * (time.perf_counter() - start), 2)
         report = make_report(

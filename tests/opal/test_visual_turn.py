@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from opal.app.config import load_config
-from opal.calibration import mount_transform
 from opal.clip import open_clip
 from opal.detector import Detector
 from opal.visual_turn import VisualTurn
@@ -22,7 +21,7 @@ def _measured_turns(clip_path, *, guess_error_rad: float):
     ``guess_error_rad`` (a gyro bias over the frame's interval)."""
     with open_clip(clip_path) as clip:
         detector = Detector(clip.calibration, CONFIG.detector_settings())
-        turns = VisualTurn(detector.rectification, mount_transform(clip.calibration.mount), CONFIG.visual_turn)
+        turns = VisualTurn(detector.geometry, CONFIG.visual_turn)
         truth = {f.frame: f.T_world_rover for f in clip.read_truth().frames}
         rows, previous = [], None
         for frame, t_s, pair in clip.iter_pairs():
@@ -60,7 +59,7 @@ def test_no_turn_without_a_previous_frame_or_without_texture():
 
     calibration = make_calibration()
     detector = Detector(calibration, CONFIG.detector_settings())
-    turns = VisualTurn(detector.rectification, mount_transform(calibration.mount), CONFIG.visual_turn)
+    turns = VisualTurn(detector.geometry, CONFIG.visual_turn)
     w, h = calibration.image_size
     blank = np.full((h, w), 90, np.uint8)
     disparity = np.full((h, w), 8.0, np.float32)
@@ -81,7 +80,7 @@ def test_the_frame_remembered_survives_a_checkpoint_and_a_bad_one_is_refused():
     detector = Detector(calibration, CONFIG.detector_settings())
 
     def fresh():
-        return VisualTurn(detector.rectification, mount_transform(calibration.mount), CONFIG.visual_turn)
+        return VisualTurn(detector.geometry, CONFIG.visual_turn)
 
     w, h = calibration.image_size
     rng = np.random.default_rng(1)
