@@ -3,7 +3,8 @@
 DESIGN.md's box is of the cluster's points; a rock's silhouette goes on where stereo has none:
 down to the ground under its base (:func:`box_to_ground`), to the image's side where stereo
 cannot see (:func:`box_to_view_edges`), and across its shaded face (:func:`box_over_shaded_face`).
-:func:`rock_box` applies them in order; :func:`box_in_raw_image` maps a box to the raw image.
+:func:`rock_box` applies them in order; :func:`box_over_face` carries it across a faint face
+that stereo matched; :func:`box_in_raw_image` maps a box to the raw image.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from opal.calibration import Rectification, StereoCalibration, rectified_to_raw_pixels
+from opal.cloud import StereoGeometry, reproject_points
 from opal.cluster import pixel_box
 from opal.ground import GroundModel
 from opal.roi import Roi
@@ -41,6 +43,69 @@ def rock_box(
     if base in ("seen", "unmatched"):  # the silhouette reaches the ground, not a nearer rock
         box = box_to_ground(box, silhouette, ground, roi)
     return box_over_shaded_face(box, disparity_px, ground, roi, unmatched_share=shaded_face_share)
+
+
+def box_over_face(
+    box: tuple[int, int, int, int],
+    silhouette: ClusterPoints,
+    faint_disparity_px: np.ndarray,
+    trusted: np.ndarray,
+    ground: GroundModel,
+    geometry: StereoGeometry,
+    roi: Roi,
+    *,
+    base_height_m: float,
+    tolerance_px: float = 0.5,
+    owner: np.ndarray | None = None,
+    label: int = -1,
+) -> tuple[int, int, int, int]:
+    """Carry a found rock's box across the columns of its face that stand above the ground.
+
+    A faint or dark face is matched (SGBM finds its disparity) but its texture is under the
+    obstacle gates, so the rock's points, and its box, are its limbs or its lit edge (on the
+    development split two of three false positives were such a piece inside a true rock's box,
+    a third of its width). ``faint_disparity_px`` is the matcher's disparity wherever the texture
+    stands above the frame's own noise (``StereoMatch.ground_disparity_px``: under it, SGBM's
+    smoothness carries a neighbour's disparity into a shadow), ``trusted`` the pixels of
+    WLS-confidence enough. A column
+    beside the box whose trusted matches in the box's rows are mostly at the rock's own
+    disparity (within ``tolerance_px`` of its points') and above the base line (``base_height_m``
+    over the ground) is the rock's face: the box grows over such columns, from each side, by at
+    most its own width. The ground beside a rock is at its height 0 there, so it stops the growth,
+    and so does a column holding another cluster's points (``owner``: (H, W) each pixel's
+    cluster, -1 none; this box's is ``label``), a rock beside it.
+    """
+    x0, y0, x1, y1 = box
+    width = x1 - x0
+    lo_col, hi_col = max(roi.left, x0 - width), min(roi.right, x1 + width)
+    rows = slice(max(y0, roi.top), min(y1, roi.bottom))
+    window = faint_disparity_px[rows, lo_col:hi_col]
+    if window.size == 0:
+        return box
+    seen = np.isfinite(window) & trusted[rows, lo_col:hi_col]
+    d_lo = float(silhouette.disparity_px.min()) - tolerance_px
+    d_hi = float(silhouette.disparity_px.max()) + tolerance_px
+    with np.errstate(invalid="ignore"):
+        own = seen & (window >= d_lo) & (window <= d_hi)
+    v, u = np.nonzero(own)
+    face = np.zeros(own.shape, bool)
+    if v.size:
+        points = reproject_points(u + lo_col, v + rows.start, window[v, u].astype(np.float64), geometry)
+        face[v, u] = ground.height_of(points) >= base_height_m
+    # a column of the face stands above the ground over half the box's rows at least, and most of
+    # what is matched there is the face's (beside a rock, the ground: height 0)
+    on_face = face.sum(axis=0)
+    is_face = (on_face >= max(3.0, 0.5 * window.shape[0])) & (on_face >= 0.5 * seen.sum(axis=0))
+    if owner is not None:
+        near = owner[rows, lo_col:hi_col]
+        is_face &= ~((near >= 0) & (near != label)).any(axis=0)
+    right = x1
+    while right < hi_col and is_face[right - lo_col]:
+        right += 1
+    left = x0
+    while left > lo_col and is_face[left - 1 - lo_col]:
+        left -= 1
+    return int(left), y0, int(right), y1
 
 
 def box_in_raw_image(

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from opal.boxes import base_visibility, box_in_raw_image, rock_box
+from opal.boxes import base_visibility, box_in_raw_image, box_over_face, rock_box
 from opal.calibration import Rectification, StereoCalibration
 from opal.cloud import StereoGeometry, distance_sigma_m, stereo_covariance
 from opal.cluster import Cluster, suppress_boxes
@@ -217,6 +217,7 @@ def classify_clusters(
     nms_iou: float,
     stereo_error: StereoErrorConfig,
     config: ClassifyConfig,
+    face: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Classified:
     """Measure and judge each cluster, box it, suppress duplicate boxes, and make the detections.
 
@@ -228,15 +229,34 @@ def classify_clusters(
         points: The frame's obstacle points; each cluster's masks select among them.
         disparity_px: (H, W) float32 the frame's disparity, NaN invalid.
         nms_iou: Boxes at a shared depth overlapping more than this are one rock (``cluster.nms_iou``).
+        face: (H, W) the matcher's disparity where the texture stands above the frame's noise and
+            (H, W) bool where it is trusted: a box grows across its rock's faint face
+            (:func:`opal.boxes.box_over_face`); None: it does not.
     """
     measurements, ranges, cluster_points = [], [], []
     camera_x = float(geometry.T_rover_camera[0, 3])
-    for cluster in clusters:
+    owner = np.full(disparity_px.shape, -1, np.int32)  # each cluster's pixels (a face stops at another's)
+    for k, cluster in enumerate(clusters):
+        owner[points.v_px[cluster.members], points.u_px[cluster.members]] = k
+    for k, cluster in enumerate(clusters):
         members, silhouette = (_subset(points, mask) for mask in (cluster.members, cluster.silhouette))
         base = base_visibility(
             members.u_px, members.v_px, members.disparity_px, disparity_px, ground, bottom_row=roi.bottom
         )
         box = rock_box(silhouette, base, disparity_px, ground, roi, shaded_face_share=config.shaded_face_share)
+        if face is not None and config.face_tolerance_px > 0:
+            box = box_over_face(
+                box,
+                silhouette,
+                *face,
+                ground,
+                geometry,
+                roi,
+                base_height_m=config.base_height_m,
+                tolerance_px=config.face_tolerance_px,
+                owner=owner,
+                label=k,
+            )
         measurements.append(
             measure_cluster(
                 members, box_rectified_px=box, camera_x_m=camera_x, base_hidden=base != "seen", config=config

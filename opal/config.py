@@ -126,19 +126,15 @@ class StereoConfig:
     # above an obstacle's points, as many as the radius, whose disparity continues the face's
     # (its recall and precision: benchmarks/RESULTS.md)
     restore_rock_tops: bool = True
-    # left-right check: "wls" runs a right matcher for the WLS filter's confidence map (two
-    # SGBMs); "sgbm" uses SGBM's own check (disp12MaxDiff 1, one matcher) and the filter's
-    # depth-edge confidence from the left disparity alone: a speed option (the frame's largest
-    # cost after the left SGBM; its accuracy and unsafe frames: benchmarks/RESULTS.md)
+    # left-right check: "wls" runs a right matcher for the WLS filter's confidence (two SGBMs);
+    # "sgbm" SGBM's own check and the depth-edge confidence of the left view: a speed option
+    # (its accuracy and unsafe frames: benchmarks/RESULTS.md)
     left_right: Literal["wls", "sgbm"] = "wls"
     # match at 1/downscale of the resolution (area-averaged), disparity scaled back up: a speed
     # option, 4x fewer pixels and half the disparities at 2 (measured in benchmarks/RESULTS.md)
     downscale: int = 1
-    # the right matcher (only the WLS filter's left-right confidence) at 1/right_downscale of the
-    # matching resolution, its disparity scaled back up: the check compares the two views' matches,
-    # and a mismatch misses by many pixels, so a view measured to 2 px still finds it, for 1/8 of
-    # the right SGBM's work (4x fewer pixels, half the disparities). A speed option: at 2 the test
-    # split's unsafe frames rose (benchmarks/RESULTS.md), so the default matches the right view in full
+    # the right matcher (only the WLS confidence's left-right check) at 1/right_downscale: 1/8 of its
+    # work at 2; a speed option (the test split's unsafe frames rose at 2: benchmarks/RESULTS.md)
     right_downscale: int = 1
     # OpenCV worker threads (cv2.setNumThreads, process-wide), set when a detector is built;
     # 0: one per core. SGBM and the WLS filter split their rows over them
@@ -306,8 +302,12 @@ class ClassifyConfig:
     histogram_min_fraction: float = 0.1  # far rocks have few points: the bin needs this share
     height_percentile: float = 98.0  # a cluster's height, robust to single wild points
     shaded_face_share: float = 0.8  # a column beside a rock unmatched in this share of its rows is its shaded face
+    # a box grows over a faint face matched at the rock's disparity within this, above the base line
+    # (opal.boxes.box_over_face); 0.5 px: the matcher's measured error over a face; 0: off
+    face_tolerance_px: float = 0.5
 
     def __post_init__(self) -> None:
+        require(self.face_tolerance_px >= 0, "face_tolerance_px: must be >= 0 (0: off)")
         require(self.obstacle_height_m > 0, "obstacle_height_m: must be > 0")
         require(0 < self.base_height_m <= self.obstacle_height_m, "base_height_m: must be in (0, obstacle_height_m]")
         require(self.max_height_m > self.obstacle_height_m, "max_height_m: must exceed obstacle_height_m")

@@ -309,6 +309,7 @@ class Detector:
             nms_iou=s.cluster.nms_iou,
             stereo_error=s.stereo_error,
             config=s.classify,
+            face=(stereo.ground_disparity_px, stereo.disparity.confidence >= s.stereo.wls_min_confidence),
         )
         clock.lap("classify")
         ground_seen = observe_ground(

@@ -163,14 +163,16 @@ def test_restoring_rock_tops_measures_a_rock_nearer_its_true_height(approach, de
 
 def test_a_rocks_far_rim_cut_off_its_silhouette_still_counts_for_its_width(detector_and_pair):
     # a rock 1 m away, lit face, shaded face (unmatched), far rim: the rim is a piece of its own
-    # in the image, under 10% of the cluster, so the box leaves it; the width, which decides
-    # whether the rock is in the path, must not
+    # in the image, under 10% of the cluster, so the silhouette's box leaves it; the width, which
+    # decides whether the rock is in the path, must not
     calibration = detector_and_pair[0].calibration
     roi = Roi(top=200, bottom=470, left=10, right=630, horizon_row=230)
 
-    def detect(silhouette_min_share):
+    def detect(silhouette_min_share, face_tolerance_px=0.0):
         settings = dataclasses.replace(
-            SETTINGS, cluster=dataclasses.replace(SETTINGS.cluster, silhouette_min_share=silhouette_min_share)
+            SETTINGS,
+            cluster=dataclasses.replace(SETTINGS.cluster, silhouette_min_share=silhouette_min_share),
+            classify=dataclasses.replace(SETTINGS.classify, face_tolerance_px=face_tolerance_px),
         )
         detector = Detector(calibration, settings)
         g = detector.geometry
@@ -209,3 +211,6 @@ def test_a_rocks_far_rim_cut_off_its_silhouette_still_counts_for_its_width(detec
     assert cut.box_px[2] < whole.box_px[2]  # the box is the silhouette's
     assert cut.width_m == whole.width_m >= 0.95 * (352 - 300) / g.focal_px  # the width is the rock's
     assert cut.distance_m == whole.distance_m and cut.lateral_m == whole.lateral_m
+    # the rim's matches at the rock's disparity, above the ground, are its face: the box goes on over them
+    faced, _ = detect(SETTINGS.cluster.silhouette_min_share, SETTINGS.classify.face_tolerance_px)
+    assert faced.box_px[2] == whole.box_px[2] and faced.width_m == whole.width_m

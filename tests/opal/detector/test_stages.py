@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from opal.boxes import base_visibility, box_over_shaded_face, box_to_view_edges
+from opal.boxes import base_visibility, box_over_face, box_over_shaded_face, box_to_view_edges
 from opal.classify import ClusterPoints, first_dense_bin, measure_cluster
 from opal.cloud import distance_sigma_m, reproject_points, stereo_covariance
 from opal.cluster import (
@@ -654,6 +654,41 @@ def test_box_over_shaded_face_takes_the_unmatched_face_not_a_cast_shadow_or_the_
     assert grown(box, np.s_[250:300, 340:420]) == (300, 250, 380, 300)  # at most the box's own width
     tall = (300, 100, 340, 260)  # a rock against the sky: unmatched above the horizon beside it
     assert grown(tall, np.s_[0:0, 0:0]) == tall
+
+
+def test_box_over_face_takes_a_faint_face_above_the_ground_not_the_ground_a_neighbour_or_a_rock_behind():
+    roi = _roi()
+    ground = fit_ground(
+        _disparity(_ground_disparity()),
+        roi,
+        GEOMETRY,
+        prior=AttitudePrior(),
+        nominal_height_m=0.10,
+        min_confidence=0.5,
+        config=GroundConfig(),
+    ).model
+    d = 20.0  # a rock's face 1 m ahead, 120 px wide, 60 rows (12 cm) up from where it meets the ground
+    contact = int(ground.plane_row(320.0, d))
+    top = contact - 60
+    face = _ground_disparity()
+    face[top:contact, 280:400] = d  # matched, but too faint for the obstacle gates: no points
+    u = np.arange(280, 300)  # the points: its lit left limb only
+    limb = dataclasses.replace(_cluster(np.linspace(0.02, 0.12, u.size)), u_px=u, disparity_px=np.full(u.size, d))
+
+    def grown(box, disparity=face, **kw):
+        trusted = np.isfinite(disparity)
+        return box_over_face(box, limb, disparity, trusted, ground, GEOMETRY, roi, base_height_m=0.015, **kw)
+
+    assert grown((280, top, 300, contact)) == (280, top, 320, contact)  # by its own width at most
+    assert grown((280, top, 340, contact)) == (280, top, 400, contact)  # to the face's edge, not over the ground
+    owner = np.full((H, W), -1, np.int32)
+    owner[top + 10, 370] = 1  # another cluster's point: a rock beside this one
+    assert grown((280, top, 340, contact), owner=owner, label=0) == (280, top, 370, contact)
+    behind = face.copy()
+    behind[top:contact, 350:400] = d - 1.5  # 8 cm farther than the limb: another rock's face
+    assert grown((280, top, 340, contact), disparity=behind) == (280, top, 350, contact)
+    ground_only = _ground_disparity()  # no face beside the box: the ground stops it at once
+    assert grown((280, top, 300, contact), disparity=ground_only) == (280, top, 300, contact)
 
 
 def test_stereo_matcher_keeps_the_configured_checks_despite_the_wls_filter():
