@@ -2,7 +2,7 @@
 
 usage: .venv/bin/python benchmarks/miss_funnel.py CLIP [CLIP ...] [--set section.key=value ...] [--every 4]
 
-For every counted rock (5 cm and more, 0.3-2 m, at least half visible; the scoring's rule) in
+For every counted rock (5 cm and more, or ``--heights-cm``; 0.3-2 m, at least half visible) in
 every ``--every``-th frame, the pixels of its true box (the rock's and, in the box's corners, some
 ground or sky: a share of 1 is not reachable) are followed through the stages:
   matched   SGBM gave a disparity (inside the ROI)
@@ -127,6 +127,14 @@ def main(argv=None) -> int:
     parser.add_argument("clips", nargs="+", type=Path)
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--every", type=int, default=4, help="every n-th frame (default 4)")
+    parser.add_argument(
+        "--heights-cm",
+        type=float,
+        nargs=2,
+        default=(5.0, float("inf")),
+        metavar=("LOW", "HIGH"),
+        help="the rocks followed: heights in [LOW, HIGH) cm (default 5 and more; 3 5: the small obstacles)",
+    )
     args = parser.parse_args(argv)
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from opal.app.config import load_config
@@ -135,7 +143,7 @@ def main(argv=None) -> int:
     from opal.detector import Detector
 
     config = load_config(None, args.set)
-    rule = CountRule(min_height_m=0.05)
+    rule = CountRule(min_height_m=args.heights_cm[0] / 100, max_height_m=args.heights_cm[1] / 100)
     lost_at, missed_share, hit_share = Counter(), [], []
     for path in args.clips:
         with open_clip(path) as clip:
