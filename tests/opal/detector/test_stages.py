@@ -203,6 +203,19 @@ def _roi():
     return select_roi(np.zeros((H, W), np.uint8), config=RoiConfig())
 
 
+def _flat_ground(roi):
+    """The ground fitted to the exact disparity of a level ground under the nominal mount."""
+    return fit_ground(
+        _disparity(_ground_disparity()),
+        roi,
+        GEOMETRY,
+        prior=AttitudePrior(),
+        nominal_height_m=0.10,
+        min_confidence=0.5,
+        config=GroundConfig(),
+    ).model
+
+
 @pytest.mark.parametrize("pitch_deg, roll_deg", [(0.0, 0.0), (3.0, -2.0)])
 def test_fit_ground_recovers_height_and_attitude(pitch_deg, roll_deg):
     prior = AttitudePrior(pitch_rad=np.radians(pitch_deg), roll_rad=np.radians(roll_deg))
@@ -487,15 +500,7 @@ def test_image_silhouette_drops_stray_pixels_the_top_view_joined_to_a_rock():
 
 
 def test_base_of_a_backlit_rock_is_its_face_going_on_to_the_ground_not_a_float():
-    ground = fit_ground(
-        _disparity(_ground_disparity()),
-        _roi(),
-        GEOMETRY,
-        prior=AttitudePrior(),
-        nominal_height_m=0.10,
-        min_confidence=0.5,
-        config=GroundConfig(),
-    ).model
+    ground = _flat_ground(_roi())
     v, u = (a.ravel() for a in np.mgrid[240:250, 300:340])  # trusted pixels 10 cm up a rock 1 m away
     contact = int(np.ceil(ground.plane_row(320.0, 20.0)))  # where it meets the ground: row 290
 
@@ -632,15 +637,7 @@ def test_a_rock_cut_by_what_stereo_cannot_see_reaches_the_image_edge():
 
 def test_box_over_shaded_face_takes_the_unmatched_face_not_a_cast_shadow_or_the_sky():
     roi = _roi()
-    ground = fit_ground(
-        _disparity(_ground_disparity()),
-        roi,
-        GEOMETRY,
-        prior=AttitudePrior(),
-        nominal_height_m=0.10,
-        min_confidence=0.5,
-        config=GroundConfig(),
-    ).model
+    ground = _flat_ground(roi)
 
     def grown(box, unmatched):
         d = _ground_disparity()
@@ -658,15 +655,7 @@ def test_box_over_shaded_face_takes_the_unmatched_face_not_a_cast_shadow_or_the_
 
 def test_box_over_face_takes_a_faint_face_above_the_ground_not_the_ground_a_neighbour_or_a_rock_behind():
     roi = _roi()
-    ground = fit_ground(
-        _disparity(_ground_disparity()),
-        roi,
-        GEOMETRY,
-        prior=AttitudePrior(),
-        nominal_height_m=0.10,
-        min_confidence=0.5,
-        config=GroundConfig(),
-    ).model
+    ground = _flat_ground(roi)
     d = 20.0  # a rock's face 1 m ahead, 120 px wide, 60 rows (12 cm) up from where it meets the ground
     contact = int(ground.plane_row(320.0, d))
     top = contact - 60
