@@ -119,11 +119,11 @@ classify:                   # thesis 6.8 and 6.9
   histogram_min_fraction: 0.1
   height_percentile: 98.0
   shaded_face_share: 0.8    # a box grows over the columns beside it unmatched in 80% of its rows
+                            # (below the horizon): the rock's shaded face. 0.7-0.95 measured (README)
   face_tolerance_px: 0.5    # and over those matched at the rock's disparity within 0.5 px (the matcher's
                             # measured error over a face, stereo_error), above the base line in half the
                             # box's rows: a faint face the obstacle gates drop (development split: P
                             # 0.690 -> 0.740, R 0.647 -> 0.699; benchmarks/RESULTS.md). 0: off
-                            # (below the horizon): the rock's shaded face. 0.7-0.95 measured (README)
 
 corridor:                   # what a frame must have seen to vouch for a clear path (opal/corridor.py)
   check_m: 1.0              # ground checked to 1 m ahead: past stop (0.534) + margin + 2 sigma

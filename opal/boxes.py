@@ -67,11 +67,10 @@ def box_over_face(
     a third of its width). ``faint_disparity_px`` is the matcher's disparity wherever the texture
     stands above the frame's own noise (``StereoMatch.ground_disparity_px``: under it, SGBM's
     smoothness carries a neighbour's disparity into a shadow), ``trusted`` the pixels of
-    WLS-confidence enough. A column
-    beside the box whose trusted matches in the box's rows are mostly at the rock's own
-    disparity (within ``tolerance_px`` of its points') and above the base line (``base_height_m``
-    over the ground) is the rock's face: the box grows over such columns, from each side, by at
-    most its own width. The ground beside a rock is at its height 0 there, so it stops the growth,
+    WLS-confidence enough. A column beside the box whose trusted matches in the box's rows are
+    mostly at the rock's own disparity (within ``tolerance_px`` of its points') and above the base
+    line (``base_height_m`` over the ground) is the rock's face: the box grows over such columns,
+    from each side, by at most its own width. The ground beside a rock is at its height 0 there, so it stops the growth,
     and so does a column holding another cluster's points (``owner``: (H, W) each pixel's
     cluster, -1 none; this box's is ``label``), a rock beside it.
     """

@@ -235,16 +235,18 @@ def classify_clusters(
     """
     measurements, ranges, cluster_points = [], [], []
     camera_x = float(geometry.T_rover_camera[0, 3])
-    owner = np.full(disparity_px.shape, -1, np.int32)  # each cluster's pixels (a face stops at another's)
-    for k, cluster in enumerate(clusters):
-        owner[points.v_px[cluster.members], points.u_px[cluster.members]] = k
+    grow = face is not None and config.face_tolerance_px > 0
+    if grow:  # each cluster's pixels: a face stops at another's
+        owner = np.full(disparity_px.shape, -1, np.int32)
+        for k, cluster in enumerate(clusters):
+            owner[points.v_px[cluster.members], points.u_px[cluster.members]] = k
     for k, cluster in enumerate(clusters):
         members, silhouette = (_subset(points, mask) for mask in (cluster.members, cluster.silhouette))
         base = base_visibility(
             members.u_px, members.v_px, members.disparity_px, disparity_px, ground, bottom_row=roi.bottom
         )
         box = rock_box(silhouette, base, disparity_px, ground, roi, shaded_face_share=config.shaded_face_share)
-        if face is not None and config.face_tolerance_px > 0:
+        if grow:
             box = box_over_face(
                 box,
                 silhouette,

@@ -203,17 +203,22 @@ def _roi():
     return select_roi(np.zeros((H, W), np.uint8), config=RoiConfig())
 
 
-def _flat_ground(roi):
-    """The ground fitted to the exact disparity of a level ground under the nominal mount."""
+def _fit(d, roi=None, *, prior=AttitudePrior()):
+    """The ground fitted to disparity ``d`` (confidence 1 where matched) under the nominal mount."""
     return fit_ground(
-        _disparity(_ground_disparity()),
-        roi,
+        _disparity(d),
+        _roi() if roi is None else roi,
         GEOMETRY,
-        prior=AttitudePrior(),
+        prior=prior,
         nominal_height_m=0.10,
         min_confidence=0.5,
         config=GroundConfig(),
-    ).model
+    )
+
+
+def _flat_ground(roi):
+    """The ground fitted to the exact disparity of a level ground under the nominal mount."""
+    return _fit(_ground_disparity(), roi).model
 
 
 @pytest.mark.parametrize("pitch_deg, roll_deg", [(0.0, 0.0), (3.0, -2.0)])
@@ -221,15 +226,7 @@ def test_fit_ground_recovers_height_and_attitude(pitch_deg, roll_deg):
     prior = AttitudePrior(pitch_rad=np.radians(pitch_deg), roll_rad=np.radians(roll_deg))
     rng = np.random.default_rng(0)
     d = _ground_disparity(prior) + rng.normal(0, 0.2, (H, W)).astype(np.float32)
-    fit = fit_ground(
-        _disparity(d),
-        _roi(),
-        GEOMETRY,
-        prior=AttitudePrior(),
-        nominal_height_m=0.10,
-        min_confidence=0.5,
-        config=GroundConfig(),
-    )
+    fit = _fit(d)
     assert fit.model is not None, fit.reason
     assert fit.model.height_m == pytest.approx(0.10, abs=0.004)
     assert np.degrees(fit.model.pitch_rad) == pytest.approx(pitch_deg, abs=0.5)
@@ -238,59 +235,27 @@ def test_fit_ground_recovers_height_and_attitude(pitch_deg, roll_deg):
 
 def test_fit_ground_rejects_a_ground_at_the_wrong_height():
     d = _ground_disparity(height_scale=3.0)  # a camera 30 cm up: not our rover on its ground
-    fit = fit_ground(
-        _disparity(d),
-        _roi(),
-        GEOMETRY,
-        prior=AttitudePrior(),
-        nominal_height_m=0.10,
-        min_confidence=0.5,
-        config=GroundConfig(),
-    )
+    fit = _fit(d)
     assert fit.model is None and "expected 0.100 m" in fit.reason
 
 
 def test_fit_ground_rejects_attitude_far_from_the_imu():
     d = _ground_disparity(AttitudePrior(roll_rad=np.radians(11.0)))
-    fit = fit_ground(
-        _disparity(d),
-        _roi(),
-        GEOMETRY,
-        prior=AttitudePrior(measured=True),
-        nominal_height_m=0.10,
-        min_confidence=0.5,
-        config=GroundConfig(),
-    )
+    fit = _fit(d, prior=AttitudePrior(measured=True))
     assert fit.model is None and "roll" in fit.reason
 
 
 def test_fit_ground_too_few_points_has_no_model():
     d = np.full((H, W), np.nan, np.float32)
     d[400, 300:350] = 10.0
-    fit = fit_ground(
-        _disparity(d),
-        _roi(),
-        GEOMETRY,
-        prior=AttitudePrior(),
-        nominal_height_m=0.10,
-        min_confidence=0.5,
-        config=GroundConfig(),
-    )
+    fit = _fit(d)
     assert fit.model is None and "usable" in fit.reason
 
 
 def test_fit_ground_with_a_rock_measures_the_rock_not_the_ground():
     d = _ground_disparity()
     d[250:290, 300:360] = 20.0  # a face 1 m away standing 7 cm up from the ground
-    fit = fit_ground(
-        _disparity(d),
-        _roi(),
-        GEOMETRY,
-        prior=AttitudePrior(),
-        nominal_height_m=0.10,
-        min_confidence=0.5,
-        config=GroundConfig(),
-    )
+    fit = _fit(d)
     v, u = np.mgrid[250:290, 300:360]
     points = reproject_points(u.ravel().astype(float), v.ravel().astype(float), np.full(u.size, 20.0), GEOMETRY)
     heights = fit.model.height_of(points)
@@ -305,15 +270,7 @@ def test_fit_ground_profile_of_a_plane_is_flat_however_its_pixels_fall_in_the_ba
     rows = np.arange(H)
     upper = ((rows - roi.horizon_row) % GroundConfig().profile_bin_px) < 4
     d[np.ix_(upper, np.arange(W) % 5 != 0)] = np.nan  # a band's upper rows matched in 1 column of 5
-    fit = fit_ground(
-        _disparity(d),
-        roi,
-        GEOMETRY,
-        prior=AttitudePrior(),
-        nominal_height_m=0.10,
-        min_confidence=0.5,
-        config=GroundConfig(),
-    )
+    fit = _fit(d, roi)
     near = fit.model.profile_forward_m <= 2.0
     assert near.sum() >= 10
     assert np.abs(fit.model.profile_height_m[near]).max() < 0.001
@@ -325,15 +282,7 @@ def test_fit_ground_under_a_near_rock_filling_the_view():
     rng = np.random.default_rng(0)
     d = _ground_disparity() + rng.normal(0, 0.2, (H, W)).astype(np.float32)
     d[150:410, 80:560] = 57.0 + rng.normal(0, 0.3, (260, 480))  # the rock's face, 0.35 m away: 20% ground left
-    fit = fit_ground(
-        _disparity(d),
-        _roi(),
-        GEOMETRY,
-        prior=AttitudePrior(),
-        nominal_height_m=0.10,
-        min_confidence=0.5,
-        config=GroundConfig(),
-    )
+    fit = _fit(d)
     assert fit.model is not None, fit.reason
     assert fit.model.inlier_fraction < GroundConfig().suspect_inlier_fraction
     assert fit.model.height_m == pytest.approx(0.10, abs=0.005)
