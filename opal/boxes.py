@@ -34,15 +34,20 @@ def rock_box(
     roi: Roi,
     *,
     shaded_face_share: float,
+    image: tuple[np.ndarray, float] | None = None,
 ) -> tuple[int, int, int, int]:
     """The rectified box of a rock's silhouette, grown to the view's edges, the ground and its shaded face.
 
     It reaches the ground only where the base is seen or unmatched, not where a nearer rock hides it.
+    ``image``: the camera's own grey and the frame's noise (:func:`box_over_shaded_face`).
     """
     box = box_to_view_edges(pixel_box(silhouette.u_px, silhouette.v_px), silhouette, roi, width=disparity_px.shape[1])
     if base in ("seen", "unmatched"):  # the silhouette reaches the ground, not a nearer rock
         box = box_to_ground(box, silhouette, ground, roi)
-    return box_over_shaded_face(box, disparity_px, ground, roi, unmatched_share=shaded_face_share)
+    front_px = float(silhouette.disparity_px.max())
+    return box_over_shaded_face(
+        box, disparity_px, ground, roi, unmatched_share=shaded_face_share, rock_px=front_px, image=image
+    )
 
 
 def box_over_face(
@@ -158,7 +163,15 @@ def box_to_view_edges(
 
 
 def box_over_shaded_face(
-    box: tuple[int, int, int, int], disparity_px: np.ndarray, ground: GroundModel, roi: Roi, *, unmatched_share: float
+    box: tuple[int, int, int, int],
+    disparity_px: np.ndarray,
+    ground: GroundModel,
+    roi: Roi,
+    *,
+    unmatched_share: float,
+    rock_px: float = np.inf,
+    image: tuple[np.ndarray, float] | None = None,
+    seen_behind_px: int = 3,
 ) -> tuple[int, int, int, int]:
     """Carry a rock's box across the unmatched columns beside it: the face turned from the sun.
 
@@ -169,6 +182,14 @@ def box_over_shaded_face(
     over such columns, from each side, by at most its own width and within the ROI. Only rows
     under the ground plane's vanishing line count: above it a rock stands against the sky,
     which is unmatched too.
+
+    Beyond a crest the sky comes down under the plane's vanishing line, to the terrain's edge
+    at the rock's base. So with ``image`` ((H, W) the camera's own grey and the frame's noise
+    in grey levels) and ``rock_px`` (the rock's front disparity) a column counts only when its
+    face hides something: at or behind the rock (disparity up to ``rock_px`` + 1) is matched
+    above its unmatched rows (``seen_behind_px`` pixels of it: a speck in the sky is one or
+    two), or its unmatched rows are unlike what is above the box in the column
+    (:func:`_unlike_above`), as a face is unlike the sky behind it.
     """
     x0, y0, x1, y1 = box
     if ground.beta <= 0:
@@ -176,15 +197,39 @@ def box_over_shaded_face(
     top = max(y0, roi.horizon_row, int(np.ceil(ground.plane_row((x0 + x1) / 2.0, 0.0))) + 2)
     if y1 - top < 3:
         return box
-    face = (~np.isfinite(disparity_px[top:y1])).mean(axis=0) >= unmatched_share
     width = x1 - x0
+    lo, hi = max(roi.left, x0 - width), min(roi.right, x1 + width)  # the columns it may grow over
+    face = (~np.isfinite(disparity_px[top:y1, lo:hi])).mean(axis=0) >= unmatched_share
+    if image is not None and np.isfinite(rock_px):
+        with np.errstate(invalid="ignore"):  # NaN: unmatched, nothing seen
+            behind = np.cumsum(disparity_px[roi.top : y1, lo:hi] <= rock_px + 1.0, axis=0) >= seen_behind_px
+        edge = np.where(behind.any(axis=0), roi.top + behind.argmax(axis=0), y1)  # each column's first seen row
+        hides = edge <= top + (1.0 - unmatched_share) * (y1 - top)
+        gray, noise_sigma_dn = image
+        face &= hides | _unlike_above(gray[:, lo:hi], noise_sigma_dn, y0=y0, top=top, bottom=y1)
     right = x1
-    while right < min(roi.right, x1 + width) and face[right]:
+    while right < hi and face[right - lo]:
         right += 1
     left = x0
-    while left > max(roi.left, x0 - width) and face[left - 1]:
+    while left > lo and face[left - 1 - lo]:
         left -= 1
     return int(left), y0, int(right), y1
+
+
+def _unlike_above(gray: np.ndarray, noise_sigma_dn: float, *, y0: int, top: int, bottom: int) -> np.ndarray:
+    """(W,) whether each column's grey in rows [top, bottom) differs from as many rows above row y0.
+
+    The medians differ by more than the 8-bit step plus 3 sigma of a difference of two medians
+    under the frame's noise (a median's sigma is 1.25 sigma / sqrt(n)). A column with no rows above
+    the box (it starts at the image's top) cannot be judged: it differs.
+    """
+    n = bottom - top
+    above = gray[max(0, y0 - n) : y0]
+    if above.shape[0] == 0:
+        return np.ones(gray.shape[1], bool)
+    below = gray[top:bottom]
+    limit = 1.0 + 3.0 * 1.2533 * noise_sigma_dn * np.sqrt(1.0 / below.shape[0] + 1.0 / above.shape[0])
+    return np.abs(np.median(below, axis=0) - np.median(above, axis=0)) > limit
 
 
 def base_visibility(

@@ -218,6 +218,7 @@ def classify_clusters(
     stereo_error: StereoErrorConfig,
     config: ClassifyConfig,
     face: tuple[np.ndarray, np.ndarray] | None = None,
+    image: tuple[np.ndarray, float] | None = None,
 ) -> Classified:
     """Measure and judge each cluster, box it, suppress duplicate boxes, and make the detections.
 
@@ -232,6 +233,8 @@ def classify_clusters(
         face: (H, W) the matcher's disparity where the texture stands above the frame's noise and
             (H, W) bool where it is trusted: a box grows across its rock's faint face
             (:func:`opal.boxes.box_over_face`); None: it does not.
+        image: (H, W) the camera's own grey, rectified, and the frame's noise in grey levels: a
+            box's shaded face is told from the sky (:func:`opal.boxes.box_over_shaded_face`).
     """
     measurements, ranges, cluster_points = [], [], []
     camera_x = float(geometry.T_rover_camera[0, 3])
@@ -245,7 +248,9 @@ def classify_clusters(
         base = base_visibility(
             members.u_px, members.v_px, members.disparity_px, disparity_px, ground, bottom_row=roi.bottom
         )
-        box = rock_box(silhouette, base, disparity_px, ground, roi, shaded_face_share=config.shaded_face_share)
+        box = rock_box(
+            silhouette, base, disparity_px, ground, roi, shaded_face_share=config.shaded_face_share, image=image
+        )
         if grow:
             box = box_over_face(
                 box,

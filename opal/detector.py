@@ -272,9 +272,11 @@ class Detector:
             return _stopped(StatusCode.BAD_FRAME, "left and right images look swapped", clock, stereo, roi)
         if fit.model is None:
             return _stopped(StatusCode.NO_GROUND, f"no ground: {fit.reason}", clock, stereo, roi)
-        return self._find_obstacles(stereo, fit.model, roi, clock)
+        return self._find_obstacles(stereo, fit.model, roi, raw_left, clock)
 
-    def _find_obstacles(self, stereo: StereoMatch, ground: GroundModel, roi: Roi, clock: _Clock) -> DetectionResult:
+    def _find_obstacles(
+        self, stereo: StereoMatch, ground: GroundModel, roi: Roi, raw_left: np.ndarray, clock: _Clock
+    ) -> DetectionResult:
         """The stages after the ground, each timed: points, rock tops, obstacle points, clusters, classification."""
         s, geometry = self.settings, self.geometry
         points = measure_points(
@@ -310,6 +312,7 @@ class Detector:
             stereo_error=s.stereo_error,
             config=s.classify,
             face=(stereo.ground_disparity_px, stereo.disparity.confidence >= s.stereo.wls_min_confidence),
+            image=(raw_left, stereo.noise_sigma_dn),
         )
         clock.lap("classify")
         ground_seen = observe_ground(

@@ -202,7 +202,9 @@ def test_a_rocks_far_rim_cut_off_its_silhouette_still_counts_for_its_width(detec
             ground_disparity_px=d,
             noise_sigma_dn=1.0,
         )
-        detections = detector._find_obstacles(stereo, ground, roi, _Clock()).detections
+        gray = np.where(np.isnan(d), 3, 100).astype(np.uint8)  # the black sky above, where nothing matched
+        gray[rows, 300:352] = 60  # the rock, unlike the sky behind its shaded face
+        detections = detector._find_obstacles(stereo, ground, roi, gray, _Clock()).detections
         assert len(detections) == 1
         return detections[0], g
 

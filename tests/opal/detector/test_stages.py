@@ -602,6 +602,31 @@ def test_box_over_shaded_face_takes_the_unmatched_face_not_a_cast_shadow_or_the_
     assert grown(tall, np.s_[0:0, 0:0]) == tall
 
 
+def test_box_over_shaded_face_beyond_a_crest_takes_a_face_against_the_sky_not_the_sky():
+    # a rock 1.6 m ahead on a crest: the terrain ends just behind it, so the black sky comes down
+    # under the plane's vanishing line, to its base, beside it; unmatched, like a shaded face
+    roi = _roi()
+    ground = _flat_ground(roi)
+    d_rock = GEOMETRY.focal_baseline / 1.6
+    contact = int(ground.plane_row(320.0, d_rock))
+    box = (300, contact - 40, 330, contact)
+    d = _ground_disparity()
+    d[: contact - 3] = np.nan  # the sky, down to the terrain's edge behind the rock
+    d[box[1] : box[3], box[0] : box[2]] = d_rock  # the rock's lit half
+    gray = np.full((H, W), 120, np.uint8)  # the ground
+    gray[: contact - 3] = 3  # the black sky: no light, the sensor's noise
+    gray[box[1] : box[3], box[0] : box[2]] = 200
+
+    def grown(image):
+        return box_over_shaded_face(box, d, ground, roi, unmatched_share=0.8, rock_px=d_rock, image=image)
+
+    assert box_over_shaded_face(box, d, ground, roi, unmatched_share=0.8)[2] == 360  # without the image: the sky
+    assert grown((gray, 2.0)) == box  # the sky beside it is the sky above it
+    faced = gray.copy()
+    faced[box[1] : box[3], 330:345] = 40  # the face turned from the sun: lit by the ground, not black
+    assert grown((faced, 2.0)) == (300, box[1], 345, contact)
+
+
 def test_box_over_face_takes_a_faint_face_above_the_ground_not_the_ground_a_neighbour_or_a_rock_behind():
     roi = _roi()
     ground = _flat_ground(roi)
