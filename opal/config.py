@@ -145,8 +145,8 @@ class StereoConfig:
     # nearer than this, texture at min_texture_snr of the frame's own noise is matched and may be
     # an obstacle's: a dark or smooth rock's face (issue 22). SGBM's errors on faint far ground
     # (true disparity 3-10 px, matched up to 9 px too near: upright patches) do not reach it.
-    # 0: the fixed gates everywhere
-    faint_texture_range_m: float = 1.0
+    faint_texture_range_m: float = 1.0  # 0: the fixed gates everywhere
+    faint_faces: bool = False  # farther, a found rock's faint face joined to it (obstacles.grow_faint_faces)
     texture_window_px: int = 7
 
     def __post_init__(self) -> None:

@@ -41,7 +41,7 @@ from opal.config import (
 )
 from opal.corridor import GroundSeen, observe_ground
 from opal.ground import AttitudePrior, GroundModel, fit_ground
-from opal.obstacles import measure_points, restore_tops, select_obstacle_points
+from opal.obstacles import grow_faint_faces, measure_points, restore_tops, select_obstacle_points
 from opal.preprocess import preprocess_image, to_gray
 from opal.roi import Roi, select_roi
 from opal.status import StatusCode
@@ -283,6 +283,10 @@ class Detector:
             stereo, ground, geometry, stereo_config=s.stereo, classify=s.classify, ground_config=s.ground
         )
         clock.lap("cloud")
+        if s.stereo.faint_faces:
+            points, stereo = grow_faint_faces(
+                points, stereo, ground, geometry, stereo_config=s.stereo, classify=s.classify, ground_config=s.ground
+            )
         if s.stereo.restore_rock_tops:
             points = restore_tops(
                 points, stereo, ground, geometry, stereo_config=s.stereo, classify=s.classify, ground_config=s.ground

@@ -8,7 +8,7 @@ column of V-disparity are kept (:func:`select_obstacle_points`, thesis 8.2).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -93,6 +93,100 @@ def restore_tops(
         geometry,
         classify=classify,
         ground_config=ground_config,
+    )
+
+
+def grow_faint_faces(
+    points: FramePoints,
+    stereo: StereoMatch,
+    ground: GroundModel,
+    geometry: StereoGeometry,
+    *,
+    stereo_config: StereoConfig,
+    classify: ClassifyConfig,
+    ground_config: GroundConfig,
+    tolerance_px: float = 0.5,
+) -> tuple[FramePoints, StereoMatch]:
+    """Give a found rock its faint face beyond ``stereo.faint_texture_range_m`` (``stereo.faint_faces``).
+
+    Farther than that range only texture over the fixed gates makes obstacle points, so a dark
+    or smooth rock is its limbs and lit rim (development split, seed 1000: a 28 cm rock 1.1-1.95 m
+    ahead, 47 such points where its area needs 81, while SGBM matched its face at the frame's
+    noise floor, within 0.5 px of one disparity over 60 rows). A match at the noise floor
+    (``StereoMatch.ground_disparity_px``, WLS-trusted, in range) standing between the base line
+    and ``classify.max_height_m`` is given to a rock when it is joined (8-connected, through such
+    matches) to the rock's points above the obstacle line, lies within their box, and is at their
+    disparities within ``tolerance_px`` (the matcher's error): a face the rock's own points surround.
+
+    Returns:
+        The frame's points measured again with those matches, and the stereo match with them in
+        its disparity and its obstacle texture (the stages after see them as the rock's).
+    """
+    G = stereo.ground_disparity_px
+    D = stereo.disparity.disparity_px
+    trusted = stereo.disparity.confidence >= stereo_config.wls_min_confidence
+    with np.errstate(invalid="ignore"):
+        faint = (
+            np.isfinite(G) & ~stereo.obstacle_textured & trusted & (G >= geometry.focal_baseline / classify.max_range_m)
+        )
+    v, u = np.nonzero(faint)
+    seeds = points.candidate & (points.height_m >= classify.obstacle_height_m)  # a rock's, not a pebble's
+    if v.size == 0 or not seeds.any():
+        return points, stereo
+    heights = ground.height_of(reproject_points(u, v, G[v, u].astype(np.float64), geometry))
+    upright = (heights >= classify.base_height_m) & (heights <= classify.max_height_m)
+    mask = np.zeros(D.shape, np.uint8)
+    mask[v[upright], u[upright]] = 1
+    sv, su = points.v_px[seeds], points.u_px[seeds]
+    mask[sv, su] = 1
+    n, labels = cv2.connectedComponents(mask, connectivity=8)
+    seed_labels = labels[sv, su]
+    sd = points.disparity_px[seeds]
+    lo = np.full(n, np.inf)
+    hi = np.full(n, -np.inf)
+    np.minimum.at(lo, seed_labels, sd)
+    np.maximum.at(hi, seed_labels, sd)
+    fv, fu = v[upright], u[upright]
+    lab = labels[fv, fu]
+    g = G[fv, fu]
+    # at the disparities of the rock's points in the same row (a face between its limbs), so that
+    # a component joining two rocks fills neither with the other's depths
+    h = D.shape[0]
+    row_lo = np.full(n * h, np.inf)
+    row_hi = np.full(n * h, -np.inf)
+    np.minimum.at(row_lo, seed_labels * h + sv, sd)
+    np.maximum.at(row_hi, seed_labels * h + sv, sd)
+    key = lab * h + fv
+    keep = (g >= row_lo[key] - tolerance_px) & (g <= row_hi[key] + tolerance_px)
+    # and between them in that row: a face its own points surround, not the ground their disparity
+    # spills onto beside them, nor a skyline's mismatches' rows
+    row_left = np.full(n * h, np.inf)
+    row_right = np.full(n * h, -np.inf)
+    np.minimum.at(row_left, seed_labels * h + sv, su)
+    np.maximum.at(row_right, seed_labels * h + sv, su)
+    keep &= (fu >= row_left[key]) & (fu <= row_right[key])
+    # and a rock's points stand the obstacle line tall in some column (a limb, an edge); a skyline's
+    # mismatches are a few rows: the most points of one column against the rows 3 cm spans there
+    per_column = np.bincount(seed_labels * D.shape[1] + su, minlength=n * D.shape[1]).reshape(n, -1).max(axis=1)
+    with np.errstate(invalid="ignore"):  # a component without points: inf - inf, no face
+        tall = per_column >= classify.obstacle_height_m * (lo + hi) / 2.0 / geometry.baseline_m
+    keep &= tall[lab]
+    if not keep.any():
+        return points, stereo
+    disparity = D.copy()
+    disparity[fv[keep], fu[keep]] = g[keep]
+    textured = stereo.obstacle_textured.copy()
+    textured[fv[keep], fu[keep]] = True
+    grown = replace(
+        stereo,
+        disparity=replace(stereo.disparity, disparity_px=disparity),
+        obstacle_textured=textured,
+    )
+    return (
+        measure_points(
+            grown, ground, geometry, stereo_config=stereo_config, classify=classify, ground_config=ground_config
+        ),
+        grown,
     )
 
 

@@ -1,0 +1,98 @@
+"""A found rock's faint far face (opal.obstacles.grow_faint_faces, the option stereo.faint_faces)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from opal.config import ClassifyConfig, GroundConfig, RoiConfig, StereoConfig
+from opal.ground import AttitudePrior, expected_plane, fit_ground
+from opal.obstacles import grow_faint_faces, measure_points
+from opal.roi import select_roi
+from opal.stereo import Disparity, StereoMatch
+from tests.helpers import rover_geometry
+
+GEOMETRY = rover_geometry()
+H, W = 480, 640
+CONFIGS = dict(stereo_config=StereoConfig(), classify=ClassifyConfig(), ground_config=GroundConfig())
+
+
+def _ground():
+    alpha, beta, gamma, _ = expected_plane(AttitudePrior(), GEOMETRY)
+    v, u = np.mgrid[0:H, 0:W].astype(np.float64)
+    d = (alpha * (u - GEOMETRY.cx_px) + beta * (v - GEOMETRY.cy_px) + gamma).astype(np.float32)
+    d[d < 1.0] = np.nan
+    roi = select_roi(np.zeros((H, W), np.uint8), config=RoiConfig())
+    disparity = Disparity(disparity_px=d.copy(), confidence=np.ones_like(d))
+    model = fit_ground(
+        disparity, roi, GEOMETRY, prior=AttitudePrior(), nominal_height_m=0.1, min_confidence=0.5, config=GroundConfig()
+    ).model
+    return d, model
+
+
+def _scene(face_px: float):
+    """A rock 1.6 m ahead, 60 rows up from the ground: textured limbs, a face matched at the noise floor."""
+    d, ground = _ground()
+    d_rock = GEOMETRY.focal_baseline / 1.6
+    contact = int(ground.plane_row(320.0, d_rock))
+    rows = slice(contact - 60, contact)
+    faint = d.copy()  # the matcher's disparity wherever the texture reaches the frame's noise
+    faint[rows, 300:360] = face_px
+    faint[rows, 300:304] = faint[rows, 356:360] = d_rock  # the limbs against the sky, textured
+    textured = np.zeros((H, W), bool)
+    textured[contact:] = True  # the near ground's texture
+    textured[rows, 300:304] = textured[rows, 356:360] = True
+    gated = np.where(textured, faint, np.nan).astype(np.float32)
+    stereo = StereoMatch(
+        disparity=Disparity(disparity_px=gated, confidence=np.ones_like(gated)),
+        obstacle_textured=textured,
+        matched_share=1.0,
+        ground_disparity_px=faint,
+        noise_sigma_dn=1.0,
+    )
+    return stereo, ground, rows
+
+
+def _candidates_in_face(points, rows) -> int:
+    inside = (points.v_px >= rows.start) & (points.v_px < rows.stop) & (points.u_px >= 304) & (points.u_px < 356)
+    return int((inside & points.candidate).sum())
+
+
+def test_a_faint_face_between_a_rocks_limbs_becomes_its_points():
+    stereo, ground, rows = _scene(face_px=GEOMETRY.focal_baseline / 1.6)
+    points = measure_points(stereo, ground, GEOMETRY, **CONFIGS)
+    assert _candidates_in_face(points, rows) == 0  # the fixed gates: the limbs only
+    grown, grown_stereo = grow_faint_faces(points, stereo, ground, GEOMETRY, **CONFIGS)
+    # all of the face's rows above the base line: 52 columns, most of its 60 rows
+    assert _candidates_in_face(grown, rows) >= 52 * 50
+    assert grown_stereo.obstacle_textured[rows, 330].sum() >= 50
+
+
+def test_a_faint_match_at_another_depth_is_not_the_rocks_face():
+    # the face matched 1 px off the limbs' disparity (8 cm at 1.6 m): something else, left alone
+    stereo, ground, rows = _scene(face_px=GEOMETRY.focal_baseline / 1.6 + 1.0)
+    points = measure_points(stereo, ground, GEOMETRY, **CONFIGS)
+    grown, _ = grow_faint_faces(points, stereo, ground, GEOMETRY, **CONFIGS)
+    assert _candidates_in_face(grown, rows) == 0
+
+
+def test_a_faint_patch_under_a_sliver_of_points_grows_no_taller_than_the_sliver():
+    # mismatches along a skyline: a few rows of points over faint ground at their disparity
+    stereo, ground, rows = _scene(face_px=GEOMETRY.focal_baseline / 1.6)
+    textured = stereo.obstacle_textured.copy()
+    textured[rows] = False
+    top = rows.start
+    textured[top : top + 3, 300:360] = True  # the sliver
+    sliver = StereoMatch(
+        disparity=Disparity(
+            disparity_px=np.where(textured, stereo.ground_disparity_px, np.nan).astype(np.float32),
+            confidence=stereo.disparity.confidence,
+        ),
+        obstacle_textured=textured,
+        matched_share=1.0,
+        ground_disparity_px=stereo.ground_disparity_px,
+        noise_sigma_dn=1.0,
+    )
+    points = measure_points(sliver, ground, GEOMETRY, **CONFIGS)
+    grown, _ = grow_faint_faces(points, sliver, ground, GEOMETRY, **CONFIGS)
+    below = (grown.v_px >= top + 3) & (grown.v_px < rows.stop) & grown.candidate
+    assert not below.any()
