@@ -115,8 +115,9 @@ def grow_faint_faces(
     noise floor, within 0.5 px of one disparity over 60 rows). A match at the noise floor
     (``StereoMatch.ground_disparity_px``, WLS-trusted, in range) standing between the base line
     and ``classify.max_height_m`` is given to a rock when it is joined (8-connected, through such
-    matches) to the rock's points above the obstacle line, lies within their box, and is at their
-    disparities within ``tolerance_px`` (the matcher's error): a face the rock's own points surround.
+    matches) to the rock's points above the obstacle line, lies between two of them in its row,
+    within ``tolerance_px`` (the matcher's error) of the disparity of one of them, and those points
+    stand the obstacle line tall in some column: a face between the rock's limbs.
 
     Returns:
         The frame's points measured again with those matches, and the stereo match with them in
@@ -131,7 +132,7 @@ def grow_faint_faces(
         )
     v, u = np.nonzero(faint)
     seeds = points.candidate & (points.height_m >= classify.obstacle_height_m)  # a rock's, not a pebble's
-    if v.size == 0 or not seeds.any():
+    if v.size == 0 or seeds.sum() < 2:
         return points, stereo
     heights = ground.height_of(reproject_points(u, v, G[v, u].astype(np.float64), geometry))
     upright = (heights >= classify.base_height_m) & (heights <= classify.max_height_m)
@@ -149,22 +150,18 @@ def grow_faint_faces(
     fv, fu = v[upright], u[upright]
     lab = labels[fv, fu]
     g = G[fv, fu]
-    # at the disparities of the rock's points in the same row (a face between its limbs), so that
-    # a component joining two rocks fills neither with the other's depths
-    h = D.shape[0]
-    row_lo = np.full(n * h, np.inf)
-    row_hi = np.full(n * h, -np.inf)
-    np.minimum.at(row_lo, seed_labels * h + sv, sd)
-    np.maximum.at(row_hi, seed_labels * h + sv, sd)
-    key = lab * h + fv
-    keep = (g >= row_lo[key] - tolerance_px) & (g <= row_hi[key] + tolerance_px)
-    # and between them in that row: a face its own points surround, not the ground their disparity
-    # spills onto beside them, nor a skyline's mismatches' rows
-    row_left = np.full(n * h, np.inf)
-    row_right = np.full(n * h, -np.inf)
-    np.minimum.at(row_left, seed_labels * h + sv, su)
-    np.maximum.at(row_right, seed_labels * h + sv, su)
-    keep &= (fu >= row_left[key]) & (fu <= row_right[key])
+    # between two of the rock's points in its row, at the disparity of one of them: a face between
+    # its limbs, not the ground their disparity spills onto beside them, nor another rock's depth
+    h, w = D.shape
+    seed_key = (seed_labels * h + sv) * w + su
+    order = np.argsort(seed_key)
+    seed_key, seed_d = seed_key[order], sd[order]
+    key = (lab * h + fv) * w + fu
+    right = np.clip(np.searchsorted(seed_key, key), 1, seed_key.size - 1)
+    left = right - 1
+    same_row = (seed_key[left] // w == key // w) & (seed_key[right] // w == key // w)
+    between = same_row & (seed_key[left] < key) & (seed_key[right] > key)
+    keep = between & ((np.abs(g - seed_d[left]) <= tolerance_px) | (np.abs(g - seed_d[right]) <= tolerance_px))
     # and a rock's points stand the obstacle line tall in some column (a limb, an edge); a skyline's
     # mismatches are a few rows: the most points of one column against the rows 3 cm spans there
     per_column = np.bincount(seed_labels * D.shape[1] + su, minlength=n * D.shape[1]).reshape(n, -1).max(axis=1)

@@ -96,3 +96,29 @@ def test_a_faint_patch_under_a_sliver_of_points_grows_no_taller_than_the_sliver(
     grown, _ = grow_faint_faces(points, sliver, ground, GEOMETRY, **CONFIGS)
     below = (grown.v_px >= top + 3) & (grown.v_px < rows.stop) & grown.candidate
     assert not below.any()
+
+
+def test_the_ground_between_two_rocks_at_two_depths_is_neither_rocks_face():
+    # two rocks side by side in the same rows, 1.6 and 2.1 m off; the faint ground between them
+    # matched at depths between theirs joins them, but matches neither's limbs
+    stereo, ground, rows = _scene(face_px=GEOMETRY.focal_baseline / 1.6)
+    d_far = GEOMETRY.focal_baseline / 2.1
+    faint, textured = stereo.ground_disparity_px.copy(), stereo.obstacle_textured.copy()
+    faint[rows, 360:420] = np.linspace(GEOMETRY.focal_baseline / 1.6, d_far, 60)  # the ground between
+    faint[rows, 420:440] = d_far
+    textured[rows, 420:424] = textured[rows, 436:440] = True  # the far rock's limbs
+    two = StereoMatch(
+        disparity=Disparity(
+            disparity_px=np.where(textured, faint, np.nan).astype(np.float32), confidence=stereo.disparity.confidence
+        ),
+        obstacle_textured=textured,
+        matched_share=1.0,
+        ground_disparity_px=faint,
+        noise_sigma_dn=1.0,
+    )
+    points = measure_points(two, ground, GEOMETRY, **CONFIGS)
+    grown, _ = grow_faint_faces(points, two, ground, GEOMETRY, **CONFIGS)
+    # more than the matcher's 0.5 px from either limb's depth (the ramp: 0.05 px a column)
+    gap = (grown.v_px >= rows.start) & (grown.v_px < rows.stop) & (grown.u_px >= 375) & (grown.u_px < 405)
+    assert not (gap & grown.candidate).any()
+    assert _candidates_in_face(grown, rows) >= 52 * 50  # the near rock's own face still
