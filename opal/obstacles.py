@@ -115,9 +115,11 @@ def grow_faint_faces(
     noise floor, within 0.5 px of one disparity over 60 rows). A match at the noise floor
     (``StereoMatch.ground_disparity_px``, WLS-trusted, in range) standing between the base line
     and ``classify.max_height_m`` is given to a rock when it is joined (8-connected, through such
-    matches) to the rock's points above the obstacle line, lies between two of them in its row,
-    within ``tolerance_px`` (the matcher's error) of the disparity of one of them, and those points
-    stand the obstacle line tall in some column: a face between the rock's limbs.
+    matches) to the rock's points above the obstacle line and lies between two of them in its row,
+    both within ``tolerance_px`` (the matcher's error) of its disparity; where beyond the row's
+    outermost points the scene is not at that depth or nearer (:func:`_rows_bounded`); and where
+    those points, and the face with them, stand the obstacle line tall in some column: a face
+    between the rock's limbs.
 
     Returns:
         The frame's points measured again with those matches, and the stereo match with them in
@@ -150,8 +152,8 @@ def grow_faint_faces(
     fv, fu = v[upright], u[upright]
     lab = labels[fv, fu]
     g = G[fv, fu]
-    # between two of the rock's points in its row, at the disparity of one of them: a face between
-    # its limbs, not the ground their disparity spills onto beside them, nor another rock's depth
+    # between two of the rock's points in its row, at their disparity: a face between its limbs,
+    # not the ground their disparity spills onto beside them
     h, w = D.shape
     seed_key = (seed_labels * h + sv) * w + su
     order = np.argsort(seed_key)
@@ -161,13 +163,19 @@ def grow_faint_faces(
     left = right - 1
     same_row = (seed_key[left] // w == key // w) & (seed_key[right] // w == key // w)
     between = same_row & (seed_key[left] < key) & (seed_key[right] > key)
-    keep = between & ((np.abs(g - seed_d[left]) <= tolerance_px) | (np.abs(g - seed_d[right]) <= tolerance_px))
-    # and a rock's points stand the obstacle line tall in some column (a limb, an edge); a skyline's
-    # mismatches are a few rows: the most points of one column against the rows 3 cm spans there
-    per_column = np.bincount(seed_labels * D.shape[1] + su, minlength=n * D.shape[1]).reshape(n, -1).max(axis=1)
+    # and a face lies between its own limbs, at their depth: a gap between two rocks at two depths
+    # holds the ground behind them, which the matcher smears over with the nearer one's disparity
+    one_depth = np.abs(seed_d[left] - seed_d[right]) <= 2 * tolerance_px
+    keep = between & one_depth & (np.abs(g - seed_d[left]) <= tolerance_px)
+    keep &= _rows_bounded(seed_key, seed_d, key // w, D, stereo_config, tolerance_px)
+    # and a rock's points stand the obstacle line tall in some column (a limb, an edge), and so does
+    # its face with them: a skyline's mismatches and the strip of ground they join are a few rows
     with np.errstate(invalid="ignore"):  # a component without points: inf - inf, no face
-        tall = per_column >= classify.obstacle_height_m * (lo + hi) / 2.0 / geometry.baseline_m
-    keep &= tall[lab]
+        rows_3cm = classify.obstacle_height_m * (lo + hi) / 2.0 / geometry.baseline_m
+    seed_column = np.bincount(seed_labels * w + su, minlength=n * w).reshape(n, w)
+    face_column = np.bincount(lab[keep] * w + fu[keep], minlength=n * w).reshape(n, w)
+    face = np.where(face_column > 0, face_column + seed_column, 0)
+    keep &= (seed_column.max(axis=1) >= rows_3cm)[lab] & (face.max(axis=1) >= rows_3cm)[lab]
     if not keep.any():
         return points, stereo
     disparity = D.copy()
@@ -185,6 +193,42 @@ def grow_faint_faces(
         ),
         grown,
     )
+
+
+def _rows_bounded(
+    seed_key: np.ndarray,
+    seed_d: np.ndarray,
+    row_key: np.ndarray,
+    disparity_px: np.ndarray,
+    stereo_config: StereoConfig,
+    tolerance_px: float,
+) -> np.ndarray:
+    """Whether each ``row_key`` (component x row) has its rock's points ending on both sides of it.
+
+    A rock's face is bounded: beyond its outermost points in a row (past the matcher's
+    depth-discontinuity radius, where it fattens the nearer depth) the scene is farther or
+    unmatched, except in the row or two of its base. A surface that goes on at the same depth or
+    nearer there (a rise of the ground, a skyline's edge: the named walkable_only and rock_field)
+    is no rock's face. ``seed_key`` is sorted (component, row, column); the flanks are read in every
+    match, trusted or not (the WLS confidence is low along depth edges).
+    """
+    h, w = disparity_px.shape
+    rows_of_seeds = seed_key // w
+    groups, first = np.unique(rows_of_seeds, return_index=True)
+    last = np.append(first[1:], seed_key.size) - 1
+    radius = discontinuity_radius_px(stereo_config)
+    steps = np.arange(radius + 1, 3 * radius + 1)
+    row = groups % h
+    same = np.zeros(groups.size, dtype=int)
+    for end, sign in ((first, -1), (last, 1)):
+        cols = (seed_key[end] % w)[:, None] + sign * steps[None, :]
+        inside = (cols >= 0) & (cols < w)
+        flank = np.where(inside, disparity_px[row[:, None], np.clip(cols, 0, w - 1)], np.nan)
+        with np.errstate(invalid="ignore"):
+            goes_on = flank >= seed_d[end][:, None] - tolerance_px
+        same += 2 * goes_on.sum(axis=1) >= steps.size
+    where = np.clip(np.searchsorted(groups, row_key), 0, groups.size - 1)
+    return (groups[where] == row_key) & (same[where] == 0)
 
 
 def select_obstacle_points(

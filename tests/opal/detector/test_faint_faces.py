@@ -122,3 +122,66 @@ def test_the_ground_between_two_rocks_at_two_depths_is_neither_rocks_face():
     gap = (grown.v_px >= rows.start) & (grown.v_px < rows.stop) & (grown.u_px >= 375) & (grown.u_px < 405)
     assert not (gap & grown.candidate).any()
     assert _candidates_in_face(grown, rows) >= 52 * 50  # the near rock's own face still
+
+
+def _with(stereo: StereoMatch, *, faint: np.ndarray, textured: np.ndarray, matched: np.ndarray) -> StereoMatch:
+    """The scene with other faint matches, texture, and matches beyond the texture (``matched``)."""
+    disparity = np.where(textured | matched, faint, np.nan).astype(np.float32)
+    return StereoMatch(
+        disparity=Disparity(disparity_px=disparity, confidence=stereo.disparity.confidence),
+        obstacle_textured=textured,
+        matched_share=1.0,
+        ground_disparity_px=faint,
+        noise_sigma_dn=1.0,
+    )
+
+
+def test_a_faint_surface_going_on_beyond_the_points_at_their_depth_is_no_rocks_face():
+    # a rise of the ground at a skyline (the named walkable_only): the surface the points lie on
+    # goes on to either side at their depth, where a rock's sides give onto farther ground or sky
+    stereo, ground, rows = _scene(face_px=GEOMETRY.focal_baseline / 1.6)
+    faint = stereo.ground_disparity_px.copy()
+    faint[rows, 270:390] = GEOMETRY.focal_baseline / 1.6
+    matched = np.zeros((H, W), bool)
+    matched[rows, 270:390] = True
+    rise = _with(stereo, faint=faint, textured=stereo.obstacle_textured, matched=matched)
+    points = measure_points(rise, ground, GEOMETRY, **CONFIGS)
+    grown, _ = grow_faint_faces(points, rise, ground, GEOMETRY, **CONFIGS)
+    assert _candidates_in_face(grown, rows) == 0
+    # the same face with the sky on either side is the rock's
+    matched[rows, 270:300] = matched[rows, 360:390] = False
+    rock = _with(stereo, faint=faint, textured=stereo.obstacle_textured, matched=matched)
+    grown, _ = grow_faint_faces(measure_points(rock, ground, GEOMETRY, **CONFIGS), rock, ground, GEOMETRY, **CONFIGS)
+    assert _candidates_in_face(grown, rows) >= 52 * 50
+
+
+def test_a_strip_of_faint_ground_under_a_skylines_points_is_no_face():
+    # the named two_rocks_in_line and walkable_only: mismatched points along a skyline, a few rows,
+    # joined to a tall limb; the faint ground between them in those rows is a strip, not a face
+    stereo, ground, rows = _scene(face_px=GEOMETRY.focal_baseline / 1.6)
+    top = rows.start
+    faint, textured = stereo.ground_disparity_px.copy(), stereo.obstacle_textured.copy()
+    textured[top + 5 : rows.stop, 300:304] = False  # the left limb: five rows, the right one whole
+    strip = slice(top + 5, rows.stop)
+    faint[strip, 304:356] = np.nan  # the faint match only in the five rows
+    points_strip = _with(stereo, faint=faint, textured=textured, matched=textured)
+    points = measure_points(points_strip, ground, GEOMETRY, **CONFIGS)
+    grown, _ = grow_faint_faces(points, points_strip, ground, GEOMETRY, **CONFIGS)
+    assert _candidates_in_face(grown, rows) == 0
+
+
+def test_a_gap_between_two_rocks_at_two_depths_smeared_with_one_of_them_is_neither_rocks_face():
+    # the named rock_field: the ground behind a gap between rocks 1.6 and 1.9 m off, matched at the
+    # farther rock's disparity (the matcher fattens the nearer surface over the faint ground behind)
+    stereo, ground, rows = _scene(face_px=GEOMETRY.focal_baseline / 1.6)
+    d_far = GEOMETRY.focal_baseline / 1.9
+    faint, textured = stereo.ground_disparity_px.copy(), stereo.obstacle_textured.copy()
+    faint[rows, 360:440] = d_far
+    textured[rows, 420:424] = textured[rows, 436:440] = True  # the farther rock's limbs
+    two = _with(stereo, faint=faint, textured=textured, matched=textured)
+    grown, _ = grow_faint_faces(measure_points(two, ground, GEOMETRY, **CONFIGS), two, ground, GEOMETRY, **CONFIGS)
+    gap = (grown.v_px >= rows.start) & (grown.v_px < rows.stop) & (grown.u_px >= 365) & (grown.u_px < 415)
+    assert not (gap & grown.candidate).any()
+    assert _candidates_in_face(grown, rows) >= 52 * 50  # the near rock's own face still
+    face = (grown.v_px >= rows.start) & (grown.v_px < rows.stop) & (grown.u_px >= 424) & (grown.u_px < 436)
+    assert (face & grown.candidate).sum() >= 12 * 45  # and the far one's, above its base line
