@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
 from opal.boxes import base_visibility, box_in_raw_image, box_over_face, rock_box
 from opal.calibration import Rectification, StereoCalibration
 from opal.cloud import StereoGeometry, distance_sigma_m, stereo_covariance
-from opal.cluster import Cluster, suppress_boxes
+from opal.cluster import Cluster, faces_meeting, suppress_boxes
 from opal.config import ClassifyConfig, StereoErrorConfig
 from opal.ground import GroundModel
 from opal.roi import Roi
@@ -236,7 +236,7 @@ def classify_clusters(
         image: (H, W) the camera's own grey, rectified, and the frame's noise in grey levels: a
             box's shaded face is told from the sky (:func:`opal.boxes.box_over_shaded_face`).
     """
-    measurements, ranges, cluster_points = [], [], []
+    measurements, ranges, cluster_points, hidden, silhouettes = [], [], [], [], []
     camera_x = float(geometry.T_rover_camera[0, 3])
     grow = face is not None and config.face_tolerance_px > 0
     if grow:  # each cluster's pixels: a face stops at another's
@@ -251,6 +251,7 @@ def classify_clusters(
         box = rock_box(
             silhouette, base, disparity_px, ground, roi, shaded_face_share=config.shaded_face_share, image=image
         )
+        silhouettes.append(box)
         if grow:
             box = box_over_face(
                 box,
@@ -271,6 +272,11 @@ def classify_clusters(
         )
         cluster_points.append(members)
         ranges.append((float(members.disparity_px.min()), float(members.disparity_px.max())))
+        hidden.append(base != "seen")
+    if grow:
+        _join_faces_that_meet(
+            measurements, silhouettes, ranges, cluster_points, hidden, camera_x_m=camera_x, config=config
+        )
     accepted = [i for i, m in enumerate(measurements) if not m.reason]
     if accepted:
         boxes = np.array([measurements[i].box_rectified_px for i in accepted], dtype=float)
@@ -293,6 +299,59 @@ def classify_clusters(
         for i in sorted(accepted, key=lambda i: measurements[i].distance_m)
     )
     return Classified(detections=detections, rejected=tuple(m for m in measurements if m.reason))
+
+
+def _join_faces_that_meet(
+    measurements: list[ClusterMeasurement],
+    silhouettes: list[tuple[int, int, int, int]],
+    ranges: list[tuple[float, float]],
+    cluster_points: list[ClusterPoints],
+    hidden: list[bool],
+    *,
+    camera_x_m: float,
+    config: ClassifyConfig,
+) -> None:
+    """Join, in place, the obstacles whose boxes grew into each other at one depth (:func:`faces_meeting`).
+
+    The joined one is measured over all its parts' points and the other parts are kept as
+    rejected; nothing is joined when the whole would be judged no obstacle.
+    """
+    accepted = [i for i, m in enumerate(measurements) if not m.reason]
+    if len(accepted) < 2:
+        return
+    part_of = faces_meeting(
+        np.array([measurements[i].box_rectified_px for i in accepted], float),
+        np.array([silhouettes[i] for i in accepted], float),
+        np.array([ranges[i] for i in accepted]),
+    )
+    for root in np.unique(part_of):
+        parts = [accepted[k] for k in np.flatnonzero(part_of == root)]
+        if len(parts) < 2:
+            continue
+        members = _joined([cluster_points[i] for i in parts])
+        box = tuple(
+            int(f(measurements[i].box_rectified_px[c] for i in parts)) for c, f in enumerate((min, min, max, max))
+        )
+        whole = measure_cluster(
+            members,
+            box_rectified_px=box,
+            camera_x_m=camera_x_m,
+            base_hidden=all(hidden[i] for i in parts),
+            config=config,
+        )
+        if whole.reason:
+            continue
+        first, rest = parts[0], parts[1:]
+        measurements[first], cluster_points[first] = whole, members
+        ranges[first] = (float(members.disparity_px.min()), float(members.disparity_px.max()))
+        for i in rest:
+            measurements[i] = replace(measurements[i], reason=f"a part of the rock of cluster {first}")
+
+
+def _joined(parts: list[ClusterPoints]) -> ClusterPoints:
+    return ClusterPoints(
+        **{name: np.concatenate([getattr(p, name) for p in parts]) for name in (f.name for f in fields(ClusterPoints))}
+    )
 
 
 def _subset(points: ClusterPoints, mask: np.ndarray) -> ClusterPoints:

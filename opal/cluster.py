@@ -259,10 +259,7 @@ def suppress_boxes(
     n = boxes.shape[0]
     if n == 0:
         return np.zeros(0, dtype=np.int64)
-    groups = np.zeros(n, dtype=np.int64)
-    if disparity_ranges is not None:
-        lo, hi = disparity_ranges[:, 0], disparity_ranges[:, 1]
-        groups = _overlapping_intervals(lo - 0.25, hi + 0.25)
+    groups = np.zeros(n, dtype=np.int64) if disparity_ranges is None else depth_groups(disparity_ranges)
     kept = []
     for g in np.unique(groups):
         members = np.flatnonzero(groups == g)
@@ -270,6 +267,43 @@ def suppress_boxes(
         chosen = cv2.dnn.NMSBoxes(xywh, [float(s) for s in scores[members]], 0.0, iou)
         kept.extend(members[np.asarray(chosen, dtype=np.int64).reshape(-1)].tolist())
     return np.array(sorted(kept, key=lambda i: -scores[i]), dtype=np.int64)
+
+
+def depth_groups(disparity_ranges: np.ndarray) -> np.ndarray:
+    """(N,) group of each cluster's disparity range ((N, 2) [min, max]): chains at a shared depth.
+
+    Ranges 0.5 px apart or less share one (0.25 px each side: the matcher's error).
+    """
+    return _overlapping_intervals(disparity_ranges[:, 0] - 0.25, disparity_ranges[:, 1] + 0.25)
+
+
+def faces_meeting(grown: np.ndarray, own: np.ndarray, disparity_ranges: np.ndarray) -> np.ndarray:
+    """Group boxes whose growth over their rock's face met another box at its depth.
+
+    :func:`opal.boxes.box_over_face` carries a box over the columns of its rock's face, at its
+    depth and above the ground, and stops at another cluster's points. When a box at a shared depth
+    (:func:`depth_groups`) grows into another (the two overlap in more columns than they did
+    before the growth), one face at one depth runs from one to the other: one rock seen in parts.
+    The named turn_on_spot's dark rock, backlit, is two clusters, its left part and its lit right
+    limb, with its unmatched face between.
+
+    Args:
+        grown, own: (N, 4) the boxes after and before the growth over the face.
+        disparity_ranges: (N, 2) [min, max] disparity of each.
+
+    Returns:
+        (N,) int group of each box, numbered by its first member.
+    """
+
+    def overlap(boxes: np.ndarray, lo: int, hi: int) -> np.ndarray:
+        return np.minimum(boxes[:, None, hi], boxes[None, :, hi]) - np.maximum(boxes[:, None, lo], boxes[None, :, lo])
+
+    groups = depth_groups(disparity_ranges)
+    meet = (overlap(grown, 0, 2) > np.maximum(overlap(own, 0, 2), 0)) & (overlap(grown, 1, 3) > 0)
+    part_of = np.arange(grown.shape[0])
+    for a, b in zip(*np.nonzero(np.triu(meet & (groups[:, None] == groups[None, :]), 1)), strict=True):
+        part_of[part_of == part_of[b]] = part_of[a]
+    return part_of
 
 
 def _label_8_connected(occupied: np.ndarray) -> np.ndarray:

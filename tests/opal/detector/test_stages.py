@@ -14,6 +14,7 @@ from opal.cluster import (
     box_iou,
     cluster_top_view,
     depth_gaps,
+    faces_meeting,
     image_silhouette,
     merge_split_clusters,
     suppress_boxes,
@@ -696,3 +697,17 @@ def test_restore_rock_tops_continues_the_face_upward_only():
     assert not restore_rock_tops(disparity, seed, restorable, rows=3)[:, 1].any()
     with pytest.raises(ValueError, match="must be alike"):
         restore_rock_tops(disparity, seed[:-1], restorable, rows=3)
+
+
+def test_faces_meeting_joins_a_rock_whose_box_grew_into_its_other_part_only():
+    # the named turn_on_spot's backlit rock: its left part's box, and its lit limb's box grown left
+    # over the face into it; beside them a rock at the same depth whose box only touches, and one
+    # farther off whose box the growth overlaps
+    own = np.array([[311, 185, 396, 274], [393, 238, 413, 276], [396, 185, 450, 274], [200, 185, 300, 274]], float)
+    grown = own.copy()
+    grown[1, 0] = 373
+    grown[3, 2] = 330  # grown into the left part's box, but 1.5 px of disparity farther
+    ranges = np.array([[16.2, 17.5], [15.6, 17.5], [16.2, 17.5], [13.0, 14.0]])
+    groups = faces_meeting(grown, own, ranges)
+    assert groups[0] == groups[1] and len({groups[0], groups[2], groups[3]}) == 3
+    assert len(set(faces_meeting(own, own, ranges))) == 4  # no growth, nothing joined
