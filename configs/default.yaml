@@ -65,9 +65,9 @@ stereo:                     # thesis table 6.2 (StereoSGBM) and its WLS post-fil
                             # drop it); farther, SGBM smooths faint far ground into upright patches
                             # (true disparity 3-10 px matched up to 9 px near, i.e. never inside
                             # 20 px = 1 m at f B = 20 px m; benchmarks/RESULTS.md). 0: off
-  faint_faces: false        # farther, a found rock's faint face is joined to its points at their disparity
-                            # (opal.obstacles.grow_faint_faces): development split P 0.757 -> 0.837, R 0.715
-                            # -> 0.751, but the named scenarios lose 2 hits, gain 4 false positives (RESULTS.md)
+  faint_faces: true         # farther, a found rock's faint face is joined to its points at their disparity
+                            # (opal.obstacles.grow_faint_faces): development split P 0.757 -> 0.808, R 0.715
+                            # -> 0.746, the named scenarios' totals unchanged (RESULTS.md). false: the fixed gates
   texture_window_px: 7      # px: the RMS gradient's window, 7 x 7 (1.4 cm at 1 m), over the 5 px block; a choice
 
 ground:                     # thesis 6.6 + 7.3: Hough per strip, RANSAC plane, profile, plausibility

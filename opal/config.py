@@ -146,7 +146,7 @@ class StereoConfig:
     # an obstacle's: a dark or smooth rock's face (issue 22). SGBM's errors on faint far ground
     # (true disparity 3-10 px, matched up to 9 px too near: upright patches) do not reach it.
     faint_texture_range_m: float = 1.0  # 0: the fixed gates everywhere
-    faint_faces: bool = False  # farther, a found rock's faint face joined to it (obstacles.grow_faint_faces)
+    faint_faces: bool = True  # farther, a found rock's faint face joined to it (obstacles.grow_faint_faces)
     texture_window_px: int = 7
 
     def __post_init__(self) -> None:
