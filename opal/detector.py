@@ -284,9 +284,14 @@ class Detector:
         )
         clock.lap("cloud")
         if s.stereo.faint_faces:
-            points, stereo = grow_faint_faces(
+            grown = grow_faint_faces(
                 points, stereo, ground, geometry, stereo_config=s.stereo, classify=s.classify, ground_config=s.ground
             )
+            if grown is not None:  # measured again, the first points let go first: one set at a time
+                stereo, points = grown, None
+                points = measure_points(
+                    stereo, ground, geometry, stereo_config=s.stereo, classify=s.classify, ground_config=s.ground
+                )
         if s.stereo.restore_rock_tops:
             points = restore_tops(
                 points, stereo, ground, geometry, stereo_config=s.stereo, classify=s.classify, ground_config=s.ground

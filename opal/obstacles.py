@@ -106,7 +106,7 @@ def grow_faint_faces(
     classify: ClassifyConfig,
     ground_config: GroundConfig,
     tolerance_px: float = 0.5,
-) -> tuple[FramePoints, StereoMatch]:
+) -> StereoMatch | None:
     """Give a found rock its faint face beyond ``stereo.faint_texture_range_m`` (``stereo.faint_faces``).
 
     Farther than that range only texture over the fixed gates makes obstacle points, so a dark
@@ -122,8 +122,8 @@ def grow_faint_faces(
     between the rock's limbs.
 
     Returns:
-        The frame's points measured again with those matches, and the stereo match with them in
-        its disparity and its obstacle texture (the stages after see them as the rock's).
+        The stereo match with those matches in its disparity and its obstacle texture (the points
+        measured from it see them as the rock's), or None when no face grows.
     """
     G = stereo.ground_disparity_px
     D = stereo.disparity.disparity_px
@@ -135,7 +135,7 @@ def grow_faint_faces(
     v, u = np.nonzero(faint)
     seeds = points.candidate & (points.height_m >= classify.obstacle_height_m)  # a rock's, not a pebble's
     if v.size == 0 or seeds.sum() < 2:
-        return points, stereo
+        return None
     heights = ground.height_of(reproject_points(u, v, G[v, u].astype(np.float64), geometry))
     upright = (heights >= classify.base_height_m) & (heights <= classify.max_height_m)
     mask = np.zeros(D.shape, np.uint8)
@@ -177,22 +177,12 @@ def grow_faint_faces(
     face = np.where(face_column > 0, face_column + seed_column, 0)
     keep &= (seed_column.max(axis=1) >= rows_3cm)[lab] & (face.max(axis=1) >= rows_3cm)[lab]
     if not keep.any():
-        return points, stereo
+        return None
     disparity = D.copy()
     disparity[fv[keep], fu[keep]] = g[keep]
     textured = stereo.obstacle_textured.copy()
     textured[fv[keep], fu[keep]] = True
-    grown = replace(
-        stereo,
-        disparity=replace(stereo.disparity, disparity_px=disparity),
-        obstacle_textured=textured,
-    )
-    return (
-        measure_points(
-            grown, ground, geometry, stereo_config=stereo_config, classify=classify, ground_config=ground_config
-        ),
-        grown,
-    )
+    return replace(stereo, disparity=replace(stereo.disparity, disparity_px=disparity), obstacle_textured=textured)
 
 
 def _rows_bounded(

@@ -52,6 +52,15 @@ def _scene(face_px: float):
     return stereo, ground, rows
 
 
+def _grown(stereo: StereoMatch, ground):
+    """The frame's points with the faint faces, and the stereo match, as the detector takes them."""
+    points = measure_points(stereo, ground, GEOMETRY, **CONFIGS)
+    grown = grow_faint_faces(points, stereo, ground, GEOMETRY, **CONFIGS)
+    if grown is None:
+        return points, stereo
+    return measure_points(grown, ground, GEOMETRY, **CONFIGS), grown
+
+
 def _candidates_in_face(points, rows) -> int:
     inside = (points.v_px >= rows.start) & (points.v_px < rows.stop) & (points.u_px >= 304) & (points.u_px < 356)
     return int((inside & points.candidate).sum())
@@ -61,7 +70,7 @@ def test_a_faint_face_between_a_rocks_limbs_becomes_its_points():
     stereo, ground, rows = _scene(face_px=GEOMETRY.focal_baseline / 1.6)
     points = measure_points(stereo, ground, GEOMETRY, **CONFIGS)
     assert _candidates_in_face(points, rows) == 0  # the fixed gates: the limbs only
-    grown, grown_stereo = grow_faint_faces(points, stereo, ground, GEOMETRY, **CONFIGS)
+    grown, grown_stereo = _grown(stereo, ground)
     # all of the face's rows above the base line: 52 columns, most of its 60 rows
     assert _candidates_in_face(grown, rows) >= 52 * 50
     assert grown_stereo.obstacle_textured[rows, 330].sum() >= 50
@@ -70,8 +79,7 @@ def test_a_faint_face_between_a_rocks_limbs_becomes_its_points():
 def test_a_faint_match_at_another_depth_is_not_the_rocks_face():
     # the face matched 1 px off the limbs' disparity (8 cm at 1.6 m): something else, left alone
     stereo, ground, rows = _scene(face_px=GEOMETRY.focal_baseline / 1.6 + 1.0)
-    points = measure_points(stereo, ground, GEOMETRY, **CONFIGS)
-    grown, _ = grow_faint_faces(points, stereo, ground, GEOMETRY, **CONFIGS)
+    grown, _ = _grown(stereo, ground)
     assert _candidates_in_face(grown, rows) == 0
 
 
@@ -92,8 +100,7 @@ def test_a_faint_patch_under_a_sliver_of_points_grows_no_taller_than_the_sliver(
         ground_disparity_px=stereo.ground_disparity_px,
         noise_sigma_dn=1.0,
     )
-    points = measure_points(sliver, ground, GEOMETRY, **CONFIGS)
-    grown, _ = grow_faint_faces(points, sliver, ground, GEOMETRY, **CONFIGS)
+    grown, _ = _grown(sliver, ground)
     below = (grown.v_px >= top + 3) & (grown.v_px < rows.stop) & grown.candidate
     assert not below.any()
 
@@ -116,8 +123,7 @@ def test_the_ground_between_two_rocks_at_two_depths_is_neither_rocks_face():
         ground_disparity_px=faint,
         noise_sigma_dn=1.0,
     )
-    points = measure_points(two, ground, GEOMETRY, **CONFIGS)
-    grown, _ = grow_faint_faces(points, two, ground, GEOMETRY, **CONFIGS)
+    grown, _ = _grown(two, ground)
     # more than the matcher's 0.5 px from either limb's depth (the ramp: 0.05 px a column)
     gap = (grown.v_px >= rows.start) & (grown.v_px < rows.stop) & (grown.u_px >= 375) & (grown.u_px < 405)
     assert not (gap & grown.candidate).any()
@@ -145,13 +151,12 @@ def test_a_faint_surface_going_on_beyond_the_points_at_their_depth_is_no_rocks_f
     matched = np.zeros((H, W), bool)
     matched[rows, 270:390] = True
     rise = _with(stereo, faint=faint, textured=stereo.obstacle_textured, matched=matched)
-    points = measure_points(rise, ground, GEOMETRY, **CONFIGS)
-    grown, _ = grow_faint_faces(points, rise, ground, GEOMETRY, **CONFIGS)
+    grown, _ = _grown(rise, ground)
     assert _candidates_in_face(grown, rows) == 0
     # the same face with the sky on either side is the rock's
     matched[rows, 270:300] = matched[rows, 360:390] = False
     rock = _with(stereo, faint=faint, textured=stereo.obstacle_textured, matched=matched)
-    grown, _ = grow_faint_faces(measure_points(rock, ground, GEOMETRY, **CONFIGS), rock, ground, GEOMETRY, **CONFIGS)
+    grown, _ = _grown(rock, ground)
     assert _candidates_in_face(grown, rows) >= 52 * 50
 
 
@@ -165,8 +170,7 @@ def test_a_strip_of_faint_ground_under_a_skylines_points_is_no_face():
     strip = slice(top + 5, rows.stop)
     faint[strip, 304:356] = np.nan  # the faint match only in the five rows
     points_strip = _with(stereo, faint=faint, textured=textured, matched=textured)
-    points = measure_points(points_strip, ground, GEOMETRY, **CONFIGS)
-    grown, _ = grow_faint_faces(points, points_strip, ground, GEOMETRY, **CONFIGS)
+    grown, _ = _grown(points_strip, ground)
     assert _candidates_in_face(grown, rows) == 0
 
 
@@ -179,7 +183,7 @@ def test_a_gap_between_two_rocks_at_two_depths_smeared_with_one_of_them_is_neith
     faint[rows, 360:440] = d_far
     textured[rows, 420:424] = textured[rows, 436:440] = True  # the farther rock's limbs
     two = _with(stereo, faint=faint, textured=textured, matched=textured)
-    grown, _ = grow_faint_faces(measure_points(two, ground, GEOMETRY, **CONFIGS), two, ground, GEOMETRY, **CONFIGS)
+    grown, _ = _grown(two, ground)
     gap = (grown.v_px >= rows.start) & (grown.v_px < rows.stop) & (grown.u_px >= 365) & (grown.u_px < 415)
     assert not (gap & grown.candidate).any()
     assert _candidates_in_face(grown, rows) >= 52 * 50  # the near rock's own face still
