@@ -41,7 +41,7 @@ from opal.config import (
 )
 from opal.corridor import GroundSeen, observe_ground
 from opal.ground import AttitudePrior, GroundModel, fit_ground
-from opal.obstacles import grow_faint_faces, measure_points, restore_tops, select_obstacle_points
+from opal.obstacles import FramePoints, grow_faint_faces, measure_points, restore_tops, select_obstacle_points
 from opal.preprocess import preprocess_image, to_gray
 from opal.roi import Roi, select_roi
 from opal.status import StatusCode
@@ -279,19 +279,19 @@ class Detector:
     ) -> DetectionResult:
         """The stages after the ground, each timed: points, rock tops, obstacle points, clusters, classification."""
         s, geometry = self.settings, self.geometry
-        points = measure_points(
-            stereo, ground, geometry, stereo_config=s.stereo, classify=s.classify, ground_config=s.ground
-        )
+
+        def measure(match: StereoMatch) -> FramePoints:
+            return measure_points(
+                match, ground, geometry, stereo_config=s.stereo, classify=s.classify, ground_config=s.ground
+            )
+
+        points = measure(stereo)
         clock.lap("cloud")
         if s.stereo.faint_faces:
-            grown = grow_faint_faces(
-                points, stereo, ground, geometry, stereo_config=s.stereo, classify=s.classify, ground_config=s.ground
-            )
+            grown = grow_faint_faces(points, stereo, ground, geometry, stereo_config=s.stereo, classify=s.classify)
             if grown is not None:  # measured again, the first points let go first: one set at a time
                 stereo, points = grown, None
-                points = measure_points(
-                    stereo, ground, geometry, stereo_config=s.stereo, classify=s.classify, ground_config=s.ground
-                )
+                points = measure(stereo)
         if s.stereo.restore_rock_tops:
             points = restore_tops(
                 points, stereo, ground, geometry, stereo_config=s.stereo, classify=s.classify, ground_config=s.ground

@@ -104,7 +104,6 @@ def grow_faint_faces(
     *,
     stereo_config: StereoConfig,
     classify: ClassifyConfig,
-    ground_config: GroundConfig,
     tolerance_px: float = 0.5,
 ) -> StereoMatch | None:
     """Give a found rock its faint face beyond ``stereo.faint_texture_range_m`` (``stereo.faint_faces``).

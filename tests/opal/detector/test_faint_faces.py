@@ -55,7 +55,9 @@ def _scene(face_px: float):
 def _grown(stereo: StereoMatch, ground):
     """The frame's points with the faint faces, and the stereo match, as the detector takes them."""
     points = measure_points(stereo, ground, GEOMETRY, **CONFIGS)
-    grown = grow_faint_faces(points, stereo, ground, GEOMETRY, **CONFIGS)
+    grown = grow_faint_faces(
+        points, stereo, ground, GEOMETRY, stereo_config=CONFIGS["stereo_config"], classify=CONFIGS["classify"]
+    )
     if grown is None:
         return points, stereo
     return measure_points(grown, ground, GEOMETRY, **CONFIGS), grown
