@@ -82,7 +82,7 @@ ground:                     # thesis 6.6 + 7.3: Hough per strip, RANSAC plane, p
   attitude_tolerance_rad: 0.14 # 8 deg: the plane's pitch and roll this near the IMU's (level ground assumed); a choice
   attitude_range_rad: 0.21  # 12 deg round the mount without an IMU (the randomized slopes reach 12 deg); a choice
   profile_bin_px: 8         # rows a profile band: 4 cm of ground at 0.5 m, 16 cm at 1 m (z^2 / (f h) a row); a choice
-  profile_min_support: 0.4  # a band counts when 40% of its samples (and 15) lie near the plane; a choice
+  profile_min_support: 0.4  # a band counts when 40% of its samples (and 15) lie near the plane or the profile so far; a choice
   profile_max_slope_rad: 0.5 # the profile rises at most 29 deg: crater rims and slopes, not rock faces
   profile_max_offset_m: 0.3 # the profile within +-0.3 m of the plane (three camera heights): craters, hills; a choice
   local_cell_m: 0.05        # 5 x 5 cm top-view cells of the local ground; a choice

@@ -133,12 +133,15 @@ def box_to_ground(
     """The box grown down to where the rock meets the ground.
 
     The points lower than the base line are not the obstacle's, but the rock's silhouette goes
-    down to the ground: the row where the ground's disparity equals the rock's front's.
+    down to the ground: the row where the ground's disparity equals the rock's front's. The
+    ground there is the local ground the points' heights were measured from (plane, profile and
+    the offset of the ground around them): on undulating ground the profile is a row's middle.
     """
     x0, y0, x1, y1 = box
     front_d = float(np.percentile(points.disparity_px, 95))
     u = float(np.median(points.u_px))
-    contact = ground.plane_row(u, front_d)
+    offset = float(median(ground.height_of(points.points_camera_m) - points.height_m))
+    contact = ground.ground_row(u, front_d, offset_m=offset)
     if not np.isfinite(contact):
         return box
     bottom = int(np.clip(np.ceil(contact), y1, roi.bottom))
@@ -288,7 +291,7 @@ def _face_reaches_ground(
     column_px: np.ndarray, u: int, row: int, own_px: float, ground: GroundModel, *, bottom_row: int, margin_px: float
 ) -> bool:
     """Whether a column's pixels under ``row`` continue a face at ``own_px`` down to the ground."""
-    contact = ground.plane_row(float(u), own_px)
+    contact = ground.ground_row(float(u), own_px)
     if not np.isfinite(contact):
         return False
     rows = np.arange(row + 2, int(np.clip(np.ceil(contact), row + 2, bottom_row)))

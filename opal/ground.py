@@ -83,6 +83,24 @@ class GroundModel:
         g = self.geometry
         return g.cy_px + (disparity_px - self.gamma - self.alpha * (u_px - g.cx_px)) / self.beta
 
+    def ground_row(self, u_px: float, disparity_px: float, *, offset_m: float = 0.0) -> float:
+        """The rectified row where the ground (plane and profile) has ``disparity_px`` at column ``u_px``.
+
+        Where the profile leaves the plane (a slope ahead) a rock's base is there, not on the
+        plane. ``offset_m``: the local ground's height over the profile there, when known.
+        """
+        row = self.plane_row(u_px, disparity_px)
+        n_y = float(self.normal_camera[1])
+        if not (np.isfinite(row) and disparity_px > 0 and n_y > 0):
+            return row
+        g = self.geometry
+        depth = g.focal_baseline / disparity_px
+        for _ in range(2):  # the profile varies slowly with the row: two steps settle it
+            point = reproject_points(np.array([u_px]), np.array([row]), np.array([disparity_px]), g)
+            # one row down lowers a point at this depth by (depth / f) n_y above the plane
+            row += (float(self.height_of(point)[0]) - offset_m) * g.focal_px / (depth * n_y)
+        return row
+
     def height_of(self, points_camera_m: np.ndarray) -> np.ndarray:
         """(N,) height of (N, 3) camera-frame points above the local ground (profile included)."""
         above_plane = self.height_m - points_camera_m @ self.normal_camera
@@ -337,56 +355,89 @@ def fit_ground(
         profile_height_m=np.zeros(1),
         geometry=geometry,
     )
-    forward, heights = _fit_profile(u, v, d, plane_d, base, roi, config)
+    forward, heights = _fit_profile(u, v, d, base, roi, config)
     return GroundFit(model=dataclasses.replace(base, profile_forward_m=forward, profile_height_m=heights))
 
 
-def _fit_profile(
-    u: np.ndarray, v: np.ndarray, d: np.ndarray, plane_d: np.ndarray, plane: GroundModel, roi: Roi, config: GroundConfig
-) -> tuple[np.ndarray, np.ndarray]:
-    """The ground's height above the plane against forward distance, slope-limited.
+# a band's level is the one most of the view's width agrees on: a 20 cm rock at 1 m covers 100 px, 3 strips of 16
+PROFILE_STRIPS = 16
 
-    Per band of image rows, the median residual of the points that agree with the ground
-    (most of a row is ground; a rock is a minority); then, from near to far, no rise or fall
-    steeper than ``profile_max_slope_rad`` plus the stereo noise of that range.
+
+def _fit_profile(
+    u: np.ndarray, v: np.ndarray, d: np.ndarray, plane: GroundModel, roi: Roi, config: GroundConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ground's height above the plane against forward distance, followed from near to far.
+
+    The plane is the near ground's; a slope that starts ahead, a crater's rim or a crest leaves
+    it by more than a gate about the plane allows (10 degrees from 0.8 m on: 17 cm at 1.8 m,
+    and every point there stood up as an obstacle). So the bands of image rows are taken from
+    the nearest up, and a band's ground is the first of these with support
+    (``profile_min_support``): its points within a tolerance of the plane (2 px of disparity, or
+    a quarter of the camera's height: a 2.5 cm step, under the obstacle line); of the last
+    band's level; of the last level plus the steepest rise a ground has
+    (``profile_max_slope_rad``) over the forward distance between, at most one band's own depth
+    (ground not seen between, behind a rock, is not assumed to have risen). Flat ground keeps
+    the plane's gate, where a rock's lower points cannot lift the level band after band.
+
+    The band's level is the median over the strips of the view's width of each strip's median
+    (:func:`_level_across`): where the ground is faint and the rocks are textured, most of a
+    band's matches can be on rocks, but they cover a few strips. It is limited to the steepest
+    rise from every level before it, plus the stereo noise of its range once (a limit from the
+    last level alone would let that noise ratchet it up a rock's face, band by band). A rock's
+    face stands at one forward distance: a band no farther than the last is skipped.
     """
     geometry = plane.geometry
-    centres, levels = [], []
-    for top in range(roi.horizon_row, roi.bottom, config.profile_bin_px):
-        in_bin = (v >= top) & (v < top + config.profile_bin_px)
+    points = reproject_points(u, v, d, geometry)
+    forward_all = points @ plane.forward_camera
+    height_all = plane.height_m - points @ plane.normal_camera
+    strip_all = np.clip((u - roi.left) * PROFILE_STRIPS // max(roi.right - roi.left, 1), 0, PROFILE_STRIPS - 1)
+    slope = np.tan(config.profile_max_slope_rad)
+    forward_m: list[float] = []
+    height_m: list[float] = []
+    for bottom in range(roi.bottom, roi.horizon_row, -config.profile_bin_px):
+        in_bin = (v < bottom) & (v >= bottom - config.profile_bin_px)
         count = int(in_bin.sum())
         if count < 20:
             continue
-        residual = d[in_bin] - plane_d[in_bin]
-        tolerance = np.maximum(2.0, 0.25 * np.abs(plane_d[in_bin]))
-        agree = np.abs(residual) <= tolerance
-        if agree.sum() < max(config.profile_min_support * count, 15):
+        forward, height = forward_all[in_bin], height_all[in_bin]
+        tolerance = np.maximum(2.0 * plane.height_m * forward / geometry.focal_baseline, 0.25 * plane.height_m)
+        last_f, last_h = (forward_m[-1], height_m[-1]) if forward_m else (None, 0.0)
+        needed = max(config.profile_min_support * count, 15)
+        agree = np.abs(height) <= tolerance  # the plane's level, while the band agrees with it
+        if agree.sum() < needed:  # the ground has left it: the last level's, then by as much as it can rise
+            agree = np.abs(height - last_h) <= tolerance
+        if agree.sum() < needed and last_f is not None:
+            depth = config.profile_bin_px * forward**2 / (geometry.focal_px * plane.height_m)  # z^2 / (f h) a row
+            agree = np.abs(height - last_h) <= tolerance + slope * np.minimum(np.abs(forward - last_f), depth)
+        if agree.sum() < needed:
             continue
-        # the band's ground level against the plane, placed at the band's centre: a median of the
-        # disparities themselves would carry the plane's own slope (b / h = 0.4 px a row, 3 px
-        # over a band of 8) wherever the band's matched pixels are not spread evenly over its rows
-        v_centre = top + config.profile_bin_px / 2.0
-        d_ground = float(plane.plane_disparity(np.array(geometry.cx_px), np.array(v_centre))) + float(
-            median(residual[agree])
-        )
-        if d_ground <= 0.5:
-            continue
-        centres.append(v_centre)
-        levels.append(d_ground)
-    if not centres:
+        f = float(median(forward[agree]))
+        level = _level_across(height[agree], strip_all[in_bin][agree])
+        # the height noise at this range: sigma_d ~ 0.5 px -> z^2 / (f b) * 0.5 * h / z
+        noise = 2.0 * 0.5 * f * plane.height_m / geometry.focal_baseline
+        if last_f is not None:
+            if f <= last_f:
+                continue
+            run = slope * (f - np.asarray(forward_m))
+            level = float(
+                np.clip(level, np.max(np.asarray(height_m) - run) - noise, np.min(np.asarray(height_m) + run) + noise)
+            )
+        forward_m.append(f)
+        height_m.append(float(np.clip(level, -config.profile_max_offset_m, config.profile_max_offset_m)))
+    if not forward_m:
         return np.zeros(1), np.zeros(1)
-    points = reproject_points(np.full(len(centres), geometry.cx_px), np.array(centres), np.array(levels), geometry)
-    forward = [float(point @ plane.forward_camera) for point in points]
-    heights = [float(plane.height_m - point @ plane.normal_camera) for point in points]
-    order = np.argsort(forward)
-    forward_m = np.asarray(forward)[order]
-    height_m = np.asarray(heights)[order]
-    slope = np.tan(config.profile_max_slope_rad)
-    limited = height_m.copy()
-    for k in range(1, limited.size):
-        # the height noise of one bin at this range: sigma_d ~ 0.5 px -> z^2 / (f b) * 0.5 * h / z
-        noise = 0.5 * forward_m[k] * plane.height_m / geometry.focal_baseline
-        step = slope * (forward_m[k] - forward_m[k - 1]) + 2.0 * noise
-        limited[k] = np.clip(limited[k], limited[k - 1] - step, limited[k - 1] + step)
-    limited = np.clip(limited, -config.profile_max_offset_m, config.profile_max_offset_m)
-    return forward_m, limited
+    return np.asarray(forward_m), np.asarray(height_m)
+
+
+def _level_across(height: np.ndarray, strip: np.ndarray) -> float:
+    """The median of the strips' median heights, of the strips with 3 points or more (else of all points)."""
+    order = np.lexsort((height, strip))
+    ordered, strips = height[order], strip[order]
+    starts = np.flatnonzero(np.r_[True, strips[1:] != strips[:-1]])
+    counts = np.diff(np.r_[starts, strips.size])
+    voting = counts >= 3
+    if not voting.any():
+        return float(median(height))
+    lo = starts[voting] + (counts[voting] - 1) // 2
+    hi = starts[voting] + counts[voting] // 2
+    return float(median((ordered[lo] + ordered[hi]) / 2))

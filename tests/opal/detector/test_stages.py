@@ -277,6 +277,77 @@ def test_fit_ground_profile_of_a_plane_is_flat_however_its_pixels_fall_in_the_ba
     assert np.abs(fit.model.profile_height_m[near]).max() < 0.001
 
 
+def _rising_ground_disparity(start_m=0.8, slope_deg=10.0):
+    """The exact disparity of a ground level under the rover that rises at ``slope_deg`` from ``start_m`` ahead."""
+    flat = _flat_ground(_roi())
+    v, u = np.mgrid[0:H, 0:W].astype(np.float64)
+    rays = np.stack(
+        [(u - GEOMETRY.cx_px) / GEOMETRY.focal_px, (v - GEOMETRY.cy_px) / GEOMETRY.focal_px, np.ones_like(u)], -1
+    )
+    down, ahead, rise = rays @ flat.normal_camera, rays @ flat.forward_camera, np.tan(np.radians(slope_deg))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        depth = flat.height_m / down  # on the level part: height h - t (ray . n) = 0
+        on_slope = ~((depth > 0) & (depth * ahead <= start_m))  # a ray above the level horizon meets the slope only
+        depth[on_slope] = ((flat.height_m + start_m * rise) / (down + rise * ahead))[on_slope]
+        d = GEOMETRY.focal_baseline / depth
+    d[~(depth > 0) | (d < 1.0)] = np.nan
+    return d.astype(np.float32), flat
+
+
+def test_fit_ground_follows_a_slope_that_starts_ahead_and_keeps_a_rock_on_it():
+    # the plane is the near ground's; from 0.8 m the ground rises at 10 degrees, 12 cm by 1.5 m: a gate
+    # about the plane loses it there, and every point beyond stands up as an obstacle
+    d, flat = _rising_ground_disparity()
+    rock_cols = slice(300, 340)
+    ahead = (
+        reproject_points(
+            np.full(H, GEOMETRY.cx_px), np.arange(H, dtype=float), d[:, int(GEOMETRY.cx_px)].astype(float), GEOMETRY
+        )
+        @ flat.forward_camera
+    )
+    base_row = int(np.nanargmin(np.abs(ahead - 1.5)))  # the ground 1.5 m ahead in the middle column
+    rock_d = float(d[base_row, int(GEOMETRY.cx_px)])
+    rock_rows = slice(base_row - 25, base_row)  # a face standing on it, 25 rows (8 cm at 1.5 m) tall
+    d[rock_rows, rock_cols] = rock_d
+    fit = _fit(d)
+    assert fit.model is not None, fit.reason
+    v, u = np.nonzero(np.isfinite(d))
+    points = reproject_points(u.astype(float), v.astype(float), d[v, u].astype(float), GEOMETRY)
+    forward = points @ flat.forward_camera
+    on_rock = (v >= rock_rows.start) & (v < rock_rows.stop) & (u >= rock_cols.start) & (u < rock_cols.stop)
+    heights = fit.model.height_of(points)
+    ground = ~on_rock & (forward > 1.0) & (forward < 1.8)
+    assert np.abs(heights[ground]).max() < 0.015  # the rising ground is ground, not 5-17 cm obstacles
+    top = np.nonzero(on_rock)[0][np.argmin(v[on_rock])]
+    assert heights[top] == pytest.approx(25 * 1.5 / GEOMETRY.focal_px, abs=0.015)  # the rock keeps its height
+    # its base is where it meets the rising ground, not on the plane some 30 rows lower
+    assert fit.model.ground_row(GEOMETRY.cx_px, rock_d) == pytest.approx(base_row, abs=2.0)
+
+
+def test_fit_ground_profile_is_not_lifted_by_textured_rocks_over_a_faint_ground():
+    # beyond 1 m the faint ground is matched in one column of sixteen, the rocks' faces in full: most
+    # of a band's matches are on rocks, one behind the other, but they cover a few of the view's strips
+    d = _ground_disparity()
+    ahead = reproject_points(
+        np.full(H, GEOMETRY.cx_px), np.arange(H, dtype=float), d[:, int(GEOMETRY.cx_px)].astype(float), GEOMETRY
+    )[:, 2]
+    rocks = []
+    for distance, left in ((1.1, 60), (1.25, 200), (1.4, 340), (1.55, 480)):  # faces 10 cm tall, 20 cm wide
+        base_row = int(np.nanargmin(np.abs(ahead - distance)))
+        rocks.append(
+            (base_row, int(round(0.10 * GEOMETRY.focal_px / distance)), left, float(d[base_row, int(GEOMETRY.cx_px)]))
+        )
+    d[np.ix_(np.isfinite(ahead) & (ahead > 1.0), np.arange(W) % 16 != 0)] = np.nan
+    for base_row, tall, left, rock_d in rocks:
+        d[base_row - tall : base_row, left : left + int(round(0.2 * GEOMETRY.focal_px / 1.3))] = rock_d
+    fit = _fit(d)
+    assert fit.model is not None, fit.reason
+    model = fit.model
+    for base_row, tall, left, rock_d in rocks:
+        top = reproject_points(np.array([left + 5.0]), np.array([float(base_row - tall)]), np.array([rock_d]), GEOMETRY)
+        assert float(model.height_of(top)[0]) == pytest.approx(0.10, abs=0.02)
+
+
 def test_fit_ground_under_a_near_rock_filling_the_view():
     # a 50 cm rock 0.35 m ahead covers three quarters of the view below the horizon (thesis case
     # 1 at its end): the ground left beside and below it is still the ground
