@@ -387,16 +387,20 @@ def _fit_profile(
     face stands at one forward distance: a band no farther than the last is skipped.
     """
     geometry = plane.geometry
+    order = np.argsort(v, kind="stable")  # the bands are runs of rows: one sort, then slices
+    u, v, d = u[order], v[order], d[order]
     points = reproject_points(u, v, d, geometry)
     forward_all = points @ plane.forward_camera
     height_all = plane.height_m - points @ plane.normal_camera
-    strip_all = np.clip((u - roi.left) * PROFILE_STRIPS // max(roi.right - roi.left, 1), 0, PROFILE_STRIPS - 1)
+    strip_all = np.clip((u - roi.left) * PROFILE_STRIPS // max(roi.right - roi.left, 1), 0, PROFILE_STRIPS - 1).astype(
+        np.int64
+    )
     slope = np.tan(config.profile_max_slope_rad)
     forward_m: list[float] = []
     height_m: list[float] = []
     for bottom in range(roi.bottom, roi.horizon_row, -config.profile_bin_px):
-        in_bin = (v < bottom) & (v >= bottom - config.profile_bin_px)
-        count = int(in_bin.sum())
+        in_bin = slice(*np.searchsorted(v, [bottom - config.profile_bin_px, bottom]))
+        count = in_bin.stop - in_bin.start
         if count < 20:
             continue
         forward, height = forward_all[in_bin], height_all[in_bin]
@@ -431,10 +435,9 @@ def _fit_profile(
 
 def _level_across(height: np.ndarray, strip: np.ndarray) -> float:
     """The median of the strips' median heights, of the strips with 3 points or more (else of all points)."""
-    order = np.lexsort((height, strip))
-    ordered, strips = height[order], strip[order]
-    starts = np.flatnonzero(np.r_[True, strips[1:] != strips[:-1]])
-    counts = np.diff(np.r_[starts, strips.size])
+    ordered = height[np.lexsort((height, strip))]  # by strip, then by height
+    counts = np.bincount(strip, minlength=PROFILE_STRIPS)
+    starts = np.cumsum(counts) - counts
     voting = counts >= 3
     if not voting.any():
         return float(median(height))
