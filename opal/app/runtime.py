@@ -124,6 +124,8 @@ class Runtime:
                         f"the corridor was seen clear to {verified_m:.2f} m only (a patch there could hide "
                         f"a rock; {needed_m:.2f} m needed)"
                     )
+        if zone is Zone.CLEAR and self.tracking:
+            zone, code, message = self._unconfirmed_in_path(detections, track_ids, pose, code, message)
         state.zone = zone.value
         timings = {name: round(getattr(result.timings_ms, name), 2) for name in STAGES} if result else {}
         if turn_ms is not None:
@@ -145,6 +147,28 @@ class Runtime:
             timing_ms=timings,
         )
         return report, result, frame_pose
+
+    def _unconfirmed_in_path(self, detections, track_ids, pose: Pose, code: StatusCode, message: str):
+        """The zone when nothing confirmed is in the path: ``unknown`` if this frame saw a rock there not yet confirmed.
+
+        A rock first found within the stop line (missed until near: a sunlit white rock, a dark one
+        in shade) is a tentative track for its first frames; its box stands where the corridor's
+        ground would be, so the corridor counts as seen, and the confirmed rocks say ``clear``.
+        That is no positive evidence of a clear path (DESIGN.md): the rover waits. A measurement the
+        tracker rejected as implausible (a sky glitch) has no track and does not count.
+        """
+        believed = {t.id for t in self.tracker.tracks if t.believed}
+        young = [d for d, i in zip(detections, track_ids) if i is not None and i not in believed]
+        if not young:
+            return Zone.CLEAR, code, message
+        zones = self.config.zones
+        seen = closest_in_corridor(_detections_as_rocks(young, pose), pose, camera_x_m=self.camera_x_m, zones=zones)
+        if seen is None or zone_of(seen, zones) is Zone.CLEAR:
+            return Zone.CLEAR, code, message
+        if code is StatusCode.OK:
+            code = StatusCode.PATH_UNSEEN
+            message = f"a rock seen {seen.distance_m:.2f} m ahead in the corridor is not confirmed yet"
+        return Zone.UNKNOWN, code, message
 
     def save(self, path, **extra: Any) -> None:
         """Checkpoint the tracks, the loop's state and the camera's last frame (atomically), with the caller's ``extra``."""

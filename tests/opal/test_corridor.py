@@ -142,3 +142,62 @@ def test_far_mismatches_in_the_corridor_are_no_ground_and_cost_no_memory():
     assert peak_mb < 50, peak_mb
     verified = verified_distance_m(seen, CONFIG.zones.corridor_half_width_m)
     assert 0.3 < verified < 0.5  # seen up to the patch, not through it
+
+
+class _OneRockDetector:
+    """A detector that sees one rock at ``distance_m`` straight ahead, every frame, and no ground picture."""
+
+    def __init__(self, distance_m: float) -> None:
+        from opal.classify import Detection
+        from opal.detector import DetectionResult, StageTimings
+        from opal.status import StatusCode
+
+        rock = Detection(
+            box_px=(300, 250, 340, 290),
+            distance_m=distance_m,
+            distance_sigma_m=0.01,
+            lateral_m=0.0,
+            height_m=0.08,
+            width_m=0.10,
+            position_rover_m=np.array([distance_m, 0.0, 0.04]),
+            covariance_rover_m2=np.diag([1e-4, 1e-4, 1e-4]),
+            n_points=200,
+        )
+        self.result = DetectionResult(detections=(rock,), status=StatusCode.OK, message="", timings_ms=StageTimings())
+
+    def detect(self, left, right):
+        return self.result
+
+
+def _reports_of_one_rock(distance_m: float, frames: int) -> list[tuple[str, int, str]]:
+    """(zone, code, message) of ``frames`` reports of a runtime whose detector sees one rock, standing still."""
+    from mapping.odometry import FramePose
+    from opal.app.runtime import Runtime
+    from opal.clip import StereoPair
+    from tests.helpers import make_calibration
+    from vocab.pose import Pose
+
+    runtime = Runtime(make_calibration((640, 480)), CONFIG)
+    runtime.detector = _OneRockDetector(distance_m)
+    blank = np.zeros((480, 640), np.uint8)
+    still = FramePose(pose=Pose(T_world_rover=np.eye(4)), stale=False, distance_m=0.0)
+    out = []
+    for frame in range(frames):
+        pair = StereoPair(frame=frame, t_s=0.1 * frame, left=blank, right=blank)
+        report, _, _ = runtime.process(frame, 0.1 * frame, pair, still)
+        out.append((report.zone, int(report.code), report.message))
+    return out
+
+
+@pytest.mark.parametrize("distance_m", [0.35, 0.45])
+def test_a_rock_first_seen_in_the_path_within_the_stop_line_is_no_clear_path(distance_m):
+    # a rock missed until near (a sunlit white rock, saturated; a dark one in shade) is a tentative
+    # track for its first frames: the confirmed rocks say clear, but the path was not seen clear
+    zones = _reports_of_one_rock(distance_m, 6)
+    assert zones[0][:2] == ("unknown", 14) and "not confirmed" in zones[0][2], zones
+    assert all(zone != "clear" for zone, _, _ in zones), zones
+    assert zones[-1][0] in ("danger", "blind"), zones  # once confirmed, the rock's own zone
+
+
+def test_a_rock_first_seen_beyond_the_stop_line_leaves_the_path_clear():
+    assert _reports_of_one_rock(1.5, 1)[0][:2] == ("clear", 0)
