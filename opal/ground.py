@@ -90,15 +90,19 @@ class GroundModel:
         plane. ``offset_m``: the local ground's height over the profile there, when known.
         """
         row = self.plane_row(u_px, disparity_px)
-        n_y = float(self.normal_camera[1])
+        n_x, n_y, n_z = (float(c) for c in self.normal_camera)
         if not (np.isfinite(row) and disparity_px > 0 and n_y > 0):
             return row
         g = self.geometry
+        t_x, t_y, t_z = (float(c) for c in self.forward_camera)
         depth = g.focal_baseline / disparity_px
+        x = (u_px - g.cx_px) * depth / g.focal_px
         for _ in range(2):  # the profile varies slowly with the row: two steps settle it
-            point = reproject_points(np.array([u_px]), np.array([row]), np.array([disparity_px]), g)
+            y = (row - g.cy_px) * depth / g.focal_px
+            above_plane = self.height_m - (x * n_x + y * n_y + depth * n_z)
+            local = float(np.interp(x * t_x + y * t_y + depth * t_z, self.profile_forward_m, self.profile_height_m))
             # one row down lowers a point at this depth by (depth / f) n_y above the plane
-            row += (float(self.height_of(point)[0]) - offset_m) * g.focal_px / (depth * n_y)
+            row += (above_plane - local - offset_m) * g.focal_px / (depth * n_y)
         return row
 
     def height_of(self, points_camera_m: np.ndarray) -> np.ndarray:
