@@ -11,6 +11,7 @@ import hashlib
 import json
 import os
 import shutil
+import threading
 import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -286,6 +287,9 @@ def synthesize_with(config, name: str, out: Path, settings) -> Path:
     return out
 
 
+_READING = threading.Lock()  # one thread of this process reads a kept view at a time (shared_views)
+
+
 @contextlib.contextmanager
 def shared_views(folder: Path, scene_key: str):
     """While inside, every view the renderer casts (``Scene.render``) is kept in ``folder`` and
@@ -314,7 +318,10 @@ def shared_views(folder: Path, scene_key: str):
         with open(path.with_suffix(".lock"), "w") as lock:
             fcntl.flock(lock, fcntl.LOCK_EX)
             if path.is_file():
-                with np.load(path) as kept:
+                # the right view is cast in a thread beside the left (opal.synth.generate); np.load
+                # parses each array's header with ast, and CPython 3.11's AST constructor can fail when two
+                # threads parse at once ("AST constructor recursion depth mismatch", gh-106905)
+                with _READING, np.load(path) as kept:
                     return Rendering(**{name: kept[name] for name in names})
             view = cast(scene, T_scene_camera, camera)
             partial = path.with_suffix(f".{os.getpid()}.partial.npz")
