@@ -102,10 +102,6 @@ cluster:                    # thesis 6.7 + 6.8: top view of lateral metres x dis
   split_valley_fraction: 0.25 # a cluster whose disparities thin out to this share between two peaks is two rocks
                             # measured (P / R) 0.15: 0.951 / 0.900 (386 of 429), seed 7 0.759 / 0.785;
                             # 0.25: 0.951 / 0.907, seed 7 0.753 / 0.798; tracked, seed 7 pays (README)
-  split_smooth_m: 0.03      # a finer valley too, the histogram smoothed over 3 cm of depth (the obstacle line:
-                            # a thinner gap holds no rock, it is the matcher's sampling of one face) ...
-  split_overlap_share: 0.5  # ... where the far part is seen behind the near one: half the narrower's image
-                            # columns shared (a rock seen in parts side by side shares few); RESULTS.md
   silhouette_min_share: 0.1 # the pieces of a cluster, in the image, holding less than this share are
                             # stray pixels the top view joined to it (0: keep all). 0.05-0.3 measured alike
   merge_containment: 0.7    # two boxes at one depth merge when 70% of one lies inside the other; a choice

@@ -11,7 +11,6 @@ cells weighted by their point counts (not on every point: DBSCAN keeps every nei
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import partial
 
 import cv2
 import numpy as np
@@ -135,22 +134,19 @@ def box_containment(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.where(area_a[:, None] > 0, inter / np.maximum(area_a[:, None], 1e-12), 0.0)
 
 
-def depth_gaps(
-    disparity_px: np.ndarray, *, bin_px: float, valley_fraction: float, smooth_bins: int = 3
-) -> list[tuple[float, float]]:
+def depth_gaps(disparity_px: np.ndarray, *, bin_px: float, valley_fraction: float) -> list[tuple[float, float]]:
     """The disparity intervals where a cluster thins out between two depths: two rocks in line.
 
     A near rock seen in front of a far one touches it in the top view: the near rock's rim
     takes disparities between the two (the matcher's blocks straddle both), and those few
-    points bridge two full faces. In the cluster's disparity histogram (smoothed over
-    ``smooth_bins`` bins) that bridge is a valley between two peaks; one rock's face, however
-    deep, thins out from its front without rising again behind it.
+    points bridge two full faces. In the cluster's disparity histogram (smoothed over three
+    bins) that bridge is a valley between two peaks; one rock's face, however deep, thins out
+    from its front without rising again behind it.
 
     Args:
         disparity_px: (N,) the cluster's obstacle points.
         bin_px: histogram bin (the top view's disparity cell).
         valley_fraction: a valley this low against the lower of the peaks on its sides splits.
-        smooth_bins: the smoothing's width in bins (odd).
 
     Returns:
         [(lo, hi), ...] disparity intervals of the valleys (their points are the bridge).
@@ -159,7 +155,7 @@ def depth_gaps(
         return []
     low = float(disparity_px.min())
     counts = np.bincount(np.floor((disparity_px - low) / bin_px).astype(np.int64)).astype(np.float64)
-    smooth = np.convolve(counts, np.ones(smooth_bins) / smooth_bins, mode="same")
+    smooth = np.convolve(counts, np.ones(3) / 3, mode="same")
     gaps: list[tuple[float, float]] = []
 
     def split(a: int, b: int) -> None:  # bins [a, b)
@@ -185,47 +181,6 @@ def depth_gaps(
 
     split(0, counts.size)
     return sorted(gaps)
-
-
-def split_rocks_in_line(
-    u_px: np.ndarray, disparity_px: np.ndarray, px_per_m: float, *, config: ClusterConfig
-) -> list[tuple[float, float]]:
-    """The disparity intervals of one top-view cluster's rocks: rocks in line split at their depth gaps.
-
-    The valleys of the cluster's disparity histogram smoothed over ``split_smooth_m`` of depth
-    (``px_per_m``: d / z there) are the candidates (:func:`depth_gaps`): a thinner gap is the
-    matcher's sampling of one face, no room between two rocks. A valley that holds smoothed
-    over 1.5 px (three bins) too splits. Far away that smoothing fills the valley in front of a
-    narrow face (a 9 cm rock 0.45 m before a 20 cm one, 1.6 m away, is 3 px nearer, its face one
-    bin): a finer valley splits where the far part is seen behind the near one, their points
-    sharing ``split_overlap_share`` of the narrower's image columns. One rock seen in parts side
-    by side (a face with holes in its matches) shares few.
-
-    Returns [(lo, hi), ...]: each part's disparities, in order; a gap's points (the bridge) are in none.
-    """
-    bin_px = config.cell_disparity_px
-    gaps_of = partial(depth_gaps, disparity_px, bin_px=bin_px, valley_fraction=config.split_valley_fraction)
-    sure = gaps_of()
-    fine_bins = max(1, round(config.split_smooth_m * px_per_m / bin_px))
-    gaps = gaps_of(smooth_bins=fine_bins + 1 - fine_bins % 2)
-    edges = [-np.inf, *(edge for gap in gaps for edge in gap), np.inf]
-    parts = list(zip(edges[::2], edges[1::2], strict=True))
-    kept = parts[:1]
-    for gap, (lo, hi) in zip(gaps, parts[1:], strict=True):
-        far = np.unique(u_px[(disparity_px >= kept[-1][0]) & (disparity_px < kept[-1][1])])
-        near = np.unique(u_px[(disparity_px >= lo) & (disparity_px < hi)])
-        behind = np.intersect1d(far, near, assume_unique=True).size >= config.split_overlap_share * min(
-            far.size, near.size
-        )
-        if behind or _meets(gap, sure, bin_px):
-            kept.append((lo, hi))
-        else:  # one rock: the gap's points are its own
-            kept[-1] = (kept[-1][0], hi)
-    return kept
-
-
-def _meets(gap: tuple[float, float], others: list[tuple[float, float]], slack: float) -> bool:
-    return any(lo < gap[1] + slack and gap[0] - slack < hi for lo, hi in others)
 
 
 def image_silhouette(u_px: np.ndarray, v_px: np.ndarray, *, min_share: float) -> np.ndarray:
@@ -398,7 +353,7 @@ def cluster_obstacles(points, *, baseline_m: float, config: ClusterConfig) -> tu
 
     The points above the obstacle line are labelled in the top view; the base points join the
     cluster of a neighbouring cell. A cluster thinning out between two depths is two rocks in
-    line, bridged by the near one's rim (:func:`split_rocks_in_line`). Each part is cut to its
+    line, bridged by the near one's rim (:func:`depth_gaps`). Each part is cut to its
     silhouette (:func:`image_silhouette`); a face of area A at disparity d covers A (d / b)^2
     pixels, so a part needs ``min_area_m2`` of silhouette and ``min_obstacle_area_m2`` above the
     obstacle line (a small rock's cap is all there is above it; a few noisy points there do not
@@ -417,13 +372,14 @@ def cluster_obstacles(points, *, baseline_m: float, config: ClusterConfig) -> tu
     parts = []
     for k in ids:
         members = labels == k
-        seen = members & obstacle
-        px_per_m = float(np.median(d[seen] / points.points_camera_m[seen, 2]))
-        intervals = split_rocks_in_line(u[seen], d[seen], px_per_m, config=config)
-        if len(intervals) == 1:
+        gaps = depth_gaps(
+            d[members & obstacle], bin_px=config.cell_disparity_px, valley_fraction=config.split_valley_fraction
+        )
+        if not gaps:
             parts.append(members)
             continue
-        parts += [members & (d >= lo) & (d < hi) for lo, hi in intervals]
+        edges = [-np.inf, *(edge for gap in gaps for edge in gap), np.inf]
+        parts += [members & (d >= lo) & (d < hi) for lo, hi in zip(edges[::2], edges[1::2])]
     clusters = []
     for members in parts:
         in_part = np.flatnonzero(members)

@@ -2,7 +2,8 @@
 
 Each package defines the dataclasses of its own sections (this module holds the per-frame
 detector's); ``opal.app.config`` composes them into the root config. Defaults live in the
-dataclasses; ``configs/default.yaml`` states them for people to read (loader: :mod:`opal.config_loader`).
+dataclasses; ``configs/default.yaml`` states the same values for people to read and copy. The
+loader and its checks are :mod:`opal.config_loader`.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from typing import Literal
 
 from opal.config_loader import require
 
+# --------------------------------------------------------------------------------------------
 # Sections of the per-frame detector. Thesis values as defaults (DESIGN.md table, table 6.2).
 
 
@@ -62,7 +64,10 @@ class PreprocessConfig:
         )
         require(self.bilateral_sigma_color > 0, "bilateral_sigma_color: must be > 0")
         require(self.bilateral_sigma_space_px > 0, "bilateral_sigma_space_px: must be > 0")
-        require(self.clahe_clip_limit >= 0, f"clahe_clip_limit: must be >= 0 (0 disables), got {self.clahe_clip_limit}")
+        require(
+            self.clahe_clip_limit >= 0,
+            f"clahe_clip_limit: must be >= 0 (0 disables), got {self.clahe_clip_limit}",
+        )
         require(1 <= self.clahe_tile_grid <= 64, "clahe_tile_grid: must be in [1, 64]")
 
 
@@ -86,7 +91,10 @@ class RoiConfig:
             f"canny_low: must be > 0 and below canny_high ({self.canny_high}), got {self.canny_low}",
         )
         require(self.side_margin_px >= 0, "side_margin_px: must be >= 0")
-        require(0 <= self.bottom_fraction < 0.5, f"bottom_fraction: must be in [0, 0.5), got {self.bottom_fraction}")
+        require(
+            0 <= self.bottom_fraction < 0.5,
+            f"bottom_fraction: must be in [0, 0.5), got {self.bottom_fraction}",
+        )
 
 
 SgbmMode = Literal["SGBM", "HH", "SGBM_3WAY", "HH4"]
@@ -177,7 +185,8 @@ class StereoConfig:
         )
         require(self.texture_window_px >= 3, "texture_window_px: must be >= 3")
         require(
-            0 <= self.wls_min_confidence <= 1, f"wls_min_confidence: must be in [0, 1], got {self.wls_min_confidence}"
+            0 <= self.wls_min_confidence <= 1,
+            f"wls_min_confidence: must be in [0, 1], got {self.wls_min_confidence}",
         )
 
 
@@ -243,8 +252,6 @@ class ClusterConfig:
     min_area_m2: float = 0.0009  # of rock face above the base line: a 4 cm rock's (trade-off: benchmarks/RESULTS.md)
     min_obstacle_area_m2: float = 0.0001  # of it above the obstacle line: a cap, not a stray point
     split_valley_fraction: float = 0.25  # two rocks in line: a valley this deep in a cluster's disparities splits it
-    split_smooth_m: float = 0.03  # and a finer valley, smoothed over this depth, where one is seen behind the other:
-    split_overlap_share: float = 0.5  # their points share this of the narrower's columns (split_rocks_in_line)
     silhouette_min_share: float = 0.1  # a cluster's pieces in the image smaller than this share are dropped
     merge_containment: float = 0.7
     nms_iou: float = 0.5
@@ -259,8 +266,6 @@ class ClusterConfig:
         require(self.min_area_m2 > 0, "min_area_m2: must be > 0")
         require(self.min_obstacle_area_m2 > 0, "min_obstacle_area_m2: must be > 0")
         require(0 <= self.split_valley_fraction < 1, "split_valley_fraction: must be in [0, 1)")
-        require(self.split_smooth_m >= 0, "split_smooth_m: must be >= 0")
-        require(0 <= self.split_overlap_share <= 1, "split_overlap_share: must be in [0, 1]")
         require(0 <= self.silhouette_min_share <= 1, "silhouette_min_share: must be in [0, 1]")
         require(0 < self.merge_containment <= 1, "merge_containment: must be in (0, 1]")
         require(0 < self.nms_iou <= 1, "nms_iou: must be in (0, 1]")

@@ -17,7 +17,6 @@ from opal.cluster import (
     faces_meeting,
     image_silhouette,
     merge_split_clusters,
-    split_rocks_in_line,
     suppress_boxes,
 )
 from opal.config import (
@@ -503,37 +502,6 @@ def test_depth_gaps_keep_one_deep_rock_whole():
     assert depth_gaps(np.zeros(0), bin_px=0.5, valley_fraction=0.15) == []
     bridged = np.concatenate([rng.normal(9.0, 0.3, 1500), rng.normal(13.0, 0.4, 800)])
     assert depth_gaps(bridged, bin_px=0.5, valley_fraction=0.0) == []  # 0: never split
-
-
-def test_split_rocks_in_line_finds_a_narrow_near_face_in_front_of_a_far_rock():
-    # development seed 1021 frame 8: a 9 cm rock at 1.57 m before a 20 cm one at 2.01 m, one top-view
-    # cluster; its obstacle points' counts in 0.5 px bins of disparity from 8.5 px, as measured there
-    rng = np.random.default_rng(2)
-    counts = [13, 753, 712, 335, 43, 49, 115, 319, 12]
-    d = np.concatenate([8.5 + 0.5 * (k + rng.uniform(0, 1, n)) for k, n in enumerate(counts)])
-    u = np.where(d < 11.5, rng.integers(150, 256, d.size), rng.integers(186, 239, d.size))  # the near one in front
-    config = ClusterConfig()
-    assert depth_gaps(d, bin_px=0.5, valley_fraction=config.split_valley_fraction) == []  # 1.5 px smoothing fills it
-    (_, far_hi), (near_lo, _) = split_rocks_in_line(u, d, px_per_m=6.5, config=config)
-    assert 10.5 <= far_hi <= near_lo <= 12.0  # between the far rock's face and the near one's
-    beside = np.where(d < 11.5, u, u + 110)  # the same disparities side by side: one rock's parts
-    assert split_rocks_in_line(beside, d, px_per_m=6.5, config=config) == [(-np.inf, np.inf)]
-
-
-def test_split_rocks_in_line_keeps_one_rock_seen_in_parts_whole():
-    rng = np.random.default_rng(3)
-    config = ClusterConfig()
-    # side by side: a 16 cm rock at 1.4 m whose face's middle went unmatched (development seed 1012 frame 27)
-    d = np.concatenate([rng.normal(14.0, 0.2, 300), rng.normal(16.0, 0.3, 450)])
-    u = np.concatenate([rng.integers(240, 304, 300), rng.integers(313, 344, 450)])
-    assert split_rocks_in_line(u, d, px_per_m=11.0, config=config) == [(-np.inf, np.inf)]
-    assert (
-        len(split_rocks_in_line(u, d, px_per_m=11.0, config=dataclasses.replace(config, split_overlap_share=0.0))) == 2
-    )
-    # one above the other: a boulder 0.48 m away, its bulge nearer than its face, 1 cm of depth between
-    d = np.concatenate([rng.uniform(29.0, 39.2, 20000), rng.uniform(39.9, 42.0, 8000)])
-    u = rng.integers(40, 250, d.size)
-    assert split_rocks_in_line(u, d, px_per_m=83.0, config=config) == [(-np.inf, np.inf)]
 
 
 def test_image_silhouette_drops_stray_pixels_the_top_view_joined_to_a_rock():
