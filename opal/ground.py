@@ -93,7 +93,7 @@ class GroundModel:
         n_x, n_y, n_z = (float(c) for c in self.normal_camera)
         if not (np.isfinite(row) and disparity_px > 0 and n_y > 0):
             return row
-        g = self.geometry
+        g = self.geometry  # reproject_points and height_of for one point, in scalars: the box's hot path
         t_x, t_y, t_z = (float(c) for c in self.forward_camera)
         depth = g.focal_baseline / disparity_px
         x = (u_px - g.cx_px) * depth / g.focal_px
