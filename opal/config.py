@@ -136,9 +136,7 @@ class StereoConfig:
     # the right matcher (only the WLS confidence's left-right check) at 1/right_downscale: 1/8 of its
     # work at 2; a speed option (the test split's unsafe frames rose at 2: benchmarks/RESULTS.md)
     right_downscale: int = 1
-    # OpenCV worker threads (cv2.setNumThreads, process-wide), set when a detector is built;
-    # 0: one per core. SGBM and the WLS filter split their rows over them
-    threads: int = 0
+    threads: int = 0  # OpenCV worker threads (cv2.setNumThreads, process-wide) when built; 0: one per core
     min_gradient: float = 1.5  # RMS grey levels a pixel along the rows (raw image): texture to match
     min_texture_snr: float = 1.0  # texture that shows the ground seen: its gradient at least the noise's
     obstacle_min_gradient: float = 3.0  # texture an obstacle's points need (they are few; the ground many)
@@ -147,6 +145,7 @@ class StereoConfig:
     # (true disparity 3-10 px, matched up to 9 px too near: upright patches) do not reach it.
     faint_texture_range_m: float = 1.0  # 0: the fixed gates everywhere
     faint_faces: bool = True  # farther, a found rock's faint face joined to it (obstacles.grow_faint_faces)
+    hollow_faces: bool = True  # an unmatched face inside a rock's outline at the outline's depth (opal.faces)
     texture_window_px: int = 7
 
     def __post_init__(self) -> None:

@@ -40,6 +40,7 @@ from opal.config import (
     StereoErrorConfig,
 )
 from opal.corridor import GroundSeen, observe_ground
+from opal.faces import fill_hollow_faces
 from opal.ground import AttitudePrior, GroundModel, fit_ground
 from opal.obstacles import FramePoints, grow_faint_faces, measure_points, restore_tops, select_obstacle_points
 from opal.preprocess import preprocess_image, to_gray
@@ -287,11 +288,14 @@ class Detector:
 
         points = measure(stereo)
         clock.lap("cloud")
+        grown = None
         if s.stereo.faint_faces:
             grown = grow_faint_faces(points, stereo, ground, geometry, stereo_config=s.stereo, classify=s.classify)
-            if grown is not None:  # measured again, the first points let go first: one set at a time
-                stereo, points = grown, None
-                points = measure(stereo)
+        if s.stereo.hollow_faces:
+            grown = fill_hollow_faces(grown or stereo, ground, geometry, roi, classify=s.classify) or grown
+        if grown is not None:  # measured again, the first points let go first: one set at a time
+            stereo, points = grown, None
+            points = measure(stereo)
         if s.stereo.restore_rock_tops:
             points = restore_tops(
                 points, stereo, ground, geometry, stereo_config=s.stereo, classify=s.classify, ground_config=s.ground

@@ -31,9 +31,9 @@ def _dark_rock(rng) -> scenarios.Scenario:
     )
 
 
-def _reports(clip: Path, tmp_path: Path, faint_range_m: float) -> list[dict]:
-    config = build_config({}, [f"stereo.faint_texture_range_m={faint_range_m}"], source="test")
-    report = tmp_path / f"faint-{faint_range_m}.jsonl"
+def _reports(clip: Path, tmp_path: Path, *overrides: str) -> list[dict]:
+    config = build_config({}, list(overrides), source="test")
+    report = tmp_path / f"run-{len(list(tmp_path.glob('run-*')))}.jsonl"
     run_clip(clip, config, report)
     return [json.loads(line) for line in report.read_text().splitlines()]
 
@@ -46,8 +46,10 @@ def test_a_dark_low_texture_rock_in_the_path_is_detected(tmp_path: Path, monkeyp
     synthesize_with(config, "dark_rock", clip, SynthSettings(frames=8))
     truth = read_truth(clip / "truth.json")
     # the fixed gates (3 grey levels for an obstacle's points) never see it: its face is under them
-    assert all(not r["detections"] for r in _reports(clip, tmp_path, 0.0))
-    lines = _reports(clip, tmp_path, config.stereo.faint_texture_range_m)
+    # (stereo.hollow_faces off too: a face filled inside its outline gives it detections of its own)
+    fixed = ("stereo.faint_texture_range_m=0", "stereo.hollow_faces=false")
+    assert all(not r["detections"] for r in _reports(clip, tmp_path, *fixed))
+    lines = _reports(clip, tmp_path)
     near = [(r, f) for r, f in zip(lines, truth.frames) if f.closest is not None and f.closest.distance_m < 0.9]
     assert len(near) >= 5
     for k, (report, frame) in enumerate(near):
