@@ -53,22 +53,27 @@ def fill_hollow_faces(
     matched = stereo.disparity.disparity_px[window]
     outline = np.where(stereo.obstacle_textured[window], matched, np.nan)
     measured = np.where(np.isfinite(matched), matched, stereo.ground_disparity_px[window])
-    rows, cols = np.indices(outline.shape)
-    behind = ground.plane_disparity(cols + left, rows + top) >= geometry.focal_baseline / classify.max_range_m
+    rows = np.arange(top, bottom, dtype=np.float64)[:, None]
+    cols = np.arange(left, right, dtype=np.float64)[None, :]
+    behind = ground.plane_disparity(cols, rows) >= geometry.focal_baseline / classify.max_range_m
+
+    def upright(v: np.ndarray, u: np.ndarray, d: np.ndarray) -> np.ndarray:
+        return _height(ground, geometry, top + v, left + u, d) >= classify.obstacle_height_m
+
     face = _face_pixels(
         outline,
         measured,
         np.isnan(outline) & behind,
+        upright=upright,
         tolerance_px=tolerance_px,
         focal_px=geometry.focal_px,
         min_disparity_px=geometry.focal_baseline / classify.max_range_m,
     )
     if face is None:
         return None
-    v, u, ends, d = face
-    heights = [_height(ground, geometry, top + pv, left + pu, outline[pv, pu]) for pv, pu in ends]
+    v, u, (end_v, end_u), d = face
     own = _height(ground, geometry, top + v, left + u, d)
-    keep = np.logical_and.reduce([hh >= classify.obstacle_height_m for hh in heights])
+    keep = upright(end_v, end_u, outline[end_v, end_u])
     keep &= (own >= classify.base_height_m) & (own <= classify.max_height_m)
     if not keep.any():
         return None
@@ -91,66 +96,81 @@ def _face_pixels(
     measured: np.ndarray,
     open_: np.ndarray,
     *,
+    upright,
     tolerance_px: float,
     focal_px: float,
     min_disparity_px: float,
 ):
-    """The pixels of faces between outline pixels, their outline pixels, and their disparities.
+    """The pixels of faces between outline pixels, each one's closing pixel, and their disparities.
 
     A run is the ``open_`` pixels of a row between two outline pixels within ``tolerance_px`` of
     one disparity (two limbs of one depth: the matcher's error twice, as
-    :func:`opal.obstacles.grow_faint_faces` joins a face). It is a face when every match in it
-    (``measured``: a faint one) lies between the outline's depth and the nearest a face can come
-    (else it is a gap onto something behind), and when the outline closes at least half of its
-    unmatched width above or below, at the outline's depth (something nearer may hide the outline
-    over part of it; a gap between two rocks is open above and below). A face's unmatched pixels
-    are put at the nearest it can come: a rock as deep as it is wide, round in the row (a dome,
-    a boulder; a slab is nearer its limbs), for the safety margins (a dome's front is a radius
-    nearer than its limbs); its matched ones keep their own disparity.
+    :func:`opal.obstacles.grow_faint_faces` joins a face), both ``upright(v, u, d)``. It is a
+    face when every match in it (``measured``: a faint one) lies between the outline's depth and
+    the nearest a face can come (else it is a gap onto something behind), and when the outline
+    closes at least half of its unmatched width above or below, at the outline's depth (something
+    nearer may hide the outline over part of it; a gap between two rocks is open above and
+    below). A face's unmatched pixels are put at the nearest it can come
+    (:func:`nearest_face_disparity`), for the safety margins; its matched ones keep their own.
 
     Returns:
-        (v, u, ends, d): the pixels, [(v, u)] of each one's left limb, right limb and closing
-        pixel (its left limb again where it has its own match), and their disparities; or None.
+        (v, u, (end_v, end_u), d): the pixels, each one's closing pixel (its left limb where it
+        has its own match), and their disparities; or None.
     """
     h, w = outline.shape
-    v, u = np.nonzero(open_)
-    lo_u = _nearest(open_, axis=1, before=True)[v, u]
-    hi_u = _nearest(open_, axis=1, before=False)[v, u]
+    step = np.diff(np.pad(open_, ((0, 0), (1, 1))).astype(np.int8), axis=1)
+    row, first = np.nonzero(step == 1)  # the runs in raster order: first open column, and past the last
+    lo_u, hi_u = first - 1, np.nonzero(step == -1)[1]
+    d_lo, d_hi = outline[row, np.maximum(lo_u, 0)], outline[row, np.minimum(hi_u, w - 1)]
+    with np.errstate(invalid="ignore"):
+        runs = (lo_u >= 0) & (hi_u < w) & (np.abs(d_lo - d_hi) <= tolerance_px)
+    row, lo_u, hi_u, d_lo, d_hi = (a[runs] for a in (row, lo_u, hi_u, d_lo, d_hi))
+    runs = upright(row, lo_u, d_lo) & upright(row, hi_u, d_hi)
+    row, lo_u, hi_u, d_lo, d_hi = (a[runs] for a in (row, lo_u, hi_u, d_lo, d_hi))
+    if row.size == 0:
+        return None
+    length = hi_u - lo_u - 1
+    run = np.repeat(np.arange(row.size), length)
+    u = lo_u[run] + 1 + np.arange(run.size) - np.repeat(np.cumsum(length) - length, length)
+    v, lo_u, hi_u, d_lo, d_hi = row[run], lo_u[run], hi_u[run], d_lo[run], d_hi[run]
+    silhouette = d_lo + (d_hi - d_lo) * (u - lo_u) / (hi_u - lo_u)  # the outline's depth there
+    nearest = nearest_face_disparity(np.maximum(d_lo, d_hi), lo_u, hi_u, u, focal_px=focal_px)
+    m = measured[v, u]
+    hollow = np.isnan(m)
     # up and down, the outline is looked for over the sky too
     lo_v = _nearest(np.isnan(outline), axis=0, before=True)[v, u]
     hi_v = _nearest(np.isnan(outline), axis=0, before=False)[v, u]
-    ends = (lo_u >= 0) & (hi_u < w)
-    v, u, lo_u, hi_u, lo_v, hi_v = (a[ends] for a in (v, u, lo_u, hi_u, lo_v, hi_v))
-    d_lo, d_hi = outline[v, lo_u], outline[v, hi_u]
-    with np.errstate(invalid="ignore"):
-        one_depth = np.abs(d_lo - d_hi) <= tolerance_px
-    v, u, lo_u, hi_u, lo_v, hi_v, d_lo, d_hi = (a[one_depth] for a in (v, u, lo_u, hi_u, lo_v, hi_v, d_lo, d_hi))
-    if v.size == 0:
-        return None
-    radius, offset = (hi_u - lo_u) / 2.0, u - (lo_u + hi_u) / 2.0
-    bulge = np.sqrt(np.maximum(radius * radius - offset * offset, 0.0)) / focal_px
-    silhouette = d_lo + (d_hi - d_lo) * (u - lo_u) / (hi_u - lo_u)  # the outline's depth there
-    nearest = np.maximum(d_lo, d_hi) / np.maximum(1.0 - bulge, 0.5)
-    m = measured[v, u]
-    hollow = np.isnan(m)
-    run = v * w + lo_u
     with np.errstate(invalid="ignore"):
         elsewhere = ~hollow & ~((m >= silhouette - tolerance_px) & (m <= nearest + tolerance_px))
         above = np.abs(_at(outline, lo_v, u) - silhouette) <= tolerance_px
         closed = above | (np.abs(_at(outline, hi_v, u) - silhouette) <= tolerance_px)
-    ids, run_of = np.unique(run, return_inverse=True)
-    share = np.bincount(run_of, weights=hollow & closed, minlength=ids.size) / np.maximum(
-        np.bincount(run_of, weights=hollow, minlength=ids.size), 1
-    )
-    keep = ~np.isin(run, run[elsewhere]) & (share[run_of] >= 0.5) & (silhouette >= min_disparity_px)
     closing = hollow & closed
+    share = np.bincount(run, weights=closing, minlength=row.size) / np.maximum(
+        np.bincount(run, weights=hollow, minlength=row.size), 1
+    )
+    gap = np.bincount(run, weights=elsewhere, minlength=row.size) > 0
+    keep = ~gap[run] & (share[run] >= 0.5) & (silhouette >= min_disparity_px)
     end_v = np.where(closing, np.where(above, lo_v, hi_v), v)
     end_u = np.where(closing, u, lo_u)
     d = np.where(hollow, nearest, m)
-    v, u, lo_u, hi_u, end_v, end_u, d = (a[keep] for a in (v, u, lo_u, hi_u, end_v, end_u, d))
+    v, u, end_v, end_u, d = (a[keep] for a in (v, u, end_v, end_u, d))
     if v.size == 0:
         return None
-    return v, u, [(v, lo_u), (v, hi_u), (end_v, end_u)], d
+    return v, u, (end_v, end_u), d
+
+
+def nearest_face_disparity(
+    limbs_px: np.ndarray, lo_u: np.ndarray, hi_u: np.ndarray, u: np.ndarray, *, focal_px: float
+) -> np.ndarray:
+    """The largest disparity a face can have at column ``u`` between limbs at ``lo_u`` and ``hi_u``.
+
+    A rock as deep as it is wide, round in the row (a dome, a boulder; a slab is nearer its
+    limbs): a radius of half the span, so at most ``sqrt(r^2 - x^2)`` pixels' worth of depth
+    nearer than limbs at ``limbs_px``, x off the middle (a dome's front is a radius nearer).
+    """
+    radius, offset = (hi_u - lo_u) / 2.0, u - (lo_u + hi_u) / 2.0
+    bulge = np.sqrt(np.maximum(radius * radius - offset * offset, 0.0)) / focal_px
+    return limbs_px / np.maximum(1.0 - bulge, 0.5)
 
 
 def _nearest(open_: np.ndarray, *, axis: int, before: bool) -> np.ndarray:
@@ -159,7 +179,7 @@ def _nearest(open_: np.ndarray, *, axis: int, before: bool) -> np.ndarray:
     -1 (or the size along ``axis``) where there is none.
     """
     size = open_.shape[axis]
-    index = np.indices(open_.shape)[axis]
+    index = np.arange(size).reshape((-1, 1) if axis == 0 else (1, -1))
     if before:
         return np.maximum.accumulate(np.where(open_, -1, index), axis=axis)
     flipped = np.flip(np.where(open_, size, index), axis=axis)
