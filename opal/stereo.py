@@ -130,6 +130,10 @@ class StereoMatcher:
         raw_left = raw_left[:, pad:]
         disparity = _to_float(filtered, self._matching.min_disparity)
         invalid = _unmatched(raw_left, self._matching.min_disparity)
+        # SGBM searches no farther than min + num disparities, and a weighted mean of its values
+        # cannot exceed them: beyond is the filter's overflow (32767 / 16 px, seen at the left edge and elsewhere)
+        with np.errstate(invalid="ignore"):
+            invalid |= disparity >= self._matching.min_disparity + self._matching.num_disparities
         disparity[invalid] = np.nan
         return Disparity(
             disparity_px=self._up(disparity, shape, disparity=True),
