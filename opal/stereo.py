@@ -129,12 +129,13 @@ class StereoMatcher:
             confidence = confidence[:, pad:]
         raw_left = raw_left[:, pad:]
         disparity = _to_float(filtered, self._matching.min_disparity)
-        invalid = _unmatched(raw_left, self._matching.min_disparity)
         # SGBM searches no farther than min + num disparities, and a weighted mean of its values
-        # cannot exceed them: beyond is the filter's overflow (32767 / 16 px, seen at the left edge and elsewhere)
+        # cannot exceed them: beyond is the filter's overflow (32767 / 16 px, seen at the left
+        # edge and elsewhere), and the raw match stands there
         with np.errstate(invalid="ignore"):
-            invalid |= disparity >= self._matching.min_disparity + self._matching.num_disparities
-        disparity[invalid] = np.nan
+            overflow = disparity >= self._matching.min_disparity + self._matching.num_disparities
+        disparity[overflow] = _to_float(raw_left[overflow], self._matching.min_disparity)
+        disparity[_unmatched(raw_left, self._matching.min_disparity)] = np.nan
         return Disparity(
             disparity_px=self._up(disparity, shape, disparity=True),
             confidence=self._up(np.clip(confidence, 0.0, 1.0), shape, disparity=False),
