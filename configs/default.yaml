@@ -68,9 +68,10 @@ stereo:                     # thesis table 6.2 (StereoSGBM) and its WLS post-fil
   faint_faces: true         # farther, a found rock's faint face is joined to its points at their disparity
                             # (opal.obstacles.grow_faint_faces): development split P 0.757 -> 0.808, R 0.715
                             # -> 0.746, the named scenarios' totals unchanged (RESULTS.md). false: the fixed gates
-  hollow_faces: true        # a run of unmatched pixels closed by a rock's outline at one depth, in its row and
-                            # its column, is the rock's face at that depth (opal.faces): a dark or smooth face
-                            # has no texture under any gate, its outline has (measured: benchmarks/RESULTS.md)
+  hollow_faces: true        # a run of a row between a rock's outline at one depth, with no match at another depth
+                            # and closed by the outline above or below, is its face (opal.faces), unmatched pixels
+                            # at the nearest a round rock can come: a dark or smooth face has no texture under any
+                            # gate, its outline has. Test split P 0.809 -> 0.826, R 0.729 -> 0.744 (RESULTS.md)
   texture_window_px: 7      # px: the RMS gradient's window, 7 x 7 (1.4 cm at 1 m), over the 5 px block; a choice
 
 ground:                     # thesis 6.6 + 7.3: Hough per strip, RANSAC plane, profile, plausibility

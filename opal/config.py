@@ -145,7 +145,7 @@ class StereoConfig:
     # (true disparity 3-10 px, matched up to 9 px too near: upright patches) do not reach it.
     faint_texture_range_m: float = 1.0  # 0: the fixed gates everywhere
     faint_faces: bool = True  # farther, a found rock's faint face joined to it (obstacles.grow_faint_faces)
-    hollow_faces: bool = True  # an unmatched face inside a rock's outline at the outline's depth (opal.faces)
+    hollow_faces: bool = True  # a face inside a rock's matched outline given a depth from it (opal.faces)
     texture_window_px: int = 7
 
     def __post_init__(self) -> None:

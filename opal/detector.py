@@ -292,7 +292,8 @@ class Detector:
         if s.stereo.faint_faces:
             grown = grow_faint_faces(points, stereo, ground, geometry, stereo_config=s.stereo, classify=s.classify)
         if s.stereo.hollow_faces:
-            grown = fill_hollow_faces(grown or stereo, ground, geometry, roi, classify=s.classify) or grown
+            filled = fill_hollow_faces(stereo if grown is None else grown, ground, geometry, roi, classify=s.classify)
+            grown = grown if filled is None else filled
         if grown is not None:  # measured again, the first points let go first: one set at a time
             stereo, points = grown, None
             points = measure(stereo)
