@@ -55,7 +55,8 @@ def fill_hollow_faces(
     measured = np.where(np.isfinite(matched), matched, stereo.ground_disparity_px[window])
     rows = np.arange(top, bottom, dtype=np.float64)[:, None]
     cols = np.arange(left, right, dtype=np.float64)[None, :]
-    behind = ground.plane_disparity(cols, rows) >= geometry.focal_baseline / classify.max_range_m
+    in_range_px = geometry.focal_baseline / classify.max_range_m
+    behind = ground.plane_disparity(cols, rows) >= in_range_px
 
     def upright(v: np.ndarray, u: np.ndarray, d: np.ndarray) -> np.ndarray:
         return _height(ground, geometry, top + v, left + u, d) >= classify.obstacle_height_m
@@ -67,7 +68,7 @@ def fill_hollow_faces(
         upright=upright,
         tolerance_px=tolerance_px,
         focal_px=geometry.focal_px,
-        min_disparity_px=geometry.focal_baseline / classify.max_range_m,
+        min_disparity_px=in_range_px,
     )
     if face is None:
         return None
@@ -111,7 +112,7 @@ def _face_pixels(
     closes at least half of its unmatched width above or below, at the outline's depth (something
     nearer may hide the outline over part of it; a gap between two rocks is open above and
     below). A face's unmatched pixels are put at the nearest it can come
-    (:func:`nearest_face_disparity`), for the safety margins; its matched ones keep their own.
+    (:func:`_nearest_face_disparity`), for the safety margins; its matched ones keep their own.
 
     Returns:
         (v, u, (end_v, end_u), d): the pixels, each one's closing pixel (its left limb where it
@@ -134,12 +135,13 @@ def _face_pixels(
     u = lo_u[run] + 1 + np.arange(run.size) - np.repeat(np.cumsum(length) - length, length)
     v, lo_u, hi_u, d_lo, d_hi = row[run], lo_u[run], hi_u[run], d_lo[run], d_hi[run]
     silhouette = d_lo + (d_hi - d_lo) * (u - lo_u) / (hi_u - lo_u)  # the outline's depth there
-    nearest = nearest_face_disparity(np.maximum(d_lo, d_hi), lo_u, hi_u, u, focal_px=focal_px)
+    nearest = _nearest_face_disparity(np.maximum(d_lo, d_hi), lo_u, hi_u, u, focal_px=focal_px)
     m = measured[v, u]
     hollow = np.isnan(m)
     # up and down, the outline is looked for over the sky too
-    lo_v = _nearest(np.isnan(outline), axis=0, before=True)[v, u]
-    hi_v = _nearest(np.isnan(outline), axis=0, before=False)[v, u]
+    no_outline = np.isnan(outline)
+    lo_v = _nearest(no_outline, axis=0, before=True)[v, u]
+    hi_v = _nearest(no_outline, axis=0, before=False)[v, u]
     with np.errstate(invalid="ignore"):
         elsewhere = ~hollow & ~((m >= silhouette - tolerance_px) & (m <= nearest + tolerance_px))
         above = np.abs(_at(outline, lo_v, u) - silhouette) <= tolerance_px
@@ -159,7 +161,7 @@ def _face_pixels(
     return v, u, (end_v, end_u), d
 
 
-def nearest_face_disparity(
+def _nearest_face_disparity(
     limbs_px: np.ndarray, lo_u: np.ndarray, hi_u: np.ndarray, u: np.ndarray, *, focal_px: float
 ) -> np.ndarray:
     """The largest disparity a face can have at column ``u`` between limbs at ``lo_u`` and ``hi_u``.
