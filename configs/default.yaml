@@ -103,6 +103,9 @@ cluster:                    # thesis 6.7 + 6.8: top view of lateral metres x dis
   min_area_m2: 0.0009       # rock face above the base line: a 4 cm rock's; 2.5 cm pebbles have less.
                             # measured (P / R): 6 cm2 0.88 / 0.80, 9 cm2 0.91 / 0.79, 12 cm2 0.94 / 0.75 (README)
   min_obstacle_area_m2: 0.0001 # of it above the obstacle line: a cap, not a few stray points
+                            # nearer than corridor.check_m (where a clear frame vouches for the ground) both
+                            # floors are at most a dome's of the cluster's own height (opal.cluster.dome_face_m2):
+                            # a 3.2 cm rock needs 6.9 / 0.3 cm2, not 9 / 1 (benchmarks/RESULTS.md)
   split_valley_fraction: 0.25 # a cluster whose disparities thin out to this share between two peaks is two rocks
                             # measured (P / R) 0.15: 0.951 / 0.900 (386 of 429), seed 7 0.759 / 0.785;
                             # 0.25: 0.951 / 0.907, seed 7 0.753 / 0.798; tracked, seed 7 pays (README)

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from opal.config import ClusterConfig
+from opal.config import ClassifyConfig, ClusterConfig
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -348,7 +348,20 @@ class Cluster:
     silhouette: np.ndarray
 
 
-def cluster_obstacles(points, *, baseline_m: float, config: ClusterConfig) -> tuple[Cluster, ...]:
+def dome_face_m2(height_m: float, line_m: float) -> float:
+    """The face above ``line_m`` of a dome ``height_m`` tall (a half sphere, as wide as twice its height).
+
+    A round rock's face: a circle of radius r cut by a chord at b, r^2 acos(b / r) - b sqrt(r^2 - b^2);
+    0 under the line. A 3 cm dome shows 5.5 cm2 above the 1.5 cm base line, a 3.5 cm one 9.1.
+    """
+    if height_m <= line_m:
+        return 0.0
+    return height_m**2 * float(np.arccos(line_m / height_m)) - line_m * float(np.sqrt(height_m**2 - line_m**2))
+
+
+def cluster_obstacles(
+    points, *, baseline_m: float, config: ClusterConfig, near: tuple[float, ClassifyConfig] | None = None
+) -> tuple[Cluster, ...]:
     """Cluster a frame's obstacle points into rocks: top view, depth split, silhouette, area, merge.
 
     The points above the obstacle line are labelled in the top view; the base points join the
@@ -357,7 +370,10 @@ def cluster_obstacles(points, *, baseline_m: float, config: ClusterConfig) -> tu
     silhouette (:func:`image_silhouette`); a face of area A at disparity d covers A (d / b)^2
     pixels, so a part needs ``min_area_m2`` of silhouette and ``min_obstacle_area_m2`` above the
     obstacle line (a small rock's cap is all there is above it; a few noisy points there do not
-    make a pebble a rock). Parts of one rock split by the grid are merged last.
+    make a pebble a rock). ``near`` (a disparity and the classification's lines): a part at least
+    that near needs no more than a dome of its own height shows (:func:`dome_face_m2`), so a rock
+    just over the obstacle line is found where a clear frame vouches for the ground, while a sliver
+    of a tall rock still needs the full floor. Parts of one rock split by the grid are merged last.
 
     Args:
         points: The frame's :class:`opal.classify.ClusterPoints` (``obstacle``: above the line).
@@ -388,11 +404,15 @@ def cluster_obstacles(points, *, baseline_m: float, config: ClusterConfig) -> tu
         above_line = kept & obstacle
         if not above_line.any():
             continue
-        pixels_per_m2 = (float(np.median(d[above_line])) / baseline_m) ** 2
-        if (
-            kept.sum() < config.min_area_m2 * pixels_per_m2
-            or above_line.sum() < config.min_obstacle_area_m2 * pixels_per_m2
-        ):
+        face_d = float(np.median(d[above_line]))
+        pixels_per_m2 = (face_d / baseline_m) ** 2
+        face, cap = config.min_area_m2, config.min_obstacle_area_m2
+        if near is not None and face_d >= near[0]:
+            classify = near[1]
+            height = float(np.percentile(points.height_m[kept], classify.height_percentile))
+            face = min(face, dome_face_m2(height, classify.base_height_m))
+            cap = min(cap, dome_face_m2(height, classify.obstacle_height_m))
+        if kept.sum() < face * pixels_per_m2 or above_line.sum() < cap * pixels_per_m2:
             continue
         clusters.append((members, kept))
     if clusters:

@@ -248,7 +248,7 @@ class ClusterConfig:
     method: Literal["grid", "dbscan"] = "grid"
     cell_lateral_m: float = 0.02
     cell_disparity_px: float = 0.5
-    min_area_m2: float = 0.0009  # of rock face above the base line: a 4 cm rock's (trade-off: benchmarks/RESULTS.md)
+    min_area_m2: float = 0.0009  # of rock face above the base line: a 4 cm rock's (near: opal.cluster.dome_face_m2)
     min_obstacle_area_m2: float = 0.0001  # of it above the obstacle line: a cap, not a stray point
     split_valley_fraction: float = 0.25  # two rocks in line: a valley this deep in a cluster's disparities splits it
     silhouette_min_share: float = 0.1  # a cluster's pieces in the image smaller than this share are dropped

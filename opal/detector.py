@@ -26,9 +26,9 @@ from opal.calibration import (
     mount_transform,
     rectify_pair,
 )
-from opal.classify import ClusterMeasurement, Detection, classify_clusters
+from opal.classify import ClusterMeasurement, ClusterPoints, Detection, classify_clusters
 from opal.cloud import StereoGeometry
-from opal.cluster import cluster_obstacles
+from opal.cluster import Cluster, cluster_obstacles
 from opal.config import (
     ClassifyConfig,
     ClusterConfig,
@@ -302,17 +302,7 @@ class Detector:
                 points, stereo, ground, geometry, stereo_config=s.stereo, classify=s.classify, ground_config=s.ground
             )
             clock.lap("restore")
-        obstacle_points = select_obstacle_points(
-            points,
-            stereo.disparity.disparity_px,
-            geometry,
-            classify=s.classify,
-            cluster=s.cluster,
-            ground_config=s.ground,
-        )
-        clock.lap("cloud")
-        clusters = cluster_obstacles(obstacle_points, baseline_m=geometry.baseline_m, config=s.cluster)
-        clock.lap("cluster")
+        obstacle_points, clusters = self._cluster(points, stereo.disparity.disparity_px, clock)
         classified = classify_clusters(
             clusters,
             obstacle_points,
@@ -355,6 +345,32 @@ class Detector:
             roi=roi,
             ground_seen=ground_seen,
         )
+
+    def _cluster(
+        self, points: FramePoints, disparity_px: np.ndarray, clock: _Clock
+    ) -> tuple[ClusterPoints, tuple[Cluster, ...]]:
+        """The obstacle points and their clusters, each timed.
+
+        Nearer than the checked corridor, where a clear frame vouches for the ground, a rock just
+        over the obstacle line must be found: its face need only be a dome's of its own height.
+        """
+        s, geometry = self.settings, self.geometry
+        near_px = geometry.focal_baseline / s.corridor.check_m
+        obstacle_points = select_obstacle_points(
+            points,
+            disparity_px,
+            geometry,
+            classify=s.classify,
+            cluster=s.cluster,
+            ground_config=s.ground,
+            near_disparity_px=near_px,
+        )
+        clock.lap("cloud")
+        clusters = cluster_obstacles(
+            obstacle_points, baseline_m=geometry.baseline_m, config=s.cluster, near=(near_px, s.classify)
+        )
+        clock.lap("cluster")
+        return obstacle_points, clusters
 
     def _looks_swapped(self, left: np.ndarray, right: np.ndarray) -> bool:
         """Whether the pair is far more consistent read the other way round (quarter size, cheap).

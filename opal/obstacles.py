@@ -15,6 +15,7 @@ import numpy as np
 
 from opal.classify import ClusterPoints
 from opal.cloud import StereoGeometry, reproject_points
+from opal.cluster import dome_face_m2
 from opal.config import ClassifyConfig, ClusterConfig, GroundConfig, StereoConfig
 from opal.ground import GroundModel
 from opal.stereo import StereoMatch, discontinuity_radius_px, restore_rock_tops
@@ -228,17 +229,24 @@ def select_obstacle_points(
     classify: ClassifyConfig,
     cluster: ClusterConfig,
     ground_config: GroundConfig,
+    near_disparity_px: float = np.inf,
 ) -> ClusterPoints:
     """The candidates in an obstacle's V-disparity band (:func:`recover_obstacles`).
 
-    ``obstacle`` marks the points above the obstacle line; the others are the rocks' bases.
+    ``obstacle`` marks the points above the obstacle line; the others are the rocks' bases. At
+    ``near_disparity_px`` and nearer, a 3 cm dome's face is enough (:func:`opal.cluster.dome_face_m2`).
     """
     mask = np.zeros(points.usable.shape, dtype=bool)
     mask[points.v_px[points.candidate], points.u_px[points.candidate]] = True
     kept = (
-        recover_obstacles(disparity_px, mask, geometry, min_area_m2=cluster.min_area_m2, config=ground_config)[
-            points.v_px, points.u_px
-        ]
+        recover_obstacles(
+            disparity_px,
+            mask,
+            geometry,
+            min_area_m2=cluster.min_area_m2,
+            config=ground_config,
+            near=(near_disparity_px, dome_face_m2(classify.obstacle_height_m, classify.base_height_m)),
+        )[points.v_px, points.u_px]
         & points.candidate
     )
     heights = points.height_m[kept]
@@ -293,6 +301,7 @@ def recover_obstacles(
     *,
     min_area_m2: float,
     config: GroundConfig,
+    near: tuple[float, float] = (np.inf, 0.0),
 ) -> np.ndarray:
     """Keep the candidate pixels that belong to an obstacle's column in V-disparity.
 
@@ -305,6 +314,7 @@ def recover_obstacles(
         disparity_px: (H, W) float32 disparity, NaN invalid.
         candidates: (H, W) bool, pixels standing above the ground.
         min_area_m2: Smallest obstacle face; at disparity d it covers area * (d / b)^2 pixels.
+        near: (disparity, area): at that disparity and nearer, the smallest face is at most this area.
 
     Returns:
         (H, W) bool: the candidates inside some obstacle's band.
@@ -325,7 +335,10 @@ def recover_obstacles(
     lo = np.clip(np.floor(centres - bands).astype(np.int64), 0, counts.size)
     hi = np.clip(np.ceil(centres + bands).astype(np.int64), 0, counts.size)
     support = cumulative[hi] - cumulative[lo]
-    needed = min_area_m2 * (centres / geometry.baseline_m) ** 2
+    needed = (
+        np.where(centres >= near[0], np.minimum(near[1], min_area_m2), min_area_m2)
+        * (centres / geometry.baseline_m) ** 2
+    )
     keep_bin = np.zeros(counts.size, dtype=bool)
     for k in np.flatnonzero((support >= needed) & (counts > 0)):
         keep_bin[lo[k] : hi[k]] = True
