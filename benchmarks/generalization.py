@@ -1,6 +1,6 @@
 """Generalization: the tracked on-rover loop (`opal run`) over the randomized splits, scored per factor bin.
 
-usage: .venv/bin/python benchmarks/generalization.py --splits ~/.cache/opal/splits [--split dev|test|both]
+usage: .venv/bin/python benchmarks/generalization.py --splits ~/.cache/opal/splits [--split dev|dev2|test|both]
            [--set section.key=value ...] [--jobs 2] [--json OUT] [--reports DIR]
        .venv/bin/python benchmarks/generalization.py --clips CLIP [CLIP ...] [--set ...]
 
@@ -403,9 +403,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--split",
-        choices=["dev", "test", "both"],
+        choices=[*split_defs.SPLITS, "both"],
         default="dev",
-        help="dev (default), test (report only, never tune) or both",
+        help="dev (default), dev2 (24 more development scenes), test (report only, never tune) or both (dev and test)",
     )
     parser.add_argument(
         "--set",

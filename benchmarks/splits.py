@@ -1,12 +1,12 @@
 """The development and the frozen test split of the randomized scene family, and their rendering.
 
-DEV_SEEDS are the scenes to develop and tune on. TEST_SEEDS are run only to report, never to
+DEV_SEEDS and DEV2_SEEDS are the scenes to develop and tune on. TEST_SEEDS are run only to report, never to
 tune: no threshold, constant or choice of method is picked by looking at their figures (not even
 "just this once"); their figures are the headline ones. Both are fixed forever. A change of the
 family (opal/synth/randomized.py, FAMILY_VERSION) or of the renderer makes new scenes of the same
 seeds: figures before and after such a change are not comparable, and the change is said with them.
 
-usage: .venv/bin/python benchmarks/splits.py render --out ~/.cache/opal/splits [--split dev|test|all] [--jobs 2]
+usage: .venv/bin/python benchmarks/splits.py render --out ~/.cache/opal/splits [--split dev|dev2|test|all] [--jobs 2]
        .venv/bin/python benchmarks/splits.py sheet --out ~/.cache/opal/splits --split test [--frame 0|last]
        .venv/bin/python benchmarks/splits.py rekey --out ~/.cache/opal/splits --split test --seed 5001
        .venv/bin/python benchmarks/splits.py list
@@ -34,8 +34,11 @@ from dataclasses import asdict
 from pathlib import Path
 
 DEV_SEEDS = tuple(range(1000, 1024))  # 24 scenes: develop and tune here
+# 24 more scenes to develop on (added 2026-12-18): the first 24 are an easy draw, with one unsafe frame
+# where the test split has 19; tune on both, and say which
+DEV2_SEEDS = tuple(range(2000, 2024))
 TEST_SEEDS = tuple(range(5000, 5048))  # 48 scenes: report only, never tune
-SPLITS = {"dev": DEV_SEEDS, "test": TEST_SEEDS}
+SPLITS = {"dev": DEV_SEEDS, "dev2": DEV2_SEEDS, "test": TEST_SEEDS}
 ROOT = Path(__file__).resolve().parents[1]
 # what a rendered clip depends on: the generator and the modules it takes its geometry and truth from
 RENDER_SOURCES = (
@@ -258,17 +261,17 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     draw = sub.add_parser("render", help="render the splits' clips (skips the current ones)")
     draw.add_argument("--out", type=Path, required=True, help="folder of the splits, e.g. ~/.cache/opal/splits")
-    draw.add_argument("--split", choices=["dev", "test", "all"], default="all")
+    draw.add_argument("--split", choices=[*SPLITS, "all"], default="all")
     draw.add_argument("--jobs", type=int, default=2, help="clips rendered at once (default 2)")
     sheet = sub.add_parser("sheet", help="a contact sheet of the first or last frame of each clip of a split")
     sheet.add_argument("--out", type=Path, required=True, help="folder of the rendered splits")
-    sheet.add_argument("--split", choices=["dev", "test"], default="test")
+    sheet.add_argument("--split", choices=list(SPLITS), default="test")
     sheet.add_argument("--frame", choices=["0", "last"], default="0")
     again = sub.add_parser(
         "rekey", help="adopt clips of an older code hash if the current code renders one of them byte for byte"
     )
     again.add_argument("--out", type=Path, required=True, help="folder of the rendered splits")
-    again.add_argument("--split", choices=["dev", "test"], default="test")
+    again.add_argument("--split", choices=list(SPLITS), default="test")
     again.add_argument("--seed", type=int, required=True, help="the clip rendered again and compared")
     sub.add_parser("list", help="print the seeds of each split")
     args = parser.parse_args(argv)
