@@ -366,6 +366,19 @@ def rover_geometry():
     )
 
 
+def exact_match(disparity: np.ndarray):
+    """A matcher's output that is exactly ``disparity`` (NaN: unmatched), every pixel textured and trusted."""
+    from opal.stereo import Disparity, StereoMatch
+
+    return StereoMatch(
+        disparity=Disparity(disparity_px=disparity, confidence=np.ones_like(disparity)),
+        obstacle_textured=np.ones(disparity.shape, bool),
+        matched_share=1.0,
+        ground_disparity_px=disparity,
+        noise_sigma_dn=1.0,
+    )
+
+
 def level_ground(geometry, roi) -> tuple[np.ndarray, object]:
     """A level ground's exact disparity (NaN under 1 px) and the ground the detector fits to it."""
     from opal.config import GroundConfig

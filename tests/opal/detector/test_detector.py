@@ -19,7 +19,8 @@ from opal.detector import STAGES, Detector, _Clock
 from opal.ground import AttitudePrior, expected_plane, fit_ground
 from opal.roi import Roi
 from opal.status import InputError, StatusCode
-from opal.stereo import Disparity, StereoMatch
+from opal.stereo import Disparity
+from tests.helpers import exact_match
 
 CONFIG = load_config()
 SETTINGS = CONFIG.detector_settings()
@@ -195,13 +196,7 @@ def test_a_rocks_far_rim_cut_off_its_silhouette_still_counts_for_its_width(detec
         d[rows, 300:340] = d_rock  # the lit face
         d[rows, 340:349] = np.nan  # the shaded face
         d[rows, 349:352] = d_rock  # the far rim
-        stereo = StereoMatch(
-            disparity=Disparity(disparity_px=d, confidence=np.ones_like(d)),
-            obstacle_textured=np.ones(d.shape, bool),
-            matched_share=1.0,
-            ground_disparity_px=d,
-            noise_sigma_dn=1.0,
-        )
+        stereo = exact_match(d)
         gray = np.where(np.isnan(d), 3, 100).astype(np.uint8)  # the black sky above, where nothing matched
         gray[rows, 300:352] = 60  # the rock, unlike the sky behind its shaded face
         detections = detector._find_obstacles(stereo, ground, roi, gray, _Clock()).detections

@@ -10,8 +10,7 @@ from opal.cluster import cluster_obstacles, dome_face_m2
 from opal.config import ClassifyConfig, ClusterConfig, CorridorConfig, GroundConfig, StereoConfig
 from opal.obstacles import measure_points, select_obstacle_points
 from opal.roi import Roi
-from opal.stereo import Disparity, StereoMatch
-from tests.helpers import level_ground, rover_geometry
+from tests.helpers import exact_match, level_ground, rover_geometry
 
 GEOMETRY = rover_geometry()
 ROI = Roi(top=200, bottom=470, left=10, right=630, horizon_row=230)
@@ -28,13 +27,7 @@ def _clusters(distance_m: float, height_m: float, width_m: float, *, near: bool 
     for u in range(int(320 - half), int(320 + half) + 1):
         rows = round(height_m * px_per_m * np.sqrt(max(0.0, 1 - ((u - 320) / half) ** 2)))
         d[contact - rows : contact, u] = face_d
-    stereo = StereoMatch(
-        disparity=Disparity(disparity_px=d, confidence=np.ones_like(d)),
-        obstacle_textured=np.ones(d.shape, bool),
-        matched_share=1.0,
-        ground_disparity_px=d,
-        noise_sigma_dn=1.0,
-    )
+    stereo = exact_match(d)
     classify = ClassifyConfig()
     points = measure_points(
         stereo, ground, GEOMETRY, stereo_config=StereoConfig(), classify=classify, ground_config=GroundConfig()

@@ -12,7 +12,7 @@ from opal.config import ClassifyConfig, ClusterConfig, GroundConfig, StereoConfi
 from opal.obstacles import FramePoints, measure_points, restore_tops, select_obstacle_points
 from opal.roi import Roi
 from opal.stereo import Disparity, StereoMatch, match_stereo
-from tests.helpers import level_ground, rover_geometry
+from tests.helpers import exact_match, level_ground, rover_geometry
 
 H, W = 480, 640
 GEOMETRY = rover_geometry()
@@ -26,13 +26,7 @@ def _scene() -> tuple[StereoMatch, object, slice, slice]:
     contact = int(ground.plane_row(320.0, ROCK_D_PX))
     rows, columns = slice(contact - 50, contact), slice(300, 340)
     d[rows, columns] = ROCK_D_PX
-    stereo = StereoMatch(
-        disparity=Disparity(disparity_px=d, confidence=np.ones_like(d)),
-        obstacle_textured=np.ones(d.shape, bool),
-        matched_share=1.0,
-        ground_disparity_px=d,
-        noise_sigma_dn=1.0,
-    )
+    stereo = exact_match(d)
     return stereo, ground, rows, columns
 
 
