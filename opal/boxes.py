@@ -182,7 +182,9 @@ def box_over_shaded_face(
     the lit half. Beside a rock the ground is matched, except in a cast shadow, which is a few
     rows of the rock's height at most. So a column whose pixels are unmatched in at least
     ``unmatched_share`` of the box's rows is taken as the rock's own face, and the box grows
-    over such columns, from each side, by at most its own width and within the ROI. Only rows
+    over such columns, from each side, by at most its own width or height, whichever is more,
+    and within the ROI: a backlit rock's lit part is a rim a few pixels wide beside a shaded face
+    as wide as the rock (seed 2008 of the second development split). Only rows
     under the ground plane's vanishing line count: above it a rock stands against the sky,
     which is unmatched too.
 
@@ -200,8 +202,8 @@ def box_over_shaded_face(
     top = max(y0, roi.horizon_row, int(np.ceil(ground.plane_row((x0 + x1) / 2.0, 0.0))) + 2)
     if y1 - top < 3:
         return box
-    width = x1 - x0
-    lo, hi = max(roi.left, x0 - width), min(roi.right, x1 + width)  # the columns it may grow over
+    reach = max(x1 - x0, y1 - y0)
+    lo, hi = max(roi.left, x0 - reach), min(roi.right, x1 + reach)  # the columns it may grow over
     face = (~np.isfinite(disparity_px[top:y1, lo:hi])).mean(axis=0) >= unmatched_share
     if image is not None and np.isfinite(rock_px):
         with np.errstate(invalid="ignore"):  # NaN: unmatched, nothing seen

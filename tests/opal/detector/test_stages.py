@@ -669,7 +669,10 @@ def test_box_over_shaded_face_takes_the_unmatched_face_not_a_cast_shadow_or_the_
     box = (300, 250, 340, 300)
     assert grown(box, np.s_[250:300, 340:360]) == (300, 250, 360, 300)  # the shaded face beside it
     assert grown(box, np.s_[292:300, 340:380]) == box  # a shadow cast on the ground: a few rows
-    assert grown(box, np.s_[250:300, 340:420]) == (300, 250, 380, 300)  # at most the box's own width
+    assert grown(box, np.s_[250:300, 340:420]) == (300, 250, 390, 300)  # at most the box's own height (50)
+    rim = (330, 250, 340, 300)  # a backlit rock's lit rim, 10 px wide, its shaded face 40 px beside it
+    assert grown(rim, np.s_[250:300, 290:330]) == (290, 250, 340, 300)
+    assert grown(rim, np.s_[250:300, 200:330]) == (280, 250, 340, 300)  # not farther than its height
     tall = (300, 100, 340, 260)  # a rock against the sky: unmatched above the horizon beside it
     assert grown(tall, np.s_[0:0, 0:0]) == tall
 
@@ -692,7 +695,7 @@ def test_box_over_shaded_face_beyond_a_crest_takes_a_face_against_the_sky_not_th
     def grown(image):
         return box_over_shaded_face(box, d, ground, roi, unmatched_share=0.8, rock_px=d_rock, image=image)
 
-    assert box_over_shaded_face(box, d, ground, roi, unmatched_share=0.8)[2] == 360  # without the image: the sky
+    assert box_over_shaded_face(box, d, ground, roi, unmatched_share=0.8)[2] == 370  # without the image: the sky
     assert grown((gray, 2.0)) == box  # the sky beside it is the sky above it
     faced = gray.copy()
     faced[box[1] : box[3], 330:345] = 40  # the face turned from the sun: lit by the ground, not black
