@@ -13,7 +13,8 @@ ground or sky: a share of 1 is not reachable) are followed through the stages:
   kept      V-disparity kept it (an obstacle's column)
 and whether a detection hit the rock (IoU 0.5). The table is the share of a rock's pixels left
 after each stage, medians over the missed and over the hit rock-frames, and the stage where the
-missed ones fell under the pixels a rock of the smallest area needs (cluster.min_area_m2). Run on
+missed ones fell under the pixels a rock of the smallest area needs (cluster.min_area_m2; within
+corridor.check_m a 3 cm dome's, as the detector asks). Run on
 the development split only: this is a tool to find causes, never to read the test split's.
 
 example: .venv/bin/python benchmarks/miss_funnel.py ~/.cache/opal/splits/dev/seed-10*
@@ -45,7 +46,7 @@ def funnel(detector, pair, frame, heights, rule):
     """Per counted rock of the frame: (id, height, distance, hit, counts per stage, needed pixels)."""
     from opal.app.scoring.matching import counted_rocks, match_frame
     from opal.ground import AttitudePrior, fit_ground
-    from opal.obstacles import measure_points, restore_tops, select_obstacle_points
+    from opal.obstacles import measure_points, near_face_m2, restore_tops, select_obstacle_points
     from opal.preprocess import preprocess_image, to_gray
     from opal.roi import select_roi
     from opal.stereo import faint_min_disparity_px, match_stereo, texture_strength
@@ -87,8 +88,15 @@ def funnel(detector, pair, frame, heights, rule):
     points = restore_tops(
         points, stereo, fit.model, geometry, stereo_config=s.stereo, classify=s.classify, ground_config=s.ground
     )
+    near_px = geometry.focal_baseline / s.corridor.check_m  # as the detector's clustering stage
     kept = select_obstacle_points(
-        points, stereo.disparity.disparity_px, geometry, classify=s.classify, cluster=s.cluster, ground_config=s.ground
+        points,
+        stereo.disparity.disparity_px,
+        geometry,
+        classify=s.classify,
+        cluster=s.cluster,
+        ground_config=s.ground,
+        near_disparity_px=near_px,
     )
     h, w = raw.shape
     full = np.full((h, w), np.nan, np.float32)
@@ -111,7 +119,8 @@ def funnel(detector, pair, frame, heights, rule):
         masks.append(masks[-1] & above[v, u])
         masks.append(masks[-1] & kept_mask[v, u])
         dd = geometry.focal_baseline / max(rock.distance_m, 0.1)
-        needed = s.cluster.min_area_m2 * (dd / geometry.baseline_m) ** 2
+        area = near_face_m2(s.cluster, s.classify) if dd >= near_px else s.cluster.min_area_m2
+        needed = area * (dd / geometry.baseline_m) ** 2
         rows.append(
             (rock.id, heights[rock.id], rock.distance_m, rock.id in hits, [int(m.sum()) for m in masks], u.size, needed)
         )
@@ -176,7 +185,10 @@ def main(argv=None) -> int:
                 f"{name:6s} {len(shares):4d} rock-frames, median share left: "
                 + " ".join(f"{n} {m:.2f}" for n, m in zip(STAGES, med))
             )
-    print("missed rock-frames by the stage where they fell under a 9 cm2 rock's pixels:", dict(lost_at))
+    print(
+        "missed rock-frames by the stage where they fell under the smallest face's pixels (9 cm2; 5.5 within corridor.check_m):",
+        dict(lost_at),
+    )
     return 0
 
 

@@ -221,6 +221,11 @@ def _rows_bounded(
     return (groups[where] == row_key) & (same[where] == 0)
 
 
+def near_face_m2(cluster: ClusterConfig, classify: ClassifyConfig) -> float:
+    """The smallest face V-disparity asks near the rover: a 3 cm dome's (:func:`opal.cluster.dome_face_m2`)."""
+    return min(cluster.min_area_m2, dome_face_m2(classify.obstacle_height_m, classify.base_height_m))
+
+
 def select_obstacle_points(
     points: FramePoints,
     disparity_px: np.ndarray,
@@ -245,7 +250,7 @@ def select_obstacle_points(
             geometry,
             min_area_m2=cluster.min_area_m2,
             config=ground_config,
-            near=(near_disparity_px, dome_face_m2(classify.obstacle_height_m, classify.base_height_m)),
+            near=(near_disparity_px, near_face_m2(cluster, classify)),
         )[points.v_px, points.u_px]
         & points.candidate
     )
