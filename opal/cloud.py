@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 
@@ -57,6 +58,18 @@ def reproject_points(
     y *= z
     y /= geometry.focal_px
     return np.stack([x, y, z], axis=1)
+
+
+def transform_points(points_m: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """(N, 3) points through a (4, 4) rigid transform, as (N, 3) float64.
+
+    ``cv2.transform``: numpy's ``points @ R.T`` with an inner dimension of 3 takes 4-8 ms for
+    100,000 points here (OpenBLAS' gemm), this 0.1 ms.
+    """
+    points_m = np.ascontiguousarray(points_m, dtype=np.float64)
+    if points_m.size == 0:
+        return points_m.reshape(0, 3)
+    return cv2.transform(points_m.reshape(-1, 1, 3), np.asarray(T, dtype=np.float64)[:3]).reshape(-1, 3)
 
 
 def stereo_covariance(

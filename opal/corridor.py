@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from opal.cloud import StereoGeometry, reproject_points
+from opal.cloud import StereoGeometry, reproject_points, transform_points
 from opal.config import CorridorConfig, GroundConfig
 from opal.ground import GroundModel
 from opal.obstacles import local_ground_offset
@@ -127,7 +127,7 @@ def observe_ground(
     # stage judges its points
     tv, tu = np.nonzero(trusted)
     points = reproject_points(us[tu], vs[top + tv], measured[tv, tu], g)
-    points_rover = points @ g.T_rover_camera[:3, :3].T + g.T_rover_camera[:3, 3]
+    points_rover = transform_points(points, g.T_rover_camera)
     plane_heights = ground.height_of(points)
     offset = local_ground_offset(
         points_rover[:, 0], points_rover[:, 1], plane_heights, ground_band_m=base_height_m, config=ground_config

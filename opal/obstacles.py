@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from opal.classify import ClusterPoints
-from opal.cloud import StereoGeometry, reproject_points
+from opal.cloud import StereoGeometry, reproject_points, transform_points
 from opal.cluster import dome_face_m2
 from opal.config import ClassifyConfig, ClusterConfig, GroundConfig, StereoConfig
 from opal.ground import GroundModel
@@ -279,8 +279,7 @@ def _points_of(
     v, u = np.nonzero(usable)
     d = disparity_px[v, u].astype(np.float64)
     points_camera = reproject_points(u, v, d, geometry)
-    T = geometry.T_rover_camera
-    points_rover = points_camera @ T[:3, :3].T + T[:3, 3]
+    points_rover = transform_points(points_camera, geometry.T_rover_camera)
     heights = ground.height_of(points_camera)
     heights = heights - local_ground_offset(
         points_rover[:, 0], points_rover[:, 1], heights, ground_band_m=classify.base_height_m, config=ground_config

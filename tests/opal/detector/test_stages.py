@@ -9,7 +9,7 @@ import pytest
 
 from opal.boxes import base_visibility, box_over_face, box_over_shaded_face, box_to_view_edges
 from opal.classify import ClusterPoints, first_dense_bin, measure_cluster
-from opal.cloud import distance_sigma_m, reproject_points, stereo_covariance
+from opal.cloud import distance_sigma_m, reproject_points, stereo_covariance, transform_points
 from opal.cluster import (
     box_iou,
     cluster_top_view,
@@ -180,6 +180,15 @@ def test_reproject_points_known_point_and_invalid_is_nan():
     )
     np.testing.assert_allclose(points[0], [50 * 2.0 / f, 0.0, 2.0])
     assert np.isnan(points[1]).all()
+
+
+def test_points_go_to_the_rover_frame_as_the_transform_says_nan_kept():
+    T = GEOMETRY.T_rover_camera
+    points = np.array([[0.1, -0.2, 1.5], [np.nan, 0.0, 1.0], [0.0, 0.0, 0.0]])
+    rover = transform_points(points, T)
+    np.testing.assert_allclose(rover[[0, 2]], points[[0, 2]] @ T[:3, :3].T + T[:3, 3], atol=1e-15)
+    assert np.isnan(rover[1]).all()
+    assert transform_points(np.zeros((0, 3)), T).shape == (0, 3)
 
 
 def test_stereo_covariance_depth_error_grows_as_z_squared():
