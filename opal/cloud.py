@@ -45,19 +45,22 @@ def reproject_points(
 
     A disparity <= 0 has no finite depth: its point is NaN (never a huge fake depth).
     """
-    u_px, v_px, disparity_px = (np.asarray(a, dtype=np.float64) for a in (u_px, v_px, disparity_px))
+    u_px, v_px, disparity_px = (np.asarray(a) for a in (u_px, v_px, disparity_px))
     if not (u_px.shape == v_px.shape == disparity_px.shape) or u_px.ndim != 1:
         raise ValueError(f"u, v, disparity must be (N,) alike, got {u_px.shape}, {v_px.shape}, {disparity_px.shape}")
+    # computed in the output's columns: a frame has some 100,000 points, and the temporaries and
+    # their stacking took five times as long
+    points = np.empty((u_px.size, 3))
+    z = points[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
-        z = geometry.focal_baseline / disparity_px
+        np.divide(geometry.focal_baseline, disparity_px, out=z, dtype=np.float64)
     z[~(disparity_px > 0)] = np.nan
-    x = u_px - geometry.cx_px  # (u - cx) z / f, in place: a frame has some 100,000 points
-    x *= z
-    x /= geometry.focal_px
-    y = v_px - geometry.cy_px
-    y *= z
-    y /= geometry.focal_px
-    return np.stack([x, y, z], axis=1)
+    for column, (pixel, centre) in enumerate(((u_px, geometry.cx_px), (v_px, geometry.cy_px))):
+        axis = points[:, column]  # (u - cx) z / f
+        np.subtract(pixel, centre, out=axis, dtype=np.float64)
+        axis *= z
+        axis /= geometry.focal_px
+    return points
 
 
 def transform_points(points_m: np.ndarray, T: np.ndarray) -> np.ndarray:

@@ -30,7 +30,7 @@ from opal.ground import GroundModel
 from opal.obstacles import local_ground_offset
 from opal.roi import Roi
 from opal.stereo import Disparity
-from vocab.arrays import readonly
+from vocab.arrays import nonzero_rc, readonly
 
 # every second pixel of each second row is judged: the smallest obstacle at check_m (3 cm at 1 m,
 # 15 pixels at f = 500 px) still spans 7 samples, and the stage costs a quarter
@@ -125,7 +125,7 @@ def observe_ground(
         trusted = np.isfinite(measured) & (measured >= min_disparity_px) & (confidence >= min_confidence) & region
     # the trusted samples' points, judged against the local ground around each, as the obstacle
     # stage judges its points
-    tv, tu = np.nonzero(trusted)
+    tv, tu = nonzero_rc(trusted)
     points = reproject_points(us[tu], vs[top + tv], measured[tv, tu], g)
     points_rover = transform_points(points, g.T_rover_camera)
     plane_heights = ground.height_of(points)

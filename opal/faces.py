@@ -23,6 +23,7 @@ from opal.config import ClassifyConfig
 from opal.ground import GroundModel
 from opal.roi import Roi
 from opal.stereo import StereoMatch
+from vocab.arrays import nonzero_rc
 
 
 def fill_hollow_faces(
@@ -120,8 +121,8 @@ def _face_pixels(
     """
     h, w = outline.shape
     step = np.diff(np.pad(open_, ((0, 0), (1, 1))).astype(np.int8), axis=1)
-    row, first = np.nonzero(step == 1)  # the runs in raster order: first open column, and past the last
-    lo_u, hi_u = first - 1, np.nonzero(step == -1)[1]
+    row, first = nonzero_rc(step == 1)  # the runs in raster order: first open column, and past the last
+    lo_u, hi_u = first - 1, nonzero_rc(step == -1)[1]
     d_lo, d_hi = outline[row, np.maximum(lo_u, 0)], outline[row, np.minimum(hi_u, w - 1)]
     with np.errstate(invalid="ignore"):
         runs = (lo_u >= 0) & (hi_u < w) & (np.abs(d_lo - d_hi) <= tolerance_px)

@@ -24,7 +24,7 @@ from opal.config import GroundConfig
 from opal.plane_fit import fit_plane_least_squares, fit_plane_ransac
 from opal.roi import Roi
 from opal.stereo import Disparity
-from vocab.arrays import median
+from vocab.arrays import median, nonzero_rc
 
 STRIPS = 6  # vertical strips for the per-strip V-disparity Hough
 
@@ -308,7 +308,7 @@ def fit_ground(
     stride = config.sample_stride_px
     sub = disparity.disparity_px[roi.horizon_row : roi.bottom : stride, roi.left : roi.right : stride]
     conf = disparity.confidence[roi.horizon_row : roi.bottom : stride, roi.left : roi.right : stride]
-    rows, cols = np.nonzero(np.isfinite(sub) & (sub > 0) & (conf >= min_confidence))
+    rows, cols = nonzero_rc(np.isfinite(sub) & (sub > 0) & (conf >= min_confidence))
     if rows.size < 200:
         return GroundFit(model=None, reason=f"only {rows.size} usable disparities below the horizon")
     v = (roi.horizon_row + rows * stride).astype(np.float64)

@@ -19,6 +19,7 @@ from opal.cluster import dome_face_m2
 from opal.config import ClassifyConfig, ClusterConfig, GroundConfig, StereoConfig
 from opal.ground import GroundModel
 from opal.stereo import StereoMatch, discontinuity_radius_px, restore_rock_tops
+from vocab.arrays import nonzero_rc
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -132,7 +133,7 @@ def grow_faint_faces(
         faint = (
             np.isfinite(G) & ~stereo.obstacle_textured & trusted & (G >= geometry.focal_baseline / classify.max_range_m)
         )
-    v, u = np.nonzero(faint)
+    v, u = nonzero_rc(faint)
     seeds = points.candidate & (points.height_m >= classify.obstacle_height_m)  # a rock's, not a pebble's
     if v.size == 0 or seeds.sum() < 2:
         return None
@@ -276,7 +277,7 @@ def _points_of(
     classify: ClassifyConfig,
     ground_config: GroundConfig,
 ) -> FramePoints:
-    v, u = np.nonzero(usable)
+    v, u = nonzero_rc(usable)
     d = disparity_px[v, u].astype(np.float64)
     points_camera = reproject_points(u, v, d, geometry)
     points_rover = transform_points(points_camera, geometry.T_rover_camera)
