@@ -47,12 +47,15 @@ stereo:                     # thesis table 6.2 (StereoSGBM) and its WLS post-fil
   restore_rock_tops: true   # restore the rows that radius takes off an obstacle's top, where their
                             # disparity continues the face's. false: R 0.87 -> 0.79 (README)
   left_right: wls           # wls: a right matcher for the WLS confidence (two SGBMs); sgbm: SGBM's own check,
-                            # one matcher, the depth-edge confidence from the left view: a speed option
-                            # (test split 2 unsafe frames more, benchmarks/RESULTS.md)
+                            # one matcher, the depth-edge confidence from the left view: the speed option
+                            # (a third fewer instructions; test split, 2026-12-18: the same unsafe frames,
+                            # recall +0.02; 2 phantoms more in the named scenes, Middlebury bad-2.0
+                            # 0.077 -> 0.081: benchmarks/RESULTS.md)
   downscale: 1              # match at 1/2 or 1/4 resolution, disparity scaled back (speed option)
   right_downscale: 1        # 2: the right view (the WLS confidence's left-right check only) at half
-                            # resolution, 1/8 of the right SGBM's work; a speed option: the test
-                            # split's unsafe frames rose 38 -> 43 at 2 (benchmarks/RESULTS.md)
+                            # resolution, 1/8 of the right SGBM's work; a speed option: on the test
+                            # split (2026-12-18) the same unsafe frames, 20 false positives more
+                            # (P -0.011), 25 more unknown frames (benchmarks/RESULTS.md)
   threads: 0                # OpenCV threads, set when the detector is built; 0: one per core
   min_gradient: 1.5         # RMS grey levels a pixel along the rows (raw image): texture to match
   min_texture_snr: 1.0      # the corridor's evidence (opal/corridor.py): texture whose RMS gradient
