@@ -30,6 +30,18 @@ def test_load_config_default_has_thesis_values():
     assert config.stereo_error.k_px == pytest.approx(1.0)  # measured for this detector (docs/architecture.md)
 
 
+def test_the_rover_config_is_the_defaults_with_one_matcher():
+    rover = dump_config(load_config(DEFAULT_CONFIG_PATH.parent / "rover.yaml"))
+    default = dump_config(load_config(DEFAULT_CONFIG_PATH))
+    changed = {
+        (section, key)
+        for section in default
+        for key in default[section]
+        if rover[section][key] != default[section][key]
+    }
+    assert changed == {("stereo", "left_right")} and rover["stereo"]["left_right"] == "sgbm"
+
+
 def test_load_config_partial_file_keeps_other_defaults(tmp_path: Path):
     path = tmp_path / "site.yaml"
     path.write_text("stereo:\n  block_size: 7\n")
