@@ -69,7 +69,7 @@ stereo:                     # thesis table 6.2 (StereoSGBM) and its WLS post-fil
                             # (true disparity 3-10 px matched up to 9 px near, i.e. never inside
                             # 20 px = 1 m at f B = 20 px m; benchmarks/RESULTS.md). 0: off
   faint_faces: true         # farther, a found rock's faint face is joined to its points at their disparity
-                            # (opal.obstacles.grow_faint_faces): development split P 0.757 -> 0.808, R 0.715
+                            # (opal.faces.grow_faint_faces): development split P 0.757 -> 0.808, R 0.715
                             # -> 0.746, the named scenarios' totals unchanged (RESULTS.md). false: the fixed gates
   hollow_faces: true        # a run of a row between a rock's outline at one depth, with no match at another depth
                             # and closed by the outline above or below, is its face (opal.faces), unmatched pixels

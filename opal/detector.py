@@ -40,9 +40,9 @@ from opal.config import (
     StereoErrorConfig,
 )
 from opal.corridor import GroundSeen, observe_ground
-from opal.faces import fill_hollow_faces
+from opal.faces import fill_hollow_faces, grow_faint_faces
 from opal.ground import AttitudePrior, GroundModel, fit_ground
-from opal.obstacles import FramePoints, grow_faint_faces, measure_points, restore_tops, select_obstacle_points
+from opal.obstacles import FramePoints, measure_points, restore_tops, select_obstacle_points
 from opal.preprocess import preprocess_image, to_gray
 from opal.roi import Roi, select_roi
 from opal.status import StatusCode

@@ -15,15 +15,20 @@ cloudy sky and seed 1017's saturated white dome; benchmarks/RESULTS.md).
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
+import cv2
 import numpy as np
 
 from opal.cloud import StereoGeometry, reproject_points
-from opal.config import ClassifyConfig
+from opal.config import ClassifyConfig, StereoConfig
 from opal.ground import GroundModel
 from opal.roi import Roi
-from opal.stereo import StereoMatch
+from opal.stereo import StereoMatch, discontinuity_radius_px
 from vocab.arrays import nonzero_rc
+
+if TYPE_CHECKING:
+    from opal.obstacles import FramePoints
 
 
 def fill_hollow_faces(
@@ -107,7 +112,7 @@ def _face_pixels(
 
     A run is the ``open_`` pixels of a row between two outline pixels within ``tolerance_px`` of
     one disparity (two limbs of one depth: the matcher's error twice, as
-    :func:`opal.obstacles.grow_faint_faces` joins a face), both ``upright(v, u, d)``. It is a
+    the faint faces (:func:`grow_faint_faces`) join a face), both ``upright(v, u, d)``. It is a
     face when every match in it (``measured``: a faint one) lies between the outline's depth and
     the nearest a face can come (else it is a gap onto something behind), and when the outline
     closes at least half of its unmatched width above or below, at the outline's depth (something
@@ -198,3 +203,169 @@ def _at(values: np.ndarray, v: np.ndarray, u: np.ndarray) -> np.ndarray:
 def _height(ground: GroundModel, geometry: StereoGeometry, v: np.ndarray, u: np.ndarray, d: np.ndarray) -> np.ndarray:
     """Heights above the local ground of rectified pixels at disparity ``d`` (NaN: no height)."""
     return ground.height_of(reproject_points(u, v, d.astype(np.float64), geometry))
+
+
+def grow_faint_faces(
+    points: FramePoints,
+    stereo: StereoMatch,
+    ground: GroundModel,
+    geometry: StereoGeometry,
+    *,
+    stereo_config: StereoConfig,
+    classify: ClassifyConfig,
+    tolerance_px: float = 0.5,
+) -> StereoMatch | None:
+    """Give a found rock its faint face beyond ``stereo.faint_texture_range_m`` (``stereo.faint_faces``).
+
+    Farther than that range only texture over the fixed gates makes obstacle points, so a dark
+    or smooth rock is its limbs and lit rim (development split, seed 1000: a 28 cm rock 1.1-1.95 m
+    ahead, 47 such points where its area needs 81, while SGBM matched its face at the frame's
+    noise floor, within 0.5 px of one disparity over 60 rows). A match at the noise floor
+    (``StereoMatch.ground_disparity_px``, WLS-trusted, in range) standing between the base line
+    and ``classify.max_height_m`` is given to a rock when it is joined (8-connected, through such
+    matches) to the rock's points above the obstacle line and lies between two of them in its row,
+    both within ``tolerance_px`` (the matcher's error) of its disparity; where beyond the row's
+    outermost points the scene is not at that depth or nearer (:func:`_rows_bounded`); and where
+    those points, and the face with them, stand the obstacle line tall in some column: a face
+    between the rock's limbs.
+
+    Returns:
+        The stereo match with those matches in its disparity and its obstacle texture (the points
+        measured from it see them as the rock's), or None when no face grows.
+    """
+    G = stereo.ground_disparity_px
+    D = stereo.disparity.disparity_px
+    trusted = stereo.disparity.confidence >= stereo_config.wls_min_confidence
+    with np.errstate(invalid="ignore"):
+        faint = (
+            np.isfinite(G) & ~stereo.obstacle_textured & trusted & (G >= geometry.focal_baseline / classify.max_range_m)
+        )
+    v, u = nonzero_rc(faint)
+    seeds = points.candidate & (points.height_m >= classify.obstacle_height_m)  # a rock's, not a pebble's
+    if v.size == 0 or seeds.sum() < 2:
+        return None
+    heights = ground.height_of(reproject_points(u, v, G[v, u].astype(np.float64), geometry))
+    upright = (heights >= classify.base_height_m) & (heights <= classify.max_height_m)
+    mask = np.zeros(D.shape, np.uint8)
+    mask[v[upright], u[upright]] = 1
+    sv, su = points.v_px[seeds], points.u_px[seeds]
+    mask[sv, su] = 1
+    n, labels = cv2.connectedComponents(mask, connectivity=8)
+    seed_labels = labels[sv, su]
+    sd = points.disparity_px[seeds]
+    lo = np.full(n, np.inf)
+    hi = np.full(n, -np.inf)
+    np.minimum.at(lo, seed_labels, sd)
+    np.maximum.at(hi, seed_labels, sd)
+    fv, fu = v[upright], u[upright]
+    lab = labels[fv, fu]
+    g = G[fv, fu]
+    # between two of the rock's points in its row, at their disparity: a face between its limbs,
+    # not the ground their disparity spills onto beside them
+    h, w = D.shape
+    seed_key = (seed_labels * h + sv) * w + su
+    order = np.argsort(seed_key)
+    seed_key, seed_d = seed_key[order], sd[order]
+    key = (lab * h + fv) * w + fu
+    right = np.clip(np.searchsorted(seed_key, key), 1, seed_key.size - 1)
+    left = right - 1
+    same_row = (seed_key[left] // w == key // w) & (seed_key[right] // w == key // w)
+    between = same_row & (seed_key[left] < key) & (seed_key[right] > key)
+    # and a face lies between its own limbs, at their depth: a gap between two rocks at two depths
+    # holds the ground behind them, which the matcher smears over with the nearer one's disparity
+    one_depth = np.abs(seed_d[left] - seed_d[right]) <= 2 * tolerance_px
+    keep = between & one_depth & (np.abs(g - seed_d[left]) <= tolerance_px)
+    keep &= _rows_bounded(seed_key, seed_d, key // w, D, stereo_config, tolerance_px)
+    # and a rock's points stand the obstacle line tall in some column (a limb, an edge), and so does
+    # its face with them: a skyline's mismatches and the strip of ground they join are a few rows
+    with np.errstate(invalid="ignore"):  # a component without points: inf - inf, no face
+        rows_3cm = classify.obstacle_height_m * (lo + hi) / 2.0 / geometry.baseline_m
+    seed_column = np.bincount(seed_labels * w + su, minlength=n * w).reshape(n, w)
+    face_column = np.bincount(lab[keep] * w + fu[keep], minlength=n * w).reshape(n, w)
+    face = np.where(face_column > 0, face_column + seed_column, 0)
+    keep &= (seed_column.max(axis=1) >= rows_3cm)[lab] & (face.max(axis=1) >= rows_3cm)[lab]
+    faint_face = (lab, fv, fu, g)
+    limbs = (seed_key, seed_d, seed_labels, sv, su, lo, hi, seed_column, rows_3cm)
+    keep |= _level_with_limbs(faint_face, limbs, D, stereo_config, tolerance_px)
+    if not keep.any():
+        return None
+    disparity = D.copy()
+    disparity[fv[keep], fu[keep]] = g[keep]
+    textured = stereo.obstacle_textured.copy()
+    textured[fv[keep], fu[keep]] = True
+    return replace(stereo, disparity=replace(stereo.disparity, disparity_px=disparity), obstacle_textured=textured)
+
+
+def _level_with_limbs(faint_face, limbs, disparity_px, stereo_config, tolerance_px):
+    """The faint matches of a rock's face in the rows where its limbs are not both textured.
+
+    A low-texture rock far off has texture on its limbs in a few rows only (the second development
+    split, seed 2018: a 10 cm pillar at 1.65 m, its face matched at one depth in every row, its limbs
+    textured in 3 and 8 rows), so few rows hold a limb point on each side. Such a match is its face
+    when its component's points lie at one depth (within twice the matcher's ``tolerance_px``) and
+    so does the match; it lies inside their columns; those points stand at least half the obstacle
+    line tall (a skyline's mismatches are a band of a few rows: a choice); beyond the row's outermost
+    face or points the scene is not at that depth or nearer (:func:`_rows_bounded`); and its own
+    column of face and points stands the obstacle line tall.
+    """
+    lab, fv, fu, g = faint_face
+    seed_key, seed_d, seed_labels, sv, su, lo, hi, seed_column, rows_3cm = limbs
+    n, w = seed_column.shape
+    h = disparity_px.shape[0]
+    first_col, last_col = np.full(n, w), np.full(n, -1)
+    first_row, last_row = np.full(n, h), np.full(n, -1)
+    np.minimum.at(first_col, seed_labels, su)
+    np.maximum.at(last_col, seed_labels, su)
+    np.minimum.at(first_row, seed_labels, sv)
+    np.maximum.at(last_row, seed_labels, sv)
+    with np.errstate(invalid="ignore"):  # a component without points: no depth
+        level = (hi - lo <= 2 * tolerance_px)[lab] & (g >= lo[lab] - tolerance_px) & (g <= hi[lab] + tolerance_px)
+        level &= (last_row - first_row + 1 >= rows_3cm / 2)[lab]
+    level &= (fu >= first_col[lab]) & (fu <= last_col[lab])
+    if not level.any():
+        return level
+    key = (lab * h + fv) * w + fu
+    union_key = np.concatenate([seed_key, key[level]])
+    order = np.argsort(union_key, kind="stable")
+    union_d = np.concatenate([seed_d, g[level]])[order]
+    level[level] = _rows_bounded(union_key[order], union_d, key[level] // w, disparity_px, stereo_config, tolerance_px)
+    tall = np.bincount(lab[level] * w + fu[level], minlength=n * w).reshape(n, w)
+    tall = np.where(tall > 0, tall + seed_column, 0)
+    with np.errstate(invalid="ignore"):
+        return level & (tall[lab, fu] >= rows_3cm[lab])
+
+
+def _rows_bounded(
+    seed_key: np.ndarray,
+    seed_d: np.ndarray,
+    row_key: np.ndarray,
+    disparity_px: np.ndarray,
+    stereo_config: StereoConfig,
+    tolerance_px: float,
+) -> np.ndarray:
+    """Whether each ``row_key`` (component x row) has its rock's points ending on both sides of it.
+
+    A rock's face is bounded: beyond its outermost points in a row (past the matcher's
+    depth-discontinuity radius, where it fattens the nearer depth) the scene is farther or
+    unmatched, except in the row or two of its base. A surface that goes on at the same depth or
+    nearer there (a rise of the ground, a skyline's edge: the named walkable_only and rock_field)
+    is no rock's face. ``seed_key`` is sorted (component, row, column); the flanks are read in every
+    match, trusted or not (the WLS confidence is low along depth edges).
+    """
+    h, w = disparity_px.shape
+    rows_of_seeds = seed_key // w
+    groups, first = np.unique(rows_of_seeds, return_index=True)
+    last = np.append(first[1:], seed_key.size) - 1
+    radius = discontinuity_radius_px(stereo_config)
+    steps = np.arange(radius + 1, 3 * radius + 1)
+    row = groups % h
+    same = np.zeros(groups.size, dtype=int)
+    for end, sign in ((first, -1), (last, 1)):
+        cols = (seed_key[end] % w)[:, None] + sign * steps[None, :]
+        inside = (cols >= 0) & (cols < w)
+        flank = np.where(inside, disparity_px[row[:, None], np.clip(cols, 0, w - 1)], np.nan)
+        with np.errstate(invalid="ignore"):
+            goes_on = flank >= seed_d[end][:, None] - tolerance_px
+        same += 2 * goes_on.sum(axis=1) >= steps.size
+    where = np.clip(np.searchsorted(groups, row_key), 0, groups.size - 1)
+    return (groups[where] == row_key) & (same[where] == 0)

@@ -1,12 +1,13 @@
-"""A found rock's faint far face (opal.obstacles.grow_faint_faces, the option stereo.faint_faces)."""
+"""A found rock's faint far face (opal.faces.grow_faint_faces, the option stereo.faint_faces)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from opal.config import ClassifyConfig, GroundConfig, RoiConfig, StereoConfig
+from opal.faces import grow_faint_faces
 from opal.ground import AttitudePrior, expected_plane, fit_ground
-from opal.obstacles import grow_faint_faces, measure_points
+from opal.obstacles import measure_points
 from opal.roi import select_roi
 from opal.stereo import Disparity, StereoMatch
 from tests.helpers import rover_geometry
@@ -76,6 +77,20 @@ def test_a_faint_face_between_a_rocks_limbs_becomes_its_points():
     # all of the face's rows above the base line: 52 columns, most of its 60 rows
     assert _candidates_in_face(grown, rows) >= 52 * 50
     assert grown_stereo.obstacle_textured[rows, 330].sum() >= 50
+
+
+def test_a_faint_face_whose_limbs_are_textured_in_a_few_rows_only_becomes_its_points():
+    # dev2 seed 2018: a low-texture pillar 1.65 m off, its face matched at one depth in every row,
+    # its limbs textured in a few rows only, never both in more than a few
+    stereo, ground, rows = _scene(face_px=GEOMETRY.focal_baseline / 1.6)
+    top = rows.start
+    textured = stereo.obstacle_textured.copy()
+    textured[rows, 300:304] = textured[rows, 356:360] = False
+    textured[top + 12 : top + 15, 300:304] = True  # the left limb: 3 rows
+    textured[top + 10 : top + 20, 356:360] = True  # the right limb: 10 rows, a 3 cm limb is 9.4
+    few = _with(stereo, faint=stereo.ground_disparity_px, textured=textured, matched=textured)
+    grown, _ = _grown(few, ground)
+    assert _candidates_in_face(grown, rows) >= 52 * 45
 
 
 def test_a_faint_match_at_another_depth_is_not_the_rocks_face():
