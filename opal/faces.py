@@ -227,7 +227,7 @@ def grow_faint_faces(
     both within ``tolerance_px`` (the matcher's error) of its disparity; where beyond the row's
     outermost points the scene is not at that depth or nearer (:func:`_rows_bounded`); and where
     those points, and the face with them, stand the obstacle line tall in some column: a face
-    between the rock's limbs.
+    between the rock's limbs. In the rows without a limb point on each side, :func:`_level_with_limbs`.
 
     Returns:
         The stereo match with those matches in its disparity and its obstacle texture (the points
