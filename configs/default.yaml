@@ -49,7 +49,7 @@ stereo:                     # thesis table 6.2 (StereoSGBM) and its WLS post-fil
   left_right: wls           # wls: a right matcher for the WLS confidence (two SGBMs); sgbm: SGBM's own check,
                             # one matcher, the depth-edge confidence from the left view: the speed option
                             # (a third fewer instructions; test split, 2026-12-18: the same unsafe frames,
-                            # recall +0.02; 2 phantoms more in the named scenes, Middlebury bad-2.0
+                            # recall +0.015-0.02; 2 phantoms more in the named scenes, Middlebury bad-2.0
                             # 0.077 -> 0.081: benchmarks/RESULTS.md)
   downscale: 1              # match at 1/2 or 1/4 resolution, disparity scaled back (speed option)
   right_downscale: 1        # 2: the right view (the WLS confidence's left-right check only) at half
