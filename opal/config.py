@@ -144,7 +144,7 @@ class StereoConfig:
     # an obstacle's: a dark or smooth rock's face (issue 22). SGBM's errors on faint far ground
     # (true disparity 3-10 px, matched up to 9 px too near: upright patches) do not reach it.
     faint_texture_range_m: float = 1.0  # 0: the fixed gates everywhere
-    faint_faces: bool = True  # farther, a found rock's faint face joined to it (obstacles.grow_faint_faces)
+    faint_faces: bool = True  # farther, a found rock's faint face joined to it (faces.grow_faint_faces)
     hollow_faces: bool = True  # a face inside a rock's matched outline given a depth from it (opal.faces)
     texture_window_px: int = 7
 
