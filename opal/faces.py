@@ -281,10 +281,9 @@ def grow_faint_faces(
     with np.errstate(invalid="ignore"):  # a component without points: inf - inf, no face
         rows_3cm = classify.obstacle_height_m * (lo + hi) / 2.0 / geometry.baseline_m
     seed_column = np.bincount(seed_labels * w + su, minlength=n * w).reshape(n, w)
-    face_column = np.bincount(lab[keep] * w + fu[keep], minlength=n * w).reshape(n, w)
-    face = np.where(face_column > 0, face_column + seed_column, 0)
+    face = _face_columns(lab[keep], fu[keep], seed_column)
     keep &= (seed_column.max(axis=1) >= rows_3cm)[lab] & (face.max(axis=1) >= rows_3cm)[lab]
-    faint_face = (lab, fv, fu, g)
+    faint_face = (lab, key, fu, g)
     limbs = (seed_key, seed_d, seed_labels, sv, su, lo, hi, seed_column, rows_3cm)
     keep |= _level_with_limbs(faint_face, limbs, D, stereo_config, tolerance_px)
     if not keep.any():
@@ -308,7 +307,7 @@ def _level_with_limbs(faint_face, limbs, disparity_px, stereo_config, tolerance_
     face or points the scene is not at that depth or nearer (:func:`_rows_bounded`); and its own
     column of face and points stands the obstacle line tall.
     """
-    lab, fv, fu, g = faint_face
+    lab, key, fu, g = faint_face
     seed_key, seed_d, seed_labels, sv, su, lo, hi, seed_column, rows_3cm = limbs
     n, w = seed_column.shape
     h = disparity_px.shape[0]
@@ -324,15 +323,20 @@ def _level_with_limbs(faint_face, limbs, disparity_px, stereo_config, tolerance_
     level &= (fu >= first_col[lab]) & (fu <= last_col[lab])
     if not level.any():
         return level
-    key = (lab * h + fv) * w + fu
     union_key = np.concatenate([seed_key, key[level]])
     order = np.argsort(union_key, kind="stable")
     union_d = np.concatenate([seed_d, g[level]])[order]
     level[level] = _rows_bounded(union_key[order], union_d, key[level] // w, disparity_px, stereo_config, tolerance_px)
-    tall = np.bincount(lab[level] * w + fu[level], minlength=n * w).reshape(n, w)
-    tall = np.where(tall > 0, tall + seed_column, 0)
+    tall = _face_columns(lab[level], fu[level], seed_column)
     with np.errstate(invalid="ignore"):
         return level & (tall[lab, fu] >= rows_3cm[lab])
+
+
+def _face_columns(lab: np.ndarray, fu: np.ndarray, seed_column: np.ndarray) -> np.ndarray:
+    """(n, W) rows of face and points in each component's columns that hold some face (0 elsewhere)."""
+    n, w = seed_column.shape
+    face = np.bincount(lab * w + fu, minlength=n * w).reshape(n, w)
+    return np.where(face > 0, face + seed_column, 0)
 
 
 def _rows_bounded(
